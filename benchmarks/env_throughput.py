@@ -1,0 +1,85 @@
+"""Control steps per second of the env against raw `stepSimulation` on the same world.
+
+Both loops run on the same scenarios with the same 10 physics sub-steps per control step, in
+one process, interleaved in rounds so the machine's noise hits both alike. The ratio
+env / raw is the cost of everything the env adds: driving the cup, watching contacts and
+stem loads every sub-step, judging the outcome, building observations. Goal: ≥ 0.8.
+
+    python benchmarks/env_throughput.py [--steps 2000] [--rounds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+import vgpa_cli  # noqa: F401
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.scenarios.generator import generate_suite
+
+
+def run_env(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator) -> float:
+    env.reset(seed=int(rng.integers(1 << 30)))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def run_raw(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator) -> float:
+    """The same world, stepped bare: the cup moved by the same constraint, nothing watched."""
+    env.reset(seed=int(rng.integers(1 << 30)))
+    w = env.world
+    c, n = w.client, w.cfg.physics.substeps
+    cid = w.gripper.constraint
+    pos = np.asarray(w.gripper.target_position, dtype=float)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        pos = pos + rng.uniform(-1, 1, 3) * 0.01
+        c.changeConstraint(cid, pos.tolist(), maxForce=40.0)
+        for _ in range(n):
+            c.stepSimulation()
+        if (k + 1) % 200 == 0:
+            env.reset()
+            pos = np.asarray(w.gripper.target_position, dtype=float)
+    return steps / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--out", default="reports/env_throughput.json")
+    args = ap.parse_args()
+    scenarios = generate_suite(0, "train", 100)
+    env = StrawberryHarvestEnv(scenarios=scenarios)
+    rng = np.random.default_rng(0)
+    run_env(env, 200, rng), run_raw(env, 200, rng)  # warm up
+    envs, raws = [], []
+    for _ in range(args.rounds):
+        envs.append(run_env(env, args.steps, rng))
+        raws.append(run_raw(env, args.steps, rng))
+    e, r = float(np.median(envs)), float(np.median(raws))
+    result = {
+        "env_steps_per_s": round(e, 1), "raw_steps_per_s": round(r, 1),
+        "ratio": round(e / r, 3), "substeps": env.cfg.physics.substeps,
+        "rounds": args.rounds, "steps_per_round": args.steps,
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "note": "medians over interleaved rounds in one run; compare ratios, not absolute times",
+    }
+    print(f"env: {e:8.1f} control steps/s")
+    print(f"raw: {r:8.1f} control steps/s  (stepSimulation × {env.cfg.physics.substeps})")
+    print(f"ratio env/raw: {e / r:.3f}  (goal ≥ 0.8)")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

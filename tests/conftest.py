@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("VGPA_DEBUG", "0")
+
+from vgpa_cli.scenarios.generator import generate_suites  # noqa: E402
+from vgpa_cli.scenarios.model import FruitSpec, GripperStart, Scenario  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def suites():
+    """The seed-0 suites, in memory (what `vgpa scenarios gen --seed 0` writes)."""
+    return generate_suites(0)
+
+
+def make_scenario(obstacles=(), start=(0.0, 0.0, 0.80), target_length=0.08, sid="hand"):
+    """A hand-built scenario: a 31 mm, 18 g target on an 8 cm stem at x = y = 0."""
+    target = FruitSpec(attach=(0.0, 0.0, 1.0), peduncle_length=target_length, diameter=0.031,
+                       mass=0.018)
+    return Scenario(id=sid, level="slight", target=target, obstacles=tuple(obstacles),
+                    gripper_start=GripperStart(start), seed=0)
+
+
+def beneath_obstacle(offset_x=0.004, gap=0.004, target_length=0.08):
+    r_t, r_o = 0.0155, 0.011
+    return FruitSpec(attach=(offset_x, 0.0, 1.0),
+                     peduncle_length=target_length + r_t + r_o + gap, diameter=2 * r_o,
+                     mass=0.007, color=(0.5, 0.8, 0.3), placement="beneath")

@@ -1,0 +1,130 @@
+"""`vgpa/StrawberryHarvest-v0`: the env contract, rewards (Eqs. 7–10) and the option hooks."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import vgpa_cli  # noqa: F401
+from tests.conftest import beneath_obstacle, make_scenario
+from vgpa_cli.config import TaskConfig
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.harvest_env import OBS_DIM, StrawberryHarvestEnv
+
+TASK = TaskConfig()
+
+
+def test_registered_and_passes_both_checkers():
+    env = gym.make("vgpa/StrawberryHarvest-v0")
+    check_env(env.unwrapped, skip_render_check=True)
+    sb3_check_env(env.unwrapped)
+    obs, info = env.reset(seed=0)
+    assert obs["observation"].shape == (OBS_DIM,)
+    assert obs["achieved_goal"].shape == obs["desired_goal"].shape == (R.GOAL_DIM,)
+    env.close()
+
+
+def test_push_reward_eq8_band():
+    # hand-worked: 39 mm out, 40 in, 42.5 in, 45 in, 46 out; the sign does not matter
+    got = R.push_reward([0.039, 0.040, 0.0425, 0.045, 0.046, -0.042])
+    assert got.tolist() == [-1, 0, 0, 0, -1, 0]
+
+
+def test_grasp_reward_eq9():
+    got = R.grasp_reward([[0.006, 0.008, 0.0], [0.006, 0.0081, 0.0], [0, 0, 0]])
+    assert got.tolist() == [0, -1, 0]  # 10.0 mm in, 10.08 mm out
+
+
+def test_pose_reward_eq10():
+    got = R.pose_reward([math.radians(9.9), math.radians(-10.0), math.radians(10.5)])
+    assert got.tolist() == [0, 0, -1]
+
+
+def test_low_level_reward_weights():
+    assert R.low_level_reward(0, 0) == 0.0
+    assert R.low_level_reward(-1, 0) == pytest.approx(-0.7)
+    assert R.low_level_reward(0, -1) == pytest.approx(-0.3)
+    assert R.low_level_reward(-1, -1) == pytest.approx(-1.0)
+
+
+def test_high_level_reward_eq7():
+    assert R.high_level_reward([0, 1], [0, 1]) == 0.0
+    assert R.high_level_reward([0, 1], [1, 0]) == -1.0
+    assert R.high_level_reward([1, 0], [0, 0]) == -1.0
+    assert R.high_level_achieved(separated=True, harvested=False).tolist() == [1, 0]
+    assert R.high_level_achieved(separated=True, harvested=True).tolist() == [0, 1]
+    assert R.high_level_achieved(separated=False, harvested=False).tolist() == [0, 0]
+
+
+def test_compute_reward_from_goal_vectors_batched():
+    push = R.desired_goal(R.PUSH, TASK)
+    grasp = R.desired_goal(R.GRASP, TASK)
+    achieved = np.stack([
+        R.achieved_goal(R.PUSH, 0.041, [0.1, 0, 0], 0.0),                # in band, upright: 0
+        R.achieved_goal(R.PUSH, 0.030, [0, 0, 0], 0.0),                  # short: −0.7
+        R.achieved_goal(R.GRASP, 0.0, [0.005, 0, 0.005], math.radians(12)),  # close, tilted
+        R.achieved_goal(R.GRASP, 0.0, [0.02, 0, 0], math.radians(30)),   # both wrong: −1
+    ])
+    desired = np.stack([push, push, grasp, grasp])
+    got = R.compute_reward(achieved, desired, TASK)
+    np.testing.assert_allclose(got, [0.0, -0.7, -0.3, -1.0])
+    # HER relabelling: a desired goal taken from an achieved one always scores its distance
+    relabelled = R.compute_reward(achieved, achieved, TASK)
+    np.testing.assert_allclose(relabelled, [0.0, 0.0, -0.3, -0.3])
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    np.testing.assert_allclose(env.compute_reward(achieved, desired, [{}] * 4), got)
+
+
+def test_grasp_straight_up_is_a_terminated_success():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    env.reset(seed=0)
+    for _ in range(200):
+        obs, r, term, trunc, info = env.step(np.array([0, 0, 1, 0, 0], dtype=np.float32))
+        if term or trunc:
+            break
+    assert term and not trunc and info["harvest_success"] and info["is_success"] and r == 0.0
+    assert info["failure_reason"] is None
+
+
+def test_timeout_is_truncation():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()], max_steps=5)
+    env.reset(seed=0)
+    for _ in range(5):
+        *_, term, trunc, info = env.step(np.zeros(5, dtype=np.float32))
+    assert trunc and not term and info["failure_reason"] == "timeout"
+
+
+def test_option_switch_keeps_the_world_and_targets_the_roi_obstacle():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
+    obs, info = env.reset(seed=0, options={"option": "push"})
+    assert env.vision_guided_option() == R.PUSH and not info["separated"]
+    assert obs["desired_goal"][R.PUSH] == 1 and obs["observation"][12] == 1.0  # handled
+    assert obs["achieved_goal"][R.I_OFFSET] == pytest.approx(0.004, abs=1e-4)
+    for _ in range(4):
+        env.step(np.array([0, 0, 1, 0, 0], dtype=np.float32))
+    ee_before = env.world_state.ee.copy()
+    env.set_option("grasp")
+    assert np.array_equal(env.world_state.ee, ee_before)
+    obs = env._obs()
+    assert obs["desired_goal"][R.GRASP] == 1 and obs["observation"][12] == 0.0
+
+
+def test_auto_option_follows_the_ground_truth_roi():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    _, info = env.reset(seed=0, options={"option": "auto"})
+    assert info["option"] == R.GRASP and info["separated"]
+
+
+def test_unknown_scenario_and_option_are_user_errors():
+    from vgpa_cli.errors import VgpaError
+
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    with pytest.raises(VgpaError):
+        env.reset(options={"scenario": "no-such-id"})
+    with pytest.raises(VgpaError):
+        env.reset(options={"option": "pull"})

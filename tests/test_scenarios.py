@@ -1,0 +1,130 @@
+"""The scenario generator, the schema and the `vgpa scenarios` commands."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from vgpa_cli.cli.app import app
+from vgpa_cli.errors import ScenarioError
+from vgpa_cli.perception.roi import obstacles_in_roi
+from vgpa_cli.scenarios.io import load_scenario, load_suite
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("suites")
+    res = runner.invoke(app, ["scenarios", "gen", "--out", str(out), "--seed", "5"])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_gen_writes_the_two_suites(generated):
+    train, test = load_suite(generated / "train"), load_suite(generated / "test")
+    assert len(train) == 100 and len(test) == 60
+    assert all(n >= 25 for n in Counter(s.level for s in train).values())
+    assert Counter(s.level for s in test) == {"slight": 20, "moderate": 20, "dense": 20}
+    assert not {s.id for s in train} & {s.id for s in test}
+    for f in (generated / "test").glob("*.json"):
+        doc = json.loads(f.read_text())
+        assert doc["id"] == f.stem and doc["level"] in ("slight", "moderate", "dense")
+
+
+def test_same_seed_writes_byte_identical_files(generated, tmp_path):
+    res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path), "--seed", "5"])
+    assert res.exit_code == 0
+    for sub in ("train", "test"):
+        a = sorted((generated / sub).glob("*.json"))
+        b = sorted((tmp_path / sub).glob("*.json"))
+        assert [x.name for x in a] == [x.name for x in b]
+        assert all(x.read_bytes() == y.read_bytes() for x, y in zip(a, b))
+    other = tmp_path / "other"
+    runner.invoke(app, ["scenarios", "gen", "--out", str(other), "--seed", "6"])
+    assert (other / "test" / "test-dense-000.json").read_bytes() != (
+        generated / "test" / "test-dense-000.json").read_bytes()
+
+
+def test_levels_follow_the_paper(suites):
+    from vgpa_cli.config import TaskConfig
+
+    task = TaskConfig()
+    for s in suites["train"] + suites["test"]:
+        kinds = Counter(o.placement for o in s.obstacles)
+        if s.level == "slight":
+            assert len(s.obstacles) == 1 and set(kinds) <= {"side", "beneath"}
+        elif s.level == "moderate":
+            assert kinds == {"beneath": 1, "side": 1}
+        else:
+            assert 3 <= len(s.obstacles) <= 5 and kinds["beneath"] >= 1
+            xs = [o.rest_position[0] - s.target.rest_position[0] for o in s.obstacles
+                  if o.placement == "side"]
+            assert min(xs) < 0 < max(xs), "dense has lateral obstacles on both sides"
+        # every obstacle is in the way: the vision-guided option starts as push
+        assert obstacles_in_roi(s.target.rest_position,
+                                [o.rest_position for o in s.obstacles], task)
+        # nobody starts touching, every stem in range
+        fr = s.fruits
+        for i in range(len(fr)):
+            assert 0.06 - 1e-9 <= fr[i].peduncle_length <= 0.12 + 1e-9
+            for j in range(i + 1, len(fr)):
+                d = np.linalg.norm(np.subtract(fr[i].rest_position, fr[j].rest_position))
+                assert d >= fr[i].radius + fr[j].radius
+
+
+def test_list_prints_a_table(generated):
+    res = runner.invoke(app, ["scenarios", "list", str(generated / "test")])
+    assert res.exit_code == 0
+    assert "test-dense-019" in res.output and "obstacles" in res.output
+
+
+def test_show_writes_a_png(generated, tmp_path):
+    out = tmp_path / "scene.png"
+    res = runner.invoke(app, ["scenarios", "show",
+                              str(generated / "test" / "test-moderate-003.json"), "--png",
+                              str(out)])
+    assert res.exit_code == 0, res.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("mutate, field", [
+    (lambda d: d["target"].pop("mass"), "target.mass"),
+    (lambda d: d["obstacles"][0].__setitem__("diameter", "big"), "obstacles[0].diameter"),
+    (lambda d: d.__setitem__("level", "extreme"), "level"),
+    (lambda d: d["gripper_start"].__setitem__("position", [0, 1]), "gripper_start.position"),
+    (lambda d: d.__setitem__("colour", 1), "(top level)"),
+])
+def test_malformed_scenario_names_file_and_field(generated, tmp_path, mutate, field):
+    doc = json.loads((generated / "test" / "test-dense-000.json").read_text())
+    mutate(doc)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(bad)
+    assert str(bad) in str(e.value) and field in str(e.value)
+    res = runner.invoke(app, ["scenarios", "show", str(bad), "--png", str(tmp_path / "x.png")])
+    assert res.exit_code == 2
+    assert res.output.count("\n") == 1 and "Traceback" not in res.output
+    assert field in res.output
+
+
+def test_missing_and_non_json_files_are_one_line_errors(tmp_path):
+    res = runner.invoke(app, ["scenarios", "show", str(tmp_path / "nope.json"), "--png", "x.png"])
+    assert res.exit_code == 2 and "no such scenario file" in res.output
+    junk = tmp_path / "junk.json"
+    junk.write_text("{ not json")
+    res = runner.invoke(app, ["scenarios", "show", str(junk), "--png", "x.png"])
+    assert res.exit_code == 2 and "not valid JSON" in res.output
+    res = runner.invoke(app, ["scenarios", "list", str(tmp_path / "empty")])
+    assert res.exit_code == 2 and res.output.startswith("error:")
+
+
+def test_every_command_has_help_with_an_example():
+    for cmd in (["scenarios", "gen"], ["scenarios", "list"], ["scenarios", "show"]):
+        res = runner.invoke(app, [*cmd, "--help"])
+        assert res.exit_code == 0 and "Example" in res.output

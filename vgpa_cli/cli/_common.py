@@ -1,0 +1,50 @@
+"""What every command shares: the error boundary, option aliases, the console."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from typer.core import TyperGroup
+
+from vgpa_cli.errors import VgpaError
+
+console = Console()
+err_console = Console(stderr=True)
+
+USER_ERROR = 2
+
+
+class VgpaGroup(TyperGroup):
+    """The root group: a known user error becomes one line and exit code 2, no traceback
+    (the traceback only with VGPA_DEBUG=1)."""
+
+    def invoke(self, ctx: typer.Context):
+        try:
+            return super().invoke(ctx)
+        except VgpaError as e:
+            if os.environ.get("VGPA_DEBUG") == "1":
+                raise
+            typer.echo(f"error: {e}", err=True)
+            raise typer.Exit(USER_ERROR) from None
+
+
+def fail(message: str) -> None:
+    """Stop with a user error from inside a command."""
+    raise VgpaError(message)
+
+
+DbOption = Annotated[
+    str | None,
+    typer.Option("--db", envvar="VGPA_DB", help="SQLAlchemy URL of the results database "
+                 "(default sqlite:///runs/vgpa.db; also VGPA_DB)."),
+]
+SuiteArg = Annotated[Path, typer.Argument(help="A folder of scenario .json files.")]
+
+
+def is_tty() -> bool:
+    return sys.stdout.isatty()

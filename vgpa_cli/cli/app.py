@@ -1,0 +1,39 @@
+"""The `vgpa` command: the root only wires the command groups together.
+
+Examples:
+    vgpa scenarios gen --out scenarios/ --seed 0
+    vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
+"""
+
+from __future__ import annotations
+
+import typer
+
+from vgpa_cli import __version__
+from vgpa_cli.cli import scenarios
+from vgpa_cli.cli._common import VgpaGroup
+
+app = typer.Typer(
+    name="vgpa", cls=VgpaGroup, no_args_is_help=True, add_completion=False,
+    help="Experiment manager for learning obstacle separation and strawberry harvesting "
+         "in clusters (VGPA).",
+)
+app.add_typer(scenarios.app, name="scenarios")
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"vgpa {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                 help="Print the version and exit."),
+) -> None:
+    """vgpa — scenarios, training, evaluation and reports for VGPA."""
+
+
+def main() -> None:
+    app()

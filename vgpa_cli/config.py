@@ -1,0 +1,232 @@
+"""Typed configuration of the world and the task.
+
+Every number of DESIGN §2 lives here, once, with its unit. Other modules take a config
+object; none of them holds a magic number of its own. Configs are frozen dataclasses so a
+run's resolved config can be stored as JSON and rebuilt exactly (`to_dict` / `from_dict`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+from vgpa_cli.errors import ConfigError
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    time_step: float = 1.0 / 240.0
+    """Physics step (s)."""
+    substeps: int = 10
+    """Physics steps per control step: control runs at 1 / (time_step * substeps) = 24 Hz."""
+    gravity: float = -9.81
+    """Gravity along z (m/s²)."""
+    solver_iterations: int = 50
+    """Bullet's constraint solver iterations per step."""
+
+
+@dataclass(frozen=True)
+class GutterConfig:
+    underside_z: float = 1.00
+    """Height of the gutter's underside, where peduncles attach (m)."""
+    half_extents: tuple[float, float, float] = (0.40, 0.08, 0.03)
+    """Half sizes of the gutter box along x, y, z (m)."""
+
+
+@dataclass(frozen=True)
+class FruitConfig:
+    damping_ratio: float = 0.3
+    """Damping ratio ζ of each fruit's pendulum; the hinge damping is set from it, so light and
+    heavy fruit settle alike (ζ = 0.3 settles a 10 cm stem in about 1.5 s)."""
+    hinge_mass: float = 0.001
+    """Mass of the small link between the two hinges of the universal joint (kg)."""
+    linear_damping: float = 0.3
+    """Linear damping of the fruit link (air and leaf drag)."""
+    angular_damping: float = 0.3
+    """Angular damping of the fruit link."""
+    lateral_friction: float = 0.6
+    """Friction of the fruit skin against the cup and other fruit."""
+    peduncle_break_force: float = 6.0
+    """Peduncle tension or compression (N) above which the stem breaks or the fruit is
+    knocked off: the target's loss is `dropped_target`."""
+    knock_off_angle_deg: float = 100.0
+    """A stem swung past this angle from hanging has folded over: the fruit is knocked off."""
+    ripe_rgba: tuple[float, float, float, float] = (0.82, 0.08, 0.10, 1.0)
+    """Colour of a ripe fruit."""
+    stem_rgba: tuple[float, float, float, float] = (0.25, 0.45, 0.15, 1.0)
+    """Colour of a peduncle (visual only: the stem has no collision shape)."""
+    stem_radius: float = 0.0015
+    """Visual radius of the peduncle (m)."""
+
+
+@dataclass(frozen=True)
+class GripperConfig:
+    outer_radius: float = 0.030
+    """Outer radius of the swallowing cup (m)."""
+    cavity_radius: float = 0.024
+    """Inner (cavity) radius of the cup (m)."""
+    height: float = 0.070
+    """Height of the cup from its bottom to its rim (m)."""
+    ee_below_rim: float = 0.020
+    """The end-effector point is the cavity centre this far below the rim (m)."""
+    floor_thickness: float = 0.005
+    """Thickness of the cup's floor (m)."""
+    wall_pieces: int = 12
+    """Number of convex box pieces making the cup wall (≥ 8)."""
+    mass: float = 0.3
+    """Mass of the cup (kg)."""
+    max_force: float = 40.0
+    """Bound on the force of the constraint that drives the cup in pose (N)."""
+    lateral_friction: float = 0.5
+    """Friction of the cup."""
+    max_tilt_deg: float = 35.0
+    """Commanded roll and pitch are clipped to ± this (deg)."""
+    rgba: tuple[float, float, float, float] = (0.62, 0.64, 0.68, 1.0)
+    """Colour of the cup."""
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    max_translation: float = 0.010
+    """An action of ±1 moves the commanded end-effector by this much per control step (m)."""
+    max_rotation_deg: float = 3.0
+    """An action of ±1 rotates the commanded roll or pitch by this much per step (deg)."""
+    workspace_half_extent: float = 0.20
+    """The commanded end-effector stays within ± this of the target's rest position in x
+    and y (m)."""
+    workspace_z: tuple[float, float] = (0.70, 1.05)
+    """The commanded end-effector height stays in this range (m)."""
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    width: int = 320
+    """Image width (px)."""
+    height: int = 240
+    """Image height (px)."""
+    fov_deg: float = 58.0
+    """Vertical field of view (deg)."""
+    near: float = 0.05
+    """Near clipping plane (m), > 0."""
+    far: float = 2.0
+    """Far clipping plane (m)."""
+    offset: tuple[float, float, float] = (0.0, -0.30, -0.06)
+    """Camera eye relative to the target's rest position: in front (−y) and a little below,
+    looking at the target (m)."""
+    light_direction: tuple[float, float, float] = (0.3, -1.0, 1.0)
+    """Direction of the renderer's light."""
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    max_steps: int = 200
+    """Control steps in one harvest trial before `timeout`."""
+    capture_distance: float = 0.010
+    """Eq. 9: the target is captured when ‖p_target − p_ee‖ ≤ this (m)."""
+    capture_tilt_deg: float = 10.0
+    """Eq. 10: the cup axis must be within this of vertical at capture (deg)."""
+    damage_force: float = 10.0
+    """A gripper contact force on any fruit above this is `damage` (N)."""
+    push_band: tuple[float, float] = (0.040, 0.045)
+    """Eq. 8: an obstacle is separated when its |x − x_target| lies in this band (m)."""
+    roi_radius: float = 0.040
+    """Radius of the region of interest around the target's vertical axis (m): an obstacle
+    centre closer than this laterally is in the way of the rising cup."""
+    roi_above: float = 0.015
+    """The ROI reaches this far above the target centre (m)."""
+    roi_below: float = 0.120
+    """The ROI reaches this far below the target centre (m)."""
+    reward_weights: tuple[float, float] = (0.7, 0.3)
+    """Weights of the distance and pose rewards in the low-level reward."""
+    escape_box: float = 0.5
+    """A body more than this from the target's rest position (any axis) is `unstable` (m)."""
+    max_speed: float = 5.0
+    """A fruit faster than this is `unstable` (m/s)."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Everything the simulated world needs; one object, stored with every run."""
+
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    gutter: GutterConfig = field(default_factory=GutterConfig)
+    fruit: FruitConfig = field(default_factory=FruitConfig)
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    action: ActionConfig = field(default_factory=ActionConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+
+    def __post_init__(self) -> None:
+        g = self.gripper
+        if not 0 < g.cavity_radius < g.outer_radius:
+            raise ConfigError("gripper.cavity_radius must lie between 0 and gripper.outer_radius")
+        if g.wall_pieces < 8:
+            raise ConfigError("gripper.wall_pieces must be at least 8")
+        if not 0 < self.camera.near < self.camera.far:
+            raise ConfigError("camera.near must be > 0 and below camera.far")
+        if self.physics.substeps < 1 or self.physics.time_step <= 0:
+            raise ConfigError("physics.substeps must be ≥ 1 and physics.time_step > 0")
+        lo, hi = self.task.push_band
+        if not 0 <= lo < hi:
+            raise ConfigError("task.push_band must be (low, high) with 0 ≤ low < high")
+
+    @property
+    def control_dt(self) -> float:
+        """Simulated seconds per control step."""
+        return self.physics.time_step * self.physics.substeps
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any] | None) -> WorldConfig:
+        return from_dict(cls, data or {})
+
+
+def from_dict(cls: type[T], data: dict[str, Any], path: str = "") -> T:
+    """Build dataclass `cls` from a (partial) nested dict; unknown keys are an error.
+
+    Missing keys keep their defaults, so a config file need only name what it changes.
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {path or 'root'}: expected a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else key
+        if key not in fields:
+            raise ConfigError(f"config: unknown field '{where}'")
+        default = getattr(cls(), key)  # type: ignore[call-arg]
+        if dataclasses.is_dataclass(default):
+            kwargs[key] = from_dict(type(default), value, where)
+        else:
+            kwargs[key] = _coerce(value, default, where)
+    return cls(**kwargs)
+
+
+def _coerce(value: Any, default: Any, where: str) -> Any:
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"config: '{where}' must be true or false, got {value!r}")
+        return value
+    if isinstance(default, (int, float)) and not isinstance(default, bool):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"config: '{where}' must be a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"config: '{where}' must be finite, got {value!r}")
+        if isinstance(default, int) and not float(value).is_integer():
+            raise ConfigError(f"config: '{where}' must be a whole number, got {value!r}")
+        return type(default)(value)
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)) or len(value) != len(default):
+            raise ConfigError(f"config: '{where}' must be a list of {len(default)} values")
+        return tuple(_coerce(v, d, f"{where}[{i}]") for i, (v, d) in enumerate(zip(value, default)))
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"config: '{where}' must be a string, got {value!r}")
+        return value
+    return value

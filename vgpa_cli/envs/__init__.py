@@ -1,0 +1,13 @@
+"""Gymnasium environments; importing `vgpa_cli` registers `vgpa/StrawberryHarvest-v0`."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+
+ENV_ID = "vgpa/StrawberryHarvest-v0"
+
+
+def register() -> None:
+    if ENV_ID not in gym.registry:
+        # The env counts its own 200-step limit (as `truncated`), so no TimeLimit wrapper.
+        gym.register(id=ENV_ID, entry_point="vgpa_cli.envs.harvest_env:StrawberryHarvestEnv")

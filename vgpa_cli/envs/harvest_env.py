@@ -1,0 +1,284 @@
+"""`vgpa/StrawberryHarvest-v0`: one harvest trial on one scenario, as a goal-conditioned env.
+
+- Observation: a `Dict` with `observation`, `achieved_goal`, `desired_goal` (HER's layout).
+  The observation is target-centred: what the cup and the fruit look like from the (perceived)
+  target, see `OBS_LAYOUT`.
+- Action: 5-D end-effector deltas in [−1, 1] (Δx, Δy, Δz ×10 mm; Δroll, Δpitch ×3°).
+- Reward: the low-level reward of Eqs. 8–10 for the current option, from `compute_reward`.
+- The option (push or grasp) can be changed within a trial while the world persists
+  (`set_option`), which is what the hierarchy drives; `reset(options={"option": ...})`
+  chooses the first one (default `grasp`: the whole harvest as one goal; `auto`: the
+  vision-guided option from ground truth at every step).
+- terminated: the harvest trial ended (success or a failure); truncated: the 200-step limit.
+- `info`: `is_success` (the current option's sub-goal reached), `harvest_success`,
+  `failure_reason`, `option`, `sim_time`, `separated`, `scenario_id`. Wall-clock perception
+  time is not in `info` (it would break step determinism): read `env.unwrapped.compute_time`.
+- Ground truth for perception checks and the noise model: `env.unwrapped.world_state`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.observers import GroundTruth, Observer, Perceived
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.perception.roi import obstacles_in_roi, vision_guided_option
+from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.sim.outcome import Outcome
+from vgpa_cli.sim.world import World, WorldState
+
+MAX_OBSTACLES = 4
+OBS_LAYOUT = {
+    "ee_minus_target": slice(0, 3),
+    "roll_pitch": slice(3, 5),
+    "ee_velocity": slice(5, 8),
+    "target_below_gutter": slice(8, 9),
+    "handled_minus_target": slice(9, 12),
+    "handled_present": slice(12, 13),
+    "obstacles_minus_target": slice(13, 13 + 4 * MAX_OBSTACLES),  # (dx, dy, dz, present) × 4
+    "option": slice(13 + 4 * MAX_OBSTACLES, 15 + 4 * MAX_OBSTACLES),
+}
+OBS_DIM = 15 + 4 * MAX_OBSTACLES
+
+
+def default_scenarios() -> list[Scenario]:
+    """The training suite: `scenarios/train` if it is here, else generated in memory (seed 0),
+    so the env works on a fresh machine before `vgpa scenarios gen` has run."""
+    from vgpa_cli.scenarios.generator import generate_suite
+    from vgpa_cli.scenarios.io import load_suite
+
+    here = Path("scenarios") / "train"
+    if here.is_dir() and any(here.glob("*.json")):
+        return load_suite(here)
+    return generate_suite(0, "train", 100)
+
+
+class StrawberryHarvestEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 24}
+
+    def __init__(self, scenarios: Sequence[Scenario] | str | Path | None = None,
+                 world_config: WorldConfig | dict | None = None,
+                 observer: Observer | None = None, render_mode: str | None = None,
+                 max_steps: int | None = None) -> None:
+        super().__init__()
+        if isinstance(world_config, dict) or world_config is None:
+            world_config = WorldConfig.from_dict(world_config)
+        self.cfg = world_config
+        if scenarios is None:
+            self.scenarios = default_scenarios()
+        elif isinstance(scenarios, (str, Path)):
+            from vgpa_cli.scenarios.io import load_suite
+            self.scenarios = load_suite(scenarios)
+        else:
+            self.scenarios = list(scenarios)
+        if not self.scenarios:
+            raise VgpaError("the environment needs at least one scenario")
+        self._by_id = {s.id: s for s in self.scenarios}
+        self.observer: Observer = observer or GroundTruth()
+        self.render_mode = render_mode
+        self.max_steps = max_steps or self.cfg.task.max_steps
+        self.world = World(self.cfg)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(5,), dtype=np.float32)
+        # bounded: positions stay within the 0.5 m escape box, speeds below 5 m/s
+        goal = spaces.Box(-10.0, 10.0, shape=(R.GOAL_DIM,), dtype=np.float32)
+        self.observation_space = spaces.Dict({
+            "observation": spaces.Box(-10.0, 10.0, shape=(OBS_DIM,), dtype=np.float32),
+            "achieved_goal": goal,
+            "desired_goal": goal,
+        })
+        self.scenario: Scenario | None = None
+        self.option = R.GRASP
+        self.auto_option = False
+        self.world_state: WorldState | None = None
+        self.perceived: Perceived | None = None
+        self.outcome: Outcome = Outcome.running()
+        self._handled: int | None = None  # index into the world's obstacles
+        self.compute_time = 0.0
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        self.scenario = self._pick_scenario(options.get("scenario"))
+        self.world_state = self.world.load(self.scenario)
+        self.observer.reset(self.world, self.np_random)
+        self.outcome = Outcome.running()
+        self.compute_time = 0.0
+        self._perceive()
+        opt = options.get("option", "grasp")
+        self.auto_option = opt == "auto"
+        self.set_option(self._vg_truth() if self.auto_option else _option_index(opt))
+        return self._obs(), self._info()
+
+    def step(self, action):
+        assert self.scenario is not None, "call reset() first"
+        if self.outcome.done:
+            raise RuntimeError("the trial has ended: call reset()")
+        self.world_state = self.world.step(action)
+        self._perceive()
+        if self.auto_option:
+            vg = self._vg_truth()
+            if vg != self.option:
+                self.set_option(vg)
+        self.outcome = self.world.outcome(self.world_state)
+        obs = self._obs()
+        reward = float(self.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
+        truncated = bool(self.outcome.reason == "timeout" or
+                         (self.world.step_count >= self.max_steps and not self.outcome.done))
+        terminated = bool(self.outcome.done and not truncated)
+        if truncated and not self.outcome.done:
+            self.outcome = Outcome.failed("timeout")
+        return obs, reward, terminated, truncated, self._info(reward)
+
+    def compute_reward(self, achieved_goal, desired_goal, info):
+        """Eqs. 8–10 from the goal vectors alone; batched (HER calls it on whole batches)."""
+        return R.compute_reward(achieved_goal, desired_goal, self.cfg.task)
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.world.render_camera().rgb
+        return None
+
+    def close(self):
+        self.world.close()
+
+    # ------------------------------------------------------------------ hierarchy hooks
+    def set_option(self, option: int | str) -> None:
+        """Switch the current option within the trial; the world is left as it is. A push
+        takes the ROI obstacle nearest the target's axis (as perceived) as the one to move."""
+        self.option = _option_index(option)
+        self._handled = None
+        if self.option == R.PUSH and self.perceived is not None:
+            inside = obstacles_in_roi(self.perceived.target, self.perceived.obstacles,
+                                      self.cfg.task)
+            if inside:
+                self._handled = self._true_index(self.perceived.obstacles[inside[0]])
+
+    def vision_guided_option(self) -> int:
+        """Push if the perceived ROI holds an obstacle, grasp otherwise (paper Sec. III-B)."""
+        assert self.perceived is not None
+        return vision_guided_option(self.perceived.target, self.perceived.obstacles,
+                                    self.cfg.task)
+
+    def subgoals(self) -> tuple[bool, bool]:
+        """(obstacles separated, target harvested) in the true world: the high level's g^h."""
+        s = self.world_state
+        assert s is not None
+        separated = not obstacles_in_roi(s.target.position, [o.position for o in s.obstacles],
+                                         self.cfg.task)
+        return separated, bool(self.outcome.success)
+
+    def high_level_achieved(self) -> np.ndarray:
+        return R.high_level_achieved(*self.subgoals())
+
+    def save_world(self):
+        """Snapshot the world and the trial's bookkeeping (panda-gym's save_state)."""
+        return (self.world.save(), self.option, self._handled, self.outcome, self.compute_time)
+
+    def restore_world(self, snap) -> None:
+        wsnap, self.option, self._handled, self.outcome, self.compute_time = snap
+        self.world_state = self.world.restore(wsnap)
+        self._perceive()
+
+    # ------------------------------------------------------------------ internals
+    def _pick_scenario(self, choice) -> Scenario:
+        if choice is None:
+            return self.scenarios[int(self.np_random.integers(len(self.scenarios)))]
+        if isinstance(choice, Scenario):
+            return choice
+        if isinstance(choice, (int, np.integer)):
+            return self.scenarios[int(choice) % len(self.scenarios)]
+        if isinstance(choice, str):
+            if choice not in self._by_id:
+                raise VgpaError(f"unknown scenario id '{choice}'")
+            return self._by_id[choice]
+        raise VgpaError(f"options['scenario'] must be a Scenario, an index or an id, not {choice!r}")
+
+    def _perceive(self) -> None:
+        assert self.world_state is not None
+        self.perceived = self.observer.perceive(self.world, self.world_state)
+        self.compute_time += self.perceived.compute_time
+
+    def _vg_truth(self) -> int:
+        s = self.world_state
+        assert s is not None
+        return vision_guided_option(s.target.position, [o.position for o in s.obstacles],
+                                    self.cfg.task)
+
+    def _true_index(self, point) -> int | None:
+        s = self.world_state
+        if s is None or not s.obstacles:
+            return None
+        d = [float(np.linalg.norm(o.position - np.asarray(point))) for o in s.obstacles]
+        return int(np.argmin(d))
+
+    def _handled_perceived(self) -> np.ndarray | None:
+        """The perceived position of the obstacle being pushed (the detection nearest to it)."""
+        if self._handled is None or self.perceived is None or not self.perceived.obstacles:
+            return None
+        assert self.world_state is not None
+        true = self.world_state.obstacles[self._handled].position
+        d = [float(np.linalg.norm(p - true)) for p in self.perceived.obstacles]
+        return self.perceived.obstacles[int(np.argmin(d))]
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        s, p = self.world_state, self.perceived
+        assert s is not None and p is not None
+        t = np.asarray(p.target, dtype=float)
+        o = np.zeros(OBS_DIM, dtype=np.float32)
+        o[OBS_LAYOUT["ee_minus_target"]] = s.ee - t
+        o[OBS_LAYOUT["roll_pitch"]] = (s.roll, s.pitch)
+        o[OBS_LAYOUT["ee_velocity"]] = s.ee_velocity
+        o[OBS_LAYOUT["target_below_gutter"]] = self.cfg.gutter.underside_z - t[2]
+        handled = self._handled_perceived()
+        if handled is not None:
+            o[OBS_LAYOUT["handled_minus_target"]] = handled - t
+            o[OBS_LAYOUT["handled_present"]] = 1.0
+        near = sorted(p.obstacles, key=lambda q: float(np.hypot(*(q[:2] - t[:2]))))
+        base = OBS_LAYOUT["obstacles_minus_target"].start
+        for k, q in enumerate(near[:MAX_OBSTACLES]):
+            o[base + 4 * k: base + 4 * k + 3] = q - t
+            o[base + 4 * k + 3] = 1.0
+        o[OBS_LAYOUT["option"].start + self.option] = 1.0
+        return {"observation": o, "achieved_goal": self._achieved(),
+                "desired_goal": R.desired_goal(self.option, self.cfg.task)}
+
+    def _achieved(self) -> np.ndarray:
+        """The achieved goal from the true world: rewards judge what physically happened."""
+        s = self.world_state
+        assert s is not None
+        if self._handled is not None:
+            offset = abs(float(s.obstacles[self._handled].position[0] - s.target.position[0]))
+        else:  # nothing to push: the push sub-goal holds
+            offset = sum(self.cfg.task.push_band) / 2.0
+        return R.achieved_goal(self.option, offset, s.ee - s.target.position, s.tilt)
+
+    def _info(self, reward: float | None = None) -> dict[str, Any]:
+        separated, harvested = self.subgoals()
+        return {
+            "is_success": bool(reward is not None and reward == 0.0),
+            "harvest_success": harvested,
+            "failure_reason": self.outcome.reason,
+            "option": self.option,
+            "separated": separated,
+            "sim_time": self.world.sim_time,
+            "scenario_id": self.scenario.id if self.scenario else None,
+        }
+
+
+def _option_index(option: int | str) -> int:
+    if isinstance(option, str):
+        if option not in R.OPTION_NAMES:
+            raise VgpaError(f"unknown option '{option}' (push or grasp)")
+        return R.OPTION_NAMES.index(option)
+    if int(option) not in (R.PUSH, R.GRASP):
+        raise VgpaError(f"unknown option {option!r} (0 = push, 1 = grasp)")
+    return int(option)

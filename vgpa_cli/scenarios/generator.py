@@ -1,0 +1,198 @@
+"""The scenario generator: clusters at the paper's three occlusion levels (Sec. IV-B).
+
+- slight: one obstacle, at one side of the target at mid height, or in the lower-middle
+  region beneath it;
+- moderate: an obstacle beneath the target plus one at a side;
+- dense: one or two obstacles beneath and lateral obstacles on both sides (3–5 in all).
+
+Fruit hang straight below their attach points under the gutter, so a placement is a rest
+position of the fruit centre and the attach point is straight above it. Every random number
+comes from one `numpy.random.Generator` seeded from the suite seed: the same seed writes the
+same bytes. Fruit never start touching (centres ≥ r_i + r_j + `min_gap` apart).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vgpa_cli.config import GutterConfig
+from vgpa_cli.scenarios.model import LEVELS, FruitSpec, GripperStart, Level, Scenario
+
+RIPE = (0.82, 0.08, 0.10)
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    target_diameter: tuple[float, float] = (0.028, 0.034)
+    """Ripe fruit diameter range (m)."""
+    target_mass: tuple[float, float] = (0.012, 0.025)
+    """Ripe fruit mass range (kg)."""
+    target_peduncle: tuple[float, float] = (0.060, 0.085)
+    """Target peduncle length (m): short enough to leave room for fruit hanging beneath."""
+    obstacle_diameter: tuple[float, float] = (0.018, 0.026)
+    """Unripe fruit diameter range (m)."""
+    obstacle_mass: tuple[float, float] = (0.004, 0.010)
+    """Unripe fruit mass range (kg)."""
+    peduncle_limits: tuple[float, float] = (0.060, 0.120)
+    """Every peduncle's length lies in this range (m)."""
+    target_spread: tuple[float, float] = (0.03, 0.01)
+    """Target attach point: uniform within ± these in x and y (m)."""
+    beneath_offset: tuple[float, float] = (0.0, 0.020)
+    """Lateral offset of a beneath obstacle from the target's axis (m)."""
+    beneath_gap: tuple[float, float] = (0.002, 0.012)
+    """Clearance between a beneath obstacle and the target (m)."""
+    side_gap: tuple[float, float] = (0.001, 0.008)
+    """Clearance between a side obstacle and the target (m)."""
+    side_height: tuple[float, float] = (-0.012, 0.006)
+    """Height of a side obstacle's centre relative to the target's (m): about mid height."""
+    side_depth: float = 0.008
+    """Side obstacles sit within ± this of the target in y (m)."""
+    min_gap: float = 0.001
+    """No two fruit start closer than this surface to surface (m)."""
+    start_below: tuple[float, float] = (0.040, 0.070)
+    """The end-effector starts this far below the lowest fruit's bottom (m)."""
+    start_spread: float = 0.020
+    """The end-effector starts within ± this of the target's axis in x and y (m)."""
+    train_count: int = 100
+    test_count: int = 60
+
+
+def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
+    return float(rng.uniform(lo_hi[0], lo_hi[1]))
+
+
+def _unripe_color(rng: np.random.Generator) -> tuple[float, float, float]:
+    if rng.random() < 0.7:  # green
+        return (_u(rng, (0.35, 0.55)), _u(rng, (0.70, 0.85)), _u(rng, (0.25, 0.40)))
+    return (_u(rng, (0.85, 0.93)), _u(rng, (0.88, 0.95)), _u(rng, (0.70, 0.80)))  # white
+
+
+class _Cluster:
+    """Places fruit one by one, rejecting overlaps and peduncles out of range."""
+
+    def __init__(self, rng: np.random.Generator, cfg: GeneratorConfig, gutter_z: float):
+        self.rng, self.cfg, self.gutter_z = rng, cfg, gutter_z
+        self.centres: list[np.ndarray] = []
+        self.radii: list[float] = []
+
+    def fits(self, centre: np.ndarray, radius: float) -> bool:
+        length = self.gutter_z - centre[2]
+        lo, hi = self.cfg.peduncle_limits
+        if not lo <= length <= hi:
+            return False
+        return all(np.linalg.norm(centre - c) >= radius + r + self.cfg.min_gap
+                   for c, r in zip(self.centres, self.radii))
+
+    def add(self, centre: np.ndarray, diameter: float, mass: float, color, placement: str):
+        self.centres.append(centre)
+        self.radii.append(diameter / 2.0)
+        return FruitSpec(
+            attach=(float(centre[0]), float(centre[1]), self.gutter_z),
+            peduncle_length=float(self.gutter_z - centre[2]),
+            diameter=diameter, mass=mass, color=color, placement=placement,
+        )
+
+
+def _obstacle(cl: _Cluster, placement: str, side_sign: float = 1.0) -> FruitSpec | None:
+    """One unripe fruit placed relative to the target (centre 0); None if it will not fit."""
+    rng, cfg = cl.rng, cl.cfg
+    t, rt = cl.centres[0], cl.radii[0]
+    for _ in range(200):
+        d = _u(rng, cfg.obstacle_diameter)
+        r = d / 2.0
+        if placement == "beneath":
+            rho = _u(rng, cfg.beneath_offset)
+            phi = float(rng.uniform(0.0, 2.0 * math.pi))
+            dist = rt + r + _u(rng, cfg.beneath_gap)
+            dz = -math.sqrt(max(dist * dist - rho * rho, 0.0))
+            c = t + np.array([rho * math.cos(phi), rho * math.sin(phi), dz])
+        elif placement == "side":
+            dz = _u(rng, cfg.side_height)
+            dy = float(rng.uniform(-cfg.side_depth, cfg.side_depth))
+            dist = rt + r + _u(rng, cfg.side_gap)
+            dx = math.sqrt(max(dist * dist - dz * dz - dy * dy, 0.0))
+            c = t + np.array([side_sign * dx, dy, dz])
+        else:  # behind: away from the camera, low, partly hidden
+            dist = rt + r + _u(rng, cfg.side_gap)
+            dz = _u(rng, (-0.025, 0.0))
+            dx = float(rng.uniform(-0.015, 0.015))
+            dy = math.sqrt(max(dist * dist - dz * dz - dx * dx, 0.0))
+            c = t + np.array([dx, dy, dz])
+        if cl.fits(c, r):
+            return cl.add(c, d, _u(rng, cfg.obstacle_mass), _unripe_color(rng), placement)
+    return None
+
+
+def _placements(level: Level, rng: np.random.Generator) -> list[tuple[str, float]]:
+    s = 1.0 if rng.random() < 0.5 else -1.0
+    if level == "slight":
+        return [("side", s)] if rng.random() < 0.5 else [("beneath", 0.0)]
+    if level == "moderate":
+        return [("beneath", 0.0), ("side", s)]
+    n_beneath = 1 if rng.random() < 0.6 else 2
+    out = [("beneath", 0.0)] * n_beneath + [("side", 1.0), ("side", -1.0)]
+    if len(out) < 5 and rng.random() < 0.4:
+        out.append(("behind", 0.0))
+    return out
+
+
+def generate_scenario(rng: np.random.Generator, level: Level, scenario_id: str, suite: str,
+                      cfg: GeneratorConfig | None = None,
+                      gutter: GutterConfig | None = None) -> Scenario:
+    """One scenario of `level`, every number drawn from `rng`."""
+    cfg = cfg or GeneratorConfig()
+    gz = (gutter or GutterConfig()).underside_z
+    for _ in range(100):
+        cl = _Cluster(rng, cfg, gz)
+        length = _u(rng, cfg.target_peduncle)
+        x0 = float(rng.uniform(-cfg.target_spread[0], cfg.target_spread[0]))
+        y0 = float(rng.uniform(-cfg.target_spread[1], cfg.target_spread[1]))
+        target = cl.add(np.array([x0, y0, gz - length]), _u(rng, cfg.target_diameter),
+                        _u(rng, cfg.target_mass), RIPE, "target")
+        obstacles = [_obstacle(cl, kind, sign) for kind, sign in _placements(level, rng)]
+        if all(o is not None for o in obstacles):
+            break
+    else:  # pragma: no cover - the ranges above always leave room
+        raise RuntimeError(f"could not place a {level} cluster")
+    lowest = min(c[2] - r for c, r in zip(cl.centres, cl.radii))
+    start = (
+        x0 + float(rng.uniform(-cfg.start_spread, cfg.start_spread)),
+        y0 + float(rng.uniform(-cfg.start_spread, cfg.start_spread)),
+        lowest - _u(rng, cfg.start_below),
+    )
+    return Scenario(
+        id=scenario_id, level=level, target=target,
+        obstacles=tuple(o for o in obstacles if o is not None),
+        gripper_start=GripperStart(position=start), seed=int(rng.integers(0, 2**31 - 1)),
+        suite=suite,
+    )
+
+
+def level_counts(total: int) -> dict[Level, int]:
+    """Split `total` over the three levels as evenly as possible (slight gets the remainder)."""
+    base, extra = divmod(total, len(LEVELS))
+    return {lvl: base + (1 if i < extra else 0) for i, lvl in enumerate(LEVELS)}
+
+
+def generate_suite(seed: int, suite: str, count: int,
+                   cfg: GeneratorConfig | None = None) -> list[Scenario]:
+    """`count` scenarios named `<suite>-<level>-<k>`, levels split evenly."""
+    stream = {"train": 0, "test": 1}.get(suite, 2)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, stream]))
+    out: list[Scenario] = []
+    for level, n in level_counts(count).items():
+        for k in range(n):
+            out.append(generate_scenario(rng, level, f"{suite}-{level}-{k:03d}", suite, cfg))
+    return out
+
+
+def generate_suites(seed: int, cfg: GeneratorConfig | None = None) -> dict[str, list[Scenario]]:
+    """The training suite (100) and the disjoint held-out test suite (60, 20 per level)."""
+    cfg = cfg or GeneratorConfig()
+    return {
+        "train": generate_suite(seed, "train", cfg.train_count, cfg),
+        "test": generate_suite(seed, "test", cfg.test_count, cfg),
+    }

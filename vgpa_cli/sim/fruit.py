@@ -1,0 +1,105 @@
+"""A strawberry on a compliant peduncle.
+
+PyBullet has no joint springs. The peduncle is a multibody: a static base at the attach point
+and a universal joint (two revolute hinges, about x then y) carrying the fruit at the stem's
+end. The joint motors are switched off, so gravity alone brings a pushed fruit back, and joint
+damping set from a damping ratio settles it. A `JOINT_SPHERICAL` was tried first: its third
+axis (twist about the stem) has the inertia of the sphere alone (~2e-6 kg·m²), friction from
+the cup spun it up to PyBullet's 100 rad/s joint-velocity cap and the pendulum gained energy
+until it flew about. The universal joint has no twist axis and stays calm. The stem itself is
+visual only: fruit touch the cup and each other, never a stem.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vgpa_cli.config import FruitConfig
+from vgpa_cli.scenarios.model import FruitSpec
+
+
+FRUIT_LINK = 1
+"""Link index of the fruit in its multibody (link 0 is the massless-ish hinge)."""
+
+
+@dataclass
+class Fruit:
+    uid: int
+    spec: FruitSpec
+    is_target: bool
+
+    @property
+    def radius(self) -> float:
+        return self.spec.radius
+
+
+def build_fruit(client, spec: FruitSpec, cfg: FruitConfig, is_target: bool) -> Fruit:
+    """Create the fruit multibody hanging at rest below `spec.attach`."""
+    length, r = spec.peduncle_length, spec.radius
+    col = client.createCollisionShape(
+        client.GEOM_SPHERE, radius=r, collisionFramePosition=[0.0, 0.0, -length]
+    )
+    rgba = list(spec.color) + [1.0]
+    vis = client.createVisualShapeArray(
+        shapeTypes=[client.GEOM_SPHERE, client.GEOM_CYLINDER],
+        radii=[r, cfg.stem_radius],
+        lengths=[0.0, max(length - r, 1e-3)],
+        rgbaColors=[rgba, list(cfg.stem_rgba)],
+        visualFramePositions=[[0.0, 0.0, -length], [0.0, 0.0, -(length - r) / 2.0]],
+    )
+    hinge = cfg.hinge_mass
+    uid = client.createMultiBody(
+        baseMass=0.0,
+        basePosition=list(spec.attach),
+        linkMasses=[hinge, spec.mass],
+        linkCollisionShapeIndices=[-1, col],
+        linkVisualShapeIndices=[-1, vis],
+        linkPositions=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2,
+        linkInertialFramePositions=[[0.0, 0.0, 0.0], [0.0, 0.0, -length]],
+        linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2,
+        linkParentIndices=[0, 1],
+        linkJointTypes=[client.JOINT_REVOLUTE, client.JOINT_REVOLUTE],
+        linkJointAxis=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+    )
+    # Damping from the wanted damping ratio of this pendulum: c = 2ζ·sqrt(I·m·g·L), I = m·L².
+    inertia = spec.mass * length * length
+    damping = 2.0 * cfg.damping_ratio * (inertia * spec.mass * 9.81 * length) ** 0.5
+    for joint in (0, 1):
+        # the default velocity motor would hold the stem still: switch it off
+        client.setJointMotorControl2(uid, joint, client.VELOCITY_CONTROL, force=0.0)
+        client.changeDynamics(uid, joint, jointDamping=damping)
+    client.changeDynamics(
+        uid, FRUIT_LINK,
+        linearDamping=cfg.linear_damping,
+        angularDamping=cfg.angular_damping,
+        lateralFriction=cfg.lateral_friction,
+    )
+    client.enableJointForceTorqueSensor(uid, FRUIT_LINK, True)
+    return Fruit(uid=uid, spec=spec, is_target=is_target)
+
+
+def fruit_position(client, fruit: Fruit) -> np.ndarray:
+    """World position of the fruit centre (the link's centre of mass)."""
+    return np.asarray(client.getLinkState(fruit.uid, FRUIT_LINK, computeLinkVelocity=0)[0], dtype=float)
+
+
+def fruit_velocity(client, fruit: Fruit) -> np.ndarray:
+    return np.asarray(client.getLinkState(fruit.uid, FRUIT_LINK, computeLinkVelocity=1)[6], dtype=float)
+
+
+def stem_angle(position: np.ndarray, attach: tuple[float, float, float]) -> float:
+    """Angle of the stem from hanging straight down (rad)."""
+    d = np.asarray(attach) - position
+    n = float(np.linalg.norm(d))
+    if n < 1e-9:
+        return 0.0
+    return math.acos(max(-1.0, min(1.0, float(d[2]) / n)))
+
+
+def stem_reaction(client, fruit: Fruit) -> np.ndarray:
+    """Reaction force at the fruit's hinge, in that joint's frame (N)."""
+    return np.asarray(client.getJointState(fruit.uid, FRUIT_LINK)[2][:3], dtype=float)

@@ -1,0 +1,111 @@
+"""The swallowing gripper: an open-top cup driven in end-effector pose.
+
+The cup is one rigid body: `wall_pieces` convex boxes in a ring plus a floor disc, its frame
+at the end-effector point (the cavity centre, `ee_below_rim` under the rim). A fixed constraint
+with a bounded force pulls it toward the commanded pose, so the cup pushes fruit by contact
+and yields (rather than exploding) when it presses against something it cannot move.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from vgpa_cli.config import GripperConfig
+
+
+def tilt_from_roll_pitch(roll: float, pitch: float) -> float:
+    """Angle between the cup axis and the vertical for a roll-then-pitch orientation (rad)."""
+    c = math.cos(roll) * math.cos(pitch)
+    return math.acos(max(-1.0, min(1.0, c)))
+
+
+@dataclass
+class Gripper:
+    uid: int
+    constraint: int
+    cfg: GripperConfig
+
+    # the commanded pose, which the constraint pulls the body toward
+    target_position: np.ndarray
+    target_roll: float
+    target_pitch: float
+
+
+def build_gripper(client, cfg: GripperConfig, position, roll: float, pitch: float) -> Gripper:
+    n = cfg.wall_pieces
+    wall_t = cfg.outer_radius - cfg.cavity_radius
+    r_mid = cfg.cavity_radius + wall_t / 2.0
+    # each box spans its sector's chord at the outer radius, so neighbours overlap: no gaps
+    half_len = cfg.outer_radius * math.tan(math.pi / n)
+    bottom = -(cfg.height - cfg.ee_below_rim)
+    wall_hz = cfg.height / 2.0
+    wall_cz = bottom + wall_hz
+    shapes, half_extents, positions, orientations = [], [], [], []
+    for k in range(n):
+        a = 2.0 * math.pi * k / n
+        shapes.append(client.GEOM_BOX)
+        half_extents.append([wall_t / 2.0, half_len, wall_hz])
+        positions.append([r_mid * math.cos(a), r_mid * math.sin(a), wall_cz])
+        orientations.append(client.getQuaternionFromEuler([0.0, 0.0, a]))
+    floor_hz = cfg.floor_thickness / 2.0
+    shapes.append(client.GEOM_BOX)
+    half_extents.append([cfg.cavity_radius, cfg.cavity_radius, floor_hz])
+    positions.append([0.0, 0.0, bottom + floor_hz])
+    orientations.append([0.0, 0.0, 0.0, 1.0])
+    col = client.createCollisionShapeArray(
+        shapeTypes=shapes, halfExtents=half_extents,
+        collisionFramePositions=positions, collisionFrameOrientations=orientations,
+    )
+    vis = client.createVisualShapeArray(
+        shapeTypes=shapes, halfExtents=half_extents,
+        visualFramePositions=positions, visualFrameOrientations=orientations,
+        rgbaColors=[list(cfg.rgba)] * len(shapes),
+    )
+    orn = client.getQuaternionFromEuler([roll, pitch, 0.0])
+    uid = client.createMultiBody(
+        baseMass=cfg.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+        basePosition=list(position), baseOrientation=orn,
+    )
+    client.changeDynamics(uid, -1, lateralFriction=cfg.lateral_friction, linearDamping=0.0,
+                          angularDamping=0.0)
+    cid = client.createConstraint(
+        uid, -1, -1, -1, client.JOINT_FIXED, [0, 0, 0], [0, 0, 0], list(position),
+        childFrameOrientation=orn,
+    )
+    client.changeConstraint(cid, list(position), orn, maxForce=cfg.max_force)
+    return Gripper(uid=uid, constraint=cid, cfg=cfg,
+                   target_position=np.asarray(position, dtype=float),
+                   target_roll=float(roll), target_pitch=float(pitch))
+
+
+def drive(client, gripper: Gripper, position: np.ndarray, roll: float, pitch: float) -> None:
+    """Move the constraint's target; the body follows under the bounded force."""
+    orn = client.getQuaternionFromEuler([roll, pitch, 0.0])
+    client.changeConstraint(gripper.constraint, [float(v) for v in position], orn,
+                            maxForce=gripper.cfg.max_force)
+
+
+def gripper_pose(client, gripper: Gripper) -> tuple[np.ndarray, np.ndarray]:
+    """(end-effector position, quaternion xyzw) of the cup body."""
+    pos, orn = client.getBasePositionAndOrientation(gripper.uid)
+    return np.asarray(pos, dtype=float), np.asarray(orn, dtype=float)
+
+
+def cup_axis(client, orn) -> np.ndarray:
+    """The cup's axis (its body z) in the world frame."""
+    m = client.getMatrixFromQuaternion(orn)
+    return np.array([m[2], m[5], m[8]], dtype=float)
+
+
+def in_cavity(cfg: GripperConfig, ee: np.ndarray, axis: np.ndarray, point: np.ndarray) -> bool:
+    """Is `point` inside the cup's cavity (a cylinder from the floor to the rim)?"""
+    d = np.asarray(point, dtype=float) - ee
+    h = float(d @ axis)
+    floor = -(cfg.height - cfg.ee_below_rim) + cfg.floor_thickness
+    if not floor <= h <= cfg.ee_below_rim:
+        return False
+    radial = d - h * axis
+    return float(np.linalg.norm(radial)) < cfg.cavity_radius
