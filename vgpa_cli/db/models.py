@@ -1,0 +1,168 @@
+"""The results database: typed SQLAlchemy 2 models (DESIGN §7).
+
+Tables (names and columns are a contract shared by training, evaluation and reports):
+
+- `meta`: key/value; `schema_version` is the version of this file's layout.
+- `runs`: one training run (method, preset, resolved config as JSON text, seed, code version,
+  status RUNNING/FINISHED/FAILED/KILLED, start/finish/heartbeat times, progress counters).
+- `epochs`: one row per finished epoch of a run: greedy validation success (Fig. 2/3), the
+  vision-guided episode count D of Eq. 3, the PAES schedule (Eqs. 4–6), cumulative counters.
+- `episodes`: one row per training episode; `options`: one row per high-level step.
+- `evaluations`: one evaluation of a method on a suite; `trials`: its scene × trial results.
+
+Only portable types are used (no SQLite-only SQL), so any SQLAlchemy URL works, PostgreSQL
+included. Times are UTC.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+
+from sqlalchemy import (
+    Boolean, DateTime, Float, ForeignKey, Integer, String, Text, UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+SCHEMA_VERSION = 1
+"""Bump when a table or column changes; a database of another version is refused."""
+
+RUN_STATUSES = ("RUNNING", "FINISHED", "FAILED", "KILLED")
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Meta(Base):
+    __tablename__ = "meta"
+
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[str] = mapped_column(String(256))
+
+
+class Run(Base):
+    __tablename__ = "runs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    method: Mapped[str] = mapped_column(String(64), index=True)
+    preset: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(16), default="RUNNING")
+    config: Mapped[str] = mapped_column(Text)
+    """The resolved config, JSON text."""
+    seed: Mapped[int] = mapped_column(Integer)
+    code_version: Mapped[str] = mapped_column(String(128))
+    run_dir: Mapped[str] = mapped_column(String(1024))
+    started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    epochs_done: Mapped[int] = mapped_column(Integer, default=0)
+    episodes_done: Mapped[int] = mapped_column(Integer, default=0)
+    env_steps: Mapped[int] = mapped_column(Integer, default=0)
+
+
+class Epoch(Base):
+    __tablename__ = "epochs"
+    __table_args__ = (UniqueConstraint("run_id", "epoch", name="uq_epochs_run_epoch"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    epoch: Mapped[int] = mapped_column(Integer)
+    """1-based."""
+    high_success: Mapped[float] = mapped_column(Float)
+    low_success: Mapped[float] = mapped_column(Float)
+    vg_episodes: Mapped[int] = mapped_column(Integer, default=0)
+    """D of Eq. 3: this epoch's vision-guided episodes."""
+    episodes_total: Mapped[int] = mapped_column(Integer, default=0)
+    env_steps_total: Mapped[int] = mapped_column(Integer, default=0)
+    wall_time_s: Mapped[float] = mapped_column(Float, default=0.0)
+    ema_high: Mapped[float | None] = mapped_column(Float, nullable=True)
+    alpha_push: Mapped[float | None] = mapped_column(Float, nullable=True)
+    alpha_grasp: Mapped[float | None] = mapped_column(Float, nullable=True)
+    sigma_push: Mapped[float | None] = mapped_column(Float, nullable=True)
+    sigma_grasp: Mapped[float | None] = mapped_column(Float, nullable=True)
+    gamma_push: Mapped[float | None] = mapped_column(Float, nullable=True)
+    gamma_grasp: Mapped[float | None] = mapped_column(Float, nullable=True)
+    s_push: Mapped[float | None] = mapped_column(Float, nullable=True)
+    s_grasp: Mapped[float | None] = mapped_column(Float, nullable=True)
+    extra: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """Anything else a method logs per epoch, JSON text."""
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class Episode(Base):
+    __tablename__ = "episodes"
+    __table_args__ = (UniqueConstraint("run_id", "episode", name="uq_episodes_run_episode"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    epoch: Mapped[int] = mapped_column(Integer)
+    episode: Mapped[int] = mapped_column(Integer)
+    """0-based index within the run."""
+    scenario_id: Mapped[str] = mapped_column(String(128))
+    level: Mapped[str] = mapped_column(String(16))
+    vision_guided: Mapped[bool] = mapped_column(Boolean, default=False)
+    success: Mapped[int] = mapped_column(Integer)
+    """1 = harvested."""
+    failure_reason: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    steps: Mapped[int] = mapped_column(Integer, default=0)
+    n_options: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class OptionStep(Base):
+    __tablename__ = "options"
+    __table_args__ = (UniqueConstraint("run_id", "episode", "k", name="uq_options_run_ep_k"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    episode: Mapped[int] = mapped_column(Integer)
+    k: Mapped[int] = mapped_column(Integer)
+    """Index of the high-level step within the episode."""
+    option: Mapped[int] = mapped_column(Integer)
+    """0 push, 1 grasp."""
+    source: Mapped[str] = mapped_column(String(16))
+    """`policy` or `vision`."""
+    steps: Mapped[int] = mapped_column(Integer, default=0)
+    achieved: Mapped[int] = mapped_column(Integer, default=0)
+
+
+class Evaluation(Base):
+    __tablename__ = "evaluations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    method: Mapped[str] = mapped_column(String(64), index=True)
+    run_id: Mapped[int | None] = mapped_column(
+        ForeignKey("runs.id", ondelete="SET NULL"), nullable=True)
+    """Null for the scripted baselines."""
+    suite: Mapped[str] = mapped_column(String(1024))
+    perception: Mapped[str] = mapped_column(String(16))
+    """`state` or `camera`."""
+    detector: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    trials_per_scene: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+    finished: Mapped[bool] = mapped_column(Boolean, default=False)
+
+
+class Trial(Base):
+    __tablename__ = "trials"
+    __table_args__ = (UniqueConstraint("evaluation_id", "scenario_id", "trial",
+                                       name="uq_trials_eval_scene_trial"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    evaluation_id: Mapped[int] = mapped_column(
+        ForeignKey("evaluations.id", ondelete="CASCADE"), index=True)
+    scenario_id: Mapped[str] = mapped_column(String(128))
+    level: Mapped[str] = mapped_column(String(16))
+    trial: Mapped[int] = mapped_column(Integer)
+    success: Mapped[int] = mapped_column(Integer)
+    failure_reason: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    harvest_time_s: Mapped[float] = mapped_column(Float)
+    """sim_time_s + compute_time_s."""
+    sim_time_s: Mapped[float] = mapped_column(Float)
+    compute_time_s: Mapped[float] = mapped_column(Float)
+    steps: Mapped[int] = mapped_column(Integer)

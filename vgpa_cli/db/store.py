@@ -1,0 +1,317 @@
+"""The store API: the only way the rest of vgpa reads and writes the results database.
+
+Every write is one short transaction (`with session.begin()`), so a killed process loses at
+most the row in flight and another process never waits long on a lock. Readers get plain
+records (`RunRecord`) or pandas frames, never live ORM objects.
+
+    store = Store()                       # VGPA_DB or sqlite:///runs/vgpa.db
+    rid = store.create_run("vgpa-default-s0-20261213T111500", "vgpa", "default", cfg, 0, "runs/x")
+    store.add_epoch(rid, epoch=1, high_success=0.2, low_success=0.5)
+    eid = store.create_evaluation("direct", "scenarios/test", "camera", trials_per_scene=3)
+    store.add_trial(eid, scenario_id="test-dense-000", level="dense", trial=0, success=1, ...)
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from sqlalchemy import delete, func, select
+from sqlalchemy.exc import IntegrityError
+
+from vgpa_cli import __version__
+from vgpa_cli.db.engine import resolve_url, sessionmaker_for
+from vgpa_cli.db.models import (
+    RUN_STATUSES, Epoch, Episode, Evaluation, OptionStep, Run, Trial, utcnow,
+)
+from vgpa_cli.errors import NotFoundError, VgpaError
+
+EPOCH_COLUMNS = [c.name for c in Epoch.__table__.columns if c.name not in ("id",)]
+TRIAL_COLUMNS = [c.name for c in Trial.__table__.columns if c.name not in ("id",)]
+EVAL_COLUMNS = ["method", "run_id", "suite", "perception", "detector", "trials_per_scene",
+                "created_at", "finished"]
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    id: int
+    name: str
+    method: str
+    preset: str
+    status: str
+    config: dict[str, Any]
+    seed: int
+    code_version: str
+    run_dir: str
+    started_at: datetime | None
+    finished_at: datetime | None
+    heartbeat_at: datetime | None
+    epochs_done: int
+    episodes_done: int
+    env_steps: int
+
+
+@dataclass(frozen=True)
+class EvaluationRecord:
+    id: int
+    method: str
+    run_id: int | None
+    suite: str
+    perception: str
+    detector: str | None
+    trials_per_scene: int
+    created_at: datetime | None
+    finished: bool
+    n_trials: int
+
+
+@lru_cache(maxsize=1)
+def code_version() -> str:
+    """Package version plus the git commit of the source tree, if it is a checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here,
+                             capture_output=True, text=True, timeout=5)
+        commit = out.stdout.strip() if out.returncode == 0 else ""
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{__version__}+g{commit}" if commit else __version__
+
+
+class Store:
+    """The results database at `url` (None → `VGPA_DB` or `sqlite:///runs/vgpa.db`)."""
+
+    def __init__(self, url: str | None = None) -> None:
+        self.url = resolve_url(url)
+        self._sessions = sessionmaker_for(self.url)  # opens and checks the schema now
+
+    # ------------------------------------------------------------------ runs
+    def create_run(self, name: str, method: str, preset: str, config: dict[str, Any],
+                   seed: int, run_dir: str) -> int:
+        now = utcnow()
+        run = Run(name=name, method=method, preset=preset, status="RUNNING",
+                  config=json.dumps(config, sort_keys=True, default=str), seed=int(seed),
+                  code_version=code_version(), run_dir=str(run_dir), started_at=now,
+                  heartbeat_at=now, epochs_done=0, episodes_done=0, env_steps=0)
+        try:
+            with self._sessions.begin() as s:
+                s.add(run)
+                s.flush()
+                return int(run.id)
+        except IntegrityError:
+            raise VgpaError(f"a run named '{name}' already exists") from None
+
+    def get_run(self, run_id: int) -> RunRecord:
+        with self._sessions() as s:
+            run = s.get(Run, int(run_id))
+            if run is None:
+                raise NotFoundError(f"unknown run id {run_id}")
+            return _run_record(run)
+
+    def find_run(self, name: str) -> RunRecord:
+        with self._sessions() as s:
+            run = s.execute(select(Run).where(Run.name == name)).scalar_one_or_none()
+            if run is None:
+                raise NotFoundError(f"unknown run '{name}'")
+            return _run_record(run)
+
+    def list_runs(self) -> list[RunRecord]:
+        with self._sessions() as s:
+            return [_run_record(r) for r in s.execute(select(Run).order_by(Run.id)).scalars()]
+
+    def heartbeat(self, run_id: int, epochs_done: int, episodes_done: int,
+                  env_steps: int) -> None:
+        with self._sessions.begin() as s:
+            run = self._run(s, run_id)
+            run.epochs_done, run.episodes_done = int(epochs_done), int(episodes_done)
+            run.env_steps, run.heartbeat_at = int(env_steps), utcnow()
+
+    def set_status(self, run_id: int, status: str) -> None:
+        if status not in RUN_STATUSES:
+            raise VgpaError(f"unknown run status '{status}' ({', '.join(RUN_STATUSES)})")
+        with self._sessions.begin() as s:
+            run = self._run(s, run_id)
+            run.status = status
+            run.heartbeat_at = utcnow()
+            run.finished_at = None if status == "RUNNING" else utcnow()
+
+    # ------------------------------------------------------------------ training rows
+    def add_epoch(self, run_id: int, **columns: Any) -> None:
+        """Write one epoch; a resumed run re-writing an epoch replaces the old row."""
+        if "epoch" not in columns:
+            raise TypeError("add_epoch needs epoch=")
+        row = _only(columns, EPOCH_COLUMNS, "epochs")
+        if isinstance(row.get("extra"), (dict, list)):
+            row["extra"] = json.dumps(row["extra"], sort_keys=True, default=str)
+        with self._sessions.begin() as s:
+            self._run(s, run_id)
+            s.execute(delete(Epoch).where(Epoch.run_id == run_id,
+                                          Epoch.epoch == int(row["epoch"])))
+            s.add(Epoch(run_id=run_id, **{k: v for k, v in row.items() if k != "run_id"}))
+
+    def add_episodes(self, run_id: int, rows: Sequence[dict[str, Any]]) -> int:
+        """Bulk insert; rows whose (run_id, episode) already exist are skipped. Returns the
+        number written."""
+        return self._add_unique(run_id, rows, Episode, ("episode",))
+
+    def add_options(self, run_id: int, rows: Sequence[dict[str, Any]]) -> int:
+        """Bulk insert of high-level steps; existing (run_id, episode, k) are skipped."""
+        return self._add_unique(run_id, rows, OptionStep, ("episode", "k"))
+
+    def delete_after(self, run_id: int, epoch: int) -> None:
+        """Drop epochs, episodes and options beyond `epoch` (resume from its checkpoint)."""
+        with self._sessions.begin() as s:
+            self._run(s, run_id)
+            kept = s.execute(select(func.max(Episode.episode)).where(
+                Episode.run_id == run_id, Episode.epoch <= epoch)).scalar()
+            last = -1 if kept is None else int(kept)
+            s.execute(delete(OptionStep).where(OptionStep.run_id == run_id,
+                                               OptionStep.episode > last))
+            s.execute(delete(Episode).where(Episode.run_id == run_id, Episode.epoch > epoch))
+            s.execute(delete(Epoch).where(Epoch.run_id == run_id, Epoch.epoch > epoch))
+
+    def epochs_frame(self, run_ids: Iterable[int] | None = None) -> pd.DataFrame:
+        """Every epoch row with its run's name, method, preset and seed."""
+        stmt = (select(Epoch, Run.name, Run.method, Run.preset, Run.seed)
+                .join(Run, Run.id == Epoch.run_id).order_by(Epoch.run_id, Epoch.epoch))
+        if run_ids is not None:
+            stmt = stmt.where(Epoch.run_id.in_([int(r) for r in run_ids]))
+        cols = EPOCH_COLUMNS + ["name", "method", "preset", "seed"]
+        with self._sessions() as s:
+            data = [{**{c: getattr(e, c) for c in EPOCH_COLUMNS}, "name": n, "method": m,
+                     "preset": p, "seed": sd} for e, n, m, p, sd in s.execute(stmt)]
+        return pd.DataFrame(data, columns=cols)
+
+    def episodes_frame(self, run_id: int) -> pd.DataFrame:
+        cols = [c.name for c in Episode.__table__.columns if c.name != "id"]
+        with self._sessions() as s:
+            rows = s.execute(select(Episode).where(Episode.run_id == run_id)
+                             .order_by(Episode.episode)).scalars()
+            data = [{c: getattr(r, c) for c in cols} for r in rows]
+        return pd.DataFrame(data, columns=cols)
+
+    # ------------------------------------------------------------------ evaluations
+    def create_evaluation(self, method: str, suite: str, perception: str,
+                          trials_per_scene: int, run_id: int | None = None,
+                          detector: str | None = None) -> int:
+        if perception not in ("state", "camera"):
+            raise VgpaError(f"unknown perception '{perception}' (state or camera)")
+        with self._sessions.begin() as s:
+            if run_id is not None:
+                self._run(s, run_id)
+            ev = Evaluation(method=method, run_id=run_id, suite=str(suite), perception=perception,
+                            detector=detector, trials_per_scene=int(trials_per_scene),
+                            created_at=utcnow(), finished=False)
+            s.add(ev)
+            s.flush()
+            return int(ev.id)
+
+    def add_trial(self, evaluation_id: int, **columns: Any) -> None:
+        """One trial, in its own transaction: a killed eval keeps every trial it wrote."""
+        row = _only(columns, TRIAL_COLUMNS, "trials")
+        with self._sessions.begin() as s:
+            if s.get(Evaluation, int(evaluation_id)) is None:
+                raise NotFoundError(f"unknown evaluation id {evaluation_id}")
+            row.pop("evaluation_id", None)
+            s.add(Trial(evaluation_id=int(evaluation_id), **row))
+
+    def finish_evaluation(self, evaluation_id: int) -> None:
+        with self._sessions.begin() as s:
+            ev = s.get(Evaluation, int(evaluation_id))
+            if ev is None:
+                raise NotFoundError(f"unknown evaluation id {evaluation_id}")
+            ev.finished = True
+
+    def get_evaluation(self, evaluation_id: int) -> EvaluationRecord:
+        found = [e for e in self.list_evaluations() if e.id == int(evaluation_id)]
+        if not found:
+            raise NotFoundError(f"unknown evaluation id {evaluation_id}")
+        return found[0]
+
+    def list_evaluations(self, run_id: int | None = None) -> list[EvaluationRecord]:
+        n = (select(Trial.evaluation_id, func.count(Trial.id).label("n"))
+             .group_by(Trial.evaluation_id).subquery())
+        stmt = (select(Evaluation, func.coalesce(n.c.n, 0))
+                .outerjoin(n, n.c.evaluation_id == Evaluation.id).order_by(Evaluation.id))
+        if run_id is not None:
+            stmt = stmt.where(Evaluation.run_id == run_id)
+        with self._sessions() as s:
+            return [EvaluationRecord(id=e.id, method=e.method, run_id=e.run_id, suite=e.suite,
+                                     perception=e.perception, detector=e.detector,
+                                     trials_per_scene=e.trials_per_scene,
+                                     created_at=e.created_at, finished=bool(e.finished),
+                                     n_trials=int(k))
+                    for e, k in s.execute(stmt)]
+
+    def trials_frame(self, evaluation_ids: Iterable[int] | None = None,
+                     finished_only: bool = False) -> pd.DataFrame:
+        """Trials joined with their evaluation's method, run, suite, perception, detector."""
+        stmt = (select(Trial, Evaluation).join(Evaluation, Evaluation.id == Trial.evaluation_id)
+                .order_by(Trial.evaluation_id, Trial.scenario_id, Trial.trial))
+        if evaluation_ids is not None:
+            stmt = stmt.where(Trial.evaluation_id.in_([int(e) for e in evaluation_ids]))
+        if finished_only:
+            stmt = stmt.where(Evaluation.finished.is_(True))
+        cols = TRIAL_COLUMNS + EVAL_COLUMNS
+        with self._sessions() as s:
+            data = [{**{c: getattr(t, c) for c in TRIAL_COLUMNS},
+                     **{c: getattr(e, c) for c in EVAL_COLUMNS}} for t, e in s.execute(stmt)]
+        return pd.DataFrame(data, columns=cols)
+
+    # ------------------------------------------------------------------ internals
+    @staticmethod
+    def _run(s, run_id: int) -> Run:
+        run = s.get(Run, int(run_id))
+        if run is None:
+            raise NotFoundError(f"unknown run id {run_id}")
+        return run
+
+    def _add_unique(self, run_id: int, rows: Sequence[dict[str, Any]], model,
+                    key: tuple[str, ...]) -> int:
+        if not rows:
+            return 0
+        allowed = [c.name for c in model.__table__.columns if c.name not in ("id", "run_id")]
+        clean = [_only(r, allowed, model.__tablename__) for r in rows]
+        with self._sessions.begin() as s:
+            self._run(s, run_id)
+            episodes = sorted({int(r["episode"]) for r in clean})
+            have = {tuple(row) for row in s.execute(
+                select(*[getattr(model, k) for k in key]).where(
+                    model.run_id == run_id, model.episode.in_(episodes)))}
+            fresh, seen = [], set()
+            for r in clean:
+                k = tuple(int(r[c]) for c in key)
+                if k in have or k in seen:
+                    continue
+                seen.add(k)
+                fresh.append({**r, "run_id": run_id})
+            if fresh:
+                s.execute(model.__table__.insert(), fresh)
+            return len(fresh)
+
+
+def _only(columns: dict[str, Any], allowed: list[str], table: str) -> dict[str, Any]:
+    unknown = sorted(set(columns) - set(allowed))
+    if unknown:
+        raise TypeError(f"{table} has no column(s) {', '.join(unknown)}")
+    return dict(columns)
+
+
+def _run_record(run: Run) -> RunRecord:
+    try:
+        config = json.loads(run.config) if run.config else {}
+    except json.JSONDecodeError:
+        config = {}
+    return RunRecord(id=run.id, name=run.name, method=run.method, preset=run.preset,
+                     status=run.status, config=config, seed=run.seed,
+                     code_version=run.code_version, run_dir=run.run_dir,
+                     started_at=run.started_at, finished_at=run.finished_at,
+                     heartbeat_at=run.heartbeat_at, epochs_done=run.epochs_done,
+                     episodes_done=run.episodes_done, env_steps=run.env_steps)
