@@ -1,7 +1,9 @@
 """Control steps per second of the env against raw `stepSimulation` on the same world.
 
 Both loops run on the same scenarios with the same 10 physics sub-steps per control step, in
-one process, interleaved in rounds so the machine's noise hits both alike. The ratio
+one process, interleaved in rounds so the machine's noise hits both alike. Rates are computed
+from this process's CPU time (`time.process_time`), which other work on a shared 2-core
+machine disturbs far less than wall time; wall-clock rates are reported beside them. The ratio
 env / raw is the cost of everything the env adds: driving the cup, watching contacts and
 stem loads every sub-step, judging the outcome, building observations. Goal: ≥ 0.8.
 
@@ -23,33 +25,44 @@ from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.scenarios.generator import generate_suite
 
 
-def run_env(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator) -> float:
+def _clock() -> tuple[float, float]:
+    return time.process_time(), time.perf_counter()
+
+
+def _rates(steps: int, t0: tuple[float, float]) -> tuple[float, float]:
+    cpu, wall = _clock()
+    return steps / (cpu - t0[0]), steps / (wall - t0[1])
+
+
+def run_env(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator):
     env.reset(seed=int(rng.integers(1 << 30)))
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        _, _, term, trunc, _ = env.step(rng.uniform(-1, 1, 5).astype(np.float32))
+    actions = rng.uniform(-1, 1, (steps, 5)).astype(np.float32)
+    t0 = _clock()
+    for a in actions:
+        _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    return steps / (time.perf_counter() - t0)
+    return _rates(steps, t0)
 
 
-def run_raw(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator) -> float:
+def run_raw(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator):
     """The same world, stepped bare: the cup moved by the same constraint, nothing watched."""
     env.reset(seed=int(rng.integers(1 << 30)))
     w = env.world
     c, n = w.client, w.cfg.physics.substeps
     cid = w.gripper.constraint
     pos = np.asarray(w.gripper.target_position, dtype=float)
-    t0 = time.perf_counter()
+    moves = rng.uniform(-1, 1, (steps, 3)) * 0.01
+    t0 = _clock()
     for k in range(steps):
-        pos = pos + rng.uniform(-1, 1, 3) * 0.01
+        pos = np.clip(pos + moves[k], w._ws_lo, w._ws_hi)
         c.changeConstraint(cid, pos.tolist(), maxForce=40.0)
         for _ in range(n):
             c.stepSimulation()
         if (k + 1) % 200 == 0:
             env.reset()
             pos = np.asarray(w.gripper.target_position, dtype=float)
-    return steps / (time.perf_counter() - t0)
+    return _rates(steps, t0)
 
 
 def main() -> None:
@@ -66,17 +79,21 @@ def main() -> None:
     for _ in range(args.rounds):
         envs.append(run_env(env, args.steps, rng))
         raws.append(run_raw(env, args.steps, rng))
-    e, r = float(np.median(envs)), float(np.median(raws))
+    e, r = float(np.median([x[0] for x in envs])), float(np.median([x[0] for x in raws]))
+    ew, rw = float(np.median([x[1] for x in envs])), float(np.median([x[1] for x in raws]))
     result = {
         "env_steps_per_s": round(e, 1), "raw_steps_per_s": round(r, 1),
-        "ratio": round(e / r, 3), "substeps": env.cfg.physics.substeps,
+        "ratio": round(e / r, 3), "wall_env_steps_per_s": round(ew, 1),
+        "wall_raw_steps_per_s": round(rw, 1), "wall_ratio": round(ew / rw, 3),
+        "substeps": env.cfg.physics.substeps,
         "rounds": args.rounds, "steps_per_round": args.steps,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "note": "medians over interleaved rounds in one run; compare ratios, not absolute times",
     }
-    print(f"env: {e:8.1f} control steps/s")
-    print(f"raw: {r:8.1f} control steps/s  (stepSimulation × {env.cfg.physics.substeps})")
-    print(f"ratio env/raw: {e / r:.3f}  (goal ≥ 0.8)")
+    print(f"env: {e:8.1f} control steps per CPU-second   ({ew:8.1f} per wall second)")
+    print(f"raw: {r:8.1f} control steps per CPU-second   ({rw:8.1f} per wall second)"
+          f"  (stepSimulation × {env.cfg.physics.substeps})")
+    print(f"ratio env/raw: {e / r:.3f} CPU, {ew / rw:.3f} wall  (goal ≥ 0.8)")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
 

@@ -80,6 +80,23 @@ def test_compute_reward_from_goal_vectors_batched():
     np.testing.assert_allclose(env.compute_reward(achieved, desired, [{}] * 4), got)
 
 
+def test_single_goal_reward_equals_the_batched_path():
+    rng = np.random.default_rng(0)
+    n = 400
+    achieved = np.zeros((n, R.GOAL_DIM))
+    desired = np.zeros((n, R.GOAL_DIM))
+    opts = rng.integers(0, 2, n)
+    achieved[np.arange(n), opts] = desired[np.arange(n), opts] = 1.0
+    achieved[:, 2] = rng.uniform(0.03, 0.05, n)
+    desired[:, 2] = np.where(opts == 0, 0.0425, 0.0)
+    achieved[:, 3:6] = rng.normal(0, 0.008, (n, 3))
+    achieved[:, 6] = rng.uniform(-0.3, 0.3, n)
+    batched = R.compute_reward(achieved, desired, TASK)
+    single = [R.compute_reward(a, d, TASK) for a, d in zip(achieved, desired)]
+    np.testing.assert_allclose(single, batched)
+    assert len(set(np.round(batched, 2))) == 4  # all four reward values occur
+
+
 def test_grasp_straight_up_is_a_terminated_success():
     env = StrawberryHarvestEnv(scenarios=[make_scenario()])
     env.reset(seed=0)

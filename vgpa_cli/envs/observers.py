@@ -47,7 +47,8 @@ class GroundTruth:
 
     def perceive(self, world: World, state: WorldState) -> Perceived:
         t0 = time.perf_counter()
-        out = Perceived(target=state.target.position.copy(),
-                        obstacles=[o.position.copy() for o in state.obstacles])
+        # the state's arrays are fresh every step, so no copies are needed
+        out = Perceived(target=state.target.position,
+                        obstacles=[o.position for o in state.obstacles])
         out.compute_time = time.perf_counter() - t0
         return out

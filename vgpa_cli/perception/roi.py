@@ -8,7 +8,7 @@ These functions are pure geometry, shared by ground truth and by the camera pipe
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
 from vgpa_cli.config import TaskConfig
 
@@ -17,20 +17,46 @@ PUSH, GRASP = 0, 1
 
 def in_roi(target, point, task: TaskConfig) -> bool:
     """Is `point` (an obstacle centre) inside the ROI of a target at `target`?"""
-    t = np.asarray(target, dtype=float)
-    p = np.asarray(point, dtype=float)
-    lateral = float(np.hypot(p[0] - t[0], p[1] - t[1]))
-    dz = float(p[2] - t[2])
-    return lateral < task.roi_radius and -task.roi_below <= dz <= task.roi_above
+    dx, dy = float(point[0]) - float(target[0]), float(point[1]) - float(target[1])
+    dz = float(point[2]) - float(target[2])
+    return dx * dx + dy * dy < task.roi_radius ** 2 and -task.roi_below <= dz <= task.roi_above
+
+
+def lateral_distance(target, point) -> float:
+    """Horizontal distance of `point` from the target's vertical axis (m)."""
+    return math.hypot(float(point[0]) - float(target[0]), float(point[1]) - float(target[1]))
 
 
 def obstacles_in_roi(target, obstacles, task: TaskConfig) -> list[int]:
     """Indices of the obstacle centres inside the ROI, nearest to the target's axis first."""
-    t = np.asarray(target, dtype=float)
-    inside = [i for i, o in enumerate(obstacles) if in_roi(t, o, task)]
-    return sorted(inside, key=lambda i: float(np.hypot(*(np.asarray(obstacles[i])[:2] - t[:2]))))
+    inside = [i for i, o in enumerate(obstacles) if in_roi(target, o, task)]
+    return sorted(inside, key=lambda i: lateral_distance(target, obstacles[i]))
 
 
 def vision_guided_option(target, obstacles, task: TaskConfig) -> int:
     """The vision-guided option of the paper's Sec. III-B: push while anything is in the ROI."""
     return PUSH if obstacles_in_roi(target, obstacles, task) else GRASP
+
+
+LEVELS = ("none", "slight", "moderate", "dense")
+
+
+def occlusion_level(target, obstacles, task: TaskConfig) -> str:
+    """An estimate of the paper's occlusion level (Sec. IV-B) from obstacle centres.
+
+    Only obstacles in the ROI count. One beneath the target (more than 45° below its
+    horizontal) or at a side: `slight`; one beneath plus one at a side, or two: `moderate`;
+    obstacles at both sides (along the gutter, x) with one beneath, or three and more:
+    `dense`; none: `none`."""
+    near = [(float(obstacles[i][0]) - float(target[0]), float(obstacles[i][1]) - float(target[1]),
+             float(obstacles[i][2]) - float(target[2]))
+            for i in obstacles_in_roi(target, obstacles, task)]
+    if not near:
+        return "none"
+    beneath = [d for d in near if -d[2] > math.hypot(d[0], d[1])]
+    sides = {d[0] > 0 for d in near if -d[2] <= math.hypot(d[0], d[1])}
+    if len(near) >= 3 or (beneath and len(sides) == 2):
+        return "dense"
+    if len(near) == 2:
+        return "moderate"
+    return "slight"

@@ -91,13 +91,13 @@ def fruit_velocity(client, fruit: Fruit) -> np.ndarray:
     return np.asarray(client.getLinkState(fruit.uid, FRUIT_LINK, computeLinkVelocity=1)[6], dtype=float)
 
 
-def stem_angle(position: np.ndarray, attach: tuple[float, float, float]) -> float:
+def stem_angle(position, attach) -> float:
     """Angle of the stem from hanging straight down (rad)."""
-    d = np.asarray(attach) - position
-    n = float(np.linalg.norm(d))
+    dx, dy, dz = attach[0] - position[0], attach[1] - position[1], attach[2] - position[2]
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
     if n < 1e-9:
         return 0.0
-    return math.acos(max(-1.0, min(1.0, float(d[2]) / n)))
+    return math.acos(max(-1.0, min(1.0, dz / n)))
 
 
 def stem_reaction(client, fruit: Fruit) -> np.ndarray:

@@ -13,8 +13,6 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from vgpa_cli.config import WorldConfig
 
 if TYPE_CHECKING:
@@ -51,22 +49,29 @@ def is_captured(distance: float, tilt_rad: float, cfg: WorldConfig) -> bool:
 def judge(s: WorldState, cfg: WorldConfig, *, nan: bool, max_contact: float,
           target_tension: float, obstacle_tension: float, target_stem_angle: float) -> Outcome:
     t = cfg.task
-    positions = [s.ee] + [f.position for f in s.fruits]
     rest = s.target.rest
-    finite = all(np.all(np.isfinite(p)) for p in positions) and np.all(np.isfinite(s.ee_velocity))
-    if nan or not finite:
+    rx, ry, rz = float(rest[0]), float(rest[1]), float(rest[2])
+    box, vmax2 = t.escape_box, t.max_speed * t.max_speed
+    if nan:
         return Outcome.failed("unstable")
-    if any(np.max(np.abs(p - rest)) > t.escape_box for p in positions):
-        return Outcome.failed("unstable")
-    if any(float(np.linalg.norm(f.velocity)) > t.max_speed for f in s.fruits):
-        return Outcome.failed("unstable")
+    for p in (s.ee, *(f.position for f in s.fruits)):
+        x, y, z = p.tolist()
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            return Outcome.failed("unstable")
+        if abs(x - rx) > box or abs(y - ry) > box or abs(z - rz) > box:
+            return Outcome.failed("unstable")
+    for f in s.fruits:
+        vx, vy, vz = f.velocity.tolist()
+        if not vx * vx + vy * vy + vz * vz <= vmax2:  # also catches NaN
+            return Outcome.failed("unstable")
     if target_tension > cfg.fruit.peduncle_break_force or target_stem_angle > math.radians(
             cfg.fruit.knock_off_angle_deg):
         return Outcome.failed("dropped_target")
     # a torn-off unripe fruit is crop damage, like a bruised one
     if max_contact > t.damage_force or obstacle_tension > cfg.fruit.peduncle_break_force:
         return Outcome.failed("damage")
-    distance = float(np.linalg.norm(s.target.position - s.ee))
+    dx, dy, dz = (s.target.position - s.ee).tolist()
+    distance = math.sqrt(dx * dx + dy * dy + dz * dz)
     captured = is_captured(distance, s.tilt, cfg)
     if captured:
         if any(o.in_cavity for o in s.obstacles):

@@ -17,18 +17,16 @@ from vgpa_cli.config import WorldConfig
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.bullet import make_client
 from vgpa_cli.sim.camera import CameraPose, Frame, camera_pose_for, render
-from vgpa_cli.sim.fruit import (
-    Fruit, build_fruit, fruit_position, fruit_velocity, stem_angle, stem_reaction,
-)
+from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle, stem_reaction
 from vgpa_cli.sim.gripper import (
-    Gripper, build_gripper, cup_axis, drive, gripper_pose, in_cavity, tilt_from_roll_pitch,
+    Gripper, build_gripper, cup_axis, drive, tilt_from_roll_pitch,
 )
 from vgpa_cli.sim.outcome import FAILURE_REASONS, Outcome, judge
 
 __all__ = ["World", "WorldState", "FruitState", "Outcome", "FAILURE_REASONS"]
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class FruitState:
     position: np.ndarray
     velocity: np.ndarray
@@ -38,9 +36,12 @@ class FruitState:
     in_cavity: bool
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class WorldState:
-    """Ground truth after a control step: what the noise model and perception checks use."""
+    """Ground truth after a control step: what the noise model and perception checks use.
+
+    Built fresh every control step (plain slotted dataclasses: a frozen one cost ~2 µs per
+    fruit to construct); treat it as read-only."""
 
     ee: np.ndarray
     ee_velocity: np.ndarray
@@ -57,6 +58,10 @@ class WorldState:
     @property
     def fruits(self) -> tuple[FruitState, ...]:
         return (self.target, *self.obstacles)
+
+
+_NEAR_MARGIN = 0.05
+"""Grow the cup's bounding box by this much when asking whether it may touch a fruit (m)."""
 
 
 @dataclass
@@ -81,6 +86,8 @@ class World:
         self.step_count = 0
         self.monitor = _Monitor()
         self._fruit_uids: set[int] = set()
+        self._tilt_limit = math.radians(self.cfg.gripper.max_tilt_deg)
+        self._rot_step = math.radians(self.cfg.action.max_rotation_deg)
 
     # ------------------------------------------------------------------ building
     def load(self, scenario: Scenario) -> WorldState:
@@ -102,11 +109,21 @@ class World:
         self.fruits = [build_fruit(c, scenario.target, self.cfg.fruit, True)]
         self.fruits += [build_fruit(c, o, self.cfg.fruit, False) for o in scenario.obstacles]
         self._fruit_uids = {f.uid for f in self.fruits}
+        self._fruit_by_uid = {f.uid: f for f in self.fruits}
         gs = scenario.gripper_start
         self.gripper = build_gripper(c, self.cfg.gripper, gs.position, gs.roll, gs.pitch)
         self.scenario = scenario
         self.step_count = 0
         self.monitor = _Monitor()
+        self._rests = [np.asarray(f.spec.rest_position, dtype=float) for f in self.fruits]
+        self._gripper_uid = self.gripper.uid
+        self._contacts = c.getContactPoints
+        ac = self.cfg.action
+        r = np.asarray(scenario.target.rest_position)
+        self._ws_lo = np.array([r[0] - ac.workspace_half_extent, r[1] - ac.workspace_half_extent,
+                                ac.workspace_z[0]])
+        self._ws_hi = np.array([r[0] + ac.workspace_half_extent, r[1] + ac.workspace_half_extent,
+                                ac.workspace_z[1]])
         return self.state()
 
     def close(self) -> None:
@@ -119,21 +136,36 @@ class World:
     def step(self, action) -> WorldState:
         """Apply one 5-D action over one control step; returns the new state."""
         assert self.gripper is not None and self.scenario is not None, "load() a scenario first"
-        a = np.clip(np.nan_to_num(np.asarray(action, dtype=float).reshape(-1)[:5]), -1.0, 1.0)
+        a = [min(1.0, max(-1.0, v)) if math.isfinite(v) else 0.0
+             for v in np.asarray(action, dtype=float).reshape(-1)[:5].tolist()]
         gr, ac = self.gripper, self.cfg.action
-        start_p, start_r, start_q = gr.target_position.copy(), gr.target_roll, gr.target_pitch
-        goal_p = self._clip_workspace(start_p + a[:3] * ac.max_translation)
-        lim = math.radians(self.cfg.gripper.max_tilt_deg)
-        dr = math.radians(ac.max_rotation_deg)
-        goal_r = float(np.clip(start_r + a[3] * dr, -lim, lim))
-        goal_q = float(np.clip(start_q + a[4] * dr, -lim, lim))
+        start_p, start_r, start_q = gr.target_position, gr.target_roll, gr.target_pitch
+        goal_p = self._clip_workspace(start_p + np.asarray(a[:3]) * ac.max_translation)
+        lim = self._tilt_limit
+        dr = self._rot_step
+        goal_r = min(lim, max(-lim, start_r + a[3] * dr))
+        goal_q = min(lim, max(-lim, start_q + a[4] * dr))
+        c = self.client
         n = self.cfg.physics.substeps
+        cid, force = gr.constraint, gr.cfg.max_force
+        rotating = goal_r != start_r or goal_q != start_q
+        orn = c.getQuaternionFromEuler([goal_r, goal_q, 0.0])
+        delta = (goal_p - start_p).tolist()
+        p0 = start_p.tolist()
+        step_sim, change = c.stepSimulation, c.changeConstraint
+        watch = self._watch if self._fruit_near_cup() else None
         for k in range(1, n + 1):
             f = k / n
-            drive(self.client, gr, start_p + f * (goal_p - start_p),
-                  start_r + f * (goal_r - start_r), start_q + f * (goal_q - start_q))
-            self.client.stepSimulation()
-            self._watch()
+            if rotating:
+                orn = c.getQuaternionFromEuler(
+                    [start_r + f * (goal_r - start_r), start_q + f * (goal_q - start_q), 0.0])
+            change(cid, [p0[0] + f * delta[0], p0[1] + f * delta[1], p0[2] + f * delta[2]],
+                   orn, maxForce=force)
+            step_sim()
+            if watch is not None:
+                watch()
+        if watch is not None:
+            self._watch_stems()
         gr.target_position, gr.target_roll, gr.target_pitch = goal_p, goal_r, goal_q
         self.step_count += 1
         return self.state()
@@ -148,32 +180,60 @@ class World:
         return self.state()
 
     def _clip_workspace(self, p: np.ndarray) -> np.ndarray:
-        assert self.scenario is not None
-        ac = self.cfg.action
-        c = np.asarray(self.scenario.target.rest_position)
-        lo = np.array([c[0] - ac.workspace_half_extent, c[1] - ac.workspace_half_extent,
-                       ac.workspace_z[0]])
-        hi = np.array([c[0] + ac.workspace_half_extent, c[1] + ac.workspace_half_extent,
-                       ac.workspace_z[1]])
-        return np.clip(p, lo, hi)
+        return np.minimum(np.maximum(p, self._ws_lo), self._ws_hi)
+
+    def _fruit_near_cup(self) -> bool:
+        """Can the cup touch a fruit during the next control step? One broadphase query on
+        the cup's bounding box grown by `_NEAR_MARGIN` (the cup moves ≤ 10 mm a step and a
+        swinging fruit ≤ ~20 mm), so steps far from every fruit skip the per-sub-step contact
+        watch. The margin is generous: a miss would only hide a contact that cannot happen."""
+        lo, hi = self.client.getAABB(self._gripper_uid)
+        m = _NEAR_MARGIN
+        hits = self.client.getOverlappingObjects([lo[0] - m, lo[1] - m, lo[2] - m],
+                                                 [hi[0] + m, hi[1] + m, hi[2] + m])
+        return bool(hits) and any(uid in self._fruit_uids for uid, _ in hits)
 
     def _watch(self) -> None:
-        """Record contact forces on fruit and peduncle tension after one physics step."""
-        c, m = self.client, self.monitor
-        assert self.gripper is not None
-        for cp in c.getContactPoints(bodyA=self.gripper.uid):
-            uid, force = cp[2], cp[9]
-            if uid in self._fruit_uids:
+        """Record contact forces on fruit, and the stem tension of every fruit the cup
+        touches, after one physics step.
+
+        Only the cup can load a stem toward its 6 N limit (a hanging 25 g fruit swinging at
+        0.5 m/s pulls m·g + m·v²/L < 0.4 N), so a stem is read in every physics step while the
+        cup touches its fruit; the other stems (a fruit pushed by a pushed neighbour) are read
+        once per control step in `_watch_stems`. Reading all five hinges every physics step was
+        most of the env's overhead.
+        """
+        m = self.monitor
+        fruit_uids = self._fruit_uids
+        touched = None
+        for cp in self._contacts(bodyA=self._gripper_uid):
+            uid = cp[2]
+            if uid in fruit_uids:
+                force = cp[9]
                 if not math.isfinite(force):
                     m.nan = True
                     continue
-                m.max_contact[uid] = max(m.max_contact.get(uid, 0.0), force)
+                if force > m.max_contact.get(uid, 0.0):
+                    m.max_contact[uid] = force
+                if touched is None:
+                    touched = {uid}
+                else:
+                    touched.add(uid)
+        if touched:
+            for uid in touched:
+                self._record_tension(self._fruit_by_uid[uid])
+
+    def _watch_stems(self) -> None:
         for fr in self.fruits:
-            t = self._tension(fr)
-            if not math.isfinite(t):
-                m.nan = True
-            elif t > m.max_tension.get(fr.uid, 0.0):
-                m.max_tension[fr.uid] = t
+            self._record_tension(fr)
+
+    def _record_tension(self, fruit: Fruit) -> None:
+        m = self.monitor
+        t = self._tension(fruit)
+        if not math.isfinite(t):
+            m.nan = True
+        elif t > m.max_tension.get(fruit.uid, 0.0):
+            m.max_tension[fruit.uid] = t
 
     def _tension(self, fruit: Fruit) -> float:
         """Pull along the peduncle (N): what would snap it. The hinge reports its reaction in
@@ -186,23 +246,35 @@ class World:
     def state(self) -> WorldState:
         assert self.gripper is not None
         c = self.client
-        ee, orn = gripper_pose(c, self.gripper)
-        vel = np.asarray(c.getBaseVelocity(self.gripper.uid)[0], dtype=float)
+        ee_t, orn = c.getBasePositionAndOrientation(self._gripper_uid)
+        ee = np.array(ee_t)
+        vel = np.array(c.getBaseVelocity(self._gripper_uid)[0])
         axis = cup_axis(c, orn)
         roll, pitch, _ = c.getEulerFromQuaternion(orn)
         tilt = math.acos(max(-1.0, min(1.0, float(axis[2]))))
+        cavity = self._cavity
         states = []
-        for fr in self.fruits:
-            p = fruit_position(c, fr)
+        for fr, rest in zip(self.fruits, self._rests):
+            ls = c.getLinkState(fr.uid, FRUIT_LINK, computeLinkVelocity=1)
+            p = np.array(ls[0])
             states.append(FruitState(
-                position=p, velocity=fruit_velocity(c, fr),
-                rest=np.asarray(fr.spec.rest_position, dtype=float), radius=fr.radius,
-                is_target=fr.is_target, in_cavity=in_cavity(self.cfg.gripper, ee, axis, p),
+                position=p, velocity=np.array(ls[6]), rest=rest, radius=fr.radius,
+                is_target=fr.is_target, in_cavity=cavity(ee_t, axis, ls[0]),
             ))
         return WorldState(ee=ee, ee_velocity=vel, axis=axis, roll=float(roll),
                           pitch=float(pitch), tilt=tilt, target=states[0],
                           obstacles=tuple(states[1:]), sim_time=self.sim_time,
                           step=self.step_count)
+
+    def _cavity(self, ee, axis, point) -> bool:
+        """`in_cavity` in plain floats: it runs for every fruit at every control step."""
+        g = self.cfg.gripper
+        dx, dy, dz = point[0] - ee[0], point[1] - ee[1], point[2] - ee[2]
+        h = dx * axis[0] + dy * axis[1] + dz * axis[2]
+        if not (-(g.height - g.ee_below_rim) + g.floor_thickness <= h <= g.ee_below_rim):
+            return False
+        rx, ry, rz = dx - h * axis[0], dy - h * axis[1], dz - h * axis[2]
+        return rx * rx + ry * ry + rz * rz < g.cavity_radius * g.cavity_radius
 
     @property
     def sim_time(self) -> float:
