@@ -1,0 +1,111 @@
+"""Curve aggregation over seeds on a fixture database, and the Fig. 2 / Fig. 3 files."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+
+from vgpa_cli.db.store import Store
+from vgpa_cli.reports.aggregate import (
+    curves, epochs_to_threshold, final_success, intervals_overlap, mean_ci,
+)
+from vgpa_cli.reports.figures import FIG2, FIG3, claims, write_comparison
+
+# high-level success per epoch, three seeds each (rows: seed; columns: epochs 1..3)
+HIGH = {
+    "vgpa": [[0.2, 0.9, 1.0], [0.5, 0.8, 0.9], [0.8, 0.95, 1.0]],
+    "hac": [[0.0, 0.1, 0.1], [0.0, 0.0, 0.2], [0.1, 0.1, 0.0]],
+    "no-vg": [[0.1, 0.5, 0.9], [0.0, 0.4, 0.8], [0.2, 0.6, 0.95]],
+}
+
+
+@pytest.fixture()
+def store(tmp_path):
+    st = Store(f"sqlite:///{tmp_path / 'fixture.db'}")
+    for method, seeds in HIGH.items():
+        for seed, values in enumerate(seeds):
+            rid = st.create_run(f"{method}-s{seed}", method, "smoke", {}, seed, str(tmp_path))
+            for epoch, v in enumerate(values, start=1):
+                st.add_epoch(rid, epoch=epoch, high_success=v, low_success=min(1.0, v + 0.1))
+    return st
+
+
+def test_three_seed_percentile_interval_is_min_max():
+    # P(all three resamples = the smallest) = 1/27 > 2.5 %: the bounds are the extremes
+    m, lo, hi = mean_ci([0.2, 0.5, 0.8])
+    assert (m, lo, hi) == pytest.approx((0.5, 0.2, 0.8))
+    assert mean_ci([0.7]) == (0.7, 0.7, 0.7)
+    assert mean_ci([0.4, 0.4, 0.4]) == pytest.approx((0.4, 0.4, 0.4))
+    assert all(math.isnan(v) for v in mean_ci([]))
+
+
+def test_many_seed_interval_is_near_the_normal_one():
+    # 40 seeds of 0/1 with 20 successes: mean 0.5, CI ≈ 0.5 ± 1.96·√(0.25/40) = ±0.155
+    m, lo, hi = mean_ci([0, 1] * 20)
+    assert m == 0.5 and lo == pytest.approx(0.345, abs=0.03) and hi == pytest.approx(0.655,
+                                                                                    abs=0.03)
+
+
+def test_curves_on_fixture_db(store):
+    c = curves(store.epochs_frame())
+    row = c[(c.method == "vgpa") & (c.epoch == 1) & (c.metric == "high_success")].iloc[0]
+    assert row.n == 3 and row["mean"] == pytest.approx(0.5)
+    assert (row.ci_low, row.ci_high) == pytest.approx((0.2, 0.8))
+    row = c[(c.method == "hac") & (c.epoch == 3) & (c.metric == "low_success")].iloc[0]
+    # low = high + 0.1: (0.2, 0.3, 0.1) → mean 0.2, [0.1, 0.3]
+    assert row["mean"] == pytest.approx(0.2) and (row.ci_low, row.ci_high) == pytest.approx(
+        (0.1, 0.3))
+
+
+def test_epochs_to_90_counts_and_censors(store):
+    t = epochs_to_threshold(store.epochs_frame()).set_index("method")
+    # vgpa: seeds reach 0.9 at epochs 2, 3, 2 → mean 7/3, CI [2, 3]
+    assert t.loc["vgpa", "reached"] == 3
+    assert t.loc["vgpa", "mean"] == pytest.approx(7 / 3)
+    assert (t.loc["vgpa", "ci_low"], t.loc["vgpa", "ci_high"]) == pytest.approx((2, 3))
+    # no-vg: 3, never (censored at 4), 3 → mean 10/3
+    assert t.loc["no-vg", "reached"] == 2 and t.loc["no-vg", "mean"] == pytest.approx(10 / 3)
+    # hac never: all censored at 4
+    assert t.loc["hac", "reached"] == 0 and t.loc["hac", "mean"] == 4
+
+
+def test_final_success_and_claims(store):
+    epochs = store.epochs_frame()
+    f = final_success(epochs)
+    v = f[(f.method == "vgpa") & (f.metric == "high_success")].iloc[0]
+    assert v["mean"] == pytest.approx((1.0 + 0.9 + 1.0) / 3)
+    assert (v.ci_low, v.ci_high) == pytest.approx((0.9, 1.0))
+    text = claims(f, epochs_to_threshold(epochs))
+    assert "holds" in text[0] and "NOT" not in text[0]  # vgpa [0.9, 1] vs hac [0, 0.2]
+    assert "NO-VG" in text[1] and "holds" in text[1] and "NOT" not in text[1]
+
+
+def test_a_rerun_seed_counts_once(store, tmp_path):
+    rid = store.create_run("vgpa-s0-again", "vgpa", "smoke", {}, 0, str(tmp_path))
+    for epoch in (1, 2, 3):
+        store.add_epoch(rid, epoch=epoch, high_success=0.0, low_success=0.0)
+    c = curves(store.epochs_frame())
+    row = c[(c.method == "vgpa") & (c.epoch == 1) & (c.metric == "high_success")].iloc[0]
+    assert row.n == 3 and row["mean"] == pytest.approx((0.0 + 0.5 + 0.8) / 3)
+
+
+def test_write_comparison_files(store, tmp_path):
+    paths = write_comparison(store.epochs_frame(), tmp_path / "reports")
+    names = {p.name for p in paths}
+    assert {FIG2, FIG3, "epochs_to_90.csv", "comparison.md"} <= names
+    for p in paths:
+        assert p.exists() and p.stat().st_size > 0
+    assert (tmp_path / "reports" / FIG2).read_bytes()[:4] == b"\x89PNG"
+    md = (tmp_path / "reports" / "comparison.md").read_text()
+    assert "| VGPA | 3/3 |" in md and "never within 3 epochs" in md
+
+
+def test_empty_database_still_writes_figures(tmp_path):
+    paths = write_comparison(pd.DataFrame(columns=["method", "seed", "run_id", "epoch",
+                                                   "high_success", "low_success"]),
+                             tmp_path)
+    assert (tmp_path / FIG2).exists()
+    assert intervals_overlap((0, 1), (1, 2)) and not intervals_overlap((0, 1), (1.1, 2))
+    assert paths

@@ -1,0 +1,150 @@
+"""The paper's Fig. 2 (VGPA vs HAC) and Fig. 3 (ablations), and the comparison tables.
+
+Each figure has two panels, high-level and low-level validation success against epoch: the
+mean over seeds as a line, the 95 % bootstrap interval over seeds as a band
+(`reports.aggregate`). Beside them: epochs to 90 % high-level success per method, and the
+final success per method, both with intervals, as CSV and Markdown.
+
+    paths = write_comparison(store.epochs_frame(), Path("reports"))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+
+from vgpa_cli.reports.aggregate import (  # noqa: E402
+    curves, epochs_to_threshold, final_success, intervals_overlap,
+)
+
+FIG2 = "fig2_vgpa_vs_hac.png"
+FIG3 = "fig3_ablation.png"
+FIG2_METHODS = ("vgpa", "hac")
+FIG3_METHODS = ("vgpa", "no-vg", "no-paes")
+LABELS = {"vgpa": "VGPA", "hac": "HAC", "no-vg": "NO-VG", "no-paes": "NO-PAES",
+          "flat": "flat DDPG+HER"}
+COLOURS = {"vgpa": "tab:red", "hac": "tab:blue", "no-vg": "tab:green", "no-paes": "tab:orange",
+           "flat": "tab:purple"}
+PANELS = (("high_success", "high level"), ("low_success", "low level"))
+
+
+def plot_curves(curve: pd.DataFrame, methods: Sequence[str], path: Path, title: str) -> Path:
+    """Success vs epoch, one panel per level; methods absent from `curve` are left out, and a
+    panel with no data says so rather than drawing empty axes silently."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    for ax, (metric, name) in zip(axes, PANELS):
+        drawn = 0
+        for method in methods:
+            c = curve[(curve["method"] == method) & (curve["metric"] == metric)]
+            if c.empty:
+                continue
+            seeds = int(c["n"].max())
+            ax.plot(c["epoch"], c["mean"], color=COLOURS.get(method), lw=1.8,
+                    label=f"{LABELS.get(method, method)} (n={seeds})")
+            ax.fill_between(c["epoch"], c["ci_low"], c["ci_high"], color=COLOURS.get(method),
+                            alpha=0.2, lw=0)
+            drawn += 1
+        if not drawn:
+            ax.text(0.5, 0.5, "no runs", ha="center", va="center", transform=ax.transAxes)
+        ax.set_title(f"{name} success")
+        ax.set_xlabel("epoch")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        if drawn:
+            ax.legend(loc="lower right", fontsize=8)
+    axes[0].set_ylabel("validation success (mean, 95 % CI over seeds)")
+    fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _fmt(m: float, lo: float, hi: float, pct: bool) -> str:
+    if pd.isna(m):
+        return "—"
+    if pct:
+        return f"{100 * m:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+    return f"{m:.1f} [{lo:.1f}, {hi:.1f}]"
+
+
+def epochs_to_90_markdown(table: pd.DataFrame) -> str:
+    lines = ["| method | seeds reaching 90 % | epochs to 90 % (mean [95 % CI]) |",
+             "|---|---|---|"]
+    for r in table.itertuples():
+        cell = _fmt(r.mean, r.ci_low, r.ci_high, pct=False)
+        if r.reached < r.seeds:
+            cell += f" (censored at {r.budget + 1} for seeds that never reached it)"
+        if r.reached == 0:
+            cell = f"never within {r.budget} epochs"
+        lines.append(f"| {LABELS.get(r.method, r.method)} | {r.reached}/{r.seeds} | {cell} |")
+    return "\n".join(lines) + "\n"
+
+
+def final_markdown(table: pd.DataFrame) -> str:
+    lines = ["| method | seeds | final high-level success | final low-level success |",
+             "|---|---|---|---|"]
+    for method, g in table.groupby("method", sort=True):
+        cells = {r.metric: _fmt(r.mean, r.ci_low, r.ci_high, pct=True) for r in g.itertuples()}
+        lines.append(f"| {LABELS.get(method, method)} | {int(g['seeds'].max())} | "
+                     f"{cells.get('high_success', '—')} | {cells.get('low_success', '—')} |")
+    return "\n".join(lines) + "\n"
+
+
+def claims(final: pd.DataFrame, to90: pd.DataFrame) -> list[str]:
+    """The issue's must-hold comparisons, each as one sentence saying whether it held here."""
+    out = []
+    hi = final[final["metric"] == "high_success"].set_index("method")
+    if {"vgpa", "hac"} <= set(hi.index):
+        v, h = hi.loc["vgpa"], hi.loc["hac"]
+        above = v["mean"] > h["mean"] and not intervals_overlap(
+            (v["ci_low"], v["ci_high"]), (h["ci_low"], h["ci_high"]))
+        out.append(f"VGPA final high-level success {100 * v['mean']:.1f} % vs HAC "
+                   f"{100 * h['mean']:.1f} %: {'holds' if above else 'does NOT hold'} "
+                   "(VGPA above with non-overlapping 95 % intervals; paper: 96.7 % vs 7.77 %).")
+    t = to90.set_index("method") if not to90.empty else to90
+    if "vgpa" in getattr(t, "index", []):
+        v = t.loc["vgpa"]
+        for abl in ("no-vg", "no-paes"):
+            if abl not in t.index:
+                continue
+            a = t.loc[abl]
+            slower = (a["reached"] == 0 and v["reached"] > 0) or a["mean"] > v["mean"]
+            out.append(f"{LABELS[abl]} needs {a['mean']:.1f} epochs to 90 % "
+                       f"({int(a['reached'])}/{int(a['seeds'])} seeds) vs VGPA {v['mean']:.1f} "
+                       f"({int(v['reached'])}/{int(v['seeds'])}): "
+                       f"{'holds' if slower else 'does NOT hold'} (paper: ablations slower).")
+    return out
+
+
+def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """Fig. 2, Fig. 3, the epochs-to-90 % and final-success tables into `out_dir`."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    curve = curves(epochs)
+    paths = [
+        plot_curves(curve, FIG2_METHODS, out_dir / FIG2, "Fig. 2 — VGPA vs HAC"),
+        plot_curves(curve, FIG3_METHODS, out_dir / FIG3, "Fig. 3 — ablations of VG and PAES"),
+    ]
+    to90 = epochs_to_threshold(epochs)
+    final = final_success(epochs)
+    curve.to_csv(out_dir / "curves.csv", index=False)
+    to90.to_csv(out_dir / "epochs_to_90.csv", index=False)
+    final.to_csv(out_dir / "final_success.csv", index=False)
+    md = out_dir / "comparison.md"
+    md.write_text("# Training comparison (validation success, mean and 95 % bootstrap CI over "
+                  "seeds)\n\n## Final success\n\n" + final_markdown(final) +
+                  "\n## Epochs to 90 % high-level success\n\n" + epochs_to_90_markdown(to90) +
+                  "\n## Claims of the paper, checked on these runs\n\n" +
+                  "".join(f"- {c}\n" for c in claims(final, to90) or ["- (not enough methods)"]))
+    return [*paths, out_dir / "curves.csv", out_dir / "epochs_to_90.csv",
+            out_dir / "final_success.csv", md]
