@@ -1,0 +1,84 @@
+"""The trained VGPA hierarchy as an evaluation `Controller` (and the epoch's validation).
+
+Greedy all the way: the high level asks g^H = (0, 1) (harvest) and takes argmax Q; the low
+level's actor acts deterministically. An option ends when its sub-goal is reached (its reward
+is 0, judged from the observation's goal vectors) or after its step cap, and the high level
+then chooses again. It sees the world only through `obs` and the env's perception hooks,
+never `env.world_state`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vgpa_cli.agents.diol import DIOL
+from vgpa_cli.agents.low_level import current_obs, high_level_obs
+from vgpa_cli.envs import rewards as R
+
+HARVEST_GOAL = np.array([0.0, 1.0], dtype=np.float32)
+SEPARATE_GOAL = np.array([1.0, 0.0], dtype=np.float32)
+
+
+@dataclass
+class OptionRecord:
+    option: int
+    source: str
+    steps: int = 0
+    achieved: bool = False
+
+
+@dataclass
+class HierarchicalController:
+    """`Controller` protocol of `vgpa_cli.evaluation.protocol`: begin_trial / act."""
+
+    high: DIOL
+    actor: Callable[[dict[str, np.ndarray]], np.ndarray]
+    """Deterministic low-level action in [−1, 1] for one observation (leading axis 1)."""
+    caps: dict[int, int]
+    name: str = "vgpa"
+    goal: np.ndarray = field(default_factory=lambda: HARVEST_GOAL.copy())
+    options: list[OptionRecord] = field(default_factory=list)
+
+    def begin_trial(self, env) -> None:
+        self.options = []
+
+    def act(self, env, obs: dict[str, np.ndarray]) -> np.ndarray:
+        cur = self.options[-1] if self.options else None
+        if cur is not None and not cur.achieved:
+            reached = float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
+            cur.achieved = reached == 0.0
+        if cur is None or cur.achieved or cur.steps >= self.caps[cur.option]:
+            option = self.high.greedy(high_level_obs(obs["observation"]), self.goal)
+            env.set_option(option)
+            obs = current_obs(env)
+            cur = OptionRecord(option, "policy")
+            self.options.append(cur)
+        cur.steps += 1
+        return self.actor({k: v[None] for k, v in obs.items()})
+
+    def end_trial(self, info: dict) -> None:
+        """Close the last option with the trial's final step (the protocol has no such call;
+        validation uses it to count the last option's sub-goal)."""
+        if self.options and not self.options[-1].achieved:
+            self.options[-1].achieved = bool(info.get("is_success"))
+
+
+def run_greedy_trial(env, controller: HierarchicalController, scenario, seed: int) -> dict:
+    """One greedy trial on the harvest env `env`: what validation measures per scene."""
+    obs, info = env.reset(seed=seed, options={"scenario": scenario})
+    controller.begin_trial(env)
+    steps = 0
+    while True:
+        obs, _, term, trunc, info = env.step(controller.act(env, obs))
+        steps += 1
+        if term or trunc:
+            break
+    controller.end_trial(info)
+    opts = controller.options
+    return {"success": int(bool(info["harvest_success"])), "steps": steps,
+            "failure_reason": info["failure_reason"], "n_options": len(opts),
+            "options_achieved": sum(o.achieved for o in opts), "options": opts,
+            "pushes": sum(o.option == R.PUSH for o in opts)}

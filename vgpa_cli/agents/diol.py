@@ -1,0 +1,185 @@
+"""DIOL — double intra-option learning, the high level (DESIGN §5; Yang et al. 2021).
+
+Q(s, g^H, ·) has one output per option. A transition is stored at every primitive step, with
+the option that ran and whether it ended at s′ (β). The intra-option target is
+
+    U(s′, o) = (1 − β)·Q′(s′, o) + β·max_o′ Q′(s′, o′)       (continue the option, or re-choose)
+    y = clamp(r + γ·(1 − done)·min(U₁, U₂), −1/(1 − γ), 0)
+
+with two Q networks and their soft-updated targets (the min of the two target values: clipped
+double Q), a Huber loss and ε-greedy acting. Rewards are Eq. 7's 0/−1, so every value lies in
+[−1/(1 − γ), 0]: the clamp only removes what bootstrapping errors add.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.common.utils import polyak_update
+from torch import nn
+from torch.nn import functional as F
+
+
+@dataclass
+class DiolBatch:
+    obs: th.Tensor
+    goal: th.Tensor
+    option: th.Tensor
+    reward: th.Tensor
+    next_obs: th.Tensor
+    ended: th.Tensor
+    done: th.Tensor
+
+
+class OptionReplay:
+    """A ring buffer of intra-option transitions (s, g^H, o, r, s′, β, done) as numpy arrays."""
+
+    FIELDS = ("obs", "goal", "option", "reward", "next_obs", "ended", "done")
+
+    def __init__(self, size: int, obs_dim: int, goal_dim: int) -> None:
+        self.size = int(size)
+        self.obs = np.zeros((size, obs_dim), np.float32)
+        self.goal = np.zeros((size, goal_dim), np.float32)
+        self.option = np.zeros(size, np.int64)
+        self.reward = np.zeros(size, np.float32)
+        self.next_obs = np.zeros((size, obs_dim), np.float32)
+        self.ended = np.zeros(size, np.float32)
+        self.done = np.zeros(size, np.float32)
+        self.pos = 0
+        self.full = False
+
+    def __len__(self) -> int:
+        return self.size if self.full else self.pos
+
+    def add(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
+            done: bool) -> None:
+        i = self.pos
+        self.obs[i], self.goal[i], self.option[i] = obs, goal, option
+        self.reward[i], self.next_obs[i] = reward, next_obs
+        self.ended[i], self.done[i] = float(ended), float(done)
+        self.pos = (i + 1) % self.size
+        self.full = self.full or self.pos == 0
+
+    def sample(self, n: int, rng: np.random.Generator) -> DiolBatch:
+        idx = rng.integers(0, len(self), size=n)
+        t = {f: th.as_tensor(getattr(self, f)[idx]) for f in self.FIELDS}
+        return DiolBatch(**t)
+
+    def save(self, path: Path) -> None:
+        np.savez_compressed(path, pos=self.pos, full=self.full,
+                            **{f: getattr(self, f)[: len(self)] for f in self.FIELDS})
+
+    def load(self, path: Path) -> None:
+        with np.load(path) as d:
+            n = len(d["obs"])
+            for f in self.FIELDS:
+                getattr(self, f)[:n] = d[f]
+            self.pos, self.full = int(d["pos"]), bool(d["full"])
+
+
+def diol_target(reward: th.Tensor, done: th.Tensor, ended: th.Tensor, option: th.Tensor,
+                q1_next: th.Tensor, q2_next: th.Tensor, gamma: float) -> th.Tensor:
+    """The intra-option, clipped double-Q target y for a batch (q*_next: target nets at s′,
+    shape (batch, options)); see the module docstring."""
+    def u(q: th.Tensor) -> th.Tensor:
+        cont = q.gather(1, option.view(-1, 1)).squeeze(1)
+        return (1.0 - ended) * cont + ended * q.max(dim=1).values
+    y = reward + gamma * (1.0 - done) * th.min(u(q1_next), u(q2_next))
+    return y.clamp(-1.0 / (1.0 - gamma), 0.0)
+
+
+class DIOL:
+    """The high-level learner: two option-value networks over (state, g^H)."""
+
+    def __init__(self, obs_dim: int, goal_dim: int = 2, n_options: int = 2,
+                 hidden: tuple[int, ...] = (64, 64), lr: float = 1e-3, gamma: float = 0.95,
+                 tau: float = 0.05, batch_size: int = 128, buffer_size: int = 100_000,
+                 seed: int = 0) -> None:
+        self.obs_dim, self.goal_dim, self.n_options = obs_dim, goal_dim, n_options
+        self.gamma, self.tau, self.batch_size = gamma, tau, batch_size
+        th.manual_seed(seed)
+        self.q1 = self._net(hidden)
+        self.q2 = self._net(hidden)
+        self.q1_target = copy.deepcopy(self.q1)
+        self.q2_target = copy.deepcopy(self.q2)
+        params = list(self.q1.parameters()) + list(self.q2.parameters())
+        self.optimizer = th.optim.Adam(params, lr=lr)
+        self.buffer = OptionReplay(buffer_size, obs_dim, goal_dim)
+        self.rng = np.random.default_rng(seed)
+        self.n_updates = 0
+
+    def _net(self, hidden: tuple[int, ...]) -> nn.Module:
+        return nn.Sequential(*create_mlp(self.obs_dim + self.goal_dim, self.n_options,
+                                         list(hidden)))
+
+    # ------------------------------------------------------------------ acting
+    @th.no_grad()
+    def values(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """Q(s, g^H, ·) as the mean of the two online nets, for one state."""
+        x = th.as_tensor(np.concatenate([obs, goal])[None], dtype=th.float32)
+        return ((self.q1(x) + self.q2(x)) / 2.0).numpy()[0]
+
+    def greedy(self, obs: np.ndarray, goal: np.ndarray) -> int:
+        return int(np.argmax(self.values(obs, goal)))
+
+    def act(self, obs: np.ndarray, goal: np.ndarray, epsilon: float,
+            rng: np.random.Generator) -> int:
+        """ε-greedy: a uniformly random option with probability ε."""
+        if rng.random() < epsilon:
+            return int(rng.integers(self.n_options))
+        return self.greedy(obs, goal)
+
+    # ------------------------------------------------------------------ learning
+    def store(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
+              done: bool) -> None:
+        self.buffer.add(obs, goal, option, reward, next_obs, ended, done)
+
+    def train(self, gradient_steps: int) -> float | None:
+        """`gradient_steps` Huber-loss updates of both nets, each followed by a soft target
+        update; returns the last loss (None if the buffer holds less than one batch)."""
+        if len(self.buffer) < self.batch_size or gradient_steps <= 0:
+            return None
+        loss_value = 0.0
+        for _ in range(gradient_steps):
+            b = self.buffer.sample(self.batch_size, self.rng)
+            x = th.cat([b.obs, b.goal], dim=1)
+            x_next = th.cat([b.next_obs, b.goal], dim=1)
+            with th.no_grad():
+                y = diol_target(b.reward, b.done, b.ended, b.option, self.q1_target(x_next),
+                                self.q2_target(x_next), self.gamma)
+            q1 = self.q1(x).gather(1, b.option.view(-1, 1)).squeeze(1)
+            q2 = self.q2(x).gather(1, b.option.view(-1, 1)).squeeze(1)
+            loss = F.smooth_l1_loss(q1, y) + F.smooth_l1_loss(q2, y)
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            polyak_update(list(self.q1.parameters()) + list(self.q2.parameters()),
+                          list(self.q1_target.parameters()) +
+                          list(self.q2_target.parameters()), self.tau)
+            self.n_updates += 1
+            loss_value = float(loss.item())
+        return loss_value
+
+    # ------------------------------------------------------------------ saving
+    def save(self, folder: Path) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        th.save({"q1": self.q1.state_dict(), "q2": self.q2.state_dict(),
+                 "q1_target": self.q1_target.state_dict(),
+                 "q2_target": self.q2_target.state_dict(),
+                 "optimizer": self.optimizer.state_dict(), "n_updates": self.n_updates,
+                 "rng": self.rng.bit_generator.state}, folder / "diol.pt")
+        self.buffer.save(folder / "diol_buffer.npz")
+
+    def load(self, folder: Path, with_buffer: bool = True) -> None:
+        d = th.load(folder / "diol.pt", weights_only=False)
+        for name in ("q1", "q2", "q1_target", "q2_target", "optimizer"):
+            getattr(self, name).load_state_dict(d[name])
+        self.n_updates = int(d["n_updates"])
+        self.rng.bit_generator.state = d["rng"]
+        if with_buffer:
+            self.buffer.load(folder / "diol_buffer.npz")

@@ -1,0 +1,180 @@
+"""PAES — the progressive adaptive exploration strategy (paper Sec. III-C, Eqs. 4–6).
+
+A stage j is an option (0 push, 1 grasp). Per stage the behaviour policy mixes three ways of
+acting (Eq. 4): a uniform random action with probability α_j, the guiding policy of the highest
+mastered stage g plus N(0, (κσ_j)²) with probability γ_j, and the current policy plus
+N(0, σ_j²) otherwise. After every epoch the schedule follows the smoothed per-stage success S:
+α_j = c_α(1 − S[j]), σ_j = c_σ(1 − S[j]) (Eq. 5) and γ_j = clip(c_g(S[g] − S[j])₊, γ_min,
+γ_max) (Eq. 6), γ_j = 0 while no other stage is mastered.
+
+The guiding policy is the same universal actor conditioned on stage g's goal (DESIGN §5).
+`PaesDDPG` is SB3's DDPG with `_sample_action` overridden: its warm-up branch is kept, and the
+buffer action is the behaviour action (the action space is already [−1, 1]).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from stable_baselines3 import DDPG
+
+UNIFORM, GUIDE, POLICY = "uniform", "guide", "policy"
+
+
+# ---------------------------------------------------------------------------- Eqs. 4–6
+def update_exploration(s_j: float, c_alpha: float, c_sigma: float) -> tuple[float, float]:
+    """Eq. 5: (α_j, σ_j) = (c_α·(1 − S[j]), c_σ·(1 − S[j]))."""
+    gap = 1.0 - float(s_j)
+    return c_alpha * gap, c_sigma * gap
+
+
+def guiding_probability(s_g: float | None, s_j: float, c_g: float, gamma_min: float,
+                        gamma_max: float) -> float:
+    """Eq. 6: γ_j = clip(c_g·(S[g] − S[j])₊, γ_min, γ_max); 0 with no mastered stage g."""
+    if s_g is None:
+        return 0.0
+    return float(np.clip(c_g * max(float(s_g) - float(s_j), 0.0), gamma_min, gamma_max))
+
+
+def highest_mastered_stage(success: Sequence[float], stage: int, threshold: float) -> int | None:
+    """The highest stage other than `stage` whose smoothed success reached `threshold`."""
+    mastered = [g for g, s in enumerate(success) if g != stage and s >= threshold]
+    return max(mastered) if mastered else None
+
+
+@dataclass
+class PaesSchedule:
+    """The exploration parameters of every stage, and the smoothed success they came from."""
+
+    alpha: list[float]
+    sigma: list[float]
+    gamma: list[float]
+    guide: list[int | None]
+    """The guiding stage g of each stage j (None: nothing mastered yet)."""
+    success: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """S: smoothed success of each stage."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> PaesSchedule:
+        return cls(**d)
+
+
+def paes_schedule(success: Sequence[float], *, c_alpha: float, c_sigma: float, c_g: float,
+                  gamma_min: float, gamma_max: float, mastery: float) -> PaesSchedule:
+    """Eqs. 5 and 6 for every stage at once, from the smoothed per-stage success S."""
+    alpha, sigma, gamma, guide = [], [], [], []
+    for j, s_j in enumerate(success):
+        a, sg = update_exploration(s_j, c_alpha, c_sigma)
+        g = highest_mastered_stage(success, j, mastery)
+        gm = guiding_probability(None if g is None else success[g], s_j, c_g, gamma_min,
+                                 gamma_max)
+        alpha.append(a)
+        sigma.append(sg)
+        gamma.append(min(gm, 1.0 - a))  # the three probabilities of Eq. 4 must sum to 1
+        guide.append(g)
+    return PaesSchedule(alpha, sigma, gamma, guide, [float(s) for s in success])
+
+
+def paes_mode(u: float, alpha: float, gamma: float) -> str:
+    """Which branch of Eq. 4 a uniform draw u ∈ [0, 1) selects: [0, α) uniform,
+    [α, α + γ) guide, the rest the current policy."""
+    if u < alpha:
+        return UNIFORM
+    if u < alpha + gamma:
+        return GUIDE
+    return POLICY
+
+
+def paes_action(rng: np.random.Generator, current: np.ndarray,
+                guide: np.ndarray | Callable[[], np.ndarray] | None, *, alpha: float,
+                gamma: float, sigma: float, kappa: float) -> tuple[np.ndarray, str]:
+    """Eq. 4: one behaviour action in [−1, 1] and the branch that produced it.
+
+    `current` is π_j(s) and `guide` π_g(s) (or a function computing it only when needed),
+    both deterministic actions in [−1, 1]. With no guide the γ branch falls to the policy.
+    """
+    current = np.asarray(current, dtype=np.float32)
+    mode = paes_mode(float(rng.random()), alpha, gamma if guide is not None else 0.0)
+    if mode == UNIFORM:
+        a = rng.uniform(-1.0, 1.0, size=current.shape)
+    elif mode == GUIDE:
+        assert guide is not None
+        g = np.asarray(guide() if callable(guide) else guide, dtype=np.float32)
+        a = g + rng.normal(0.0, kappa * sigma, size=current.shape)
+    else:
+        a = current + rng.normal(0.0, sigma, size=current.shape)
+    return np.clip(a, -1.0, 1.0).astype(np.float32), mode
+
+
+# ---------------------------------------------------------------------------- the SB3 algorithm
+class PaesDDPG(DDPG):
+    """DDPG whose behaviour policy is PAES (or, with `paes=False`, the current policy plus a
+    fixed Gaussian noise: the `no-paes` ablation).
+
+    `stage_goals[j]` is stage j's desired goal; the stage of an observation is read from the
+    one-hot at the front of its desired goal, and the guiding action is the actor's on the same
+    observation with stage g's goal and option flag (`option_slice` of the observation).
+    """
+
+    def __init__(self, *args: Any, stage_goals: Sequence[np.ndarray] = (),
+                 option_slice: slice = slice(0, 0), paes: bool = True,
+                 schedule: PaesSchedule | None = None, kappa: float = 0.5,
+                 plain_sigma: float = 0.2, explore_seed: int = 0, **kwargs: Any) -> None:
+        self.stage_goals = [np.asarray(g, dtype=np.float32) for g in stage_goals]
+        self.option_slice = option_slice
+        self.paes = paes
+        self.schedule = schedule
+        self.kappa = kappa
+        self.plain_sigma = plain_sigma
+        self.explore_rng = np.random.default_rng(explore_seed)
+        self.mode_counts = {UNIFORM: 0, GUIDE: 0, POLICY: 0}
+        super().__init__(*args, **kwargs)
+
+    def _sample_action(self, learning_starts: int, action_noise: Any = None,
+                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        if self.num_timesteps < learning_starts:  # SB3's warm-up: uniform actions
+            unscaled = np.array([self.action_space.sample() for _ in range(n_envs)])
+            scaled = self.policy.scale_action(unscaled)
+        else:
+            assert self._last_obs is not None, "self._last_obs was not set"
+            obs = self._last_obs
+            scaled = np.stack([self.behaviour_action({k: v[i:i + 1] for k, v in obs.items()})
+                               for i in range(n_envs)])
+        return self.policy.unscale_action(scaled), scaled
+
+    def actor_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The deterministic actor on one observation (leading axis 1), scaled to [−1, 1]."""
+        a, _ = self.predict(obs, deterministic=True)
+        return self.policy.scale_action(np.asarray(a).reshape(-1))
+
+    def behaviour_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """One exploratory action for one observation (leading axis 1), in [−1, 1]."""
+        current = self.actor_action(obs)
+        if not self.paes or self.schedule is None:
+            a = current + self.explore_rng.normal(0.0, self.plain_sigma, size=current.shape)
+            self.mode_counts[POLICY] += 1
+            return np.clip(a, -1.0, 1.0).astype(np.float32)
+        j = int(np.argmax(obs["desired_goal"][0, :2]))
+        sch = self.schedule
+        g = sch.guide[j]
+        guide = (lambda: self.actor_action(self.as_stage(obs, g))) if g is not None else None
+        a, mode = paes_action(self.explore_rng, current, guide, alpha=sch.alpha[j],
+                              gamma=sch.gamma[j], sigma=sch.sigma[j], kappa=self.kappa)
+        self.mode_counts[mode] += 1
+        return a
+
+    def as_stage(self, obs: dict[str, np.ndarray], stage: int) -> dict[str, np.ndarray]:
+        """The same observation asking for stage `stage`'s goal."""
+        out = {k: v.copy() for k, v in obs.items()}
+        out["desired_goal"][0] = self.stage_goals[stage]
+        flags = out["observation"][0, self.option_slice]
+        flags[:] = 0.0
+        flags[stage] = 1.0
+        out["observation"][0, self.option_slice] = flags
+        return out

@@ -1,0 +1,156 @@
+"""Algorithm 1 of the paper (VGPA), top to bottom in `train_vgpa`.
+
+The numbered comments are the paper's line numbers. One epoch: D of its M2 episodes are
+vision-guided (Eq. 3), each episode runs options until the trial ends (lines 3–22, in
+`episode.run_episode`), DDPG+HER then DIOL update after it (lines 24–25); after the epoch a
+greedy validation, the PAES schedule (Eqs. 5–6) and EMA(sr_h) for next epoch's D (line 27),
+the database rows and a checkpoint.
+
+The loop reports through `sink` (database rows) and `progress` (the display), so it knows
+neither SQL nor rich. A `KeyboardInterrupt` propagates after the rows written so far; the
+caller marks the run KILLED, and `--resume` restarts the interrupted epoch from the last
+checkpoint.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from stable_baselines3.common.utils import set_random_seed
+
+from vgpa_cli.agents.paes import paes_schedule
+from vgpa_cli.agents.vision_guidance import ema, pick_guided_episodes, vision_guided_episodes
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.training.build import build_agent
+from vgpa_cli.training.checkpoint import (
+    LoopState, has_checkpoint, load_checkpoint, save_checkpoint,
+)
+from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.episode import EpisodeResult, optimise, run_episode, validate
+
+
+class Sink(Protocol):
+    """Where a run's rows go (the results database's store, bound to one run)."""
+
+    def episode(self, state: LoopState, epoch: int, result: EpisodeResult) -> None: ...
+    def epoch(self, state: LoopState, row: dict[str, Any]) -> None: ...
+
+
+class Progress(Protocol):
+    def start(self, cfg: TrainConfig, state: LoopState) -> None: ...
+    def episode(self, epoch: int, k: int, m2: int, result: EpisodeResult) -> None: ...
+    def epoch(self, row: dict[str, Any]) -> None: ...
+
+
+@dataclass
+class Hooks:
+    """Test and tooling hooks: called after every episode (may raise KeyboardInterrupt)."""
+
+    after_episode: Callable[[LoopState], None] | None = None
+
+
+def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
+    """The high level's ε, linear from `epsilon[0]` at epoch 1 to `epsilon[1]` at the end."""
+    start, end = cfg.epsilon
+    frac = 0.0 if cfg.epochs <= 1 else (epoch - 1) / (cfg.epochs - 1)
+    return start + (end - start) * frac
+
+
+def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
+               resume: bool = False, hooks: Hooks | None = None) -> LoopState:
+    """Train VGPA (or an ablation, by the config's switches) for `cfg.epochs` epochs."""
+    hooks = hooks or Hooks()
+    # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
+    set_random_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    agent = build_agent(cfg)
+    state = LoopState()
+    if resume and has_checkpoint(run_dir):
+        state, rng = load_checkpoint(agent, run_dir)
+    low = agent.low
+    if progress:
+        progress.start(cfg, state)
+
+    for epoch in range(state.epoch + 1, cfg.epochs + 1):                    # line 1
+        t_epoch = time.perf_counter()
+        m2 = cfg.episodes_per_epoch
+        d = (vision_guided_episodes(epoch, state.ema_high, m2, alpha_max=cfg.vg_alpha_max,
+                                    alpha_min=cfg.vg_alpha_min, k=cfg.vg_k, tau0=cfg.vg_tau0,
+                                    lam=cfg.vg_lambda)
+             if cfg.vision_guidance else 0)                                 # Eq. 3
+        guided = pick_guided_episodes(d, m2, rng)
+        eps = epsilon_at(cfg, epoch)
+        tried = {R.PUSH: 0, R.GRASP: 0}
+        reached = {R.PUSH: 0, R.GRASP: 0}
+        harvests = 0
+        for k in range(m2):                                                 # line 2
+            scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
+            result = run_episode(agent, scene, k in guided, eps, rng)       # lines 3–22
+            optimise(agent, result.steps)                                   # lines 24–25
+            for o in result.options:
+                tried[o["option"]] += 1
+                reached[o["option"]] += int(o["achieved"])
+            harvests += result.success
+            state.env_steps += result.steps
+            sink.episode(state, epoch, result)
+            state.episode += 1
+            if progress:
+                progress.episode(epoch, k, m2, result)
+            if hooks.after_episode:
+                hooks.after_episode(state)
+
+        # -- line 27: validation, then the VG and PAES parameters for the next epoch
+        val = validate(agent)
+        state.ema_high = ema(state.ema_high, val["high_success"], cfg.ema_beta)
+        old = low.schedule
+        stage_rate = [reached[j] / tried[j] if tried[j] else old.success[j] for j in (0, 1)]
+        success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
+        low.schedule = paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma,
+                                     c_g=cfg.c_g, gamma_min=cfg.gamma_min,
+                                     gamma_max=cfg.gamma_max, mastery=cfg.mastery)
+        state.epoch = epoch
+        state.wall_time_s += time.perf_counter() - t_epoch
+        for level in ("0.9", "0.97"):
+            if state.first_reached[level] is None and val["high_success"] >= float(level):
+                state.first_reached[level] = state.episode
+        sch = low.schedule
+        row = dict(epoch=epoch, high_success=val["high_success"],
+                   low_success=val["low_success"], vg_episodes=d,
+                   episodes_total=state.episode, env_steps_total=state.env_steps,
+                   wall_time_s=state.wall_time_s, ema_high=state.ema_high,
+                   alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
+                   sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
+                   gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
+                   s_push=sch.success[0], s_grasp=sch.success[1],
+                   extra={"epsilon": eps, "train_stage_rate": stage_rate,
+                          "train_success": harvests / m2,
+                          "paes_modes": dict(low.mode_counts), "guide": sch.guide,
+                          "first_reached": dict(state.first_reached)})
+        if not cfg.paes:  # no schedule for the ablation's plain Gaussian
+            for key in ("alpha", "sigma", "gamma", "s"):
+                row[f"{key}_push"] = row[f"{key}_grasp"] = None
+        save_checkpoint(agent, state, rng, run_dir)
+        sink.epoch(state, row)
+        if progress:
+            progress.epoch(row)
+    return state
+
+
+METHODS: dict[str, Callable[..., LoopState]] = {"vgpa": train_vgpa}
+"""The method registry of `vgpa train --method`: name → training function with
+`train_vgpa`'s signature. Ablations are config switches of the same loop (see
+`METHOD_OVERRIDES`); other methods (hac, flat) register their own function here."""
+
+METHOD_OVERRIDES: dict[str, dict[str, Any]] = {
+    "vgpa": {},
+    "no-vg": {"vision_guidance": False},
+    "no-paes": {"paes": False},
+}
+"""Config switches a method name implies on top of the preset."""
+for _name in ("no-vg", "no-paes"):
+    METHODS[_name] = train_vgpa

@@ -1,0 +1,103 @@
+"""Epoch-end checkpoints under `runs/<run>/checkpoint/`: everything `--resume` needs.
+
+- `low_model.zip` + `low_buffer.pkl`: the SB3 model (with its PAES schedule and exploration
+  RNG) and its HER replay buffer (SB3 does not save the buffer with the model);
+- `diol.pt` + `diol_buffer.npz`: the two option-value nets, their targets, the optimiser and
+  the high-level buffer;
+- `state.json`: the loop's counters (epoch, episode, env steps, EMA of high success, wall time,
+  first epochs reaching 90 %/97 %);
+- `rng.pkl`: the loop's generator, the env's `np_random`, Python's, NumPy's and torch's.
+
+A checkpoint is written beside the old one and swapped in by renames, so a kill while
+writing leaves the previous one usable.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import random
+import shutil
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.logger import Logger
+
+from vgpa_cli.agents.paes import PaesDDPG
+from vgpa_cli.training.build import Agent
+
+CHECKPOINT = "checkpoint"
+
+
+@dataclass
+class LoopState:
+    """Every counter of Algorithm 1 that a resume must continue."""
+
+    epoch: int = 0
+    """Epochs finished."""
+    episode: int = 0
+    """Episodes finished (the next episode's 0-based index in the run)."""
+    env_steps: int = 0
+    ema_high: float = 0.0
+    """EMA(sr_h) of Eq. 3."""
+    wall_time_s: float = 0.0
+    """Training wall time so far (s), over all sessions of the run."""
+    first_reached: dict[str, int | None] = field(default_factory=lambda: {"0.9": None,
+                                                                          "0.97": None})
+    """Episodes done when validation first reached 90 % / 97 % high-level success."""
+
+
+def checkpoint_dir(run_dir: Path) -> Path:
+    return Path(run_dir) / CHECKPOINT
+
+
+def has_checkpoint(run_dir: Path) -> bool:
+    return (checkpoint_dir(run_dir) / "state.json").is_file()
+
+
+def save_checkpoint(agent: Agent, state: LoopState, rng: np.random.Generator,
+                    run_dir: Path) -> Path:
+    final = checkpoint_dir(run_dir)
+    new, old = final.with_name(CHECKPOINT + "-new"), final.with_name(CHECKPOINT + "-old")
+    shutil.rmtree(new, ignore_errors=True)
+    new.mkdir(parents=True)
+    agent.low.save(new / "low_model.zip")
+    agent.low.save_replay_buffer(new / "low_buffer.pkl")
+    agent.high.save(new)
+    rngs = {"loop": rng.bit_generator.state,
+            "env": agent.env.base.np_random.bit_generator.state,
+            "python": random.getstate(), "numpy": np.random.get_state(),
+            "torch": th.get_rng_state()}
+    with open(new / "rng.pkl", "wb") as f:
+        pickle.dump(rngs, f)
+    (new / "state.json").write_text(json.dumps(asdict(state), indent=2) + "\n")
+    if final.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    new.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def load_checkpoint(agent: Agent, run_dir: Path) -> tuple[LoopState, np.random.Generator]:
+    """Restore `agent` (built from the run's config) in place; returns the loop state and
+    the loop's generator."""
+    folder = checkpoint_dir(run_dir)
+    low = PaesDDPG.load(folder / "low_model.zip", env=agent.vec_env, device="cpu")
+    low.load_replay_buffer(folder / "low_buffer.pkl")
+    low.set_logger(Logger(folder=None, output_formats=[]))
+    agent.low = low
+    agent.high.load(folder)
+    with open(folder / "rng.pkl", "rb") as f:
+        rngs: dict[str, Any] = pickle.load(f)
+    rng = np.random.default_rng()
+    rng.bit_generator.state = rngs["loop"]
+    agent.env.base.np_random.bit_generator.state = rngs["env"]
+    random.setstate(rngs["python"])
+    np.random.set_state(rngs["numpy"])
+    th.set_rng_state(rngs["torch"])
+    data = json.loads((folder / "state.json").read_text())
+    return LoopState(**data), rng

@@ -1,0 +1,220 @@
+"""`TrainConfig`: every knob of a training run, its presets, and `--config FILE` overrides.
+
+One frozen dataclass with a docstring under each field (CleanRL's habit). A preset is a set
+of overrides of the defaults; a JSON or TOML file overrides a preset field by field (unknown
+fields and wrong types are one-line `ConfigError`s, through `vgpa_cli.config.from_dict`).
+The resolved config is stored with the run, so a run can be rebuilt and resumed exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vgpa_cli.config import from_dict
+from vgpa_cli.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    method: str = "vgpa"
+    """Method name (the registry key): vgpa; its ablations flip `vision_guidance`/`paes`."""
+    preset: str = "default"
+    """The preset this config started from (smoke, default, paper)."""
+    seed: int = 0
+    """Seed of everything: Python, NumPy, torch, the env's `np_random`."""
+    scenarios: str = "scenarios/train"
+    """Folder of training scenarios (the held-out test suite is never used in training)."""
+    n_scenarios: int = 100
+    """Use the first this-many scenarios of the folder, spread over the levels."""
+    observer: str = "noisy"
+    """Where the training state's fruit positions come from: `noisy` (perception-calibrated
+    noise on the simulator state) or `state` (ground truth)."""
+    torch_threads: int = 1
+    """torch intra-op threads (the machine has 2 cores shared by everyone)."""
+
+    # -- Algorithm 1 loop sizes
+    epochs: int = 40
+    """M1: training epochs."""
+    episodes_per_epoch: int = 50
+    """M2: harvest episodes (trials) per epoch."""
+    max_steps: int = 200
+    """M3: primitive steps per episode (the trial's time limit)."""
+    validation_scenes: int = 24
+    """Greedy validation after every epoch on this many fixed training-suite scenes."""
+
+    # -- low level: DDPG + HER (stable-baselines3)
+    low_lr: float = 1e-3
+    """Adam learning rate of actor and critic."""
+    low_batch_size: int = 256
+    """Mini-batch size of a DDPG update."""
+    low_buffer_size: int = 1_000_000
+    """Replay buffer capacity (transitions)."""
+    low_net: tuple[int, int] = (128, 128)
+    """Hidden widths of actor and critic (ReLU MLPs)."""
+    low_gamma: float = 0.95
+    """Discount of the low level."""
+    low_tau: float = 0.05
+    """Soft target update rate of the low level."""
+    learning_starts: int = 1000
+    """Env steps of uniform warm-up before the first update (above the longest option)."""
+    update_ratio: float = 0.25
+    """DDPG gradient steps per env step, done after each episode (paper line 24)."""
+    n_sampled_goal: int = 4
+    """HER: relabelled goals per real one (`future` strategy): 80 % relabelled samples."""
+    push_cap: int = 60
+    """Step cap of one push option execution."""
+    grasp_cap: int = 120
+    """Step cap of one grasp option execution."""
+
+    # -- high level: DIOL
+    high_lr: float = 1e-3
+    """Adam learning rate of the two option-value nets."""
+    high_batch_size: int = 128
+    """Mini-batch size of a DIOL update."""
+    high_buffer_size: int = 200_000
+    """DIOL replay capacity (one transition per primitive step)."""
+    high_net: tuple[int, int] = (64, 64)
+    """Hidden widths of the option-value nets."""
+    high_gamma: float = 0.95
+    """Discount of the high level; values lie in [−1/(1 − γ), 0]."""
+    high_tau: float = 0.05
+    """Soft target update rate of DIOL."""
+    high_update_ratio: float = 0.1
+    """DIOL gradient steps per env step, after each episode (paper line 25)."""
+    epsilon: tuple[float, float] = (0.3, 0.05)
+    """ε-greedy of the high level: from the first to the second value, linearly over epochs."""
+    separate_goal_prob: float = 0.2
+    """Probability of sampling g^H = (1,0) (obstacles separated) instead of (0,1) (harvest),
+    when the scene starts with an obstacle in the ROI."""
+
+    # -- vision guidance (Eq. 3)
+    vision_guidance: bool = True
+    """Take D episodes per epoch's options from the vision-guided module (`no-vg`: False)."""
+    vg_alpha_max: float = 0.9
+    """α_max: upper bound of the guided share."""
+    vg_alpha_min: float = 0.1
+    """α_min: lower bound of the guided share."""
+    vg_k: float = 0.3
+    """k: steepness of the logistic decay over epochs."""
+    vg_tau0: float = 10.0
+    """τ0: the epoch at the decay's inflection point."""
+    vg_lambda: float = 1.0
+    """λ: how strongly high-level success cuts the guided share."""
+    ema_beta: float = 0.7
+    """Smoothing of EMA(sr_h) and of PAES's per-stage success S: β·old + (1 − β)·new."""
+
+    # -- PAES (Eqs. 4–6)
+    paes: bool = True
+    """PAES behaviour policy (`no-paes`: False, the policy plus N(0, plain_sigma²))."""
+    c_alpha: float = 0.3
+    """c_α: upper bound of the uniform-action probability α_j."""
+    c_sigma: float = 0.3
+    """c_σ: upper bound of the Gaussian noise scale σ_j (actions in [−1, 1])."""
+    c_g: float = 0.5
+    """c_g: gain of the guiding probability on the success gap."""
+    gamma_min: float = 0.0
+    """γ_min: lower bound of the guiding probability (once a stage is mastered)."""
+    gamma_max: float = 0.3
+    """γ_max: upper bound of the guiding probability."""
+    kappa: float = 0.5
+    """κ: the guided branch's noise is N(0, (κσ_j)²)."""
+    mastery: float = 0.8
+    """A stage is mastered when its smoothed success S reaches this."""
+    plain_sigma: float = 0.2
+    """Noise scale of plain Gaussian exploration (`no-paes`)."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.epochs >= 1, "epochs must be ≥ 1"),
+            (self.episodes_per_epoch >= 1, "episodes_per_epoch must be ≥ 1"),
+            (self.max_steps >= 1, "max_steps must be ≥ 1"),
+            (self.n_scenarios >= 1, "n_scenarios must be ≥ 1"),
+            (self.validation_scenes >= 1, "validation_scenes must be ≥ 1"),
+            (self.low_batch_size >= 1 and self.high_batch_size >= 1, "batch sizes must be ≥ 1"),
+            (self.update_ratio >= 0 and self.high_update_ratio >= 0,
+             "update ratios must be ≥ 0"),
+            (0 < self.low_gamma < 1 and 0 < self.high_gamma < 1, "gammas must lie in (0, 1)"),
+            (0 <= self.ema_beta < 1, "ema_beta must lie in [0, 1)"),
+            (0 <= self.vg_alpha_min <= self.vg_alpha_max <= 1,
+             "need 0 ≤ vg_alpha_min ≤ vg_alpha_max ≤ 1"),
+            (0 < self.c_alpha <= 1 and 0 < self.c_sigma <= 1, "c_alpha, c_sigma must lie in (0, 1]"),
+            (0 <= self.gamma_min <= self.gamma_max <= 1, "need 0 ≤ gamma_min ≤ gamma_max ≤ 1"),
+            (0 <= self.separate_goal_prob <= 1, "separate_goal_prob must lie in [0, 1]"),
+            (self.observer in ("noisy", "state"), "observer must be 'noisy' or 'state'"),
+            (self.push_cap >= 1 and self.grasp_cap >= 1, "option caps must be ≥ 1"),
+            (self.torch_threads >= 1, "torch_threads must be ≥ 1"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(f"config: {message}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+
+#: overrides of the defaults per preset
+PRESETS: dict[str, dict[str, Any]] = {
+    # seconds: what the tests run
+    "smoke": dict(epochs=2, episodes_per_epoch=3, max_steps=30, n_scenarios=6,
+                  validation_scenes=2, low_batch_size=32, low_buffer_size=5_000,
+                  low_net=(32, 32), learning_starts=40, push_cap=15, grasp_cap=20,
+                  high_batch_size=16, high_buffer_size=5_000, high_net=(16, 16),
+                  vg_tau0=1.0),
+    # what the benchmark runs on this 2-core machine (≤ 45 min)
+    "default": {},
+    # the paper's Sec. IV-A numbers
+    "paper": dict(epochs=300, episodes_per_epoch=100, max_steps=200, n_scenarios=100,
+                  low_lr=1e-3, low_batch_size=256, low_buffer_size=1_000_000,
+                  low_net=(256, 256), high_net=(256, 256), update_ratio=1.0,
+                  validation_scenes=30, vg_tau0=60.0, vg_k=0.05),
+}
+
+
+def preset_config(preset: str, **overrides: Any) -> TrainConfig:
+    """The config of `preset` with `overrides` (field=value) on top."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset '{preset}' ({', '.join(PRESETS)})")
+    data = {**PRESETS[preset], "preset": preset, **overrides}
+    return from_dict(TrainConfig, _jsonable(data))
+
+
+def load_config_file(path: Path) -> dict[str, Any]:
+    """A JSON or TOML file of TrainConfig fields (a `[train]` table in TOML is also read)."""
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    text = path.read_text(encoding="utf-8")
+    try:
+        if path.suffix.lower() == ".toml":
+            data = tomllib.loads(text)
+            data = data.get("train", data)
+        else:
+            data = json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise ConfigError(f"config file {path}: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {path}: expected a table of fields")
+    return data
+
+
+def resolve_config(preset: str, file: Path | None = None, **overrides: Any) -> TrainConfig:
+    """Preset, then the file's fields, then explicit overrides (the CLI's --seed etc.)."""
+    from_file = load_config_file(file) if file is not None else {}
+    return preset_config(preset, **{**from_file, **overrides})
+
+
+def config_from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Rebuild a stored (resolved) config."""
+    return from_dict(TrainConfig, _jsonable(data))
+
+
+def _jsonable(data: dict[str, Any]) -> dict[str, Any]:
+    """Tuples as lists, as they come from JSON, so `from_dict` checks them alike."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}

@@ -1,0 +1,108 @@
+"""A training run's life in the results database: create or resume, train, mark the end.
+
+`start_run` names the run (`<method>-<preset>-s<seed>-<UTC time>`), stores its resolved config
+and seed, and trains; `resume_run` rebuilds the config from the run row, drops rows beyond the
+last checkpoint and continues every counter. Ctrl-C marks the run KILLED, any other error
+FAILED, the end FINISHED.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.training.algorithm1 import METHOD_OVERRIDES, METHODS, Hooks, Progress
+from vgpa_cli.training.checkpoint import LoopState, checkpoint_dir, has_checkpoint
+from vgpa_cli.training.config import TrainConfig, config_from_dict
+from vgpa_cli.training.episode import EpisodeResult
+
+
+@dataclass
+class StoreSink:
+    """Writes a run's episodes, options and epochs, one short transaction each, so a killed
+    process loses at most the episode in flight."""
+
+    store: Store
+    run_id: int
+
+    def episode(self, state: LoopState, epoch: int, result: EpisodeResult) -> None:
+        i = state.episode
+        self.store.add_episodes(self.run_id, [{
+            "epoch": epoch, "episode": i, "scenario_id": result.scenario.id,
+            "level": result.scenario.level, "vision_guided": result.vision_guided,
+            "success": result.success, "failure_reason": result.failure_reason,
+            "steps": result.steps, "n_options": len(result.options)}])
+        self.store.add_options(self.run_id, [
+            {"episode": i, "k": k, "option": o["option"], "source": o["source"],
+             "steps": o["steps"], "achieved": int(o["achieved"])}
+            for k, o in enumerate(result.options)])
+        self.store.heartbeat(self.run_id, state.epoch, i + 1, state.env_steps)
+
+    def epoch(self, state: LoopState, row: dict[str, Any]) -> None:
+        self.store.add_epoch(self.run_id, **row)
+        self.store.heartbeat(self.run_id, state.epoch, state.episode, state.env_steps)
+
+
+def method_config(cfg: TrainConfig, method: str) -> TrainConfig:
+    if method not in METHODS:
+        raise VgpaError(f"unknown method '{method}' ({', '.join(sorted(METHODS))})")
+    return cfg.replace(method=method, **METHOD_OVERRIDES.get(method, {}))
+
+
+def run_name(cfg: TrainConfig) -> str:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
+    return f"{cfg.method}-{cfg.preset}-s{cfg.seed}-{stamp}"
+
+
+def start_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
+              progress: Progress | None = None, hooks: Hooks | None = None) -> int:
+    """Create the run row and train it; returns the run id."""
+    name = run_name(cfg)
+    run_dir = Path(runs_dir) / name
+    if run_dir.exists():  # two runs in the same second: make the name unique
+        name = f"{name}-{len(list(Path(runs_dir).glob(name + '*')))}"
+        run_dir = Path(runs_dir) / name
+    run_dir.mkdir(parents=True)
+    (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    run_id = store.create_run(name, cfg.method, cfg.preset, cfg.to_dict(), cfg.seed,
+                              str(run_dir))
+    _execute(cfg, run_id, run_dir, store, progress, hooks, resume=False)
+    return run_id
+
+
+def resume_run(run_id: int, store: Store, progress: Progress | None = None,
+               hooks: Hooks | None = None) -> int:
+    """Continue run `run_id` from its last epoch-end checkpoint."""
+    rec = store.get_run(run_id)
+    cfg = config_from_dict(rec.config)
+    if rec.status == "FINISHED":
+        raise VgpaError(f"run {run_id} has finished ({rec.epochs_done} epochs): nothing to resume")
+    if cfg.method not in METHODS:
+        raise VgpaError(f"run {run_id} has method '{cfg.method}', which this build cannot train")
+    run_dir = Path(rec.run_dir)
+    done = 0
+    if has_checkpoint(run_dir):
+        done = int(json.loads((checkpoint_dir(run_dir) / "state.json").read_text())["epoch"])
+    store.delete_after(run_id, done)
+    store.set_status(run_id, "RUNNING")
+    _execute(cfg, run_id, run_dir, store, progress, hooks, resume=True)
+    return run_id
+
+
+def _execute(cfg: TrainConfig, run_id: int, run_dir: Path, store: Store,
+             progress: Progress | None, hooks: Hooks | None, resume: bool) -> None:
+    train = METHODS[cfg.method]
+    try:
+        train(cfg, run_dir, StoreSink(store, run_id), progress, resume=resume, hooks=hooks)
+    except KeyboardInterrupt:
+        store.set_status(run_id, "KILLED")
+        raise
+    except BaseException:
+        store.set_status(run_id, "FAILED")
+        raise
+    store.set_status(run_id, "FINISHED")
