@@ -1,0 +1,256 @@
+"""Fruit detectors: an RGB-D frame → boxes with class `ripe` / `unripe` and a score.
+
+Every detector answers `detect(frame) -> list[Detection]`. A detection carries its box and,
+when the detector knows them, the pixels of the fruit's visible surface; the pipeline uses
+those pixels to localise the fruit (a box-only detector, such as YOLO, leaves them out and the
+pipeline finds the surface inside the box from depth).
+
+- `ColorDetector` (the default, no training): HSV thresholds (the peduncles, green like an
+  unripe fruit, are cut out by their own darker, more saturated colour), depth edges that
+  split fruit of one colour overlapping in the image, and connected components.
+- `MaskDetector`: the simulator's segmentation mask, i.e. ground truth — for calibration and
+  tests only, never for a reported result of the camera pipeline.
+- `yolo`: another detector behind the same interface (`vgpa_cli.perception.yolo`, optional).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from scipy import ndimage
+
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.perception.geometry import metric_depth
+from vgpa_cli.sim.camera import Frame
+
+LABELS = ("ripe", "unripe")
+_SQUARE = np.ones((3, 3), dtype=bool)
+_STEM_CUT = np.ones((1, 5), dtype=bool)
+_LINK_SHIFT = 24
+
+
+@dataclass
+class Detection:
+    """One detected fruit in image coordinates."""
+
+    x0: int
+    y0: int
+    x1: int
+    y1: int
+    """Box, pixels, inclusive-exclusive: columns x0..x1−1, rows y0..y1−1."""
+    label: str
+    """`ripe` or `unripe`."""
+    score: float
+    """Confidence in [0, 1]."""
+    rows: np.ndarray | None = field(default=None, repr=False)
+    cols: np.ndarray | None = field(default=None, repr=False)
+    """Pixels of the visible fruit surface, or None for a box-only detector."""
+
+    @property
+    def n_pixels(self) -> int:
+        return 0 if self.rows is None else int(len(self.rows))
+
+    @property
+    def centre_px(self) -> tuple[float, float]:
+        """(row, column) of the box centre."""
+        return (self.y0 + self.y1 - 1) / 2.0, (self.x0 + self.x1 - 1) / 2.0
+
+    def mask(self, height: int, width: int) -> np.ndarray:
+        m = np.zeros((height, width), dtype=bool)
+        if self.rows is not None:
+            m[self.rows, self.cols] = True
+        else:
+            m[self.y0:self.y1, self.x0:self.x1] = True
+        return m
+
+
+class Detector(Protocol):
+    name: str
+
+    def detect(self, frame: Frame) -> list[Detection]:
+        """Fruit in `frame`, in no promised order."""
+
+
+def _detections_from_mask(mask: np.ndarray, label: str, min_pixels: int,
+                          structure: np.ndarray = _SQUARE) -> list[Detection]:
+    """Connected components of `mask` → one detection each (small specks dropped)."""
+    lab, n = ndimage.label(mask, structure=structure)
+    if n == 0:
+        return []
+    out = []
+    for k, sl in enumerate(ndimage.find_objects(lab), start=1):
+        if sl is None:
+            continue
+        sub = lab[sl] == k
+        rr, cc = np.nonzero(sub)
+        if len(rr) < min_pixels:
+            continue
+        rr = rr + sl[0].start
+        cc = cc + sl[1].start
+        # support: a 30-px component (a fruit 80 % hidden) scores 0.63, a whole one ~1
+        score = float(1.0 - np.exp(-len(rr) / 30.0))
+        out.append(Detection(int(cc.min()), int(rr.min()), int(cc.max()) + 1, int(rr.max()) + 1,
+                             label, score, rr, cc))
+    return out
+
+
+def remove_stems(mask: np.ndarray) -> np.ndarray:
+    """Opening with a horizontal 5-px line: the hanging peduncles (3–4 px wide in this
+    camera, about vertical) vanish, fruit (≥ 12 px across) stay."""
+    return ndimage.binary_opening(mask, structure=_STEM_CUT)
+
+
+def depth_edges(depth: np.ndarray, near: float, far: float, jump: float) -> np.ndarray:
+    """Pixels where the metric depth jumps by more than `jump` (m) to a 4-neighbour: the
+    outline of a nearer fruit over a farther one of the same colour."""
+    z = metric_depth(depth, near, far)
+    e = np.zeros(z.shape, dtype=bool)
+    dx = np.abs(np.diff(z, axis=1)) > jump
+    dy = np.abs(np.diff(z, axis=0)) > jump
+    # mark the far side of each jump: the nearer fruit keeps its whole outline
+    farther_x = z[:, 1:] > z[:, :-1]
+    e[:, 1:] |= dx & farther_x
+    e[:, :-1] |= dx & ~farther_x
+    farther_y = z[1:, :] > z[:-1, :]
+    e[1:, :] |= dy & farther_y
+    e[:-1, :] |= dy & ~farther_y
+    return e
+
+
+def hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Hue (deg, [0, 360)), saturation and value ([0, 1]) of an RGB uint8 image."""
+    f = rgb.astype(np.float32) / 255.0
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    mx = f.max(axis=-1)
+    mn = f.min(axis=-1)
+    c = mx - mn
+    safe = np.where(c > 0, c, 1.0)
+    h = np.where(mx == r, ((g - b) / safe) % 6.0,
+                 np.where(mx == g, (b - r) / safe + 2.0, (r - g) / safe + 4.0)) * 60.0
+    h = np.where(c > 0, h, 0.0)
+    s = np.where(mx > 0, c / np.where(mx > 0, mx, 1.0), 0.0)
+    return h, s, mx
+
+
+@dataclass
+class ColorDetector:
+    """HSV thresholds + connected components; no training.
+
+    The scene's colours: ripe fruit red (hue ≈ 355°, S > 0.6), unripe fruit green (hue 80–130°,
+    S 0.4–0.7) or white (a yellowish white: hue 50–80°, S 0.12–0.25), peduncles dark green, the
+    cup grey-blue (hue ≈ 220°, S < 0.1), the gutter near black, the background white (S = 0).
+    """
+
+    name: str = "color"
+    ripe_hue: tuple[float, float] = (330.0, 25.0)
+    """Red hue band (deg), wrapping through 0."""
+    ripe_min_s: float = 0.45
+    unripe_hue: tuple[float, float] = (40.0, 170.0)
+    """Green-to-yellowish-white hue band (deg)."""
+    unripe_min_s: float = 0.07
+    """Low, because a white unripe fruit is only slightly tinted; the grey cup and the white
+    background are excluded by hue (cup) and by S = 0 (background)."""
+    stem_hue: tuple[float, float] = (97.0, 103.0)
+    stem_s: tuple[float, float] = (0.65, 0.70)
+    stem_max_v: float = 0.46
+    """The peduncle's colour (FruitConfig.stem_rgba: hue 100°, S 0.67, rendered V ≤ 0.44).
+    Measured on 60 scenes: this box holds every stem pixel and 2 % of unripe-fruit pixels
+    (the dark side of the darkest green ones), so stems are cut by colour, not by shape."""
+    min_v: float = 0.12
+    min_pixels: int = 10
+    """Components smaller than this are noise (a fruit 20 % visible covers ≥ 20 px here)."""
+    depth_jump: float = 0.003
+    """A depth step above this (m) between neighbours separates two fruit of one colour."""
+
+    def masks(self, frame: Frame) -> dict[str, np.ndarray]:
+        """Per-class pixel masks, after stem removal and depth-edge cuts."""
+        rgb = frame.rgb
+        # cheap gate first: only tinted, lit pixels can be fruit (background, gutter and the
+        # grey cup drop out here, so the hue work runs on a few thousand pixels, not 77k)
+        mx = rgb.max(axis=-1).astype(np.int16)
+        mn = rgb.min(axis=-1).astype(np.int16)
+        gate = ((mx - mn) >= 8) & (mx >= int(self.min_v * 255))
+        rows, cols = np.nonzero(gate)
+        h, s, v = hsv(rgb[rows, cols][None])
+        h, s, v = h[0], s[0], v[0]
+        lo, hi = self.ripe_hue
+        ripe = ((h >= lo) | (h <= hi)) & (s >= self.ripe_min_s)
+        ulo, uhi = self.unripe_hue
+        unripe = (h >= ulo) & (h <= uhi) & (s >= self.unripe_min_s)
+        slo, shi = self.stem_hue
+        stem = ((h >= slo) & (h <= shi) & (s >= self.stem_s[0]) & (s <= self.stem_s[1])
+                & (v <= self.stem_max_v))
+        unripe &= ~stem
+        edges = depth_edges(frame.depth, frame.near, frame.far, self.depth_jump)
+        out = {}
+        for label, sel in (("ripe", ripe), ("unripe", unripe)):
+            m = np.zeros(gate.shape, dtype=bool)
+            m[rows[sel], cols[sel]] = True
+            # the 3×3 opening drops anti-aliased stem edges and specks
+            out[label] = ndimage.binary_opening(m & ~edges, structure=_SQUARE)
+        return out
+
+    def detect(self, frame: Frame) -> list[Detection]:
+        out: list[Detection] = []
+        for label, m in self.masks(frame).items():
+            out += _detections_from_mask(m, label, self.min_pixels)
+        return out
+
+
+class MaskDetector:
+    """Ground truth from the simulator's segmentation mask (calibration and tests only).
+
+    `labels` maps body uid → `ripe` / `unripe`; `source`, if given, is called on every frame
+    for the current map (a world's uids change when it loads another scenario). Each fruit
+    body is one detection (pixels of its fruit link, peduncle removed), score 1."""
+
+    name = "mask"
+
+    def __init__(self, labels: dict[int, str] | None = None,
+                 source: Callable[[], dict[int, str]] | None = None,
+                 min_pixels: int = 4) -> None:
+        if labels is None and source is None:
+            raise VgpaError("the mask detector needs the fruit labels (body uid → class)")
+        self.labels = dict(labels or {})
+        self.source = source
+        self.min_pixels = min_pixels
+
+    def detect(self, frame: Frame) -> list[Detection]:
+        labels = self.source() if self.source is not None else self.labels
+        seg = frame.segmentation
+        uid = seg & ((1 << _LINK_SHIFT) - 1)
+        link = (seg >> _LINK_SHIFT) - 1
+        out: list[Detection] = []
+        for u, label in labels.items():
+            m = remove_stems((uid == u) & (link >= 0) & (seg >= 0))
+            rr, cc = np.nonzero(m)
+            if len(rr) < self.min_pixels:
+                continue
+            out.append(Detection(int(cc.min()), int(rr.min()), int(cc.max()) + 1,
+                                 int(rr.max()) + 1, label, 1.0, rr, cc))
+        return out
+
+
+DETECTORS = ("color", "mask", "yolo")
+
+
+def make_detector(name: str, world=None, weights: str | None = None) -> Detector:
+    """A detector by name: `color` (default), `mask` (needs `world`), `yolo` (needs the
+    optional yolo extra and `weights`)."""
+    if name == "color":
+        return ColorDetector()
+    if name == "mask":
+        if world is None:
+            raise VgpaError("the mask detector reads the simulator: it needs a world")
+        return MaskDetector(source=world.fruit_uid_labels)
+    if name == "yolo":
+        try:
+            from vgpa_cli.perception.yolo import YoloDetector  # optional, heavy
+        except ImportError as e:
+            raise VgpaError(f"the yolo detector is not available ({e}); install the yolo extra: "
+                            "pip install -e '.[yolo]'") from None
+        return YoloDetector(weights=weights)
+    raise VgpaError(f"unknown detector '{name}' (choose from {', '.join(DETECTORS)})")
