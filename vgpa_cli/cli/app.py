@@ -3,6 +3,9 @@
 Examples:
     vgpa scenarios gen --out scenarios/ --seed 0
     vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
+    vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+    vgpa report --out reports/
+    vgpa runs list
 """
 
 from __future__ import annotations
@@ -11,6 +14,9 @@ import typer
 
 from vgpa_cli import __version__
 from vgpa_cli.cli import scenarios
+from vgpa_cli.cli import eval as eval_cli
+from vgpa_cli.cli import report as report_cli
+from vgpa_cli.cli import runs as runs_cli
 from vgpa_cli.cli._common import VgpaGroup
 
 app = typer.Typer(
@@ -19,6 +25,9 @@ app = typer.Typer(
          "in clusters (VGPA).",
 )
 app.add_typer(scenarios.app, name="scenarios")
+app.command("eval")(eval_cli.eval_command)
+app.command("report")(report_cli.report_command)
+app.add_typer(runs_cli.app, name="runs")
 
 
 def _version(value: bool) -> None:

@@ -1,0 +1,103 @@
+"""`vgpa eval`: run a method on every scene × trial of a suite into the results database.
+
+Examples:
+    vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+    vgpa eval --baseline scripted-push --perception state --db sqlite:///runs/vgpa.db
+    vgpa eval --run 3 --suite scenarios/test --perception camera --detector color
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from vgpa_cli.cli._common import DbOption, console, fail, is_tty
+
+BASELINE_NAMES = ("direct", "scripted-push")
+
+
+def eval_command(
+    baseline: Annotated[str | None, typer.Option(
+        "--baseline", help="A scripted baseline: direct or scripted-push.")] = None,
+    run: Annotated[int | None, typer.Option(
+        "--run", help="Evaluate the trained agent of this run id instead.")] = None,
+    suite: Annotated[Path, typer.Option("--suite", help="Folder of scenario .json files.")]
+    = Path("scenarios/test"),
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Trials per scene.")] = 3,
+    perception: Annotated[str, typer.Option(
+        "--perception", help="Where fruit positions come from: state or camera.")] = "state",
+    detector: Annotated[str, typer.Option(
+        "--detector", help="Camera detector: color, mask or yolo.")] = "color",
+    weights: Annotated[Path | None, typer.Option(
+        "--weights", help="YOLO weights file (with --detector yolo).")] = None,
+    db: DbOption = None,
+) -> None:
+    """Evaluate a baseline (or a trained run) on a suite: every scene × trial, one row each.
+
+    Every method meets the identical world and noise in scene s, trial k. Harvest time is
+    simulated time plus measured compute (perception + decision) time.
+
+    Example: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+    """
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.evaluation.perception import DETECTORS, PERCEPTIONS
+    from vgpa_cli.evaluation.protocol import evaluate
+    from vgpa_cli.reports.table1 import level_summary
+    from vgpa_cli.scenarios.io import load_suite
+
+    if (baseline is None) == (run is None):
+        fail("give exactly one of --baseline NAME or --run RUN_ID")
+    if baseline is not None and baseline not in BASELINE_NAMES:
+        fail(f"unknown baseline '{baseline}' ({', '.join(BASELINE_NAMES)})")
+    if perception not in PERCEPTIONS:
+        fail(f"unknown perception '{perception}' (state or camera)")
+    if detector not in DETECTORS:
+        fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
+    scenarios = load_suite(suite)
+    store = Store(db)
+    if run is not None:
+        record = store.get_run(run)
+        try:
+            from vgpa_cli.agents.registry import controller_for_run
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith("vgpa_cli.agents"):
+                fail("trained-agent evaluation is not available in this build")
+            raise
+        controller = controller_for_run(record)
+        method = record.method
+    else:
+        from vgpa_cli.agents.scripted import make_baseline
+
+        controller = make_baseline(baseline)  # type: ignore[arg-type]
+        method = baseline  # type: ignore[assignment]
+    from vgpa_cli.evaluation.perception import make_env
+
+    env = make_env(scenarios, perception, detector, weights)
+    done: list[int] = []
+    try:
+        eval_id = evaluate(controller, scenarios, trials, perception, store, method,
+                           run_id=run, suite=str(suite), detector=detector, progress=is_tty(),
+                           env=env, on_trial=lambda r: done.append(r.success))
+    except KeyboardInterrupt:
+        console.print(f"interrupted: the {len(done)} trials written so far are kept "
+                      "(the evaluation stays unfinished and out of Table I)")
+        raise typer.Exit(130) from None
+    finally:
+        env.close()
+    summary = level_summary(store.trials_frame([eval_id]))
+    table = Table(title=f"evaluation {eval_id}: {method} on {suite} ({perception}, "
+                        f"{trials} trials/scene)")
+    for col in ("level", "trials", "success %", "95 % CI", "mean harvest time (s)"):
+        table.add_column(col, justify="left" if col == "level" else "right")
+    for r in summary.itertuples():
+        time_s = "–" if r.mean_harvest_time_s != r.mean_harvest_time_s else \
+            f"{r.mean_harvest_time_s:.2f}"
+        table.add_row(r.level, str(r.trials), f"{100 * r.success_rate:.1f}",
+                      f"[{100 * r.ci_low:.1f}, {100 * r.ci_high:.1f}]", time_s)
+    console.print(table)
+    reasons = store.trials_frame([eval_id])["failure_reason"].dropna().value_counts()
+    if len(reasons):
+        console.print("failures: " + ", ".join(f"{k} {v}" for k, v in reasons.items()))

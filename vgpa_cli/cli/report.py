@@ -1,0 +1,44 @@
+"""`vgpa report`: Table I (md, csv, tex) and the training curves the database holds.
+
+Examples:
+    vgpa report
+    vgpa report --db sqlite:///runs/vgpa.db --out reports/
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from vgpa_cli.cli._common import DbOption, console
+
+
+def report_command(
+    out: Annotated[Path, typer.Option("--out", help="Folder for the tables and figures.")]
+    = Path("reports"),
+    db: DbOption = None,
+) -> None:
+    """Write table1.md, table1.csv, table1.tex and one training-curve PNG per run.
+
+    Table I rows are method × level: success rate, its 95 % Wilson interval and the mean
+    harvest time of the successful trials, from the latest finished evaluation of each
+    method, perception and run.
+
+    Example: vgpa report --db sqlite:///runs/vgpa.db --out reports/
+    """
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.reports.curves import write_run_curves
+    from vgpa_cli.reports.table1 import to_markdown, write_table1
+
+    store = Store(db)
+    table, paths = write_table1(store.trials_frame(), out)
+    curves = write_run_curves(store.epochs_frame(), out)
+    if table.empty:
+        console.print("no finished evaluations in the database yet "
+                      "(run `vgpa eval --baseline direct` first)")
+    else:
+        typer.echo(to_markdown(table))
+    for p in paths + curves:
+        console.print(f"wrote {p}", markup=False, highlight=False)

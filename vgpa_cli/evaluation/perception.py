@@ -1,0 +1,41 @@
+"""The env an evaluation runs in: the harvest env with the chosen perception.
+
+`state` reads fruit positions from the simulator; `camera` runs the RGB-D pipeline with a
+detector. Observers come from `vgpa_cli.envs.observers.make_observer` when this build has
+it; without it only `state` (ground truth) is available.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.scenarios.model import Scenario
+
+PERCEPTIONS = ("state", "camera")
+DETECTORS = ("color", "mask", "yolo")
+
+
+def make_observer_for(perception: str, detector: str | None = "color", weights=None):
+    if perception not in PERCEPTIONS:
+        raise VgpaError(f"unknown perception '{perception}' (state or camera)")
+    from vgpa_cli.envs import observers
+
+    factory = getattr(observers, "make_observer", None)
+    if factory is None:
+        if perception == "camera":
+            raise VgpaError("camera perception is not available in this build")
+        return observers.GroundTruth()
+    if perception == "state":
+        return factory("state")
+    if detector not in DETECTORS:
+        raise VgpaError(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
+    return factory("camera", detector=detector, weights=weights)
+
+
+def make_env(scenarios: Sequence[Scenario], perception: str, detector: str | None = "color",
+             weights=None):
+    from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+
+    return StrawberryHarvestEnv(scenarios=list(scenarios),
+                                observer=make_observer_for(perception, detector, weights))

@@ -1,0 +1,151 @@
+"""The evaluation protocol: every method, the same trials, the same held-out scenes.
+
+A `Controller` acts in `vgpa/StrawberryHarvest-v0` through the 5-D action interface and sees
+the world only through what the env perceives (`obs`, `env.perceived`,
+`env.vision_guided_option()`), never `env.world_state`. `evaluate` runs every scene × trial:
+
+- trial k of scene s resets with `trial_seed(s, k)`, so every method starts from the identical
+  world and draws the identical perception noise;
+- compute time = the observer's measured perception time + the wall time spent in `act`;
+  harvest time = simulated time to the end of the trial + compute time;
+- each trial is written in its own short transaction, so a killed eval keeps what it wrote.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from vgpa_cli.db.store import Store
+from vgpa_cli.scenarios.model import Scenario
+
+
+class Controller(Protocol):
+    """A policy under evaluation (scripted baseline or trained agent)."""
+
+    name: str
+
+    def begin_trial(self, env) -> None:
+        """A new trial has been reset in `env`; forget anything from the last one."""
+
+    def act(self, env, obs: dict[str, np.ndarray]) -> np.ndarray:
+        """The next 5-D action; may call `env.set_option(...)`."""
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    scenario_id: str
+    level: str
+    trial: int
+    success: int
+    failure_reason: str | None
+    sim_time_s: float
+    compute_time_s: float
+    steps: int
+
+    @property
+    def harvest_time_s(self) -> float:
+        return self.sim_time_s + self.compute_time_s
+
+    def row(self) -> dict[str, Any]:
+        return {"scenario_id": self.scenario_id, "level": self.level, "trial": self.trial,
+                "success": self.success, "failure_reason": self.failure_reason,
+                "harvest_time_s": self.harvest_time_s, "sim_time_s": self.sim_time_s,
+                "compute_time_s": self.compute_time_s, "steps": self.steps}
+
+
+def trial_seed(scenario: Scenario, trial: int) -> int:
+    """The reset seed of trial `trial` on `scenario`: a function of the scene and the trial
+    index only, never of the method, so all methods meet the same world and noise."""
+    return int(np.random.SeedSequence([int(scenario.seed), int(trial)]).generate_state(1)[0])
+
+
+def run_trial(env, controller: Controller, scenario: Scenario, trial: int) -> TrialResult:
+    """One harvest trial of `controller` on `scenario` (the env's step limit ends it)."""
+    base = env.unwrapped
+    obs, info = env.reset(seed=trial_seed(scenario, trial), options={"scenario": scenario})
+    act_time = 0.0
+    t0 = time.perf_counter()
+    controller.begin_trial(base)
+    act_time += time.perf_counter() - t0
+    steps = 0
+    while True:
+        t0 = time.perf_counter()
+        action = controller.act(base, obs)
+        act_time += time.perf_counter() - t0
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            break
+    success = bool(info["harvest_success"])
+    return TrialResult(scenario_id=scenario.id, level=scenario.level, trial=trial,
+                       success=int(success),
+                       failure_reason=None if success else (info["failure_reason"] or "timeout"),
+                       sim_time_s=float(info["sim_time"]),
+                       compute_time_s=float(base.compute_time) + act_time, steps=steps)
+
+
+def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
+             perception: str, store: Store, method: str, run_id: int | None = None,
+             suite: str = "", detector: str | None = None, progress: bool = True,
+             env=None, on_trial: Callable[[TrialResult], None] | None = None) -> int:
+    """Run `controller` on every scene × `trials`, write one evaluation and its trials, and
+    return the evaluation id. `env` defaults to a harvest env on `scenarios` with the
+    observer of `perception` (and `detector` for the camera)."""
+    from vgpa_cli.evaluation.perception import make_env
+
+    own = env is None
+    env = env or make_env(scenarios, perception, detector)
+    eval_id = store.create_evaluation(method=method, suite=suite, perception=perception,
+                                      trials_per_scene=trials, run_id=run_id,
+                                      detector=detector if perception == "camera" else None)
+    jobs = [(s, k) for s in scenarios for k in range(trials)]
+    try:
+        with _progress(progress, f"{method} · {perception}", len(jobs)) as advance:
+            for scenario, k in jobs:
+                result = run_trial(env, controller, scenario, k)
+                store.add_trial(eval_id, **result.row())
+                if on_trial is not None:
+                    on_trial(result)
+                advance(result)
+    finally:
+        if own:
+            env.close()
+    store.finish_evaluation(eval_id)
+    return eval_id
+
+
+class _progress:
+    """A rich progress bar with a running success count (silent when `enabled` is False)."""
+
+    def __init__(self, enabled: bool, label: str, total: int) -> None:
+        self.enabled, self.label, self.total = enabled, label, total
+        self.done = self.ok = 0
+
+    def __enter__(self):
+        if not self.enabled:
+            return lambda result: None
+        from rich.progress import (
+            BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+                            TimeRemainingColumn())
+        self.bar.__enter__()
+        self.task = self.bar.add_task(self.label, total=self.total, rate="")
+
+        def advance(result: TrialResult) -> None:
+            self.done += 1
+            self.ok += result.success
+            self.bar.update(self.task, advance=1,
+                            rate=f"success {self.ok}/{self.done}")
+        return advance
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self.bar.__exit__(*exc)
