@@ -144,3 +144,47 @@ def test_state_dict_round_trip_gives_identical_actions():
     assert np.allclose(a.propose(s), b.propose(s))
     sg = a.propose(s)
     assert np.allclose(a.act_greedy(s, sg), b.act_greedy(s, sg))
+
+
+# ---------------------------------------------------------------------------- the loop
+def smoke_cfg(method, **kw):
+    """The smoke preset on ground-truth state (the noise model is perception's to test)."""
+    from vgpa_cli.training.config import preset_config
+    from vgpa_cli.training.runner import method_config
+    return method_config(preset_config("smoke", **{"observer": "state", **kw}), method)
+
+
+def interrupt_at(n):
+    """A hook that stops the run (like Ctrl-C) once `n` episodes are done."""
+    from vgpa_cli.training.algorithm1 import Hooks
+
+    def hook(state):
+        if state.episode >= n:
+            raise KeyboardInterrupt
+    return Hooks(after_episode=hook)
+
+
+def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.training.runner import resume_run, start_run
+    store = Store(f"sqlite:///{tmp_path / 'r.db'}")
+    cfg = smoke_cfg("hac")
+    assert cfg.vision_guidance is False and cfg.paes is False
+    with pytest.raises(KeyboardInterrupt):  # killed in epoch 2, after its first episode
+        start_run(cfg, store, tmp_path / "runs", hooks=interrupt_at(cfg.episodes_per_epoch + 1))
+    rid = store.list_runs()[0].id
+    assert store.get_run(rid).status == "KILLED"
+    assert len(store.episodes_frame(rid)) == cfg.episodes_per_epoch + 1
+    resume_run(rid, store)
+    run = store.get_run(rid)
+    ep = store.epochs_frame([rid])
+    episodes = store.episodes_frame(rid)
+    assert run.status == "FINISHED" and run.method == "hac"
+    assert ep["epoch"].tolist() == [1, 2]
+    # the interrupted epoch was redone from the epoch-1 checkpoint: 3 + 3 episodes, no gaps
+    assert ep["episodes_total"].tolist() == [3, 6]
+    assert episodes["episode"].tolist() == list(range(6))
+    assert episodes["epoch"].tolist() == [1, 1, 1, 2, 2, 2]
+    assert ep["vg_episodes"].tolist() == [0, 0] and ep["alpha_push"].isna().all()
+    assert ep["high_success"].between(0, 1).all() and ep["low_success"].between(0, 1).all()
+    assert run.env_steps == int(ep["env_steps_total"].iloc[-1]) == int(episodes.steps.sum())

@@ -154,3 +154,13 @@ METHOD_OVERRIDES: dict[str, dict[str, Any]] = {
 """Config switches a method name implies on top of the preset."""
 for _name in ("no-vg", "no-paes"):
     METHODS[_name] = train_vgpa
+
+# The baselines of issue 6 train through their own loops under this contract (imported last:
+# they import Hooks/Progress/Sink from here).
+from vgpa_cli.training.flat_loop import train_flat  # noqa: E402
+from vgpa_cli.training.hac_loop import train_hac  # noqa: E402
+
+METHODS.update({"hac": train_hac, "flat": train_flat})
+# no vision guidance and no PAES in either: the stored config says so
+METHOD_OVERRIDES.update({"hac": {"vision_guidance": False, "paes": False},
+                         "flat": {"vision_guidance": False, "paes": False}})

@@ -1,0 +1,53 @@
+"""Flat DDPG+HER baseline: one policy on the whole task, same loop contract as VGPA."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vgpa_cli.db.store import Store
+from vgpa_cli.training.runner import resume_run, start_run
+from test_hac import interrupt_at, smoke_cfg  # tests/ is on sys.path under pytest
+
+
+def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
+    store = Store(f"sqlite:///{tmp_path / 'r.db'}")
+    cfg = smoke_cfg("flat")
+    with pytest.raises(KeyboardInterrupt):
+        start_run(cfg, store, tmp_path / "runs", hooks=interrupt_at(cfg.episodes_per_epoch + 2))
+    rid = store.list_runs()[0].id
+    resume_run(rid, store)
+    run = store.get_run(rid)
+    ep = store.epochs_frame([rid])
+    episodes = store.episodes_frame(rid)
+    assert run.status == "FINISHED" and run.method == "flat"
+    assert ep["epoch"].tolist() == [1, 2] and ep["episodes_total"].tolist() == [3, 6]
+    assert episodes["episode"].tolist() == list(range(6))
+    assert (episodes["n_options"] == 0).all() and not episodes["vision_guided"].any()
+    assert run.env_steps == int(episodes.steps.sum())
+
+
+def test_flat_explores_with_plain_gaussian_only(tmp_path):
+    from vgpa_cli.training.flat_loop import build_flat_agent, run_flat_episode
+    cfg = smoke_cfg("flat", learning_starts=0)
+    agent = build_flat_agent(cfg)
+    assert agent.low.paes is False
+    success, reason, steps, _ = run_flat_episode(agent, agent.train_scenes[0], seed=3)
+    # every step past warm-up is the actor plus N(0, σ²): no uniform or guided draws
+    assert agent.low.mode_counts == {"uniform": 0, "guide": 0, "policy": steps}
+    assert agent.low.replay_buffer.size() == steps and reason is not None or success
+
+
+def test_flat_controller_runs_an_evaluation_trial():
+    from vgpa_cli.agents.flat import FlatController
+    from vgpa_cli.evaluation.protocol import run_trial
+    from vgpa_cli.training.flat_loop import build_flat_agent
+    agent = build_flat_agent(smoke_cfg("flat"))
+    env = agent.env.base
+    r = run_trial(env, FlatController(agent.low), agent.val_scenes[0], trial=0)
+    assert r.steps <= cfg_steps(agent) and r.success in (0, 1)
+    assert np.isfinite(r.harvest_time_s) and r.harvest_time_s >= r.sim_time_s
+
+
+def cfg_steps(agent):
+    return agent.cfg.max_steps

@@ -1,0 +1,178 @@
+"""Training loop of the flat DDPG+HER baseline (`vgpa train --method flat`).
+
+The same epochs × episodes × steps, scenes, validation scenes and seeds, sink rows and
+epoch-end checkpoint as Algorithm 1 (it reuses `training.checkpoint` as is: the flat model is
+an SB3 `PaesDDPG` like VGPA's low level, and there is no high level to save).
+
+A trial is one HER episode. Only a harvest is a terminal; a failure or the time limit is
+stored as a truncation so it bootstraps — with −1 per step a terminal failure would be
+worth more than carrying on (the same choice as VGPA's option env).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from vgpa_cli.agents.flat import FlatController, batch, build_flat
+from vgpa_cli.agents.hac import task_goal
+from vgpa_cli.agents.paes import PaesDDPG
+from vgpa_cli.agents.vision_guidance import ema
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink
+from vgpa_cli.training.build import pick_scenarios
+from vgpa_cli.training.checkpoint import (
+    LoopState, has_checkpoint, load_checkpoint, save_checkpoint,
+)
+from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.episode import EpisodeResult, validation_seed
+from vgpa_cli.training.hac_loop import NO_SCHEDULE, make_env
+
+
+class _NoHighLevel:
+    """The flat method has no high level: nothing to save or load beside the model."""
+
+    def save(self, folder: Path) -> None:
+        pass
+
+    def load(self, folder: Path) -> None:
+        pass
+
+
+@dataclass
+class _EnvHolder:
+    base: StrawberryHarvestEnv
+
+
+@dataclass
+class FlatAgent:
+    """The pieces `training.checkpoint` saves and restores (VGPA's `Agent` layout)."""
+
+    cfg: TrainConfig
+    env: _EnvHolder
+    vec_env: DummyVecEnv
+    low: PaesDDPG
+    train_scenes: list[Scenario]
+    val_scenes: list[Scenario]
+    high: Any = field(default_factory=_NoHighLevel)
+
+
+def build_flat_agent(cfg: TrainConfig) -> FlatAgent:
+    th.set_num_threads(cfg.torch_threads)
+    scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    env = make_env(cfg, scenes)
+    env.reset(seed=cfg.seed)
+    model, vec_env = build_flat(
+        env, lr=cfg.low_lr, buffer_size=cfg.low_buffer_size,
+        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
+        gamma=cfg.low_gamma, net=tuple(cfg.low_net), n_sampled_goal=cfg.n_sampled_goal,
+        sigma=cfg.plain_sigma, seed=cfg.seed)
+    return FlatAgent(cfg, _EnvHolder(env), vec_env, model, scenes,
+                     scenes[: cfg.validation_scenes])
+
+
+def run_flat_episode(agent: FlatAgent, scenario: Scenario, seed: int) -> tuple[int, str | None,
+                                                                               int, bool]:
+    """One exploring trial, every transition into HER's buffer. Returns (harvested, failure
+    reason, steps, goal reached at some step)."""
+    env, model, cfg = agent.env.base, agent.low, agent.cfg
+    obs, info = env.reset(seed=seed, options={"scenario": scenario})
+    steps, reached = 0, False
+    while True:
+        model._last_obs = batch(obs)  # noqa: SLF001 - SB3's hook for _sample_action
+        action, buffer_action = model._sample_action(cfg.learning_starts)  # noqa: SLF001
+        next_obs, reward, term, trunc, info = env.step(action[0])
+        model.num_timesteps += 1
+        steps += 1
+        reached |= reward == 0.0
+        done = bool(term or trunc)
+        model.replay_buffer.add(
+            batch(obs), batch(next_obs), buffer_action, np.array([reward], np.float32),
+            np.array([done]), [{"TimeLimit.truncated": done and not info["harvest_success"]}])
+        obs = next_obs
+        if done:
+            return int(bool(info["harvest_success"])), info["failure_reason"], steps, reached
+
+
+def validate_flat(agent: FlatAgent) -> dict[str, float]:
+    """Greedy validation on the fixed scenes: harvests, and trials where the policy's one goal
+    (the grasp pose of Eqs. 9–10) was reached at some step — the flat 'low level'."""
+    env, ctl = agent.env.base, FlatController(agent.low)
+    wins = reached = 0
+    for s in agent.val_scenes:
+        obs, info = env.reset(seed=validation_seed(s), options={"scenario": s})
+        ctl.begin_trial(env)
+        hit = False
+        while True:
+            obs, reward, term, trunc, info = env.step(ctl.act(env, obs))
+            hit |= reward == 0.0
+            if term or trunc:
+                break
+        wins += int(bool(info["harvest_success"]))
+        reached += int(hit)
+    n = len(agent.val_scenes)
+    return {"high_success": wins / n, "low_success": reached / n}
+
+
+def train_flat(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
+               resume: bool = False, hooks: Hooks | None = None) -> LoopState:
+    """Train the flat DDPG+HER baseline for `cfg.epochs` epochs."""
+    hooks = hooks or Hooks()
+    set_random_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    agent = build_flat_agent(cfg)
+    state = LoopState()
+    if resume and has_checkpoint(run_dir):
+        state, rng = load_checkpoint(agent, run_dir)  # type: ignore[arg-type]
+    if progress:
+        progress.start(cfg, state)
+    for epoch in range(state.epoch + 1, cfg.epochs + 1):
+        t_epoch = time.perf_counter()
+        m2 = cfg.episodes_per_epoch
+        harvests = reached = 0
+        for k in range(m2):
+            scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
+            success, reason, steps, hit = run_flat_episode(agent, scene,
+                                                           int(rng.integers(2**31 - 1)))
+            model = agent.low
+            if model.num_timesteps >= cfg.learning_starts:
+                n = math.ceil(steps * cfg.update_ratio)
+                if n > 0:
+                    model.train(gradient_steps=n, batch_size=cfg.low_batch_size)
+            harvests += success
+            reached += int(hit)
+            state.env_steps += steps
+            result = EpisodeResult(scene, False, task_goal(), success, reason, steps, [])
+            sink.episode(state, epoch, result)
+            state.episode += 1
+            if progress:
+                progress.episode(epoch, k, m2, result)
+            if hooks.after_episode:
+                hooks.after_episode(state)
+        val = validate_flat(agent)
+        state.ema_high = ema(state.ema_high, val["high_success"], cfg.ema_beta)
+        state.epoch = epoch
+        state.wall_time_s += time.perf_counter() - t_epoch
+        for level in ("0.9", "0.97"):
+            if state.first_reached[level] is None and val["high_success"] >= float(level):
+                state.first_reached[level] = state.episode
+        row = dict(epoch=epoch, high_success=val["high_success"],
+                   low_success=val["low_success"], vg_episodes=0,
+                   episodes_total=state.episode, env_steps_total=state.env_steps,
+                   wall_time_s=state.wall_time_s, ema_high=state.ema_high, **NO_SCHEDULE,
+                   extra={"train_success": harvests / m2, "train_goal_reached": reached / m2,
+                          "levels": 1, "first_reached": dict(state.first_reached)})
+        save_checkpoint(agent, state, rng, run_dir)  # type: ignore[arg-type]
+        sink.epoch(state, row)
+        if progress:
+            progress.epoch(row)
+    return state

@@ -1,0 +1,181 @@
+"""Training loop of the HAC baseline (`vgpa train --method hac`), under VGPA's contract.
+
+Same env, same scenes, same budget (`TrainConfig`'s epochs × episodes × steps), same sink
+rows, same validation scenes and seeds, same epoch-end checkpoint folder and `LoopState`
+counters as Algorithm 1, so a HAC run resumes, sweeps and reports like a VGPA run. What HAC
+does within an episode is `agents.hac.HACAgent.run_episode`.
+
+Shared knobs come from `TrainConfig` (learning rate, batch, nets, discount, τ, buffer, update
+ratio); HAC's own (H, λ, thresholds, sub-goal bounds) are `HACConfig`'s defaults.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import random
+import shutil
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.utils import set_random_seed
+
+from vgpa_cli.agents.hac import HACAgent, HACConfig, horizon_for, task_goal
+from vgpa_cli.agents.vision_guidance import ema
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink
+from vgpa_cli.training.build import make_training_observer, pick_scenarios
+from vgpa_cli.training.checkpoint import CHECKPOINT, LoopState, checkpoint_dir, has_checkpoint
+from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.episode import EpisodeResult, validation_seed
+
+#: the PAES / vision-guidance columns of an epoch row, which HAC has none of
+NO_SCHEDULE = {f"{k}_{j}": None for k in ("alpha", "sigma", "gamma", "s")
+               for j in ("push", "grasp")}
+
+
+def hac_config(cfg: TrainConfig) -> HACConfig:
+    """HAC's hyper-parameters for a run: the knobs VGPA's low level also has, taken from the
+    run's config so both meet one budget; HAC's own at their defaults."""
+    base = HACConfig()
+    h_low = min(base.horizon_low, cfg.max_steps)
+    return HACConfig(
+        horizon_low=h_low, horizon_high=horizon_for(cfg.max_steps, h_low),
+        net_arch=tuple(cfg.low_net), lr=cfg.low_lr, batch_size=cfg.low_batch_size,
+        buffer_size=min(cfg.low_buffer_size, cfg.high_buffer_size * 4),
+        gamma=cfg.low_gamma, tau=cfg.low_tau,
+        # the same gradient steps per env step as VGPA's low level, per level, per episode
+        gradient_steps=max(1, math.ceil(cfg.update_ratio * cfg.max_steps)),
+        noise_low=cfg.plain_sigma, noise_high=cfg.plain_sigma)
+
+
+def make_env(cfg: TrainConfig, scenes) -> StrawberryHarvestEnv:
+    return StrawberryHarvestEnv(scenarios=scenes, world_config=WorldConfig(),
+                                observer=make_training_observer(cfg.observer),
+                                max_steps=cfg.max_steps)
+
+
+def validate_hac(agent: HACAgent, env: StrawberryHarvestEnv, scenes) -> dict[str, float]:
+    """Greedy validation on VGPA's validation scenes and seeds: harvests (high level) and
+    sub-goals reached within H (low level)."""
+    wins = proposed = reached = 0
+    for s in scenes:
+        ep = agent.run_episode(env, {"scenario": s}, train=False, seed=validation_seed(s))
+        wins += int(ep.success)
+        proposed += ep.subgoals
+        reached += ep.subgoals_reached
+    return {"high_success": wins / len(scenes),
+            "low_success": reached / proposed if proposed else 0.0}
+
+
+def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
+              resume: bool = False, hooks: Hooks | None = None) -> LoopState:
+    """Train the two-level HAC baseline for `cfg.epochs` epochs of `cfg.episodes_per_epoch`."""
+    hooks = hooks or Hooks()
+    # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
+    set_random_seed(cfg.seed)
+    th.set_num_threads(cfg.torch_threads)
+    rng = np.random.default_rng(cfg.seed)
+    scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    val_scenes = scenes[: cfg.validation_scenes]
+    env = make_env(cfg, scenes)
+    env.reset(seed=cfg.seed)
+    agent = HACAgent(hac_config(cfg), env.cfg.task, seed=cfg.seed + 1)
+    state = LoopState()
+    if resume and has_checkpoint(run_dir):
+        state, rng = load_hac_checkpoint(agent, env, run_dir)
+    if progress:
+        progress.start(cfg, state)
+
+    for epoch in range(state.epoch + 1, cfg.epochs + 1):
+        t_epoch = time.perf_counter()
+        m2 = cfg.episodes_per_epoch
+        harvests = subgoals = reached = tested = penalties = 0
+        for k in range(m2):
+            scene = scenes[int(rng.integers(len(scenes)))]
+            ep = agent.run_episode(env, {"scenario": scene}, train=True,
+                                   seed=int(rng.integers(2**31 - 1)))
+            harvests += int(ep.success)
+            subgoals += ep.subgoals
+            reached += ep.subgoals_reached
+            tested += ep.tested
+            penalties += ep.test_penalties
+            state.env_steps += ep.steps
+            result = EpisodeResult(scene, False, task_goal(), int(ep.success),
+                                   ep.failure_reason, ep.steps, [])
+            sink.episode(state, epoch, result)
+            state.episode += 1
+            if progress:
+                progress.episode(epoch, k, m2, result)
+            if hooks.after_episode:
+                hooks.after_episode(state)
+
+        val = validate_hac(agent, env, val_scenes)
+        state.ema_high = ema(state.ema_high, val["high_success"], cfg.ema_beta)
+        state.epoch = epoch
+        state.wall_time_s += time.perf_counter() - t_epoch
+        for level in ("0.9", "0.97"):
+            if state.first_reached[level] is None and val["high_success"] >= float(level):
+                state.first_reached[level] = state.episode
+        row = dict(epoch=epoch, high_success=val["high_success"],
+                   low_success=val["low_success"], vg_episodes=0,
+                   episodes_total=state.episode, env_steps_total=state.env_steps,
+                   wall_time_s=state.wall_time_s, ema_high=state.ema_high, **NO_SCHEDULE,
+                   extra={"train_success": harvests / m2,
+                          "train_subgoals_reached": reached / subgoals if subgoals else 0.0,
+                          "subgoals_tested": tested, "test_penalties": penalties,
+                          "first_reached": dict(state.first_reached)})
+        save_hac_checkpoint(agent, env, state, rng, run_dir)
+        sink.epoch(state, row)
+        if progress:
+            progress.epoch(row)
+    return state
+
+
+# ---------------------------------------------------------------------------- checkpoints
+# The folder and `state.json` are VGPA's (`training.checkpoint`), so the runner's resume reads
+# the epoch the same way; the nets and both replay buffers are HAC's own.
+def save_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, state: LoopState,
+                        rng: np.random.Generator, run_dir: Path) -> Path:
+    final = checkpoint_dir(run_dir)
+    new, old = final.with_name(CHECKPOINT + "-new"), final.with_name(CHECKPOINT + "-old")
+    shutil.rmtree(new, ignore_errors=True)
+    new.mkdir(parents=True)
+    th.save(agent.state_dict(), new / "hac.pt")
+    with open(new / "hac_buffers.pkl", "wb") as f:
+        pickle.dump(agent.buffers(), f)
+    rngs = {"loop": rng.bit_generator.state, "env": env.np_random.bit_generator.state,
+            "python": random.getstate(), "numpy": np.random.get_state(),
+            "torch": th.get_rng_state()}
+    with open(new / "rng.pkl", "wb") as f:
+        pickle.dump(rngs, f)
+    (new / "state.json").write_text(json.dumps(asdict(state), indent=2) + "\n")
+    if final.exists():  # swap by renames: a kill mid-write keeps the old checkpoint
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    new.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def load_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, run_dir: Path
+                        ) -> tuple[LoopState, np.random.Generator]:
+    folder = checkpoint_dir(run_dir)
+    agent.load_state_dict(th.load(folder / "hac.pt", weights_only=False))
+    with open(folder / "hac_buffers.pkl", "rb") as f:
+        buffers = pickle.load(f)
+    agent.low.buffer, agent.high.buffer = buffers["low"], buffers["high"]
+    with open(folder / "rng.pkl", "rb") as f:
+        rngs = pickle.load(f)
+    rng = np.random.default_rng()
+    rng.bit_generator.state = rngs["loop"]
+    env.np_random.bit_generator.state = rngs["env"]
+    random.setstate(rngs["python"])
+    np.random.set_state(rngs["numpy"])
+    th.set_rng_state(rngs["torch"])
+    return LoopState(**json.loads((folder / "state.json").read_text())), rng
