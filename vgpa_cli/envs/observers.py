@@ -14,6 +14,12 @@ from typing import Protocol
 
 import numpy as np
 
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.perception.detectors import Detector, make_detector
+from vgpa_cli.perception.noise import NoiseModel
+from vgpa_cli.perception.pipeline import FramePerception, LocaliseConfig, perceive_frame, track
+from vgpa_cli.perception.visibility import ray_visibility
+from vgpa_cli.sim.camera import Frame
 from vgpa_cli.sim.world import World, WorldState
 
 
@@ -52,3 +58,132 @@ class GroundTruth:
                         obstacles=[o.position for o in state.obstacles])
         out.compute_time = time.perf_counter() - t0
         return out
+
+
+def _cup(world: World, state: WorldState):
+    """The cup as `ray_visibility` wants it: (ee, axis, outer radius, below, above)."""
+    g = world.cfg.gripper
+    return (state.ee, state.axis, g.outer_radius, g.height - g.ee_below_rim, g.ee_below_rim)
+
+
+class NoisyState:
+    """Ground truth plus perception-like error from the fitted noise model.
+
+    Each fruit's error is drawn per call from its bin (the scenario's occlusion level × how
+    much of it the camera would see now, by ray casting against the other fruit and the cup);
+    a fruit the camera would miss is dropped, except the target, which keeps its last
+    estimate (as `CameraObserver` does). All draws come from the rng given in `reset`, so one
+    seed gives one noise sequence."""
+
+    name = "noisy"
+
+    def __init__(self, model: NoiseModel | None = None) -> None:
+        self.model = model or NoiseModel.load()
+        self.rng = np.random.default_rng(0)
+        self.level = "moderate"
+        self.eye = np.zeros(3)
+        self.last_target: np.ndarray | None = None
+
+    def reset(self, world: World, rng: np.random.Generator) -> None:
+        self.rng = rng
+        assert world.scenario is not None
+        self.level = world.scenario.level
+        self.eye = np.asarray(world.camera_pose().eye, dtype=float)
+        self.last_target = None
+
+    def perceive(self, world: World, state: WorldState) -> Perceived:
+        t0 = time.perf_counter()
+        fruits = state.fruits
+        vis = ray_visibility(self.eye, [f.position for f in fruits], [f.radius for f in fruits],
+                             _cup(world, state))
+        seen: list[np.ndarray | None] = []
+        for f, v in zip(fruits, vis):
+            detected, offset = self.model.sample(self.rng, self.level, float(v))
+            seen.append(f.position + offset if detected else None)
+        target = seen[0]
+        if target is None:
+            target = self.last_target if self.last_target is not None else (
+                fruits[0].position + self.model.sample(self.rng, self.level, 1.0)[1])
+        self.last_target = target
+        out = Perceived(target=target, obstacles=[p for p in seen[1:] if p is not None])
+        out.compute_time = time.perf_counter() - t0
+        return out
+
+
+class CameraObserver:
+    """The robot camera and the perception pipeline (the paper's Sec. III-A).
+
+    Renders the camera every `every` control steps and in between keeps the last estimate.
+    A target not detected keeps its last estimate (before the first sighting: the point the
+    camera is aimed at, which is all the robot knows); an obstacle not detected is kept while
+    something nearer covers where it was (`pipeline.track`). `compute_time` counts detection
+    and localisation only; rendering stands in for the camera's exposure and is timed apart
+    in `render_time`."""
+
+    name = "camera"
+
+    def __init__(self, detector: Detector | str = "color", every: int = 1,
+                 weights: str | None = None) -> None:
+        if every < 1:
+            raise VgpaError("the camera observer's `every` must be ≥ 1 control step")
+        self._spec = detector
+        self._weights = weights
+        self.detector: Detector | None = None if isinstance(detector, str) else detector
+        self.every = every
+        self.steps = 0
+        self.last: Perceived | None = None
+        self.last_frame: FramePerception | None = None
+        self.frame: Frame | None = None
+        """The last rendered frame (for pictures and checks)."""
+        self.render_time = 0.0
+
+    def reset(self, world: World, rng: np.random.Generator) -> None:
+        if isinstance(self._spec, str) and self.detector is None:
+            self.detector = make_detector(self._spec, world=world, weights=self._weights)
+        self.steps = 0
+        self.last = None
+        self.last_frame = None
+        self.frame = None
+        self.render_time = 0.0
+
+    def perceive(self, world: World, state: WorldState) -> Perceived:
+        if self.last is not None and self.steps % self.every != 0:
+            self.steps += 1
+            return Perceived(target=self.last.target, obstacles=list(self.last.obstacles))
+        self.steps += 1
+        assert self.detector is not None, "call reset() first"
+        t0 = time.perf_counter()
+        frame = world.render_camera()
+        self.render_time += time.perf_counter() - t0
+        self.frame = frame
+        prev_target = None if self.last is None else self.last.target
+        fp = perceive_frame(frame, self.detector, world.cfg.task, previous_target=prev_target)
+        t1 = time.perf_counter()
+        if fp.target is not None:
+            target = fp.target.position
+        elif prev_target is not None:
+            target = prev_target
+        else:
+            target = np.asarray(world.camera_pose().target, dtype=float)
+        previous = [] if self.last is None else self.last.obstacles
+        obstacles = track(previous, [o.position for o in fp.obstacles], frame,
+                          LocaliseConfig().radius["unripe"])
+        self.last_frame = fp
+        self.last = Perceived(target=target, obstacles=obstacles,
+                              compute_time=fp.timings["total_s"] + time.perf_counter() - t1)
+        return self.last
+
+
+OBSERVERS = ("state", "noisy", "camera")
+
+
+def make_observer(kind: str, detector: str = "color", weights: str | None = None) -> Observer:
+    """An observer by name: `state` (ground truth), `noisy` (ground truth + the fitted noise
+    model), `camera` (render + perception pipeline with `detector`)."""
+    if kind == "state":
+        return GroundTruth()
+    if kind == "noisy":
+        return NoisyState()
+    if kind == "camera":
+        return CameraObserver(detector, weights=weights)
+    raise VgpaError(f"unknown observer '{kind}' (choose from {', '.join(OBSERVERS)})")

@@ -124,8 +124,8 @@ def hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hue (deg, [0, 360)), saturation and value ([0, 1]) of an RGB uint8 image."""
     f = rgb.astype(np.float32) / 255.0
     r, g, b = f[..., 0], f[..., 1], f[..., 2]
-    mx = f.max(axis=-1)
-    mn = f.min(axis=-1)
+    mx = np.maximum(np.maximum(r, g), b)
+    mn = np.minimum(np.minimum(r, g), b)
     c = mx - mn
     safe = np.where(c > 0, c, 1.0)
     h = np.where(mx == r, ((g - b) / safe) % 6.0,
@@ -166,13 +166,24 @@ class ColorDetector:
     """A depth step above this (m) between neighbours separates two fruit of one colour."""
 
     def masks(self, frame: Frame) -> dict[str, np.ndarray]:
-        """Per-class pixel masks, after stem removal and depth-edge cuts."""
+        """Per-class full-frame pixel masks, after stem cuts and depth-edge cuts."""
+        (r0, c0), crop = self._cropped_masks(frame)
+        out = {}
+        for label, m in crop.items():
+            full = np.zeros(frame.rgb.shape[:2], dtype=bool)
+            full[r0:r0 + m.shape[0], c0:c0 + m.shape[1]] = m
+            out[label] = full
+        return out
+
+    def _cropped_masks(self, frame: Frame) -> tuple[tuple[int, int], dict[str, np.ndarray]]:
         rgb = frame.rgb
-        # cheap gate first: only tinted, lit pixels can be fruit (background, gutter and the
-        # grey cup drop out here, so the hue work runs on a few thousand pixels, not 77k)
-        mx = rgb.max(axis=-1).astype(np.int16)
-        mn = rgb.min(axis=-1).astype(np.int16)
-        gate = ((mx - mn) >= 8) & (mx >= int(self.min_v * 255))
+        # cheap gate first: only tinted, lit pixels can be fruit (background, gutter and most
+        # of the grey cup drop out here, so the hue work runs on a few thousand pixels)
+        r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+        # elementwise over the three planes: ~30× faster than a reduction over the last axis
+        mx = np.maximum(np.maximum(r, g), b)
+        mn = np.minimum(np.minimum(r, g), b)
+        gate = ((mx - mn) >= 8) & (mx >= int(self.min_v * 255))  # uint8: mx ≥ mn, no wrap
         rows, cols = np.nonzero(gate)
         h, s, v = hsv(rgb[rows, cols][None])
         h, s, v = h[0], s[0], v[0]
@@ -184,19 +195,32 @@ class ColorDetector:
         stem = ((h >= slo) & (h <= shi) & (s >= self.stem_s[0]) & (s <= self.stem_s[1])
                 & (v <= self.stem_max_v))
         unripe &= ~stem
-        edges = depth_edges(frame.depth, frame.near, frame.far, self.depth_jump)
+        fruit = ripe | unripe
+        if not fruit.any():
+            return (0, 0), {label: np.zeros((0, 0), dtype=bool) for label in LABELS}
+        # the rest runs on the window around the fruit-coloured pixels only
+        pad = 3
+        r0 = max(int(rows[fruit].min()) - pad, 0)
+        c0 = max(int(cols[fruit].min()) - pad, 0)
+        r1 = min(int(rows[fruit].max()) + pad + 1, rgb.shape[0])
+        c1 = min(int(cols[fruit].max()) + pad + 1, rgb.shape[1])
+        edges = depth_edges(frame.depth[r0:r1, c0:c1], frame.near, frame.far, self.depth_jump)
         out = {}
         for label, sel in (("ripe", ripe), ("unripe", unripe)):
-            m = np.zeros(gate.shape, dtype=bool)
-            m[rows[sel], cols[sel]] = True
+            m = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+            m[rows[sel] - r0, cols[sel] - c0] = True
             # the 3×3 opening drops anti-aliased stem edges and specks
             out[label] = ndimage.binary_opening(m & ~edges, structure=_SQUARE)
-        return out
+        return (r0, c0), out
 
     def detect(self, frame: Frame) -> list[Detection]:
+        (r0, c0), crop = self._cropped_masks(frame)
         out: list[Detection] = []
-        for label, m in self.masks(frame).items():
-            out += _detections_from_mask(m, label, self.min_pixels)
+        for label, m in crop.items():
+            for d in _detections_from_mask(m, label, self.min_pixels):
+                d.rows, d.cols = d.rows + r0, d.cols + c0
+                d.x0, d.x1, d.y0, d.y1 = d.x0 + c0, d.x1 + c0, d.y0 + r0, d.y1 + r0
+                out.append(d)
         return out
 
 

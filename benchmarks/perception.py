@@ -1,0 +1,230 @@
+"""Perception accuracy and speed over both scenario suites, at rest and after random pushes.
+
+For every scenario of DIR/train and DIR/test (as `vgpa scenarios gen --out DIR` writes them)
+the camera observer perceives the scene at rest, then after each of `--pushes` random gripper
+pushes (the cup driven up into the cluster at a random offset and swept sideways: the cup in
+view, fruit displaced) and again after the cup drew back (fruit swinging). Each frame is
+scored against the simulator:
+
+- recall: detected fruit / fruit with ≥ 20 % of their silhouette visible (segmentation mask);
+- precision: detections matching a true fruit of their class (within 20 mm) / detections;
+- mean / p95 3-D error of matched detections (mm);
+- vg_accuracy: frames where the observer's vision-guided option (push iff an obstacle centre
+  is in the ROI) equals the one from ground truth;
+- ms_per_frame: detection + localisation (+ ROI) per frame; rendering is timed apart.
+
+It also fits the noise model of perceived positions from the same measurements and writes it
+(`--noise-out`; the shipped one is `vgpa_cli/data/noise_model.json`).
+
+    python benchmarks/perception.py --suite scenarios [--detector color|mask|yolo]
+        [--weights FILE] [--out reports/perception.json] [--pushes 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from rich.progress import track as progress
+
+import vgpa_cli  # noqa: F401
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.envs.observers import CameraObserver
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.perception.detectors import make_detector
+from vgpa_cli.perception.noise import NoiseModel
+from vgpa_cli.perception.roi import vision_guided_option
+from vgpa_cli.perception.visibility import mask_visibility, ray_visibility
+from vgpa_cli.scenarios.io import load_suite
+from vgpa_cli.sim.world import World
+
+MIN_VISIBLE = 0.2
+MATCH_GATE = 0.020
+TARGETS = {"recall": (">=", 0.98), "mean_error_mm": ("<=", 5.0), "p95_error_mm": ("<=", 10.0),
+           "vg_accuracy": (">=", 0.98), "ms_per_frame": ("<=", 10.0)}
+
+
+def match(truth: list[tuple[np.ndarray, str]], ests: list[tuple[np.ndarray, str]]
+          ) -> dict[int, int]:
+    """Greedy nearest matching of estimates to true fruit of the same class within the gate:
+    true index → estimate index."""
+    pairs = sorted((float(np.linalg.norm(e - t)), i, j)
+                   for i, (t, tl) in enumerate(truth) for j, (e, el) in enumerate(ests)
+                   if tl == el)
+    out: dict[int, int] = {}
+    used: set[int] = set()
+    for d, i, j in pairs:
+        if d > MATCH_GATE:
+            break
+        if i not in out and j not in used:
+            out[i] = j
+            used.add(j)
+    return out
+
+
+def push_moves(world: World, rng: np.random.Generator) -> list[np.ndarray]:
+    """A random push: to a random point under and around the target, then a sideways sweep."""
+    assert world.scenario is not None
+    t = np.asarray(world.scenario.target.rest_position)
+    goal = t + np.array([rng.uniform(-0.025, 0.025), rng.uniform(-0.015, 0.015),
+                         rng.uniform(-0.045, -0.005)])
+    ee = world.state().ee
+    moves = []
+    for _ in range(14):
+        step = np.clip((goal - ee) / world.cfg.action.max_translation, -1, 1)
+        moves.append(step)
+        ee = ee + step * world.cfg.action.max_translation
+    sweep = rng.normal(size=2)
+    sweep = sweep / np.linalg.norm(sweep)
+    moves += [np.array([sweep[0], sweep[1], 0.0])] * int(rng.integers(2, 5))
+    return [np.r_[m, 0.0, 0.0] for m in moves]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--suite", required=True, help="folder holding train/ and test/")
+    ap.add_argument("--detector", default="color", choices=["color", "mask", "yolo"])
+    ap.add_argument("--weights", default=None, help="detector weights (yolo)")
+    ap.add_argument("--out", default="reports/perception.json")
+    ap.add_argument("--noise-out", default="reports/noise_model.json",
+                    help="where to write the fitted noise model")
+    ap.add_argument("--pushes", type=int, default=2, help="random pushes per scenario")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--limit", type=int, default=0, help="use only the first N scenarios")
+    args = ap.parse_args()
+    try:
+        run(args)
+    except VgpaError as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def run(args: argparse.Namespace) -> None:
+    root = Path(args.suite)
+    folders = [root / "train", root / "test"]
+    if not all(f.is_dir() for f in folders):
+        raise VgpaError(f"{root}: expected train/ and test/ inside (vgpa scenarios gen --out DIR)")
+    scenarios = [s for f in folders for s in load_suite(f)]
+    if args.limit:
+        scenarios = scenarios[: args.limit]
+    cfg = WorldConfig()
+    world = World(cfg)
+    detector = make_detector(args.detector, world=world, weights=args.weights)
+    g = cfg.gripper
+    visible = detected = n_est = n_correct = 0
+    errors: list[float] = []
+    vg_ok = vg_raw_ok = frames = 0
+    level_ok = 0
+    det_ms: list[float] = []
+    render_ms: list[float] = []
+    records: list[dict] = []
+    by_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}  # recall per frame kind
+    rng = np.random.default_rng(args.seed)
+    for s in progress(scenarios, description=f"perception ({args.detector})"):
+        world.load(s)
+        obs = CameraObserver(detector)
+        obs.reset(world, rng)
+        sequence = [("rest", [])]
+        for _ in range(args.pushes):
+            moves = push_moves(world, rng)
+            sequence += [("pushed", moves), ("withdrawn", [np.array([0, 0, -1.0, 0, 0])] * 6)]
+        for kind, moves in sequence:
+            for a in moves:
+                world.step(a)
+            if kind == "withdrawn":
+                world.settle(0.3)
+            state = world.state()
+            if world.outcome(state).reason in ("dropped_target", "unstable"):
+                break  # the scene is gone; frames of a fallen fruit measure nothing
+            r0 = obs.render_time
+            perceived = obs.perceive(world, state)
+            render_ms.append((obs.render_time - r0) * 1e3)
+            fp = obs.last_frame
+            assert fp is not None
+            det_ms.append(fp.timings["total_s"] * 1e3)
+            frames += 1
+            truth = [(f.position, "ripe" if f.is_target else "unripe") for f in state.fruits]
+            ests = ([(fp.target.position, "ripe")] if fp.target is not None else [])
+            ests += [(o.position, "unripe") for o in fp.obstacles]
+            m = match(truth, ests)
+            vis_mask = [mask_visibility(obs.frame, fr.uid, st.position, st.radius)
+                        for fr, st in zip(world.fruits, state.fruits)]
+            vis_ray = ray_visibility(world.camera_pose().eye, [f.position for f in state.fruits],
+                                     [f.radius for f in state.fruits],
+                                     (state.ee, state.axis, g.outer_radius,
+                                      g.height - g.ee_below_rim, g.ee_below_rim))
+            for i, st in enumerate(state.fruits):
+                hit = i in m
+                if vis_mask[i] >= MIN_VISIBLE:
+                    visible += 1
+                    detected += hit
+                    by_kind[kind][0] += 1
+                    by_kind[kind][1] += hit
+                err = (ests[m[i]][0] - st.position) if hit else None
+                if hit:
+                    errors.append(float(np.linalg.norm(err)) * 1e3)
+                records.append({"level": s.level, "visibility": float(vis_ray[i]),
+                                "detected": hit,
+                                "error": None if err is None else [float(v) for v in err]})
+            n_est += len(ests)
+            n_correct += len(m)
+            true_vg = vision_guided_option(state.target.position,
+                                           [o.position for o in state.obstacles], cfg.task)
+            vg_ok += vision_guided_option(perceived.target, perceived.obstacles, cfg.task) == true_vg
+            vg_raw_ok += fp.option == true_vg
+            if kind == "rest":
+                level_ok += fp.occlusion_level == s.level
+    world.close()
+    err = np.asarray(errors) if errors else np.array([np.nan])
+    result = {
+        "recall": round(detected / max(visible, 1), 4),
+        "precision": round(n_correct / max(n_est, 1), 4),
+        "mean_error_mm": round(float(err.mean()), 3),
+        "p95_error_mm": round(float(np.percentile(err, 95)), 3),
+        "vg_accuracy": round(vg_ok / max(frames, 1), 4),
+        "ms_per_frame": round(float(np.mean(det_ms)), 3),
+        "detector": args.detector,
+        "frames": frames,
+        "scenarios": len(scenarios),
+        "fruit_visible_20pct": visible,
+        "max_error_mm": round(float(err.max()), 3),
+        "p95_ms_per_frame": round(float(np.percentile(det_ms, 95)), 3),
+        "render_ms_per_frame": round(float(np.mean(render_ms)), 3),
+        "vg_accuracy_single_frame": round(vg_raw_ok / max(frames, 1), 4),
+        "level_accuracy_at_rest": round(level_ok / max(len(scenarios), 1), 4),
+        "recall_by_frame": {k: round(v[1] / max(v[0], 1), 4) for k, v in by_kind.items()},
+        "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "note": "ms on a shared 2-core machine: noisy; rendering excluded from ms_per_frame",
+    }
+    result["targets_met"] = {k: (result[k] >= v if op == ">=" else result[k] <= v)
+                             for k, (op, v) in TARGETS.items()}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    model = NoiseModel.fit(records, detector=args.detector, source={
+        "suites": [str(f) for f in folders], "frames": frames, "pushes": args.pushes,
+        "seed": args.seed, "code": _git_version(), "date": time.strftime("%Y-%m-%d")})
+    model.save(args.noise_out)
+    for k in ("recall", "precision", "mean_error_mm", "p95_error_mm", "vg_accuracy",
+              "ms_per_frame"):
+        flag = "" if k not in TARGETS else ("  ok" if result["targets_met"][k] else "  MISSED")
+        print(f"{k:>16}: {result[k]}{flag}")
+    print(f"{'render ms':>16}: {result['render_ms_per_frame']} (excluded)  frames: {frames}")
+    print(f"wrote {args.out} and {args.noise_out}")
+
+
+def _git_version() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+if __name__ == "__main__":
+    main()
