@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vgpa_cli.agents.diol import DIOL
-from vgpa_cli.agents.low_level import current_obs, high_level_obs
+from vgpa_cli.agents.low_level import current_obs, high_level_obs, scale_obs
 from vgpa_cli.envs import rewards as R
 
 HARVEST_GOAL = np.array([0.0, 1.0], dtype=np.float32)
@@ -51,13 +51,14 @@ class HierarchicalController:
             reached = float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
             cur.achieved = reached == 0.0
         if cur is None or cur.achieved or cur.steps >= self.caps[cur.option]:
-            option = self.high.greedy(high_level_obs(obs["observation"]), self.goal)
+            seen = scale_obs(obs)
+            option = self.high.greedy(high_level_obs(seen["observation"]), self.goal)
             env.set_option(option)
             obs = current_obs(env)
             cur = OptionRecord(option, "policy")
             self.options.append(cur)
         cur.steps += 1
-        return self.actor({k: v[None] for k, v in obs.items()})
+        return self.actor({k: v[None] for k, v in scale_obs(obs).items()})
 
     def end_trial(self, info: dict) -> None:
         """Close the last option with the trial's final step (the protocol has no such call;

@@ -15,6 +15,9 @@ terminal state: with −1 per step a terminal would be worth more than carrying 
 
 On its own (`option=None` at reset) an option episode takes the vision-guided option, so plain
 SB3 `learn()` runs on it as a flat option-chaining env — the throughput baseline.
+
+Its observations are scaled for the networks (`scale_obs`); `compute_reward` undoes the goal
+scale, so HER's rewards are exactly Eqs. 8–10 of the env.
 """
 
 from __future__ import annotations
@@ -25,7 +28,38 @@ import gymnasium as gym
 import numpy as np
 
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
+
+
+def _obs_scale() -> np.ndarray:
+    s = np.ones(OBS_DIM, dtype=np.float32)
+    for key in ("ee_minus_target", "handled_minus_target"):
+        s[OBS_LAYOUT[key]] = 20.0
+    s[OBS_LAYOUT["target_below_gutter"]] = 10.0
+    s[OBS_LAYOUT["roll_pitch"]] = 2.0
+    s[OBS_LAYOUT["ee_velocity"]] = 4.0
+    base = OBS_LAYOUT["obstacles_minus_target"].start
+    for k in range((OBS_LAYOUT["obstacles_minus_target"].stop - base) // 4):
+        s[base + 4 * k: base + 4 * k + 3] = 20.0
+    return s
+
+
+#: Fixed input scales for the networks. The env speaks metres and radians, so the few
+#: centimetres that matter here would reach the networks as ~0.01; ×20 puts 5 cm at 1.
+#: Fixed (not running statistics) so training, resume and evaluation see identical inputs.
+OBS_SCALE = _obs_scale()
+GOAL_SCALE = np.array([1.0, 1.0, 20.0, 20.0, 20.0, 20.0, 2.0], dtype=np.float32)
+
+
+def scale_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The env's observation as the networks see it (any leading axes)."""
+    return {"observation": (np.asarray(obs["observation"]) * OBS_SCALE).astype(np.float32),
+            "achieved_goal": (np.asarray(obs["achieved_goal"]) * GOAL_SCALE).astype(np.float32),
+            "desired_goal": (np.asarray(obs["desired_goal"]) * GOAL_SCALE).astype(np.float32)}
+
+
+def unscale_goal(goal) -> np.ndarray:
+    return np.asarray(goal, dtype=np.float64) / GOAL_SCALE
 
 #: the high level's state: the observation without the option flag and the handled obstacle
 #: (both belong to the option being run, not to the scene)
@@ -74,6 +108,7 @@ class OptionEnv(gym.Env):
 
     def step(self, action):
         obs, reward, term, trunc, info = self.base.step(action)
+        obs = scale_obs(obs)
         self.option_steps += 1
         self.trial_over = bool(term or trunc)
         harvested = bool(info["harvest_success"])
@@ -85,7 +120,8 @@ class OptionEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def compute_reward(self, achieved_goal, desired_goal, info):
-        return self.base.compute_reward(achieved_goal, desired_goal, info)
+        return self.base.compute_reward(unscale_goal(achieved_goal), unscale_goal(desired_goal),
+                                        info)
 
     def close(self) -> None:
         self.base.close()
@@ -98,7 +134,7 @@ class OptionEnv(gym.Env):
         obs, _ = self.base.reset(seed=seed, options=opts)
         self.trial_over = False
         self.option_steps = 0
-        return obs
+        return scale_obs(obs)
 
     def begin_option(self, option: int | None) -> dict[str, np.ndarray]:
         """Start an option on the world as it is; returns the observation for it."""
@@ -106,4 +142,4 @@ class OptionEnv(gym.Env):
             option = self.base.vision_guided_option()
         self.base.set_option(int(option))
         self.option_steps = 0
-        return current_obs(self.base)
+        return scale_obs(current_obs(self.base))

@@ -3,6 +3,7 @@ and the high level (DIOL), all from one `TrainConfig`."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.agents.controller import HierarchicalController
 from vgpa_cli.agents.diol import DIOL
-from vgpa_cli.agents.low_level import HIGH_OBS_DIM, OptionEnv
+from vgpa_cli.agents.low_level import GOAL_SCALE, HIGH_OBS_DIM, OptionEnv
 from vgpa_cli.agents.paes import PaesDDPG, PaesSchedule, paes_schedule
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import observers
@@ -45,12 +46,18 @@ def controller_from(high: DIOL, low: PaesDDPG, caps: dict[int, int]) -> Hierarch
 
 
 def make_training_observer(name: str):
-    """`noisy` (the perception-calibrated noise model) when this build has it, else ground
-    truth; `state` is ground truth."""
+    """`noisy` (the perception-calibrated noise model) when this build has one fitted, else
+    ground truth (with a warning: the run then trains on exact state); `state` is ground
+    truth."""
     factory = getattr(observers, "make_observer", None)
     if factory is None or name == "state":
         return observers.GroundTruth()
-    return factory(name)
+    try:
+        return factory(name)
+    except VgpaError as e:
+        warnings.warn(f"observer '{name}' unavailable ({e}); training on ground truth",
+                      stacklevel=2)
+        return observers.GroundTruth()
 
 
 def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
@@ -90,7 +97,8 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
                                   goal_selection_strategy="future"),
         policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed, verbose=0,
         device="cpu",
-        stage_goals=[R.desired_goal(R.PUSH, task), R.desired_goal(R.GRASP, task)],
+        stage_goals=[R.desired_goal(R.PUSH, task) * GOAL_SCALE,
+                     R.desired_goal(R.GRASP, task) * GOAL_SCALE],
         option_slice=OBS_LAYOUT["option"], paes=cfg.paes, schedule=initial_schedule(cfg),
         kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1,
     )

@@ -56,7 +56,7 @@ class TrainConfig:
     """Replay buffer capacity (transitions)."""
     low_net: tuple[int, int] = (128, 128)
     """Hidden widths of actor and critic (ReLU MLPs)."""
-    low_gamma: float = 0.95
+    low_gamma: float = 0.98
     """Discount of the low level."""
     low_tau: float = 0.05
     """Soft target update rate of the low level."""
@@ -86,7 +86,7 @@ class TrainConfig:
     """Soft target update rate of DIOL."""
     high_update_ratio: float = 0.1
     """DIOL gradient steps per env step, after each episode (paper line 25)."""
-    epsilon: tuple[float, float] = (0.3, 0.05)
+    epsilon: tuple[float, float] = (0.5, 0.05)
     """ε-greedy of the high level: from the first to the second value, linearly over epochs."""
     separate_goal_prob: float = 0.2
     """Probability of sampling g^H = (1,0) (obstacles separated) instead of (0,1) (harvest),
@@ -95,7 +95,7 @@ class TrainConfig:
     # -- vision guidance (Eq. 3)
     vision_guidance: bool = True
     """Take D episodes per epoch's options from the vision-guided module (`no-vg`: False)."""
-    vg_alpha_max: float = 0.9
+    vg_alpha_max: float = 0.7
     """α_max: upper bound of the guided share."""
     vg_alpha_min: float = 0.1
     """α_min: lower bound of the guided share."""

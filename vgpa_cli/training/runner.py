@@ -62,6 +62,13 @@ def run_name(cfg: TrainConfig) -> str:
 def start_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
               progress: Progress | None = None, hooks: Hooks | None = None) -> int:
     """Create the run row and train it; returns the run id."""
+    run_id = create_run(cfg, store, runs_dir)
+    train_run(run_id, store, progress, hooks)
+    return run_id
+
+
+def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs")) -> int:
+    """The run's row (RUNNING, resolved config, seed) and its folder; returns the run id."""
     name = run_name(cfg)
     run_dir = Path(runs_dir) / name
     if run_dir.exists():  # two runs in the same second: make the name unique
@@ -69,10 +76,16 @@ def start_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
         run_dir = Path(runs_dir) / name
     run_dir.mkdir(parents=True)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
-    run_id = store.create_run(name, cfg.method, cfg.preset, cfg.to_dict(), cfg.seed,
-                              str(run_dir))
-    _execute(cfg, run_id, run_dir, store, progress, hooks, resume=False)
-    return run_id
+    return store.create_run(name, cfg.method, cfg.preset, cfg.to_dict(), cfg.seed,
+                            str(run_dir))
+
+
+def train_run(run_id: int, store: Store, progress: Progress | None = None,
+              hooks: Hooks | None = None) -> None:
+    """Train a freshly created run from its first epoch."""
+    rec = store.get_run(run_id)
+    _execute(config_from_dict(rec.config), run_id, Path(rec.run_dir), store, progress, hooks,
+             resume=False)
 
 
 def resume_run(run_id: int, store: Store, progress: Progress | None = None,

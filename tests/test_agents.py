@@ -1,0 +1,225 @@
+"""The VGPA agent's pieces: Eqs. 3–6 against hand-worked numbers, DIOL's target, the option
+env, PAES inside SB3's action sampling, the greedy controller."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch as th
+
+import vgpa_cli  # noqa: F401
+from tests.conftest import beneath_obstacle, make_scenario
+from vgpa_cli.agents import paes as P
+from vgpa_cli.agents.diol import DIOL, diol_target
+from vgpa_cli.agents.low_level import (
+    GOAL_SCALE, HIGH_OBS_DIM, OptionEnv, high_level_obs, scale_obs,
+)
+from vgpa_cli.agents.vision_guidance import (
+    ema, pick_guided_episodes, sigmoid, vision_guided_episodes,
+)
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.harvest_env import OBS_DIM, StrawberryHarvestEnv
+
+VG = dict(alpha_max=0.9, alpha_min=0.1, k=0.5, tau0=10.0, lam=1.0)
+
+
+# ---------------------------------------------------------------------------- Eq. 3
+def test_eq3_at_the_inflection_with_no_success():
+    # τ = τ0: σ = 0.5 → ratio = 0.9 − 0.8·0.5 = 0.5; e^0 = 1; 0.5·100 = 50
+    assert vision_guided_episodes(10, 0.0, 100, **VG) == 50
+
+
+def test_eq3_success_cuts_the_guided_share():
+    # ratio 0.5 as above; e^(−1·0.5) = 0.60653 → 0.5·0.60653·100 = 30.33 → 30
+    assert vision_guided_episodes(10, 0.5, 100, **VG) == 30
+    # full success: e^(−1) = 0.36788 → 18.39 → 18
+    assert vision_guided_episodes(10, 1.0, 100, **VG) == 18
+
+
+def test_eq3_early_and_late_epochs():
+    # τ = 0: σ(−5) = 0.0066929 → ratio = 0.9 − 0.8·0.0066929 = 0.894646 → 89.46 → 89
+    assert vision_guided_episodes(0, 0.0, 100, **VG) == 89
+    # τ = 30: σ(10) = 0.9999546 → ratio = 0.1000363 → 10.0036 → 10
+    assert vision_guided_episodes(30, 0.0, 100, **VG) == 10
+    # M2 = 4 at the inflection: 0.5·4 = 2 exactly (no float floor to 1)
+    assert vision_guided_episodes(10, 0.0, 4, **VG) == 2
+
+
+def test_sigmoid_ema_and_guided_pick():
+    assert sigmoid(0.0) == 0.5
+    assert sigmoid(-800.0) == pytest.approx(0.0) and sigmoid(800.0) == pytest.approx(1.0)
+    assert ema(0.2, 1.0, 0.7) == pytest.approx(0.7 * 0.2 + 0.3)  # 0.44
+    picked = pick_guided_episodes(3, 10, np.random.default_rng(0))
+    assert len(picked) == 3 and all(0 <= i < 10 for i in picked)
+    assert pick_guided_episodes(0, 10, np.random.default_rng(0)) == set()
+
+
+# ---------------------------------------------------------------------------- Eqs. 4–6
+def test_eq5_exploration_shrinks_with_success():
+    a, s = P.update_exploration(0.25, c_alpha=0.4, c_sigma=0.2)
+    assert a == pytest.approx(0.3) and s == pytest.approx(0.15)  # 0.4·0.75, 0.2·0.75
+    assert P.update_exploration(1.0, 0.4, 0.2) == (0.0, 0.0)
+
+
+def test_eq6_guiding_probability():
+    # c_g·(S_g − S_j) = 0.5·(0.9 − 0.3) = 0.3, inside [0.05, 0.4]
+    assert P.guiding_probability(0.9, 0.3, 0.5, 0.05, 0.4) == pytest.approx(0.3)
+    # gap 0.9 → 0.45, clipped to γ_max 0.4
+    assert P.guiding_probability(1.0, 0.1, 0.5, 0.05, 0.4) == pytest.approx(0.4)
+    # the current stage ahead of the guide: (·)₊ = 0 → γ_min
+    assert P.guiding_probability(0.8, 0.9, 0.5, 0.05, 0.4) == pytest.approx(0.05)
+    # nothing mastered: no guidance at all
+    assert P.guiding_probability(None, 0.1, 0.5, 0.05, 0.4) == 0.0
+
+
+def test_paes_schedule_for_both_stages():
+    # S = (push 0.2, grasp 0.9), mastery 0.8: grasp is mastered and guides push;
+    # push is not, so grasp has no guide.
+    sch = P.paes_schedule([0.2, 0.9], c_alpha=0.5, c_sigma=0.3, c_g=0.5, gamma_min=0.0,
+                          gamma_max=0.3, mastery=0.8)
+    assert sch.guide == [1, None]
+    np.testing.assert_allclose(sch.alpha, [0.4, 0.05])       # 0.5·0.8, 0.5·0.1
+    np.testing.assert_allclose(sch.sigma, [0.24, 0.03])      # 0.3·0.8, 0.3·0.1
+    np.testing.assert_allclose(sch.gamma, [0.3, 0.0])        # min(0.5·0.7, 0.3), none
+    assert P.highest_mastered_stage([0.9, 0.95], 0, 0.8) == 1
+    assert P.highest_mastered_stage([0.9, 0.95], 1, 0.8) == 0
+    assert P.highest_mastered_stage([0.1, 0.2], 1, 0.8) is None
+
+
+def test_eq4_branches():
+    assert P.paes_mode(0.05, alpha=0.1, gamma=0.2) == P.UNIFORM
+    assert P.paes_mode(0.15, alpha=0.1, gamma=0.2) == P.GUIDE
+    assert P.paes_mode(0.35, alpha=0.1, gamma=0.2) == P.POLICY
+    rng = np.random.default_rng(0)
+    cur, guide = np.full(5, 0.5, np.float32), np.full(5, -0.5, np.float32)
+    # σ = 0: the policy branch is the policy's action exactly, the guide branch the guide's
+    a, mode = P.paes_action(rng, cur, guide, alpha=0.0, gamma=0.0, sigma=0.0, kappa=0.5)
+    assert mode == P.POLICY and np.array_equal(a, cur)
+    a, mode = P.paes_action(rng, cur, guide, alpha=0.0, gamma=1.0, sigma=0.0, kappa=0.5)
+    assert mode == P.GUIDE and np.array_equal(a, guide)
+    # no guide: its probability falls to the policy
+    _, mode = P.paes_action(rng, cur, None, alpha=0.0, gamma=1.0, sigma=0.0, kappa=0.5)
+    assert mode == P.POLICY
+
+
+def test_eq4_frequencies_and_noise_scales():
+    rng = np.random.default_rng(1)
+    cur, guide = np.zeros(5, np.float32), np.zeros(5, np.float32)
+    modes, guided, own = [], [], []
+    for _ in range(20000):
+        a, m = P.paes_action(rng, cur, guide, alpha=0.2, gamma=0.3, sigma=0.1, kappa=0.5)
+        modes.append(m)
+        (guided if m == P.GUIDE else own if m == P.POLICY else []).append(a)
+    f = {m: modes.count(m) / len(modes) for m in (P.UNIFORM, P.GUIDE, P.POLICY)}
+    assert f[P.UNIFORM] == pytest.approx(0.2, abs=0.015)
+    assert f[P.GUIDE] == pytest.approx(0.3, abs=0.015)
+    assert f[P.POLICY] == pytest.approx(0.5, abs=0.015)
+    assert np.std(guided) == pytest.approx(0.05, rel=0.05)   # κσ = 0.5·0.1
+    assert np.std(own) == pytest.approx(0.1, rel=0.05)       # σ
+
+
+# ---------------------------------------------------------------------------- DIOL
+def test_diol_target_intra_option_and_double_min():
+    # two transitions, γ = 0.9, two options
+    q1 = th.tensor([[-2.0, -1.0], [-3.0, -4.0]])
+    q2 = th.tensor([[-2.5, -0.5], [-1.0, -5.0]])
+    y = diol_target(reward=th.tensor([-1.0, -1.0]), done=th.tensor([0.0, 0.0]),
+                    ended=th.tensor([0.0, 1.0]), option=th.tensor([0, 1]),
+                    q1_next=q1, q2_next=q2, gamma=0.9)
+    # row 0 continues option 0: min(−2, −2.5) = −2.5 → −1 + 0.9·(−2.5) = −3.25
+    # row 1 ended: max per net (−3, −1) → min = −3 → −1 − 2.7 = −3.7
+    np.testing.assert_allclose(y.numpy(), [-3.25, -3.7])
+    # done: the reward alone; the clamp: nothing below −1/(1−γ) = −10, nothing above 0
+    y = diol_target(th.tensor([0.0, -1.0]), th.tensor([1.0, 0.0]), th.tensor([0.0, 0.0]),
+                    th.tensor([0, 0]), th.full((2, 2), -50.0), th.full((2, 2), -50.0), 0.9)
+    np.testing.assert_allclose(y.numpy(), [0.0, -10.0])
+
+
+def test_diol_learns_which_option_a_state_wants():
+    """A two-state toy: in state A option 0 reaches the goal (r = 0, done), option 1 costs
+    −1 and stays; DIOL must prefer option 0 in A and have Q(A, 1) ≈ −1 + γ·0 = −1."""
+    agent = DIOL(obs_dim=2, hidden=(16,), lr=5e-3, gamma=0.9, batch_size=32, seed=0)
+    a, goal = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    for _ in range(200):
+        agent.store(a, goal, 0, 0.0, a, ended=True, done=True)
+        agent.store(a, goal, 1, -1.0, a, ended=True, done=False)
+    agent.train(600)
+    q = agent.values(a, goal)
+    assert agent.greedy(a, goal) == 0
+    assert q[0] == pytest.approx(0.0, abs=0.1) and q[1] == pytest.approx(-1.0, abs=0.15)
+
+
+# ---------------------------------------------------------------------------- option env
+def test_option_env_episodes_keep_the_world():
+    base = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
+    env = OptionEnv(base, push_cap=3, grasp_cap=50)
+    obs, _ = env.reset(seed=0, options={"option": R.PUSH})
+    assert obs["desired_goal"][R.PUSH] == 1.0
+    assert obs["desired_goal"][R.I_OFFSET] == pytest.approx(0.0425 * 20)  # scaled goal
+    for k in range(3):
+        obs, r, term, trunc, info = env.step(np.array([0, 0, 1, 0, 0], np.float32))
+    assert trunc and not term and info["option_capped"] and not env.trial_over
+    ee = base.world_state.ee.copy()
+    obs, _ = env.reset(options={"option": R.GRASP})          # same trial, next option
+    assert np.array_equal(base.world_state.ee, ee) and base.world.step_count == 3
+    assert obs["desired_goal"][R.GRASP] == 1.0
+    # compute_reward on scaled goals is Eqs. 8–10 on the unscaled ones
+    a = R.achieved_goal(R.PUSH, 0.041, [0, 0, 0], 0.0) * GOAL_SCALE
+    d = R.desired_goal(R.PUSH, base.cfg.task) * GOAL_SCALE
+    assert env.compute_reward(a, d, {}) == 0.0
+    a2 = R.achieved_goal(R.PUSH, 0.030, [0, 0, 0], 0.0) * GOAL_SCALE
+    np.testing.assert_allclose(env.compute_reward(np.stack([a, a2]), np.stack([d, d]), {}),
+                               [0.0, -0.7])
+
+
+def test_harvest_ends_the_option_as_terminated():
+    base = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    env = OptionEnv(base, push_cap=10, grasp_cap=200)
+    env.reset(seed=0, options={"option": R.GRASP})
+    for _ in range(200):
+        _, r, term, trunc, info = env.step(np.array([0, 0, 1, 0, 0], np.float32))
+        if term or trunc:
+            break
+    assert term and not trunc and info["harvest_success"] and r == 0.0 and env.trial_over
+
+
+def test_scaling_and_high_level_state():
+    raw = {"observation": np.ones(OBS_DIM, np.float32),
+           "achieved_goal": np.ones(R.GOAL_DIM, np.float32),
+           "desired_goal": np.ones(R.GOAL_DIM, np.float32)}
+    s = scale_obs(raw)
+    assert s["observation"][0] == 20.0 and s["observation"][-1] == 1.0  # ee offset, flag
+    np.testing.assert_allclose(s["desired_goal"], GOAL_SCALE)
+    h = high_level_obs(np.arange(OBS_DIM, dtype=np.float32))
+    assert h.shape == (HIGH_OBS_DIM,) and 9 not in h and 12 not in h and OBS_DIM - 1 not in h
+
+
+# ---------------------------------------------------------------------------- PAES in SB3
+def test_paes_ddpg_samples_through_its_schedule():
+    from vgpa_cli.training.build import build_agent, obs_batch
+    from vgpa_cli.training.config import preset_config
+
+    agent = build_agent(preset_config("smoke"))
+    low = agent.low
+    obs = agent.env.begin_option(R.PUSH)
+    low._last_obs = obs_batch(obs)
+    low.num_timesteps = 0  # warm-up: uniform, SB3's branch
+    a, buf = low._sample_action(learning_starts=10)
+    assert a.shape == (1, 5) and np.array_equal(a, buf)
+    low.num_timesteps = 10
+    # σ = 0 and α = γ = 0: the behaviour action is the deterministic actor's
+    low.schedule = P.PaesSchedule([0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [None, None])
+    a, _ = low._sample_action(learning_starts=10)
+    np.testing.assert_allclose(a[0], low.actor_action(obs_batch(obs)), atol=1e-6)
+    # α = 1: uniform whatever the actor says
+    low.schedule = P.PaesSchedule([1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [None, None])
+    before = low.mode_counts[P.UNIFORM]
+    low._sample_action(learning_starts=10)
+    assert low.mode_counts[P.UNIFORM] == before + 1
+    # the guide observation asks for the other stage's goal and flag
+    g = low.as_stage(obs_batch(obs), R.GRASP)
+    assert g["desired_goal"][0, R.GRASP] == 1.0 and g["desired_goal"][0, R.PUSH] == 0.0
+    assert math.isclose(float(g["observation"][0, -1]), 1.0)
+    assert math.isclose(float(g["observation"][0, -2]), 0.0)

@@ -1,0 +1,124 @@
+"""`vgpa train`: a smoke run end to end, kill and resume, seed determinism, config errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import vgpa_cli  # noqa: F401
+from vgpa_cli.cli.app import app
+from vgpa_cli.db.store import Store
+from vgpa_cli.errors import ConfigError
+from vgpa_cli.training.algorithm1 import Hooks, epsilon_at
+from vgpa_cli.training.config import preset_config, resolve_config
+from vgpa_cli.training.runner import create_run, resume_run, start_run, train_run
+
+pytestmark = pytest.mark.filterwarnings("ignore:observer 'noisy' unavailable")
+SUITE = str(Path(__file__).resolve().parents[1] / "scenarios" / "train")
+
+
+def smoke(**over):
+    return preset_config("smoke", scenarios=SUITE, **over)
+
+
+def test_smoke_run_from_the_cli_writes_run_epochs_episodes(tmp_path):
+    db = f"sqlite:///{tmp_path}/v.db"
+    res = CliRunner().invoke(app, ["train", "--method", "vgpa", "--preset", "smoke", "--seed",
+                                   "3", "--scenarios", SUITE, "--db", db, "--runs-dir",
+                                   str(tmp_path / "runs")])
+    assert res.exit_code == 0, res.output
+    store = Store(db)
+    (run,) = store.list_runs()
+    assert run.status == "FINISHED" and run.seed == 3 and run.method == "vgpa"
+    assert run.config["seed"] == 3 and run.config["preset"] == "smoke"
+    assert run.epochs_done == 2 and run.episodes_done == 6
+    ep = store.epochs_frame([run.id])
+    assert ep["epoch"].tolist() == [1, 2]
+    for col in ("high_success", "low_success", "vg_episodes", "alpha_push", "s_grasp"):
+        assert ep[col].notna().all()
+    assert ep["episodes_total"].tolist() == [3, 6]
+    assert ep["env_steps_total"].iloc[-1] == run.env_steps > 0
+    eps = store.episodes_frame(run.id)
+    assert eps["episode"].tolist() == list(range(6)) and eps["epoch"].tolist() == [1] * 3 + [2] * 3
+    assert eps["steps"].sum() == run.env_steps
+    assert eps["vision_guided"].sum() == ep["vg_episodes"].sum()
+    ckpt = Path(run.run_dir) / "checkpoint"
+    for f in ("low_model.zip", "low_buffer.pkl", "diol.pt", "diol_buffer.npz", "rng.pkl",
+              "state.json"):
+        assert (ckpt / f).is_file(), f
+    assert json.loads((ckpt / "state.json").read_text())["epoch"] == 2
+
+
+def test_killed_mid_epoch_then_resumed_continues_without_duplicates(tmp_path):
+    store = Store(f"sqlite:///{tmp_path}/v.db")
+    cfg = smoke(epochs=3)
+    run_id = create_run(cfg, store, tmp_path / "runs")
+
+    def kill(state):  # Ctrl-C in epoch 2, after its first episode
+        if state.episode == 4:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_run(run_id, store, hooks=Hooks(after_episode=kill))
+    rec = store.get_run(run_id)
+    assert rec.status == "KILLED" and rec.episodes_done == 4
+    assert len(store.episodes_frame(run_id)) == 4  # epoch 2's first episode was written
+    resume_run(run_id, store)
+    rec = store.get_run(run_id)
+    assert rec.status == "FINISHED" and rec.epochs_done == 3 and rec.episodes_done == 9
+    assert store.epochs_frame([run_id])["epoch"].tolist() == [1, 2, 3]
+    eps = store.episodes_frame(run_id)
+    assert eps["episode"].tolist() == list(range(9))
+    assert eps["epoch"].tolist() == [1] * 3 + [2] * 3 + [3] * 3
+    assert store.epochs_frame([run_id])["episodes_total"].tolist() == [3, 6, 9]
+    with pytest.raises(Exception, match="finished"):
+        resume_run(run_id, store)
+
+
+def test_same_seed_same_first_epoch(tmp_path):
+    rows = []
+    for k in range(2):
+        store = Store(f"sqlite:///{tmp_path}/v{k}.db")
+        rid = start_run(smoke(epochs=1, seed=5), store, tmp_path / f"runs{k}")
+        e = store.epochs_frame([rid]).iloc[0]
+        steps = store.episodes_frame(rid)["steps"].tolist()
+        rows.append((e["high_success"], e["low_success"], e["vg_episodes"],
+                     e["env_steps_total"], e["s_push"], e["s_grasp"], steps))
+    assert rows[0] == rows[1]
+
+
+def test_config_file_overrides_and_errors(tmp_path):
+    toml = tmp_path / "c.toml"
+    toml.write_text("[train]\nepochs = 7\nlow_net = [64, 64]\npaes = false\n")
+    cfg = resolve_config("smoke", toml, seed=2)
+    assert (cfg.epochs, cfg.low_net, cfg.paes, cfg.seed) == (7, (64, 64), False, 2)
+    js = tmp_path / "c.json"
+    js.write_text(json.dumps({"epochs": 0}))
+    with pytest.raises(ConfigError, match="epochs"):
+        resolve_config("smoke", js)
+    js.write_text(json.dumps({"no_such_field": 1}))
+    with pytest.raises(ConfigError, match="unknown field 'no_such_field'"):
+        resolve_config("smoke", js)
+    js.write_text(json.dumps({"update_ratio": "fast"}))
+    with pytest.raises(ConfigError, match="must be a number"):
+        resolve_config("smoke", js)
+    with pytest.raises(ConfigError, match="unknown preset"):
+        preset_config("huge")
+    assert epsilon_at(preset_config("default"), 1) == pytest.approx(0.5)
+    assert epsilon_at(preset_config("default"), preset_config("default").epochs) == \
+        pytest.approx(0.05)
+
+
+def test_cli_user_errors_are_one_line(tmp_path):
+    runner = CliRunner()
+    db = f"sqlite:///{tmp_path}/v.db"
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    for args in (["--config", str(bad)], ["--method", "nope"], ["--preset", "huge"],
+                 ["--resume", "99"], ["--scenarios", str(tmp_path / "none")]):
+        res = runner.invoke(app, ["train", "--preset", "smoke", "--db", db, *args])
+        assert res.exit_code == 2, (args, res.output)
+        assert res.output.strip().startswith("error:") and len(res.output.strip().splitlines()) == 1

@@ -1,0 +1,52 @@
+"""Trained policies by run: `controller_for_run(run_record)` for `vgpa eval --run RUN_ID`.
+
+A run's folder holds its last epoch-end checkpoint; the controller is rebuilt from the run's
+stored config and that checkpoint, with no env of its own to train in. Other methods (hac,
+flat) register their loaders in `LOADERS` under their method names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from vgpa_cli.errors import VgpaError
+
+CHECKPOINT = "checkpoint"
+
+
+def load_vgpa_controller(record: Any):
+    """The greedy VGPA hierarchy of a run (also its no-vg / no-paes ablations)."""
+    from vgpa_cli.agents.controller import HierarchicalController
+    from vgpa_cli.agents.diol import DIOL
+    from vgpa_cli.agents.low_level import HIGH_OBS_DIM
+    from vgpa_cli.agents.paes import PaesDDPG
+    from vgpa_cli.envs import rewards as R
+
+    cfg = record.config
+    folder = Path(record.run_dir) / CHECKPOINT
+    if not (folder / "low_model.zip").is_file():
+        raise VgpaError(f"run {record.id} has no checkpoint in {folder} (no epoch finished)")
+    low = PaesDDPG.load(folder / "low_model.zip", device="cpu")
+    high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
+                buffer_size=1)
+    high.load(folder, with_buffer=False)
+    caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
+    return HierarchicalController(high=high, actor=low.actor_action, caps=caps,
+                                  name=record.method)
+
+
+LOADERS: dict[str, Callable[[Any], Any]] = {
+    "vgpa": load_vgpa_controller,
+    "no-vg": load_vgpa_controller,
+    "no-paes": load_vgpa_controller,
+}
+
+
+def controller_for_run(record: Any):
+    """The evaluation `Controller` of a trained run (a `RunRecord`)."""
+    loader = LOADERS.get(record.method)
+    if loader is None:
+        raise VgpaError(f"run {record.id}: no evaluation loader for method '{record.method}'")
+    return loader(record)

@@ -1,0 +1,123 @@
+"""`vgpa train`: train VGPA (Algorithm 1) or a registered method into the results database.
+
+Examples:
+    vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
+    vgpa train --preset default --seed 1 --db sqlite:///runs/vgpa.db
+    vgpa train --preset default --config my.toml        # override fields of the preset
+    vgpa train --resume 3                               # continue run 3 from its checkpoint
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.progress import (
+    BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+)
+
+from vgpa_cli.cli._common import DbOption, console, err_console
+from vgpa_cli.errors import VgpaError
+
+EXAMPLE = "Example: vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train"
+
+
+class RichProgress:
+    """The per-epoch display: an epoch bar, an episode bar, one line of metrics per epoch."""
+
+    def __init__(self) -> None:
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(),
+                            MofNCompleteColumn(), TimeElapsedColumn(),
+                            TextColumn("{task.fields[note]}"), console=console)
+        self.t0 = time.perf_counter()
+
+    def start(self, cfg, state) -> None:
+        self.bar.start()
+        self.epochs = self.bar.add_task("epochs", total=cfg.epochs, completed=state.epoch,
+                                        note="")
+        self.episodes = self.bar.add_task("episodes", total=cfg.episodes_per_epoch, note="")
+        self.wins = 0
+
+    def episode(self, epoch: int, k: int, m2: int, result) -> None:
+        self.wins = (0 if k == 0 else self.wins) + result.success
+        self.bar.update(self.episodes, completed=k + 1,
+                        note=f"epoch {epoch}: train harvests {self.wins}/{k + 1}")
+
+    def epoch(self, row: dict[str, Any]) -> None:
+        self.bar.update(self.epochs, completed=row["epoch"],
+                        note=f"val high {row['high_success']:.0%} low {row['low_success']:.0%}")
+        s = "" if row["s_push"] is None else (
+            f"  S=({row['s_push']:.2f}, {row['s_grasp']:.2f})"
+            f"  α=({row['alpha_push']:.2f}, {row['alpha_grasp']:.2f})"
+            f"  γ=({row['gamma_push']:.2f}, {row['gamma_grasp']:.2f})")
+        self.bar.console.print(
+            f"epoch {row['epoch']:>3}  high {row['high_success']:6.1%}  low "
+            f"{row['low_success']:6.1%}  D={row['vg_episodes']:<3} episodes "
+            f"{row['episodes_total']:<6} steps {row['env_steps_total']:<8}{s}")
+
+    def stop(self) -> None:
+        self.bar.stop()
+
+
+def train(
+    method: Annotated[str, typer.Option("--method", help="vgpa, or a registered method / "
+                                        "ablation (no-vg, no-paes, …).")] = "vgpa",
+    preset: Annotated[str, typer.Option("--preset", help="smoke (seconds), default (the "
+                                        "2-core benchmark), paper (Sec. IV-A).")] = "default",
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of everything.")] = 0,
+    scenarios: Annotated[Path | None, typer.Option("--scenarios", help="Training scenario "
+                                                   "folder (default scenarios/train).")] = None,
+    db: DbOption = None,
+    config: Annotated[Path | None, typer.Option("--config", help="JSON or TOML file of "
+                                                "TrainConfig fields overriding the preset.")]
+    = None,
+    resume: Annotated[int | None, typer.Option("--resume", help="Continue this run id from "
+                                               "its last checkpoint (other options ignored).")]
+    = None,
+    runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run folders go.")]
+    = Path("runs"),
+) -> None:
+    """Train VGPA: DIOL high level, DDPG+HER low level with PAES, vision guidance.
+
+    Every epoch writes its metrics and a checkpoint (runs/<run>/checkpoint); every episode
+    its row. Ctrl-C marks the run KILLED; --resume RUN_ID continues it.
+
+    Example: vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
+    """
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.training.config import resolve_config
+    from vgpa_cli.training.runner import create_run, method_config, resume_run, train_run
+
+    store = Store(db)
+    progress = RichProgress()
+    run_id: int | None = resume
+    try:
+        if resume is not None:
+            rec = store.get_run(resume)
+            console.print(f"resuming run {rec.id} ({rec.name}) after epoch {rec.epochs_done}")
+            resume_run(resume, store, progress)
+        else:
+            overrides: dict[str, Any] = {"seed": seed}
+            if scenarios is not None:
+                if not scenarios.is_dir():
+                    raise VgpaError(f"scenario folder not found: {scenarios}")
+                overrides["scenarios"] = str(scenarios)
+            cfg = method_config(resolve_config(preset, config, **overrides), method)
+            if not Path(cfg.scenarios).is_dir():
+                raise VgpaError(f"scenario folder not found: {cfg.scenarios} "
+                                "(run `vgpa scenarios gen` first)")
+            run_id = create_run(cfg, store, runs_dir)
+            console.print(f"run {run_id}: {store.get_run(run_id).name}")
+            train_run(run_id, store, progress)
+    except KeyboardInterrupt:
+        progress.stop()
+        err_console.print(f"interrupted: run {run_id} is marked KILLED; continue it with "
+                          f"`vgpa train --resume {run_id}`")
+        raise typer.Exit(130) from None
+    finally:
+        progress.stop()
+    rec = store.get_run(run_id)
+    console.print(f"run {rec.id} {rec.name}: {rec.status}, {rec.epochs_done} epochs, "
+                  f"{rec.episodes_done} episodes, {rec.env_steps} env steps → {rec.run_dir}")
