@@ -69,10 +69,9 @@ def test_cup_pressing_a_fruit_into_the_gutter_is_damage(world):
     assert out.success
     w2 = World()
     try:
-        w2.load(make_scenario(start=(0.0, 0.0, 0.80), target_length=0.06))
-        # tilt the cup so capture never counts, then ram the fruit into the gutter
-        for _ in range(6):
-            w2.step([0, 0, 0, 1, 0])
+        # the rim under the fruit's centre lifts it (the stem buckles) until the gutter stops
+        # it: from there on the fruit is crushed between rim and gutter
+        w2.load(make_scenario(start=(0.027, 0.0, 0.85), target_length=0.06))
         for _ in range(60):
             out = w2.outcome(w2.step([0, 0, 1, 0, 0]))
             if out.done:
@@ -103,7 +102,8 @@ def test_random_actions_everywhere_stay_physical(suites):
                 if out.reason != "dropped_target":
                     for spec, f in zip(sc.fruits, s.fruits):
                         stem = np.linalg.norm(np.asarray(spec.attach) - f.position)
-                        assert abs(stem - spec.peduncle_length) < 2e-3
+                        # a stem may buckle (shorten) under a push, never stretch
+                        assert stem - spec.peduncle_length < 5e-3  # the buckling joint's limit is soft under a yank
                 if out.done:
                     break
             reasons.append(out.reason)

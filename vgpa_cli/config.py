@@ -53,6 +53,11 @@ class FruitConfig:
     peduncle_break_force: float = 6.0
     """Peduncle tension or compression (N) above which the stem breaks or the fruit is
     knocked off: the target's loss is `dropped_target`."""
+    buckle_force: float = 0.5
+    """A peduncle pushed along its length from below buckles above this load (N): the fruit
+    rises instead of being squeezed against a rigid stem."""
+    buckle_travel: float = 1.0
+    """A buckled peduncle shortens by at most this fraction of its length."""
     knock_off_angle_deg: float = 100.0
     """A stem swung past this angle from hanging has folded over: the fruit is knocked off."""
     ripe_rgba: tuple[float, float, float, float] = (0.82, 0.08, 0.10, 1.0)

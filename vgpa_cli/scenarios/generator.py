@@ -40,8 +40,9 @@ class GeneratorConfig:
     """Every peduncle's length lies in this range (m)."""
     target_spread: tuple[float, float] = (0.03, 0.01)
     """Target attach point: uniform within ± these in x and y (m)."""
-    beneath_offset: tuple[float, float] = (0.0, 0.020)
-    """Lateral offset of a beneath obstacle from the target's axis (m)."""
+    beneath_offset: tuple[float, float] = (0.0, 0.030)
+    """Lateral offset of a beneath obstacle from the target's axis (m): the lower-middle region
+    reaches past the cavity's 24 mm radius, where a rising cup wall can deflect the fruit."""
     beneath_gap: tuple[float, float] = (0.002, 0.012)
     """Clearance between a beneath obstacle and the target (m)."""
     side_gap: tuple[float, float] = (0.001, 0.008)
@@ -50,6 +51,8 @@ class GeneratorConfig:
     """Height of a side obstacle's centre relative to the target's (m): about mid height."""
     side_depth: float = 0.008
     """Side obstacles sit within ± this of the target in y (m)."""
+    dense_single_beneath: float = 0.4
+    """Probability that a dense cluster has one obstacle beneath the target (else two)."""
     min_gap: float = 0.001
     """No two fruit start closer than this surface to surface (m)."""
     start_below: tuple[float, float] = (0.040, 0.070)
@@ -126,13 +129,14 @@ def _obstacle(cl: _Cluster, placement: str, side_sign: float = 1.0) -> FruitSpec
     return None
 
 
-def _placements(level: Level, rng: np.random.Generator) -> list[tuple[str, float]]:
+def _placements(level: Level, rng: np.random.Generator,
+                dense_single_beneath: float = 0.6) -> list[tuple[str, float]]:
     s = 1.0 if rng.random() < 0.5 else -1.0
     if level == "slight":
         return [("side", s)] if rng.random() < 0.5 else [("beneath", 0.0)]
     if level == "moderate":
         return [("beneath", 0.0), ("side", s)]
-    n_beneath = 1 if rng.random() < 0.6 else 2
+    n_beneath = 1 if rng.random() < dense_single_beneath else 2
     out = [("beneath", 0.0)] * n_beneath + [("side", 1.0), ("side", -1.0)]
     if len(out) < 5 and rng.random() < 0.4:
         out.append(("behind", 0.0))
@@ -152,7 +156,8 @@ def generate_scenario(rng: np.random.Generator, level: Level, scenario_id: str, 
         y0 = float(rng.uniform(-cfg.target_spread[1], cfg.target_spread[1]))
         target = cl.add(np.array([x0, y0, gz - length]), _u(rng, cfg.target_diameter),
                         _u(rng, cfg.target_mass), RIPE, "target")
-        obstacles = [_obstacle(cl, kind, sign) for kind, sign in _placements(level, rng)]
+        obstacles = [_obstacle(cl, kind, sign)
+                     for kind, sign in _placements(level, rng, cfg.dense_single_beneath)]
         if all(o is not None for o in obstacles):
             break
     else:  # pragma: no cover - the ranges above always leave room

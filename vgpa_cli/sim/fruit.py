@@ -21,8 +21,10 @@ from vgpa_cli.config import FruitConfig
 from vgpa_cli.scenarios.model import FruitSpec
 
 
-FRUIT_LINK = 1
-"""Link index of the fruit in its multibody (link 0 is the massless-ish hinge)."""
+FRUIT_LINK = 2
+"""Link index of the fruit in its multibody (links 0 and 1 are the massless-ish hinges)."""
+STEM_LINK = 1
+"""The second hinge: its reaction carries everything below it, so it reads the stem's load."""
 
 
 @dataclass
@@ -54,16 +56,16 @@ def build_fruit(client, spec: FruitSpec, cfg: FruitConfig, is_target: bool) -> F
     uid = client.createMultiBody(
         baseMass=0.0,
         basePosition=list(spec.attach),
-        linkMasses=[hinge, spec.mass],
-        linkCollisionShapeIndices=[-1, col],
-        linkVisualShapeIndices=[-1, vis],
-        linkPositions=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
-        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2,
-        linkInertialFramePositions=[[0.0, 0.0, 0.0], [0.0, 0.0, -length]],
-        linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * 2,
-        linkParentIndices=[0, 1],
-        linkJointTypes=[client.JOINT_REVOLUTE, client.JOINT_REVOLUTE],
-        linkJointAxis=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
+        linkMasses=[hinge, hinge, spec.mass],
+        linkCollisionShapeIndices=[-1, -1, col],
+        linkVisualShapeIndices=[-1, -1, vis],
+        linkPositions=[[0.0, 0.0, 0.0]] * 3,
+        linkOrientations=[[0.0, 0.0, 0.0, 1.0]] * 3,
+        linkInertialFramePositions=[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -length]],
+        linkInertialFrameOrientations=[[0.0, 0.0, 0.0, 1.0]] * 3,
+        linkParentIndices=[0, 1, 2],
+        linkJointTypes=[client.JOINT_REVOLUTE, client.JOINT_REVOLUTE, client.JOINT_PRISMATIC],
+        linkJointAxis=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
     )
     # Damping from the wanted damping ratio of this pendulum: c = 2ζ·sqrt(I·m·g·L), I = m·L².
     inertia = spec.mass * length * length
@@ -72,13 +74,20 @@ def build_fruit(client, spec: FruitSpec, cfg: FruitConfig, is_target: bool) -> F
         # the default velocity motor would hold the stem still: switch it off
         client.setJointMotorControl2(uid, joint, client.VELOCITY_CONTROL, force=0.0)
         client.changeDynamics(uid, joint, jointDamping=damping)
+    # The stem buckles: the prismatic joint along it may shorten (the fruit pushed up from
+    # below rises) against a bounded hold, but never lengthen past the rest length (its lower
+    # limit carries the fruit's weight and any pull, which the hinge above reads as tension).
+    client.changeDynamics(uid, FRUIT_LINK, jointLowerLimit=0.0,
+                          jointUpperLimit=cfg.buckle_travel * length)
+    client.setJointMotorControl2(uid, FRUIT_LINK, client.POSITION_CONTROL, targetPosition=0.0,
+                                 force=cfg.buckle_force, positionGain=0.2)
     client.changeDynamics(
         uid, FRUIT_LINK,
         linearDamping=cfg.linear_damping,
         angularDamping=cfg.angular_damping,
         lateralFriction=cfg.lateral_friction,
     )
-    client.enableJointForceTorqueSensor(uid, FRUIT_LINK, True)
+    client.enableJointForceTorqueSensor(uid, STEM_LINK, True)
     return Fruit(uid=uid, spec=spec, is_target=is_target)
 
 
@@ -102,4 +111,4 @@ def stem_angle(position, attach) -> float:
 
 def stem_reaction(client, fruit: Fruit) -> np.ndarray:
     """Reaction force at the fruit's hinge, in that joint's frame (N)."""
-    return np.asarray(client.getJointState(fruit.uid, FRUIT_LINK)[2][:3], dtype=float)
+    return np.asarray(client.getJointState(fruit.uid, STEM_LINK)[2][:3], dtype=float)

@@ -1,0 +1,99 @@
+"""The evaluation protocol and `vgpa eval`: rows written, seeds shared, errors, a killed eval."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from vgpa_cli.cli.app import app
+from vgpa_cli.db import Store
+from vgpa_cli.evaluation.protocol import trial_seed
+from vgpa_cli.scenarios.io import load_suite
+
+SUITE = Path("scenarios/test")
+THREE = ["test-slight-000", "test-moderate-000", "test-dense-000"]
+
+
+@pytest.fixture()
+def suite3(tmp_path):
+    d = tmp_path / "s3"
+    d.mkdir()
+    for sid in THREE:
+        shutil.copy(SUITE / f"{sid}.json", d / f"{sid}.json")
+    return d
+
+
+def test_eval_writes_exactly_the_expected_rows(suite3, tmp_path):
+    url = f"sqlite:///{tmp_path / 'e.db'}"
+    r = CliRunner().invoke(app, ["eval", "--baseline", "direct", "--suite", str(suite3),
+                                 "--trials", "2", "--perception", "state", "--db", url])
+    assert r.exit_code == 0, r.output
+    store = Store(url)
+    (ev,) = store.list_evaluations()
+    assert (ev.method, ev.run_id, ev.perception, ev.trials_per_scene, ev.finished,
+            ev.n_trials) == ("direct", None, "state", 2, True, 6)
+    df = store.trials_frame()
+    assert sorted(zip(df["scenario_id"], df["trial"])) == sorted(
+        (s, k) for s in THREE for k in (0, 1))
+    assert sorted(set(zip(df["scenario_id"], df["level"]))) == sorted(
+        (s, s.split("-")[1]) for s in THREE)
+    assert ((df["harvest_time_s"] - df["sim_time_s"] - df["compute_time_s"]).abs() < 1e-9).all()
+    assert (df["compute_time_s"] > 0).all() and (df["steps"] >= 1).all()
+    # a failed trial names its reason; a success has none
+    assert (df["failure_reason"].isna() == (df["success"] == 1)).all()
+    assert "slight" in r.output and "all" in r.output
+
+
+def test_trial_seed_depends_on_scene_and_trial_only():
+    a, b = load_suite(SUITE)[:2]
+    assert trial_seed(a, 0) == trial_seed(a, 0)
+    assert len({trial_seed(a, 0), trial_seed(a, 1), trial_seed(b, 0)}) == 3
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--baseline", "direct", "--suite", "/nonexistent/suite"], "no such scenario suite"),
+    (["--run", "41", "--suite", str(SUITE)], "unknown run id 41"),
+    (["--baseline", "direct", "--suite", str(SUITE), "--db", "::bad::"], "bad database URL"),
+    (["--baseline", "teleport", "--suite", str(SUITE)], "unknown baseline"),
+])
+def test_bad_input_is_one_line_exit_2(args, message, tmp_path):
+    db = [] if "--db" in args else ["--db", f"sqlite:///{tmp_path / 'x.db'}"]
+    r = CliRunner().invoke(app, ["eval", *args, *db])
+    assert r.exit_code == 2
+    assert message in r.output
+    assert "Traceback" not in r.output and r.output.count("error:") == 1
+
+
+def test_killed_eval_keeps_the_trials_written(tmp_path):
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    env = {**os.environ, "VGPA_DB": url}
+    proc = subprocess.Popen([sys.executable, "-m", "vgpa_cli.cli.app", "eval", "--baseline",
+                             "scripted-push", "--suite", str(SUITE), "--trials", "3"],
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 60
+        n = 0
+        while time.time() < deadline and n < 3:
+            time.sleep(0.3)
+            if (tmp_path / "k.db").exists():
+                try:
+                    n = len(Store(url).trials_frame())
+                except Exception:  # the schema may be half-created this instant
+                    n = 0
+        assert n >= 3, "the eval wrote no trials"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    store = Store(url)
+    df = store.trials_frame()
+    (ev,) = store.list_evaluations()
+    assert len(df) >= n and not ev.finished and ev.n_trials == len(df)
+    assert df["scenario_id"].notna().all()

@@ -1,0 +1,82 @@
+"""Table I from a fixture database, worked by hand; `vgpa report` and `vgpa runs`."""
+
+from __future__ import annotations
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from vgpa_cli.cli.app import app
+from vgpa_cli.db import Store
+from vgpa_cli.reports.table1 import wilson_interval
+
+
+def _trial(store, eid, sid, level, k, ok, t):
+    store.add_trial(eid, scenario_id=sid, level=level, trial=k, success=ok,
+                    failure_reason=None if ok else "swallowed_obstacle", harvest_time_s=t,
+                    sim_time_s=t - 0.5, compute_time_s=0.5, steps=40)
+
+
+@pytest.fixture()
+def fixture_db(tmp_path):
+    url = f"sqlite:///{tmp_path / 'r.db'}"
+    s = Store(url)
+    stale = s.create_evaluation("direct", "scenarios/test", "state", 2)   # replaced below
+    _trial(s, stale, "a", "slight", 0, 0, 9.0)
+    s.finish_evaluation(stale)
+    e = s.create_evaluation("direct", "scenarios/test", "state", 2)
+    # slight: 2 of 4 succeed, in 2.0 s and 3.0 s; dense: 0 of 2
+    for k, (ok, t) in enumerate([(1, 2.0), (0, 8.0)]):
+        _trial(s, e, "a", "slight", k, ok, t)
+    for k, (ok, t) in enumerate([(1, 3.0), (0, 8.0)]):
+        _trial(s, e, "b", "slight", k, ok, t)
+    for k in range(2):
+        _trial(s, e, "c", "dense", k, 0, 8.0)
+    s.finish_evaluation(e)
+    killed = s.create_evaluation("scripted-push", "scenarios/test", "state", 2)  # unfinished
+    _trial(s, killed, "a", "slight", 0, 1, 4.0)
+    rid = s.create_run("vgpa-smoke-s0-1", "vgpa", "smoke", {"epochs": 2}, 0, "runs/x")
+    s.add_epoch(rid, epoch=1, high_success=0.25, low_success=0.5)
+    s.add_epoch(rid, epoch=2, high_success=0.5, low_success=0.75)
+    return url
+
+
+def test_wilson_interval_by_hand():
+    # k=2, n=4: p=0.5, z²/n=0.96036; centre 0.5, half = z/1.96036·√(0.0625+0.060023) = 0.34996
+    lo, hi = wilson_interval(2, 4)
+    assert lo == pytest.approx(0.15004, abs=1e-4) and hi == pytest.approx(0.84996, abs=1e-4)
+    # k=0, n=2: centre = (z²/4)/(1+z²/2) = 0.96036/2.92073 = 0.32881 = half
+    lo, hi = wilson_interval(0, 2)
+    assert lo == 0.0 and hi == pytest.approx(0.65762, abs=1e-4)
+
+
+def test_report_gives_the_table_worked_by_hand(fixture_db, tmp_path):
+    out = tmp_path / "rep"
+    r = CliRunner().invoke(app, ["report", "--db", fixture_db, "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    t = pd.read_csv(out / "table1.csv")
+    # only the latest finished evaluation counts: the stale one and the killed one do not
+    assert t["method"].unique().tolist() == ["direct"]
+    rows = {r.level: r for r in t.itertuples()}
+    assert list(rows) == ["slight", "dense", "all"]
+    assert (rows["slight"].trials, rows["slight"].successes) == (4, 2)
+    assert rows["slight"].success_rate == pytest.approx(0.5)
+    assert rows["slight"].ci_low == pytest.approx(0.15004, abs=1e-4)
+    assert rows["slight"].mean_harvest_time_s == pytest.approx(2.5)  # (2.0 + 3.0) / 2
+    assert rows["dense"].success_rate == 0.0 and pd.isna(rows["dense"].mean_harvest_time_s)
+    assert (rows["all"].trials, rows["all"].successes) == (6, 2)
+    md = (out / "table1.md").read_text()
+    assert "| direct | state | slight | 4 | 50.0 | [15.0, 85.0] | 2.50 |" in md
+    tex = (out / "table1.tex").read_text()
+    assert r"\begin{tabular}" in tex and "50.0" in tex
+    assert (out / "curves" / "run-1-vgpa-smoke-s0-1.png").stat().st_size > 1000
+
+
+def test_runs_list_and_show(fixture_db, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "200")
+    r = CliRunner().invoke(app, ["runs", "list", "--db", fixture_db])
+    assert r.exit_code == 0 and "vgpa-smoke-s0-1" in r.output
+    r = CliRunner().invoke(app, ["runs", "show", "1", "--db", fixture_db])
+    assert r.exit_code == 0 and "RUNNING" in r.output and "0.750" in r.output
+    r = CliRunner().invoke(app, ["runs", "show", "7", "--db", fixture_db])
+    assert r.exit_code == 2 and "unknown run id 7" in r.output
