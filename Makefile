@@ -27,6 +27,9 @@ demo: setup
 	$(VGPA) scenarios show scenarios/test/test-slight-000.json --png reports/scenes/test-slight-000.png
 	$(VGPA) scenarios show scenarios/test/test-moderate-000.json --png reports/scenes/test-moderate-000.png
 	$(VGPA) scenarios show scenarios/test/test-dense-000.json --png reports/scenes/test-dense-000.png
+	$(VGPA) eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+	$(VGPA) eval --baseline scripted-push --suite scenarios/test --trials 3 --perception camera
+	$(VGPA) report --out reports
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
