@@ -183,28 +183,39 @@ def perceive_frame(frame: Frame, detector: Detector, task_cfg: TaskConfig,
                            {"detect_s": t1 - t0, "localise_s": t2 - t1, "total_s": t2 - t0})
 
 
-def hidden_behind(point: np.ndarray, radius: float, frame: Frame, margin: float = 0.004) -> bool:
-    """Is a fruit at `point` hidden: does something nearer cover where it would appear?"""
+def hidden_behind(point: np.ndarray, radius: float, frame: Frame, reach: float = 0.0,
+                  margin: float = 0.004) -> bool:
+    """Could a fruit last seen at `point` be hidden now: does something nearer than it cover
+    the image within `reach` (m, at its distance) of where it was? With `reach` > 0 this
+    allows for the fruit having been pushed while it was out of sight."""
     rows, cols, _ = world_to_pixels(point, frame.view, frame.projection, frame.width,
                                     frame.height)
-    r, c = int(round(float(rows[0]))), int(round(float(cols[0])))
-    if not (0 <= r < frame.height and 0 <= c < frame.width):
-        return False  # out of view: nothing tells us it left, but nothing shows it either
-    seen = metric_depth(frame.depth[r, c], frame.near, frame.far)
     eye = camera_eye(frame.view)
     axis = -gl_matrix(frame.view)[2, :3]  # the camera looks down its −z axis
-    expected = float((point - eye) @ axis) - radius
-    return float(seen) < expected - margin
+    along = float((point - eye) @ axis)
+    r_px = int(np.ceil(focal_px(frame.projection, frame.height) * reach / max(along, 1e-6)))
+    rc, cc = int(round(float(rows[0]))), int(round(float(cols[0])))
+    r0, r1 = max(rc - r_px, 0), min(rc + r_px + 1, frame.height)
+    c0, c1 = max(cc - r_px, 0), min(cc + r_px + 1, frame.width)
+    if r0 >= r1 or c0 >= c1:
+        return False  # out of view: nothing shows it is there
+    seen = metric_depth(frame.depth[r0:r1, c0:c1], frame.near, frame.far)
+    return bool((seen < along - radius - margin).any())
 
 
 def track(previous: list[np.ndarray], seen: list[np.ndarray], frame: Frame, radius: float,
-          gate: float = 0.02) -> list[np.ndarray]:
+          gate: float = 0.02, reach: float = 0.03) -> list[np.ndarray]:
     """Obstacles now: every one seen, plus each earlier one not matched within `gate` (m)
-    that is hidden behind something nearer (so it is most likely still there)."""
+    that something nearer may hide — within `reach` of where it was, since the cup that hides
+    a fruit is usually also pushing it — so it is most likely still there. An earlier one
+    with a new, unexplained detection within `gate + reach` is taken to have moved there."""
     out = [np.asarray(s, dtype=float) for s in seen]
+    fresh = [s for s in out if not any(np.linalg.norm(p - s) < gate for p in previous)]
     for p in previous:
         if any(np.linalg.norm(p - s) < gate for s in out):
             continue
-        if hidden_behind(p, radius, frame):
+        if any(np.linalg.norm(p - s) < gate + reach for s in fresh):
+            continue
+        if hidden_behind(p, radius, frame, reach):
             out.append(np.asarray(p, dtype=float))
     return out
