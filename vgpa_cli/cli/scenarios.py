@@ -17,6 +17,7 @@ import typer
 from rich.table import Table
 
 from vgpa_cli.cli._common import console
+from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.generator import generate_suites
 from vgpa_cli.scenarios.io import load_scenario, load_suite, write_scenario
 
@@ -76,15 +77,28 @@ def list_(
 def show(
     file: Annotated[Path, typer.Argument(help="A scenario .json file.")],
     png: Annotated[Path, typer.Option("--png", help="Where to write the picture.")],
+    detector: Annotated[str, typer.Option(
+        "--detector", help="Perception overlay: color (default), mask (ground truth) or yolo.")]
+    = "color",
+    weights: Annotated[str | None, typer.Option("--weights", help="Detector weights (yolo).")]
+    = None,
+    overlay: Annotated[bool, typer.Option(
+        "--overlay/--no-overlay", help="Draw boxes, classes, 3-D centres and the ROI.")] = True,
 ) -> None:
-    """Render a scenario: robot-camera RGB, depth and a side view, into one PNG.
+    """Render a scenario: robot-camera RGB with the perception overlay (boxes, classes,
+    estimated 3-D centres projected back, the ROI and the vision-guided option), depth and a
+    side view, into one PNG.
 
     Example: vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
     """
-    from vgpa_cli.reports.scene_figure import render_scenario_png
+    from vgpa_cli.perception.detectors import DETECTORS
+    from vgpa_cli.reports.scene_figure import perception_overlay, render_scenario_png
 
+    if detector not in DETECTORS:
+        raise VgpaError(f"unknown detector '{detector}' (choose from {', '.join(DETECTORS)})")
     scenario = load_scenario(file)
-    out = render_scenario_png(scenario, png)
+    draw = perception_overlay(detector, weights) if overlay else None
+    out = render_scenario_png(scenario, png, overlay=draw)
     console.print(f"wrote {out}")
 
 

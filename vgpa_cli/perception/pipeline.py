@@ -44,7 +44,7 @@ class LocaliseConfig:
     nearest depth around its centre."""
 
 
-@dataclass
+@dataclass(eq=False)  # identity, not array comparison
 class FruitEstimate:
     position: np.ndarray
     """Estimated centre (3,), world frame (m)."""
