@@ -223,3 +223,28 @@ def test_paes_ddpg_samples_through_its_schedule():
     assert g["desired_goal"][0, R.GRASP] == 1.0 and g["desired_goal"][0, R.PUSH] == 0.0
     assert math.isclose(float(g["observation"][0, -1]), 1.0)
     assert math.isclose(float(g["observation"][0, -2]), 0.0)
+
+
+def test_harmful_failure_is_absorbing_in_real_and_relabelled_samples():
+    from gymnasium import spaces
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from vgpa_cli.agents.low_level import FailureAwareHerBuffer
+
+    base = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    env = OptionEnv(base)
+    vec = DummyVecEnv([lambda: env])
+    buf = FailureAwareHerBuffer(100, env.observation_space, spaces.Box(-1, 1, (5,)), env=vec,
+                                n_sampled_goal=4, failure_value=-50.0)
+    obs = scale_obs(base.reset(seed=0)[0])
+    one = {k: v[None] for k, v in obs.items()}
+    for t in range(3):  # a 3-step option episode whose last step broke something
+        last = t == 2
+        buf.add(one, one, np.zeros((1, 5), np.float32), np.array([-1.0]), np.array([last]),
+                [{"TimeLimit.truncated": last, "failed": last}])
+    s = buf.sample(400)
+    r, d = s.rewards.numpy().ravel(), s.dones.numpy().ravel()
+    absorbed = r == -50.0
+    assert absorbed.any() and (~absorbed).any()
+    assert np.all(d[absorbed] == 1.0) and np.all(d[~absorbed] == 0.0)
+    assert 0.2 < absorbed.mean() < 0.5  # one transition in three

@@ -122,3 +122,21 @@ def test_cli_user_errors_are_one_line(tmp_path):
         res = runner.invoke(app, ["train", "--preset", "smoke", "--db", db, *args])
         assert res.exit_code == 2, (args, res.output)
         assert res.output.strip().startswith("error:") and len(res.output.strip().splitlines()) == 1
+
+
+def test_controller_for_run_acts_greedily_from_the_checkpoint(tmp_path, suites):
+    from vgpa_cli.agents.controller import run_greedy_trial
+    from vgpa_cli.agents.registry import controller_for_run
+    from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+
+    store = Store(f"sqlite:///{tmp_path}/v.db")
+    rid = start_run(smoke(epochs=1), store, tmp_path / "runs")
+    controller = controller_for_run(store.get_run(rid))
+    scene = suites["test"][40]  # a dense scene: the high level must choose among options
+    env = StrawberryHarvestEnv(scenarios=[scene], max_steps=30)
+    first = run_greedy_trial(env, controller, scene, seed=1)
+    again = run_greedy_trial(env, controller, scene, seed=1)
+    assert first["steps"] == again["steps"] and first["n_options"] == again["n_options"] >= 1
+    assert [o.option for o in first["options"]] == [o.option for o in again["options"]]
+    with pytest.raises(Exception, match="unknown run id 99"):
+        controller_for_run(store.get_run(99))

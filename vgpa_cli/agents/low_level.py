@@ -26,6 +26,8 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch as th
+from stable_baselines3 import HerReplayBuffer
 
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
@@ -60,6 +62,10 @@ def scale_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def unscale_goal(goal) -> np.ndarray:
     return np.asarray(goal, dtype=np.float64) / GOAL_SCALE
+
+#: failures the low level itself causes by how it moves (a swallowed obstacle is the high
+#: level's choice of option, a timeout is no harm)
+HARMFUL = ("damage", "dropped_target", "unstable")
 
 #: the high level's state: the observation without the option flag and the handled obstacle
 #: (both belong to the option being run, not to the scene)
@@ -115,7 +121,8 @@ class OptionEnv(gym.Env):
         capped = self.option_steps >= self.caps[self.base.option]
         terminated = harvested
         truncated = not terminated and bool(info["is_success"] or capped or self.trial_over)
-        info = dict(info, trial_over=self.trial_over, option_capped=capped)
+        failed = self.trial_over and not harvested and info["failure_reason"] in HARMFUL
+        info = dict(info, trial_over=self.trial_over, option_capped=capped, failed=failed)
         self.last_info = info
         return obs, reward, terminated, truncated, info
 
@@ -143,3 +150,42 @@ class OptionEnv(gym.Env):
         self.base.set_option(int(option))
         self.option_steps = 0
         return scale_obs(current_obs(self.base))
+
+
+class FailureAwareHerBuffer(HerReplayBuffer):
+    """SB3's HER buffer, with a harmful failure (`info["failed"]`: damage, a dropped target,
+    instability) as an absorbing state worth −1 for ever: its samples, real or relabelled,
+    get the target −1/(1 − γ) and no bootstrap.
+
+    Why: Eqs. 8–10 reward only reaching the sub-goal, and an option episode that ends in a
+    failure would otherwise look no worse than one that merely ran out of time — the push
+    learnt to shove the target off its stem. The per-step reward is untouched; HER still
+    recomputes it from the goal vectors alone (`compute_reward`).
+    """
+
+    def __init__(self, *args, failure_value: float = -50.0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.failure_value = float(failure_value)
+        self.failed = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
+
+    def add(self, obs, next_obs, action, reward, done, infos) -> None:  # type: ignore[override]
+        self.failed[self.pos] = [float(bool(i.get("failed", False))) for i in infos]
+        super().add(obs, next_obs, action, reward, done, infos)
+
+    def _absorb(self, samples, batch_indices, env_indices):
+        hit = self.failed[batch_indices, env_indices] > 0.5
+        if not hit.any():
+            return samples
+        mask = th.as_tensor(hit, device=samples.rewards.device).view(-1, 1)
+        rewards = th.where(mask, th.full_like(samples.rewards, self.failure_value),
+                           samples.rewards)
+        dones = th.where(mask, th.ones_like(samples.dones), samples.dones)
+        return samples._replace(rewards=rewards, dones=dones)
+
+    def _get_real_samples(self, batch_indices, env_indices, env=None):
+        return self._absorb(super()._get_real_samples(batch_indices, env_indices, env),
+                            batch_indices, env_indices)
+
+    def _get_virtual_samples(self, batch_indices, env_indices, env=None):
+        return self._absorb(super()._get_virtual_samples(batch_indices, env_indices, env),
+                            batch_indices, env_indices)

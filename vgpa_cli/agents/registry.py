@@ -18,6 +18,8 @@ CHECKPOINT = "checkpoint"
 
 def load_vgpa_controller(record: Any):
     """The greedy VGPA hierarchy of a run (also its no-vg / no-paes ablations)."""
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
     from vgpa_cli.agents.controller import HierarchicalController
     from vgpa_cli.agents.diol import DIOL
     from vgpa_cli.agents.low_level import HIGH_OBS_DIM
@@ -28,7 +30,9 @@ def load_vgpa_controller(record: Any):
     folder = Path(record.run_dir) / CHECKPOINT
     if not (folder / "low_model.zip").is_file():
         raise VgpaError(f"run {record.id} has no checkpoint in {folder} (no epoch finished)")
-    low = PaesDDPG.load(folder / "low_model.zip", device="cpu")
+    # no env and a one-slot plain buffer: evaluation needs the actor, not HER's 1e6 slots
+    low = PaesDDPG.load(folder / "low_model.zip", device="cpu", custom_objects={
+        "buffer_size": 1, "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}})
     high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
                 buffer_size=1)
     high.load(folder, with_buffer=False)

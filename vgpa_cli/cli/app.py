@@ -3,6 +3,7 @@
 Examples:
     vgpa scenarios gen --out scenarios/ --seed 0
     vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
+    vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
     vgpa report --out reports/
     vgpa runs list
@@ -17,6 +18,7 @@ from vgpa_cli.cli import scenarios
 from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
+from vgpa_cli.cli import train as train_cli
 from vgpa_cli.cli._common import VgpaGroup
 
 app = typer.Typer(
@@ -25,6 +27,7 @@ app = typer.Typer(
          "in clusters (VGPA).",
 )
 app.add_typer(scenarios.app, name="scenarios")
+app.command("train")(train_cli.train)
 app.command("eval")(eval_cli.eval_command)
 app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")

@@ -127,7 +127,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
                    sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
                    gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
                    s_push=sch.success[0], s_grasp=sch.success[1],
-                   extra={"epsilon": eps, "train_stage_rate": stage_rate,
+                   extra={"epsilon": eps, "observer": agent.observer_name,
+                          "train_stage_rate": stage_rate,
                           "train_success": harvests / m2,
                           "paes_modes": dict(low.mode_counts), "guide": sch.guide,
                           "first_reached": dict(state.first_reached)})

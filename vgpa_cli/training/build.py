@@ -15,7 +15,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.agents.controller import HierarchicalController
 from vgpa_cli.agents.diol import DIOL
-from vgpa_cli.agents.low_level import GOAL_SCALE, HIGH_OBS_DIM, OptionEnv
+from vgpa_cli.agents.low_level import (
+    GOAL_SCALE, HIGH_OBS_DIM, FailureAwareHerBuffer, OptionEnv,
+)
 from vgpa_cli.agents.paes import PaesDDPG, PaesSchedule, paes_schedule
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import observers
@@ -36,6 +38,12 @@ class Agent:
     high: DIOL
     train_scenes: list[Scenario]
     val_scenes: list[Scenario]
+
+    @property
+    def observer_name(self) -> str:
+        """The observer training actually uses (`noisy` falls back to `state` without a
+        fitted noise model)."""
+        return getattr(self.env.base.observer, "name", "?")
 
     def controller(self) -> HierarchicalController:
         return controller_from(self.high, self.low, self.env.caps)
@@ -92,9 +100,11 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
         learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
         learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
         gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
-        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_class=FailureAwareHerBuffer if cfg.failure_absorbing else HerReplayBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
-                                  goal_selection_strategy="future"),
+                                  goal_selection_strategy="future",
+                                  **({"failure_value": -1.0 / (1.0 - cfg.low_gamma)}
+                                     if cfg.failure_absorbing else {})),
         policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed, verbose=0,
         device="cpu",
         stage_goals=[R.desired_goal(R.PUSH, task) * GOAL_SCALE,

@@ -66,6 +66,9 @@ class TrainConfig:
     """DDPG gradient steps per env step, done after each episode (paper line 24)."""
     n_sampled_goal: int = 4
     """HER: relabelled goals per real one (`future` strategy): 80 % relabelled samples."""
+    failure_absorbing: bool = True
+    """A harmful failure (damage, dropped target, unstable) is an absorbing −1-for-ever state
+    for the low level (`FailureAwareHerBuffer`); False: it is a plain time-out."""
     push_cap: int = 60
     """Step cap of one push option execution."""
     grasp_cap: int = 120

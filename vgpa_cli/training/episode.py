@@ -74,7 +74,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             low.replay_buffer.add(                                        # line 15 (+ HER)
                 obs_batch(obs), obs_batch(next_obs), buffer_action,
                 np.array([reward], np.float32), np.array([option_over]),
-                [{"TimeLimit.truncated": bool(trunc and not term)}])
+                [{"TimeLimit.truncated": bool(trunc and not term), "failed": info["failed"]}])
             # the high level's intra-option transition, at every primitive step
             s_next = high_level_obs(next_obs["observation"])
             r_high = float(R.high_level_reward(goal, env.base.high_level_achieved()))

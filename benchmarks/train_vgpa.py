@@ -1,0 +1,201 @@
+"""Train VGPA with a preset (default: `default`), evaluate it on the held-out test suite in both
+perception modes beside direct picking, and measure the trainer's throughput.
+
+Figures written to `reports/train_vgpa.json` and `reports/train_vgpa.md`:
+
+- training wall time (goal ≤ 45 min on this 2-core machine, shared with other work);
+- the validation curve (high- and low-level success per epoch) and the episodes needed to
+  first reach 90 % and 97 % (the paper's budget: 30,000 episodes);
+- test-suite success per level with `--perception state` (goal ≥ 97 %) and `camera`
+  (goal ≥ 90 %), and direct picking's on the same trials (VGPA should be at or above it at
+  every level);
+- env steps/s of Algorithm 1's loop against plain SB3 DDPG+HER `learn()` on the same option
+  env with the same update ratio, interleaved in one process (goal ratio ≥ 0.9).
+
+    python benchmarks/train_vgpa.py [--preset default] [--seed 0] [--trials 1]
+        [--run RUN_ID  (skip training, evaluate that run)] [--throughput-steps 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+import vgpa_cli  # noqa: F401
+from vgpa_cli.agents.registry import controller_for_run
+from vgpa_cli.agents.scripted import make_baseline
+from vgpa_cli.db.store import Store
+from vgpa_cli.evaluation.perception import make_env
+from vgpa_cli.evaluation.protocol import evaluate
+from vgpa_cli.reports.table1 import level_summary
+from vgpa_cli.scenarios.io import load_suite
+from vgpa_cli.training.build import build_agent
+from vgpa_cli.training.config import preset_config
+from vgpa_cli.training.episode import optimise, run_episode
+from vgpa_cli.training.runner import start_run
+
+LEVELS = ("slight", "moderate", "dense", "all")
+
+
+# ---------------------------------------------------------------------------- throughput
+def trainer_rate(cfg, steps: int) -> float:
+    """Env steps/s of Algorithm 1's episode loop (PAES acting, both buffers, DDPG and DIOL
+    updates after each episode), after the warm-up."""
+    agent = build_agent(cfg)
+    rng = np.random.default_rng(0)
+
+    def run(n: int) -> int:
+        done = 0
+        while done < n:
+            scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
+            r = run_episode(agent, scene, False, 0.2, rng)
+            optimise(agent, r.steps)
+            done += r.steps
+        return done
+
+    run(cfg.learning_starts)
+    t0 = time.perf_counter()
+    n = run(steps)
+    return n / (time.perf_counter() - t0)
+
+
+def sb3_rate(cfg, steps: int) -> float:
+    """Env steps/s of plain SB3 DDPG + HER `learn()` on the same option env, same nets,
+    batch and update ratio (train_freq k steps, k·ratio gradient steps)."""
+    from stable_baselines3 import DDPG, HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from vgpa_cli.training.build import make_option_env
+
+    agent_env = make_option_env(cfg, build_agent(cfg).train_scenes)
+    freq = 4
+    model = DDPG("MultiInputPolicy", agent_env, learning_rate=cfg.low_lr,
+                 buffer_size=cfg.low_buffer_size, learning_starts=cfg.learning_starts,
+                 batch_size=cfg.low_batch_size, tau=cfg.low_tau, gamma=cfg.low_gamma,
+                 train_freq=freq, gradient_steps=max(1, round(freq * cfg.update_ratio)),
+                 action_noise=NormalActionNoise(np.zeros(5), np.full(5, cfg.plain_sigma)),
+                 replay_buffer_class=HerReplayBuffer,
+                 replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal),
+                 policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=0, verbose=0,
+                 device="cpu")
+    model.learn(cfg.learning_starts)
+    t0 = time.perf_counter()
+    model.learn(steps, reset_num_timesteps=False)
+    return steps / (time.perf_counter() - t0)
+
+
+def throughput(cfg, steps: int, rounds: int = 2) -> dict:
+    ours, theirs = [], []
+    for _ in range(rounds):  # interleaved, so the machine's noise hits both alike
+        ours.append(trainer_rate(cfg, steps))
+        theirs.append(sb3_rate(cfg, steps))
+    o, t = float(np.median(ours)), float(np.median(theirs))
+    return {"trainer_steps_per_s": round(o, 1), "sb3_learn_steps_per_s": round(t, 1),
+            "ratio": round(o / t, 3), "steps_per_round": steps, "rounds": rounds,
+            "update_ratio": cfg.update_ratio, "trainer_rounds": [round(x, 1) for x in ours],
+            "sb3_rounds": [round(x, 1) for x in theirs]}
+
+
+# ---------------------------------------------------------------------------- evaluation
+def evaluate_all(store: Store, run_id: int, suite: Path, trials: int) -> dict:
+    scenes = load_suite(suite)
+    rec = store.get_run(run_id)
+    out: dict = {}
+    for perception in ("state", "camera"):
+        for method, controller, rid in (("vgpa", controller_for_run(rec), run_id),
+                                        ("direct", make_baseline("direct"), None)):
+            env = make_env(scenes, perception, "color")
+            t0 = time.perf_counter()
+            eid = evaluate(controller, scenes, trials, perception, store, method, run_id=rid,
+                           suite=str(suite), detector="color", progress=False, env=env)
+            env.close()
+            summ = level_summary(store.trials_frame([eid]))
+            out[f"{method}/{perception}"] = {
+                "evaluation_id": eid, "eval_wall_s": round(time.perf_counter() - t0, 1),
+                **{r.level: round(float(r.success_rate), 4) for r in summ.itertuples()}}
+            print(f"{method:7s} {perception:6s} " + "  ".join(
+                f"{lvl} {out[f'{method}/{perception}'].get(lvl, math.nan):.1%}"
+                for lvl in LEVELS), flush=True)
+    return out
+
+
+def curve(store: Store, run_id: int) -> list[dict]:
+    ep = store.epochs_frame([run_id])
+    return [{"epoch": int(r.epoch), "episodes": int(r.episodes_total),
+             "env_steps": int(r.env_steps_total), "high": round(float(r.high_success), 3),
+             "low": round(float(r.low_success), 3), "vg": int(r.vg_episodes),
+             "wall_s": round(float(r.wall_time_s), 1)} for r in ep.itertuples()]
+
+
+def write_markdown(path: Path, result: dict) -> None:
+    lines = [f"# VGPA training benchmark ({result['preset']} preset, seed {result['seed']})",
+             "", f"- training wall time: {result['train_wall_s'] / 60:.1f} min "
+             f"(goal ≤ 45 min); {result['episodes']} episodes, {result['env_steps']} env steps",
+             f"- episodes to first reach 90 % / 97 % validation success: "
+             f"{result['first_reached']['0.9']} / {result['first_reached']['0.97']} "
+             "(paper budget 30,000)"]
+    if "throughput" in result:
+        th_ = result["throughput"]
+        lines.append(f"- trainer {th_['trainer_steps_per_s']} env steps/s vs plain SB3 "
+                     f"DDPG+HER learn() {th_['sb3_learn_steps_per_s']}: ratio "
+                     f"{th_['ratio']} (goal ≥ 0.9)")
+    lines += ["", "| method / perception | " + " | ".join(LEVELS) + " |",
+              "|---|" + "---|" * len(LEVELS)]
+    for key, v in result["test"].items():
+        lines.append(f"| {key} | " + " | ".join(
+            f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS) + " |")
+    lines += ["", "| epoch | episodes | env steps | high | low | D | wall s |",
+              "|---|---|---|---|---|---|---|"]
+    for r in result["curve"]:
+        lines.append(f"| {r['epoch']} | {r['episodes']} | {r['env_steps']} | {r['high']:.2f} "
+                     f"| {r['low']:.2f} | {r['vg']} | {r['wall_s']} |")
+    lines += ["", "Timings on a noisy 2-core machine shared with other work: compare ratios.", ""]
+    path.write_text("\n".join(lines))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--preset", default="default")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--db", default="sqlite:///runs/bench.db")
+    ap.add_argument("--suite", default="scenarios/test")
+    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument("--run", type=int, default=None, help="evaluate this run, do not train")
+    ap.add_argument("--throughput-steps", type=int, default=3000,
+                    help="steps per throughput round (0: skip)")
+    ap.add_argument("--out", default="reports/train_vgpa")
+    args = ap.parse_args()
+    store = Store(args.db)
+    cfg = preset_config(args.preset, seed=args.seed)
+    result: dict = {"preset": args.preset, "seed": args.seed}
+    if args.throughput_steps > 0:
+        result["throughput"] = throughput(cfg, args.throughput_steps)
+        print("throughput", result["throughput"], flush=True)
+    if args.run is None:
+        t0 = time.perf_counter()
+        run_id = start_run(cfg, store)
+        result["train_wall_s"] = round(time.perf_counter() - t0, 1)
+    else:
+        run_id = args.run
+        ep = store.epochs_frame([run_id])
+        result["train_wall_s"] = round(float(ep["wall_time_s"].iloc[-1]), 1)
+    rec = store.get_run(run_id)
+    result.update(run_id=run_id, run_name=rec.name, episodes=rec.episodes_done,
+                  env_steps=rec.env_steps, curve=curve(store, run_id))
+    last = store.epochs_frame([run_id]).iloc[-1]
+    result["first_reached"] = json.loads(last["extra"])["first_reached"]
+    result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    write_markdown(out.with_suffix(".md"), result)
+    print(f"wrote {out}.json and {out}.md")
+
+
+if __name__ == "__main__":
+    main()
