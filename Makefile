@@ -33,6 +33,7 @@ demo: setup
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/perception.py --suite scenarios
 
 clean:
 	rm -rf $(VENV) runs reports

@@ -18,6 +18,7 @@ from vgpa_cli.cli import scenarios
 from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
+from vgpa_cli.cli import sweep as sweep_cli
 from vgpa_cli.cli import train as train_cli
 from vgpa_cli.cli._common import VgpaGroup
 
@@ -31,6 +32,7 @@ app.command("train")(train_cli.train)
 app.command("eval")(eval_cli.eval_command)
 app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")
+app.command("sweep")(sweep_cli.sweep_command)
 
 
 def _version(value: bool) -> None:

@@ -56,19 +56,23 @@ class NoiseModel:
         return int(np.clip(np.searchsorted(VIS_EDGES, visibility, side="right") - 1, 0,
                            len(VIS_EDGES) - 2))
 
-    def lookup(self, level: str, visibility: float) -> NoiseBin:
+    def lookup(self, level: str, visibility: float) -> tuple[float, NoiseBin]:
+        """(detection rate, bin for the error) of a fruit. The rate needs only measured fruit,
+        the error needs detected ones: a bin of barely visible fruit (mostly missed) gives
+        its own rate but borrows its error spread from a wider bin."""
         k = self.vis_bin(visibility)
-        for key in (f"{level}/{k}", f"all/{k}", "all/all"):
-            b = self.bins.get(key)
-            if b is not None and b.n_detected >= MIN_SAMPLES:
-                return b
-        return self.bins["all/all"]
+        keys = (f"{level}/{k}", f"all/{k}", "all/all")
+        found = [self.bins[key] for key in keys if key in self.bins]
+        rate = next((b.detect_rate for b in found if b.n >= MIN_SAMPLES), found[-1].detect_rate)
+        err = next((b for b in found if b.n_detected >= MIN_SAMPLES), found[-1])
+        return rate, err
 
     def sample(self, rng: np.random.Generator, level: str, visibility: float
                ) -> tuple[bool, np.ndarray]:
-        """(detected?, offset to add to the true position) for one fruit."""
-        b = self.lookup(level, visibility)
-        detected = bool(rng.random() < b.detect_rate)
+        """(detected?, offset to add to the true position) for one fruit; always draws one
+        uniform and three normals, so the stream of draws does not depend on the outcome."""
+        rate, b = self.lookup(level, visibility)
+        detected = bool(rng.random() < rate)
         offset = np.asarray(b.bias) + np.asarray(b.std) * rng.standard_normal(3)
         return detected, offset
 

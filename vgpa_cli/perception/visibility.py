@@ -67,9 +67,9 @@ def _ray_cylinder(origin: np.ndarray, dirs: np.ndarray, base: np.ndarray, axis: 
     for plane in (0.0, length):  # the floor and the rim plane (an open rim still occludes
         with np.errstate(divide="ignore", invalid="ignore"):  # the far wall behind it)
             t_cap = (plane - o_par) / d_par
-        p = oc + t_cap[:, None] * dirs
-        rad = np.linalg.norm(p - np.outer(p @ axis, axis), axis=1)
-        cap = np.where((t_cap > 0) & (rad <= radius), t_cap, np.inf)
+            p = oc + t_cap[:, None] * dirs  # rays parallel to the caps give inf/nan: no hit
+            rad = np.linalg.norm(p - np.outer(p @ axis, axis), axis=1)
+            cap = np.where((t_cap > 0) & (rad <= radius), t_cap, np.inf)
         out = np.minimum(out, cap)
     return out
 
