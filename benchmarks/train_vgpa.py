@@ -173,9 +173,8 @@ def main() -> None:
     store = Store(args.db)
     cfg = preset_config(args.preset, seed=args.seed)
     result: dict = {"preset": args.preset, "seed": args.seed}
-    if args.throughput_steps > 0:
-        result["throughput"] = throughput(cfg, args.throughput_steps)
-        print("throughput", result["throughput"], flush=True)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
     if args.run is None:
         t0 = time.perf_counter()
         run_id = start_run(cfg, store)
@@ -189,9 +188,12 @@ def main() -> None:
                   env_steps=rec.env_steps, curve=curve(store, run_id))
     last = store.epochs_frame([run_id]).iloc[-1]
     result["first_reached"] = json.loads(last["extra"])["first_reached"]
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")  # partial
     result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    if args.throughput_steps > 0:  # last: the trained run's figures are safe by then
+        result["throughput"] = throughput(cfg, args.throughput_steps)
+        print("throughput", result["throughput"], flush=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     write_markdown(out.with_suffix(".md"), result)
     print(f"wrote {out}.json and {out}.md")

@@ -35,6 +35,9 @@ def report_command(
     store = Store(db)
     table, paths = write_table1(store.trials_frame(), out)
     curves = write_run_curves(store.epochs_frame(), out)
+    # Fig. 2, Fig. 3, epochs to 90 % and final success over seeds (issue 6)
+    from vgpa_cli.reports.figures import write_comparison
+    curves += write_comparison(store.epochs_frame(), out)
     if table.empty:
         console.print("no finished evaluations in the database yet "
                       "(run `vgpa eval --baseline direct` first)")

@@ -38,13 +38,13 @@ class TrainConfig:
     """torch intra-op threads (the machine has 2 cores shared by everyone)."""
 
     # -- Algorithm 1 loop sizes
-    epochs: int = 40
+    epochs: int = 30
     """M1: training epochs."""
     episodes_per_epoch: int = 50
     """M2: harvest episodes (trials) per epoch."""
     max_steps: int = 200
     """M3: primitive steps per episode (the trial's time limit)."""
-    validation_scenes: int = 24
+    validation_scenes: int = 12
     """Greedy validation after every epoch on this many fixed training-suite scenes."""
 
     # -- low level: DDPG + HER (stable-baselines3)
@@ -66,9 +66,10 @@ class TrainConfig:
     """DDPG gradient steps per env step, done after each episode (paper line 24)."""
     n_sampled_goal: int = 4
     """HER: relabelled goals per real one (`future` strategy): 80 % relabelled samples."""
-    failure_absorbing: bool = True
+    failure_absorbing: bool = False
     """A harmful failure (damage, dropped target, unstable) is an absorbing −1-for-ever state
-    for the low level (`FailureAwareHerBuffer`); False: it is a plain time-out."""
+    for the low level (`FailureAwareHerBuffer`); False (default): it bootstraps like a
+    time-out. Off by default: in a probe it stopped the push from exploring contact at all."""
     push_cap: int = 60
     """Step cap of one push option execution."""
     grasp_cap: int = 120
