@@ -1,13 +1,19 @@
 # make demo  — set everything up and run the main job end to end (SQLite under runs/)
 # make test  — set everything up and run the test suite
 # make bench — the benchmarks (numbers into reports/)
+# make yolo-setup — the optional YOLO11 detector in its own .venv-yolo (torch 2.14.1)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 VGPA := $(VENV)/bin/vgpa
 STAMP := $(VENV)/.installed
+# The yolo extra needs torchvision 0.29.1, which runs only beside torch 2.14.1 (a CUDA build
+# that runs on the CPU), while the base install keeps torch 2.13.0: so it gets its own venv.
+YVENV ?= .venv-yolo
+YPY := $(YVENV)/bin/python
+YSTAMP := $(YVENV)/.installed
 
-.PHONY: setup test demo bench clean
+.PHONY: setup yolo-setup test demo bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,8 +24,19 @@ $(STAMP): pyproject.toml Makefile
 
 setup: $(STAMP)
 
-test: setup
+$(YSTAMP): pyproject.toml Makefile
+	test -x $(YPY) || $(PYTHON) -m venv $(YVENV)
+	$(YPY) -m pip install --quiet torch==2.14.1 torchvision==0.29.1
+	$(YPY) -m pip install --quiet -e '.[test,yolo]'
+	touch $(YSTAMP)
+
+yolo-setup: $(YSTAMP)
+
+# the main suite in the base venv (test_yolo's training test skips there), then the yolo
+# tests for real in .venv-yolo
+test: setup yolo-setup
 	$(PY) -m pytest -q
+	$(YPY) -m pytest -q tests/test_yolo.py
 
 demo: setup
 	$(VGPA) scenarios gen --out scenarios --seed 0
@@ -29,11 +46,15 @@ demo: setup
 	$(VGPA) scenarios show scenarios/test/test-dense-000.json --png reports/scenes/test-dense-000.png
 	$(VGPA) eval --baseline direct --suite scenarios/test --trials 3 --perception camera
 	$(VGPA) eval --baseline scripted-push --suite scenarios/test --trials 3 --perception camera
+	# a short VGPA run (smoke preset), evaluated beside the baselines, then Table I
+	$(VGPA) train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
+	$(VGPA) eval --run $$($(PY) -c "from vgpa_cli.db.store import Store; print(Store().list_runs()[-1].id)") --suite scenarios/test --trials 3 --perception camera
 	$(VGPA) report --out reports
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/perception.py --suite scenarios
+	$(PY) benchmarks/train_vgpa.py --preset default --seed 0
 
 clean:
-	rm -rf $(VENV) runs reports
+	rm -rf $(VENV) $(YVENV) runs reports

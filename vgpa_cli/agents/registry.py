@@ -48,6 +48,19 @@ LOADERS: dict[str, Callable[[Any], Any]] = {
 }
 
 
+def _load_hac(record: Any):
+    from vgpa_cli.agents.hac import load_hac_controller
+    return load_hac_controller(record)
+
+
+def _load_flat(record: Any):
+    from vgpa_cli.agents.flat import load_flat_controller
+    return load_flat_controller(record)
+
+
+LOADERS.update({"hac": _load_hac, "flat": _load_flat})  # issue 6's baselines
+
+
 def controller_for_run(record: Any):
     """The evaluation `Controller` of a trained run (a `RunRecord`)."""
     loader = LOADERS.get(record.method)

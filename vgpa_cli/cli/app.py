@@ -14,7 +14,7 @@ from __future__ import annotations
 import typer
 
 from vgpa_cli import __version__
-from vgpa_cli.cli import scenarios
+from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
@@ -33,6 +33,7 @@ app.command("eval")(eval_cli.eval_command)
 app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")
 app.command("sweep")(sweep_cli.sweep_command)
+app.add_typer(detector.app, name="detector")
 
 
 def _version(value: bool) -> None:
