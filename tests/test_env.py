@@ -145,3 +145,16 @@ def test_unknown_scenario_and_option_are_user_errors():
         env.reset(options={"scenario": "no-such-id"})
     with pytest.raises(VgpaError):
         env.reset(options={"option": "pull"})
+
+
+def test_start_jitter_varies_trials_but_not_seeds():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()])
+    starts = []
+    for seed in (1, 1, 2):
+        env.reset(seed=seed)
+        starts.append(env.world_state.ee.copy())
+    np.testing.assert_array_equal(starts[0], starts[1])
+    offset = starts[2] - starts[0]
+    assert np.linalg.norm(offset) > 1e-4
+    base = np.array(make_scenario().gripper_start.position)
+    assert np.all(np.abs(starts[2] - base) <= TASK.start_jitter + 1e-3)

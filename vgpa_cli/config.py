@@ -130,6 +130,9 @@ class CameraConfig:
 class TaskConfig:
     max_steps: int = 200
     """Control steps in one harvest trial before `timeout`."""
+    start_jitter: float = 0.005
+    """At every reset the cup starts up to ± this from the scenario's start pose, per axis,
+    drawn from the env's seed (m): repeated trials of one scene differ as on a real robot."""
     capture_distance: float = 0.010
     """Eq. 9: the target is captured when ‖p_target − p_ee‖ ≤ this (m)."""
     capture_tilt_deg: float = 10.0

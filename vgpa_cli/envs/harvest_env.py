@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -108,7 +109,7 @@ class StrawberryHarvestEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         self.scenario = self._pick_scenario(options.get("scenario"))
-        self.world_state = self.world.load(self.scenario)
+        self.world_state = self.world.load(self._jittered(self.scenario))
         self.observer.reset(self.world, self.np_random)
         self.outcome = Outcome.running()
         self.compute_time = 0.0
@@ -201,6 +202,18 @@ class StrawberryHarvestEnv(gym.Env):
                 raise VgpaError(f"unknown scenario id '{choice}'")
             return self._by_id[choice]
         raise VgpaError(f"options['scenario'] must be a Scenario, an index or an id, not {choice!r}")
+
+    def _jittered(self, scenario: Scenario) -> Scenario:
+        """The scenario with the cup's start moved by up to ±`task.start_jitter` per axis, drawn
+        from `np_random`: a robot never starts twice from one pose, so a scene's repeated trials
+        differ, while one (scene, seed) pair is the same world for every method."""
+        j = self.cfg.task.start_jitter
+        if j <= 0:
+            return scenario
+        gs = scenario.gripper_start
+        offset = self.np_random.uniform(-j, j, 3)
+        moved = tuple(float(v) for v in np.asarray(gs.position) + offset)
+        return dataclasses.replace(scenario, gripper_start=dataclasses.replace(gs, position=moved))
 
     def _perceive(self) -> None:
         assert self.world_state is not None
