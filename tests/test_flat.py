@@ -25,6 +25,13 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
     assert episodes["episode"].tolist() == list(range(6))
     assert (episodes["n_options"] == 0).all() and not episodes["vision_guided"].any()
     assert run.env_steps == int(episodes.steps.sum())
+    from vgpa_cli.agents.registry import controller_for_run
+    ctl = controller_for_run(run)
+    assert ctl.name == "flat"
+    obs = {"observation": np.zeros(31, np.float32), "achieved_goal": np.zeros(7, np.float32),
+           "desired_goal": np.zeros(7, np.float32)}
+    a = ctl.act(type("E", (), {"option": 1})(), obs)
+    assert a.shape == (5,) and np.all(np.abs(a) <= 1)
 
 
 def test_flat_explores_with_plain_gaussian_only(tmp_path):

@@ -188,3 +188,13 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
     assert ep["vg_episodes"].tolist() == [0, 0] and ep["alpha_push"].isna().all()
     assert ep["high_success"].between(0, 1).all() and ep["low_success"].between(0, 1).all()
     assert run.env_steps == int(ep["env_steps_total"].iloc[-1]) == int(episodes.steps.sum())
+    # the checkpoint alone rebuilds the greedy HAC for `vgpa eval --run`
+    from vgpa_cli.agents.registry import controller_for_run
+    from vgpa_cli.evaluation.protocol import run_trial
+    from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+    ctl = controller_for_run(run)
+    assert ctl.name == "hac" and ctl.agent.cfg.horizon_high == 2  # ⌈30 smoke steps / 20⌉
+    env = StrawberryHarvestEnv("scenarios/train", max_steps=cfg.max_steps)
+    scen = env.scenarios[0]
+    r = run_trial(env, ctl, scen, trial=0)
+    assert 1 <= r.steps <= cfg.max_steps and r.success in (0, 1)

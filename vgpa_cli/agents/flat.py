@@ -11,6 +11,8 @@ only in the hierarchy. One trial is one HER episode.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from stable_baselines3 import HerReplayBuffer
@@ -61,3 +63,18 @@ class FlatController:
 
     def act(self, env, obs: dict[str, np.ndarray]) -> np.ndarray:
         return self.model.actor_action(batch(obs))
+
+
+def load_flat_controller(record: Any) -> FlatController:
+    """The greedy flat policy of a run's last checkpoint (`vgpa eval --run RUN_ID`): the actor
+    only, without HER's buffer (as VGPA's loader does)."""
+    from stable_baselines3.common.buffers import DictReplayBuffer
+
+    from vgpa_cli.errors import VgpaError
+
+    path = Path(record.run_dir) / "checkpoint" / "low_model.zip"
+    if not path.is_file():
+        raise VgpaError(f"run {record.id} has no checkpoint at {path} (no epoch finished)")
+    model = PaesDDPG.load(path, device="cpu", custom_objects={
+        "buffer_size": 1, "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}})
+    return FlatController(model, name=record.method)

@@ -27,7 +27,9 @@ What makes it HAC and not just two DDPGs (Levy's Sec. 3, DESIGN §9):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch as th
@@ -377,8 +379,18 @@ class HACAgent:
         return self.high.act(observation, self.goal, 0.0, 0.0, self.rng)
 
     def state_dict(self) -> dict:
+        """Nets, optimisers, the exploration generator and the config (so a checkpoint alone
+        rebuilds the agent for evaluation)."""
         return {"low": self.low.state_dict(), "high": self.high.state_dict(),
-                "rng": self.rng.bit_generator.state}
+                "rng": self.rng.bit_generator.state, "config": asdict(self.cfg)}
+
+    @classmethod
+    def from_state_dict(cls, d: dict, task: TaskConfig) -> HACAgent:
+        cfg = HACConfig(**{k: tuple(v) if isinstance(v, list) else v
+                           for k, v in d["config"].items()})
+        agent = cls(cfg, task)
+        agent.load_state_dict(d)
+        return agent
 
     def load_state_dict(self, d: dict) -> None:
         self.low.load_state_dict(d["low"])
@@ -412,3 +424,14 @@ class HACController:
             self.subgoal, self.left = self.agent.propose(s), self.agent.cfg.horizon_low
         self.left -= 1
         return self.agent.act_greedy(s, self.subgoal)
+
+
+def load_hac_controller(record: Any) -> HACController:
+    """The greedy HAC of a run's last checkpoint (`vgpa eval --run RUN_ID`)."""
+    from vgpa_cli.errors import VgpaError
+
+    path = Path(record.run_dir) / "checkpoint" / "hac.pt"
+    if not path.is_file():
+        raise VgpaError(f"run {record.id} has no checkpoint at {path} (no epoch finished)")
+    d = th.load(path, weights_only=False)
+    return HACController(HACAgent.from_state_dict(d, TaskConfig()))
