@@ -17,7 +17,7 @@ It also fits the noise model of perceived positions from the same measurements a
 (`--noise-out`; the shipped one is `vgpa_cli/data/noise_model.json`).
 
     python benchmarks/perception.py --suite scenarios [--detector color|mask|yolo]
-        [--weights FILE] [--out reports/perception.json] [--pushes 2]
+        [--weights FILE] [--out reports/perception.json] [--pushes 2] [--split both|train|test]
 """
 
 from __future__ import annotations
@@ -97,6 +97,9 @@ def main() -> None:
     ap.add_argument("--pushes", type=int, default=2, help="random pushes per scenario")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--limit", type=int, default=0, help="use only the first N scenarios")
+    ap.add_argument("--split", default="both", choices=["both", "train", "test"],
+                    help="which suites under --suite to measure (test: the held-out one only, "
+                         "e.g. for a detector trained on scenes of the training suite)")
     args = ap.parse_args()
     try:
         run(args)
@@ -110,6 +113,8 @@ def run(args: argparse.Namespace) -> None:
     folders = [root / "train", root / "test"]
     if not all(f.is_dir() for f in folders):
         raise VgpaError(f"{root}: expected train/ and test/ inside (vgpa scenarios gen --out DIR)")
+    if getattr(args, "split", "both") != "both":
+        folders = [root / args.split]
     scenarios = [s for f in folders for s in load_suite(f)]
     if args.limit:
         scenarios = scenarios[: args.limit]
@@ -125,6 +130,7 @@ def run(args: argparse.Namespace) -> None:
     render_ms: list[float] = []
     records: list[dict] = []
     by_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}  # recall per frame kind
+    vg_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}
     rng = np.random.default_rng(args.seed)
     for s in progress(scenarios, description=f"perception ({args.detector})"):
         world.load(s)
@@ -176,7 +182,10 @@ def run(args: argparse.Namespace) -> None:
             n_correct += len(m)
             true_vg = vision_guided_option(state.target.position,
                                            [o.position for o in state.obstacles], cfg.task)
-            vg_ok += vision_guided_option(perceived.target, perceived.obstacles, cfg.task) == true_vg
+            agree = vision_guided_option(perceived.target, perceived.obstacles, cfg.task) == true_vg
+            vg_ok += agree
+            vg_kind[kind][0] += 1
+            vg_kind[kind][1] += agree
             vg_raw_ok += fp.option == true_vg
             if kind == "rest":
                 level_ok += fp.occlusion_level == s.level
@@ -199,6 +208,7 @@ def run(args: argparse.Namespace) -> None:
         "vg_accuracy_single_frame": round(vg_raw_ok / max(frames, 1), 4),
         "level_accuracy_at_rest": round(level_ok / max(len(scenarios), 1), 4),
         "recall_by_frame": {k: round(v[1] / max(v[0], 1), 4) for k, v in by_kind.items()},
+        "vg_accuracy_by_frame": {k: round(v[1] / max(v[0], 1), 4) for k, v in vg_kind.items()},
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "note": "ms on a shared 2-core machine: noisy; rendering excluded from ms_per_frame",
     }

@@ -205,17 +205,24 @@ def hidden_behind(point: np.ndarray, radius: float, frame: Frame, reach: float =
 
 def track(previous: list[np.ndarray], seen: list[np.ndarray], frame: Frame, radius: float,
           gate: float = 0.02, reach: float = 0.03) -> list[np.ndarray]:
-    """Obstacles now: every one seen, plus each earlier one not matched within `gate` (m)
-    that something nearer may hide — within `reach` of where it was, since the cup that hides
-    a fruit is usually also pushing it — so it is most likely still there. An earlier one
-    with a new, unexplained detection within `gate + reach` is taken to have moved there."""
+    """Obstacles now: every one seen, plus each earlier one that is not seen again but that
+    something nearer may hide — within `reach` of where it was, since the cup that hides a
+    fruit is usually also pushing it — so it is most likely still there.
+
+    An earlier obstacle is seen again when a detection lies within `gate` (m) of it, or, one
+    to one and nearest first, when a detection no earlier obstacle explains lies within
+    `gate + reach` (the same fruit, moved)."""
     out = [np.asarray(s, dtype=float) for s in seen]
-    fresh = [s for s in out if not any(np.linalg.norm(p - s) < gate for p in previous)]
-    for p in previous:
-        if any(np.linalg.norm(p - s) < gate for s in out):
-            continue
-        if any(np.linalg.norm(p - s) < gate + reach for s in fresh):
-            continue
-        if hidden_behind(p, radius, frame, reach):
-            out.append(np.asarray(p, dtype=float))
+    prev = [np.asarray(p, dtype=float) for p in previous]
+    found = {i for i, p in enumerate(prev) if any(np.linalg.norm(p - s) < gate for s in out)}
+    fresh = {j for j, s in enumerate(out) if not any(np.linalg.norm(p - s) < gate for p in prev)}
+    pairs = sorted((float(np.linalg.norm(prev[i] - out[j])), i, j)
+                   for i in range(len(prev)) if i not in found for j in fresh)
+    for d, i, j in pairs:
+        if d < gate + reach and i not in found and j in fresh:
+            found.add(i)
+            fresh.discard(j)
+    for i, p in enumerate(prev):
+        if i not in found and hidden_behind(p, radius, frame, reach):
+            out.append(p)
     return out
