@@ -278,3 +278,22 @@ def test_show_draws_the_overlay_and_rejects_a_bad_detector(tmp_path, suites):
     res = runner.invoke(app, ["scenarios", "show", str(path), "--png", str(out),
                               "--detector", "sift"])
     assert res.exit_code == 2 and "unknown detector" in res.output
+
+
+def test_box_only_detections_are_localised_from_depth(world):
+    """A box-only detector (YOLO's kind): the pipeline finds the surface inside the box."""
+    state, frame = _scene(world, [side_obstacle(0.045)])
+
+    class BoxesOnly:
+        name = "boxes"
+
+        def detect(self, frame):
+            dets = MaskDetector(world.fruit_uid_labels()).detect(frame)
+            for d in dets:
+                d.rows = d.cols = None
+            return dets
+
+    fp = perceive_frame(frame, BoxesOnly(), TASK)
+    assert fp.target is not None and len(fp.obstacles) == 1
+    assert np.linalg.norm(fp.target.position - state.target.position) < 2e-3
+    assert np.linalg.norm(fp.obstacles[0].position - state.obstacles[0].position) < 2e-3
