@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
+import torch as th
 from stable_baselines3 import DDPG
 
 UNIFORM, GUIDE, POLICY = "uniform", "guide", "policy"
@@ -149,9 +150,15 @@ class PaesDDPG(DDPG):
         return self.policy.unscale_action(scaled), scaled
 
     def actor_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        """The deterministic actor on one observation (leading axis 1), scaled to [−1, 1]."""
-        a, _ = self.predict(obs, deterministic=True)
-        return self.policy.scale_action(np.asarray(a).reshape(-1))
+        """The deterministic actor on one observation (leading axis 1), in [−1, 1].
+
+        The actor's own forward pass, not `predict()`: SB3's input checks and conversions
+        cost ~10× the 2-layer MLP (measured 5 ms a call on the loaded machine). The action
+        space is [−1, 1], so the actor's tanh output is already the env action.
+        """
+        with th.no_grad():
+            x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
+            return self.actor(x).numpy().reshape(-1)
 
     def behaviour_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """One exploratory action for one observation (leading axis 1), in [−1, 1]."""

@@ -38,9 +38,9 @@ class TrainConfig:
     """torch intra-op threads (the machine has 2 cores shared by everyone)."""
 
     # -- Algorithm 1 loop sizes
-    epochs: int = 30
+    epochs: int = 25
     """M1: training epochs."""
-    episodes_per_epoch: int = 50
+    episodes_per_epoch: int = 40
     """M2: harvest episodes (trials) per epoch."""
     max_steps: int = 200
     """M3: primitive steps per episode (the trial's time limit)."""
@@ -54,7 +54,7 @@ class TrainConfig:
     """Mini-batch size of a DDPG update."""
     low_buffer_size: int = 1_000_000
     """Replay buffer capacity (transitions)."""
-    low_net: tuple[int, int] = (128, 128)
+    low_net: tuple[int, int] = (64, 64)
     """Hidden widths of actor and critic (ReLU MLPs)."""
     low_gamma: float = 0.98
     """Discount of the low level."""
