@@ -1,6 +1,7 @@
 # make demo  — set everything up and run the main job end to end (SQLite under runs/)
 # make test  — set everything up and run the test suite
 # make bench — the benchmarks (numbers into reports/)
+# make bench-sweep — the 5-method × 3-seed sweep and Fig. 2 / Fig. 3 (hours)
 # make yolo-setup — the optional YOLO11 detector in its own .venv-yolo (torch 2.14.1)
 PYTHON ?= python3
 VENV ?= .venv
@@ -19,7 +20,8 @@ $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	# the exact CPU torch from this machine's disk; an unpinned one pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[test]'
+	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py)
+	$(PY) -m pip install --quiet -e '.[test,ray]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -55,6 +57,11 @@ bench: setup
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/perception.py --suite scenarios
 	$(PY) benchmarks/train_vgpa.py --preset default --seed 0
+
+# issue 6: 5 methods × 3 seeds on the default preset, then Fig. 2, Fig. 3 and the claims
+# (hours on 2 cores; a re-run resumes: finished runs are skipped)
+bench-sweep: setup
+	$(PY) benchmarks/sweep.py --preset default --seeds 0-2 --workers 2
 
 clean:
 	rm -rf $(VENV) $(YVENV) runs reports
