@@ -38,7 +38,7 @@ class TrainConfig:
     """torch intra-op threads (the machine has 2 cores shared by everyone)."""
 
     # -- Algorithm 1 loop sizes
-    epochs: int = 25
+    epochs: int = 50
     """M1: training epochs."""
     episodes_per_epoch: int = 40
     """M2: harvest episodes (trials) per epoch."""
@@ -105,7 +105,7 @@ class TrainConfig:
     """α_min: lower bound of the guided share."""
     vg_k: float = 0.3
     """k: steepness of the logistic decay over epochs."""
-    vg_tau0: float = 10.0
+    vg_tau0: float = 12.0
     """τ0: the epoch at the decay's inflection point."""
     vg_lambda: float = 1.0
     """λ: how strongly high-level success cuts the guided share."""
