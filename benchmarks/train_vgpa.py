@@ -70,9 +70,9 @@ def sb3_rate(cfg, steps: int) -> float:
     from stable_baselines3 import DDPG, HerReplayBuffer
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from vgpa_cli.training.build import make_option_env
+    from vgpa_cli.training.build import make_option_env, pick_scenarios
 
-    agent_env = make_option_env(cfg, build_agent(cfg).train_scenes)
+    agent_env = make_option_env(cfg, pick_scenarios(cfg.scenarios, cfg.n_scenarios))
     freq = 4
     model = DDPG("MultiInputPolicy", agent_env, learning_rate=cfg.low_lr,
                  buffer_size=cfg.low_buffer_size, learning_starts=cfg.learning_starts,
@@ -90,6 +90,8 @@ def sb3_rate(cfg, steps: int) -> float:
 
 
 def throughput(cfg, steps: int, rounds: int = 2) -> dict:
+    # a smaller buffer for both (same for both): a 1e6 HER buffer is ~0.5 GB per build
+    cfg = cfg.replace(low_buffer_size=100_000)
     ours, theirs = [], []
     for _ in range(rounds):  # interleaved, so the machine's noise hits both alike
         ours.append(trainer_rate(cfg, steps))
