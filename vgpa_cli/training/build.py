@@ -103,7 +103,8 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
         replay_buffer_class=FailureAwareHerBuffer if cfg.failure_absorbing else HerReplayBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
                                   goal_selection_strategy="future",
-                                  **({"failure_value": -1.0 / (1.0 - cfg.low_gamma)}
+                                  **({"failure_value": cfg.failure_value or
+                                      -1.0 / (1.0 - cfg.low_gamma)}
                                      if cfg.failure_absorbing else {})),
         policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed, verbose=0,
         device="cpu",

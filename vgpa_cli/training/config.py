@@ -70,6 +70,9 @@ class TrainConfig:
     """A harmful failure (damage, dropped target, unstable) is an absorbing −1-for-ever state
     for the low level (`FailureAwareHerBuffer`); False (default): it bootstraps like a
     time-out. Off by default: in a probe it stopped the push from exploring contact at all."""
+    failure_value: float = 0.0
+    """The absorbing failure's target when `failure_absorbing` (0: the value floor
+    −1/(1 − low_gamma), i.e. −1 for ever; a milder negative number penalises less)."""
     push_cap: int = 60
     """Step cap of one push option execution."""
     grasp_cap: int = 120
@@ -152,6 +155,7 @@ class TrainConfig:
             (self.observer in ("noisy", "state"), "observer must be 'noisy' or 'state'"),
             (self.push_cap >= 1 and self.grasp_cap >= 1, "option caps must be ≥ 1"),
             (self.torch_threads >= 1, "torch_threads must be ≥ 1"),
+            (self.failure_value <= 0, "failure_value must be ≤ 0"),
         ]
         for ok, message in checks:
             if not ok:
