@@ -14,6 +14,7 @@ Figures written to `reports/train_vgpa.json` and `reports/train_vgpa.md`:
 
     python benchmarks/train_vgpa.py [--preset default] [--seed 0] [--trials 1]
         [--run RUN_ID  (skip training, evaluate that run)] [--throughput-steps 3000]
+        [--config FILE (TrainConfig overrides)] [--db URL] [--out reports/train_vgpa]
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from vgpa_cli.evaluation.protocol import evaluate
 from vgpa_cli.reports.table1 import level_summary
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.build import build_agent
-from vgpa_cli.training.config import preset_config
+from vgpa_cli.training.config import resolve_config
 from vgpa_cli.training.episode import optimise, run_episode
 from vgpa_cli.training.runner import start_run
 
@@ -164,6 +165,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--preset", default="default")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--config", default=None, help="JSON/TOML TrainConfig overrides")
     ap.add_argument("--db", default="sqlite:///runs/bench.db")
     ap.add_argument("--suite", default="scenarios/test")
     ap.add_argument("--trials", type=int, default=1)
@@ -173,8 +175,9 @@ def main() -> None:
     ap.add_argument("--out", default="reports/train_vgpa")
     args = ap.parse_args()
     store = Store(args.db)
-    cfg = preset_config(args.preset, seed=args.seed)
-    result: dict = {"preset": args.preset, "seed": args.seed}
+    cfg = resolve_config(args.preset, Path(args.config) if args.config else None,
+                         seed=args.seed)
+    result: dict = {"preset": args.preset, "seed": args.seed, "config": cfg.to_dict()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.run is None:
