@@ -109,3 +109,14 @@ def test_empty_database_still_writes_figures(tmp_path):
     assert (tmp_path / FIG2).exists()
     assert intervals_overlap((0, 1), (1, 2)) and not intervals_overlap((0, 1), (1.1, 2))
     assert paths
+
+
+def test_claims_are_undecided_when_nobody_reaches_90(tmp_path):
+    st = Store(f"sqlite:///{tmp_path / 'zero.db'}")
+    for method in ("vgpa", "no-paes"):
+        for seed in range(3):
+            rid = st.create_run(f"{method}-{seed}", method, "smoke", {}, seed, str(tmp_path))
+            st.add_epoch(rid, epoch=1, high_success=0.0, low_success=0.0)
+    epochs = st.epochs_frame()
+    [text] = claims(final_success(epochs), epochs_to_threshold(epochs))
+    assert "undecided" in text and "within 1 epochs" in text

@@ -118,11 +118,15 @@ def claims(final: pd.DataFrame, to90: pd.DataFrame) -> list[str]:
             if abl not in t.index:
                 continue
             a = t.loc[abl]
-            slower = (a["reached"] == 0 and v["reached"] > 0) or a["mean"] > v["mean"]
-            out.append(f"{LABELS[abl]} needs {a['mean']:.1f} epochs to 90 % "
-                       f"({int(a['reached'])}/{int(a['seeds'])} seeds) vs VGPA {v['mean']:.1f} "
-                       f"({int(v['reached'])}/{int(v['seeds'])}): "
-                       f"{'holds' if slower else 'does NOT hold'} (paper: ablations slower).")
+            head = (f"{LABELS[abl]} needs {a['mean']:.1f} epochs to 90 % "
+                    f"({int(a['reached'])}/{int(a['seeds'])} seeds) vs VGPA {v['mean']:.1f} "
+                    f"({int(v['reached'])}/{int(v['seeds'])}): ")
+            if v["reached"] == 0 and a["reached"] == 0:  # both censored: nothing to compare
+                verdict = f"undecided — neither reached 90 % within {int(v['budget'])} epochs"
+            else:
+                slower = (a["reached"] == 0 and v["reached"] > 0) or a["mean"] > v["mean"]
+                verdict = "holds" if slower else "does NOT hold"
+            out.append(head + verdict + " (paper: ablations slower).")
     return out
 
 
