@@ -44,6 +44,22 @@ def test_visible_box_cuts_the_stem_off_the_fruit():
     assert ys.min() == 0  # without the cut the box would reach the gutter
 
 
+def test_crop_around_keeps_the_fruit_in_the_window():
+    from vgpa_cli.perception.dataset import crop_around
+
+    rng = np.random.default_rng(0)
+    labels = [(0, (100, 100, 120, 120)), (1, (150, 110, 170, 130))]
+    for _ in range(20):
+        # the fruit span x 100..170, y 100..130: an 80×80 window holding them starts at
+        # x0 ∈ [170 − 80, 100] = [90, 100] and y0 ∈ [130 − 80, 100] = [50, 100]
+        x0, y0, out = crop_around(labels, W, H, (80, 80), rng)
+        assert 90 <= x0 <= 100 and 50 <= y0 <= 100
+        assert out == [(0, (100 - x0, 100 - y0, 120 - x0, 120 - y0)),
+                       (1, (150 - x0, 110 - y0, 170 - x0, 130 - y0))]
+    # a 100×100 box in a 50×50 window is at most a quarter inside: below the 50 % kept
+    assert crop_around([(0, (0, 0, 100, 100))], W, H, (50, 50), rng)[2] == []
+
+
 # --------------------------------------------------------------------------- export
 @pytest.fixture(scope="module")
 def small_suite(tmp_path_factory, suites):
@@ -125,6 +141,19 @@ def test_export_is_deterministic_in_its_seed(small_suite, small_dataset, tmp_pat
     assert again["records"][0]["cup"] != other["records"][0]["cup"]
 
 
+def test_export_crops_at_the_camera_scale(small_suite, tmp_path):
+    from PIL import Image
+
+    m = export_dataset(small_suite, tmp_path, images=3, seed=1, crop=(96, 96))
+    assert m["crop"] == [96, 96]
+    for png in tmp_path.glob("images/*/*.png"):
+        assert Image.open(png).size == (96, 96)
+        text = (tmp_path / "labels" / png.parent.name / f"{png.stem}.txt").read_text()
+        assert text.strip(), "a window around the fruit holds fruit"
+        for line in text.splitlines():
+            assert all(0.0 <= float(v) <= 1.0 for v in line.split()[1:])
+
+
 def test_export_rejects_bad_input(small_suite, tmp_path):
     with pytest.raises(VgpaError, match="at least 2"):
         export_dataset(small_suite, tmp_path, images=1)
@@ -201,7 +230,7 @@ def test_train_one_epoch_offline_and_detect(small_suite, small_dataset, tmp_path
     assert no_network == [], f"training tried the network: {no_network}"
 
     det = make_detector("yolo", weights=str(r.weights))
-    assert det.name == "yolo" and det.imgsz == 160  # predicts at the size it was trained at
+    assert det.name == "yolo" and det.imgsz is None  # predicts at the frame's own size
     det.conf = 0.0  # one epoch has learnt little: take every box so their form is checked
     world = World()
     try:

@@ -32,6 +32,9 @@ def dataset(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Same seed, same dataset.")] = 0,
     val_fraction: Annotated[float, typer.Option(
         "--val-fraction", help="Share of the suite's scenarios held out for validation.")] = 0.2,
+    crop: Annotated[int | None, typer.Option(
+        "--crop", min=32, help="Write CROP×CROP windows around the fruit at the camera's pixel "
+        "scale instead of whole frames (train with --imgsz CROP: cheaper per image).")] = None,
 ) -> None:
     """Render randomised scenes (cup pose, fruit sizes, stems swung, camera, light) and write
     YOLO labels from the simulator's segmentation mask; classes ripe (0) and unripe (1).
@@ -44,7 +47,8 @@ def dataset(
                   TimeRemainingColumn(), console=console) as bar:
         task = bar.add_task("render", total=images)
         manifest = export_dataset(suite, out, images, seed=seed, val_fraction=val_fraction,
-                                  on_image=lambda k: bar.update(task, completed=k))
+                                  on_image=lambda k: bar.update(task, completed=k),
+                                  crop=(crop, crop) if crop else None)
     b = manifest["boxes"]
     console.print(
         f"wrote {images} images to {out}/ — train: {b['train']['ripe']} ripe, "

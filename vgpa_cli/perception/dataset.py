@@ -108,6 +108,40 @@ def frame_labels(world: World, frame: Frame, min_pixels: int = 12) -> list[tuple
     return out
 
 
+def crop_around(labels, width: int, height: int, crop: tuple[int, int],
+                rng: np.random.Generator, keep: float = 0.5):
+    """A random `crop` (w, h) window of the frame that holds as much of the labelled fruit as
+    fits, and the labels in its coordinates: boxes clipped to it, a box kept only if at least
+    `keep` of its area is inside. Returns (x0, y0, labels)."""
+    cw, ch = min(crop[0], width), min(crop[1], height)
+    if labels:
+        ux0 = min(b[0] for _, b in labels)
+        uy0 = min(b[1] for _, b in labels)
+        ux1 = max(b[2] for _, b in labels)
+        uy1 = max(b[3] for _, b in labels)
+    else:
+        ux0, uy0, ux1, uy1 = 0, 0, width, height
+
+    def start(lo, hi, size, full):
+        # windows that hold [lo, hi); if none can, those holding its centre
+        a, b = max(0, hi - size), min(full - size, lo)
+        if a > b:
+            mid = (lo + hi) // 2
+            a, b = max(0, mid - size + 1), min(full - size, mid)
+        return int(rng.integers(a, b + 1))
+
+    x0, y0 = start(ux0, ux1, cw, width), start(uy0, uy1, ch, height)
+    out = []
+    for c, (bx0, by0, bx1, by1) in labels:
+        cx0, cy0 = max(bx0, x0), max(by0, y0)
+        cx1, cy1 = min(bx1, x0 + cw), min(by1, y0 + ch)
+        if cx1 <= cx0 or cy1 <= cy0:
+            continue
+        if (cx1 - cx0) * (cy1 - cy0) >= keep * (bx1 - bx0) * (by1 - by0):
+            out.append((c, (cx0 - x0, cy0 - y0, cx1 - x0, cy1 - y0)))
+    return x0, y0, out
+
+
 # ---------------------------------------------------------------------------- scenes
 def randomised_scene(scenario: Scenario, rng: np.random.Generator,
                      rnd: Randomisation) -> tuple[Scenario, dict]:
@@ -177,12 +211,17 @@ def write_data_yaml(out: Path) -> Path:
 
 def export_dataset(suite: str | Path, out: str | Path, images: int, seed: int = 0,
                    val_fraction: float = 0.2, rnd: Randomisation | None = None,
-                   on_image: Callable[[int], None] | None = None) -> dict:
+                   on_image: Callable[[int], None] | None = None,
+                   crop: tuple[int, int] | None = None) -> dict:
     """Render `images` randomised scenes from `suite` into a YOLO dataset at `out`.
 
     Images are shared between the splits in proportion to their scenarios; scenes cycle
     through each split's scenarios so every one is used. Returns the manifest (also written
     to OUT/manifest.json). Deterministic in `seed`.
+
+    `crop` (w, h) writes a window of each frame around its fruit instead of the whole frame,
+    at the camera's own pixel scale: training at imgsz = w then costs (w/320)² of a full frame
+    per image, and the detector still runs on whole frames at their native size.
     """
     if images < 2:
         raise VgpaError("--images must be at least 2 (train and validation each need one)")
@@ -215,8 +254,13 @@ def export_dataset(suite: str | Path, out: str | Path, images: int, seed: int = 
             frame = world.render_camera(pose, light_direction=direction, light_color=colour)
             labels = frame_labels(world, frame, rnd.min_pixels)
             name = f"{k:05d}-{scenario.id}"
-            Image.fromarray(frame.rgb).save(out / "images" / split / f"{name}.png")
-            lines = [yolo_line(c, b, frame.width, frame.height) for c, b in labels]
+            rgb, w, h = frame.rgb, frame.width, frame.height
+            if crop:
+                x0, y0, labels = crop_around(labels, w, h, crop, rng)
+                w, h = min(crop[0], w), min(crop[1], h)
+                rgb = rgb[y0:y0 + h, x0:x0 + w]
+            Image.fromarray(rgb).save(out / "images" / split / f"{name}.png")
+            lines = [yolo_line(c, b, w, h) for c, b in labels]
             (out / "labels" / split / f"{name}.txt").write_text(
                 "".join(line + "\n" for line in lines), encoding="utf-8")
             for c, _ in labels:
@@ -233,6 +277,7 @@ def export_dataset(suite: str | Path, out: str | Path, images: int, seed: int = 
         "train_scenarios": [s.id for s in train], "val_scenarios": [s.id for s in val],
         "boxes": {split: dict(zip(CLASSES, c)) for split, c in counts.items()},
         "randomisation": dataclasses.asdict(rnd), "records": records,
+        "crop": list(crop) if crop else None,
         "data_yaml": str(write_data_yaml(out)),
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=1), encoding="utf-8")

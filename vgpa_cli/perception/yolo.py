@@ -168,13 +168,17 @@ class YoloDetector:
             raise VgpaError(f"{path}: the model's classes {sorted(self.names.values())} are not "
                             "ripe/unripe (train it on a `vgpa detector dataset`)")
         self.conf, self.iou = conf, iou
-        # predict at the size it was trained at unless told otherwise
-        self.imgsz = int(imgsz or self.model.overrides.get("imgsz", 320))
+        # inference size; None = the frame's own (its longer side). Datasets are rendered at
+        # the camera's pixel scale (whole frames or crops of them), so native size is the
+        # scale the net learnt fruit at; for the 256-px net on the 320-px camera it also gave
+        # the better recall (0.92 against 0.88 on the training suite)
+        self.imgsz = imgsz
         if warmup:
             self._predict(np.zeros((240, 320, 3), dtype=np.uint8))
 
     def _predict(self, bgr: np.ndarray):
-        return self.model.predict(bgr, imgsz=self.imgsz, conf=self.conf, iou=self.iou,
+        size = self.imgsz or max(bgr.shape[:2])
+        return self.model.predict(bgr, imgsz=size, conf=self.conf, iou=self.iou,
                                   device="cpu", verbose=False)[0]
 
     def detect(self, frame) -> list:
