@@ -22,6 +22,7 @@ from vgpa_cli.agents.vision_guidance import (
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import OBS_DIM, StrawberryHarvestEnv
 
+th.set_num_threads(1)  # as training does: the machine's 2 cores are shared
 VG = dict(alpha_max=0.9, alpha_min=0.1, k=0.5, tau0=10.0, lam=1.0)
 
 
@@ -140,12 +141,12 @@ def test_diol_target_intra_option_and_double_min():
 def test_diol_learns_which_option_a_state_wants():
     """A two-state toy: in state A option 0 reaches the goal (r = 0, done), option 1 costs
     −1 and stays; DIOL must prefer option 0 in A and have Q(A, 1) ≈ −1 + γ·0 = −1."""
-    agent = DIOL(obs_dim=2, hidden=(16,), lr=5e-3, gamma=0.9, batch_size=32, seed=0)
+    agent = DIOL(obs_dim=2, hidden=(16,), lr=2e-2, gamma=0.9, batch_size=32, seed=0)
     a, goal = np.array([1.0, 0.0]), np.array([0.0, 1.0])
     for _ in range(200):
         agent.store(a, goal, 0, 0.0, a, ended=True, done=True)
         agent.store(a, goal, 1, -1.0, a, ended=True, done=False)
-    agent.train(600)
+    agent.train(150)
     q = agent.values(a, goal)
     assert agent.greedy(a, goal) == 0
     assert q[0] == pytest.approx(0.0, abs=0.1) and q[1] == pytest.approx(-1.0, abs=0.15)
