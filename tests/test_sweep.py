@@ -4,7 +4,9 @@ backends, and the CLI's one-line errors."""
 from __future__ import annotations
 
 import importlib.util
+import json
 
+import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
@@ -57,8 +59,10 @@ def test_every_method_trains_one_smoke_epoch_and_writes_rows(tmp_path):
     # the ablations are VGPA's loop with one switch: no-vg takes D = 0 guided episodes,
     # no-paes has no PAES schedule; VGPA at smoke's τ0 = 1 guides some episodes
     assert ep.loc["no-vg", "vg_episodes"] == 0 and ep.loc["vgpa", "vg_episodes"] > 0
-    assert ep.loc["no-paes", "alpha_push"] is None or ep["alpha_push"].isna()["no-paes"]
-    assert not ep["alpha_push"].isna()["vgpa"]
+    assert pd.isna(ep.loc["no-paes", "alpha_push"]) and pd.isna(ep.loc["hac", "alpha_push"])
+    assert not pd.isna(ep.loc["vgpa", "alpha_push"])
+    modes = json.loads(ep.loc["no-paes", "extra"])["paes_modes"]
+    assert modes["uniform"] == 0 and modes["guide"] == 0  # only the policy plus N(0, σ²)
     cfgs = {r.method: r.config for r in store.list_runs()}
     assert cfgs["no-vg"]["vision_guidance"] is False and cfgs["no-vg"]["paes"] is True
     assert cfgs["no-paes"]["paes"] is False and cfgs["no-paes"]["vision_guidance"] is True
@@ -108,15 +112,20 @@ def test_a_changed_config_is_not_mistaken_for_a_finished_run(tmp_path):
 @pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="ray not installed "
                     "(pip install 'vgpa[ray]')")
 def test_ray_backend_on_a_local_instance(tmp_path):
+    import ray
     url = db(tmp_path)
-    jobs = plan_sweep(["hac"], [0, 1], "smoke", url, tmp_path / "runs", ONE_EPOCH)
-    results = run_sweep(jobs, workers=2, backend="ray")
-    assert sorted((r.seed, r.action, r.status) for r in results) == [
-        (0, "started", "FINISHED"), (1, "started", "FINISHED")]
-    store = Store(url)
-    assert len(store.epochs_frame()) == 2
-    # the sweep resumes under Ray too
-    assert {r.action for r in run_sweep(jobs, workers=2, backend="ray")} == {"skipped"}
+    jobs = plan_sweep(["hac", "flat"], [0], "smoke", url, tmp_path / "runs", ONE_EPOCH)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:  # one local instance for both sweeps (run_sweep leaves an instance it did not start)
+        results = run_sweep(jobs, workers=2, backend="ray")
+        assert sorted((r.method, r.action, r.status) for r in results) == [
+            ("flat", "started", "FINISHED"), ("hac", "started", "FINISHED")]
+        assert len(Store(url).epochs_frame()) == 2
+        # the sweep resumes under Ray too: both found finished, nothing trains
+        assert {r.action for r in run_sweep(jobs, workers=2, backend="ray")} == {"skipped"}
+        assert ray.is_initialized()
+    finally:
+        ray.shutdown()
 
 
 def test_cli_errors_are_one_line(tmp_path):

@@ -59,7 +59,7 @@ def plot_curves(curve: pd.DataFrame, methods: Sequence[str], path: Path, title: 
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
         if drawn:
-            ax.legend(loc="lower right", fontsize=8)
+            ax.legend(loc="upper left", fontsize=8)
     axes[0].set_ylabel("validation success (mean, 95 % CI over seeds)")
     fig.suptitle(title)
     fig.tight_layout()
@@ -141,7 +141,7 @@ def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
     ]
     to90 = epochs_to_threshold(epochs)
     final = final_success(epochs)
-    curve.to_csv(out_dir / "curves.csv", index=False)
+    curve.to_csv(out_dir / "comparison_curves.csv", index=False)
     to90.to_csv(out_dir / "epochs_to_90.csv", index=False)
     final.to_csv(out_dir / "final_success.csv", index=False)
     md = out_dir / "comparison.md"
@@ -150,5 +150,5 @@ def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
                   "\n## Epochs to 90 % high-level success\n\n" + epochs_to_90_markdown(to90) +
                   "\n## Claims of the paper, checked on these runs\n\n" +
                   "".join(f"- {c}\n" for c in claims(final, to90) or ["- (not enough methods)"]))
-    return [*paths, out_dir / "curves.csv", out_dir / "epochs_to_90.csv",
+    return [*paths, out_dir / "comparison_curves.csv", out_dir / "epochs_to_90.csv",
             out_dir / "final_success.csv", md]
