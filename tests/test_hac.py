@@ -198,3 +198,23 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
     scen = env.scenarios[0]
     r = run_trial(env, ctl, scen, trial=0)
     assert 1 <= r.steps <= cfg.max_steps and r.success in (0, 1)
+
+
+def test_checkpoint_keeps_only_the_filled_buffer_and_restores_it(tmp_path):
+    from vgpa_cli.training.checkpoint import LoopState
+    from vgpa_cli.training.hac_loop import load_hac_checkpoint, save_hac_checkpoint
+    cfg = HACConfig(horizon_low=4, horizon_high=3, buffer_size=100_000, net_arch=(8,))
+    agent = HACAgent(cfg, TASK, seed=0)
+    env = PointEnv(max_steps=12)
+    env.np_random = np.random.default_rng(0)  # what the loop saves of a real env
+    agent.run_episode(env, train=True)
+    n = agent.low.buffer.size()
+    folder = save_hac_checkpoint(agent, env, LoopState(epoch=1, episode=1), np.random.default_rng(1),
+                                 tmp_path)
+    # 100 000 slots × 35 floats preallocated would be ~28 MB a level; the filled part is tiny
+    assert (folder / "hac_buffers.npz").stat().st_size < 200_000
+    other = HACAgent(cfg, TASK, seed=9)
+    state, _ = load_hac_checkpoint(other, env, tmp_path)
+    assert state.epoch == 1 and other.low.buffer.size() == n
+    assert np.array_equal(other.low.buffer.observations[:n], agent.low.buffer.observations[:n])
+    assert other.high.buffer.pos == agent.high.buffer.pos

@@ -147,8 +147,8 @@ def save_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, state: LoopS
     shutil.rmtree(new, ignore_errors=True)
     new.mkdir(parents=True)
     th.save(agent.state_dict(), new / "hac.pt")
-    with open(new / "hac_buffers.pkl", "wb") as f:
-        pickle.dump(agent.buffers(), f)
+    np.savez(new / "hac_buffers.npz", **{f"{name}.{k}": v for name, b in agent.buffers().items()
+                                          for k, v in _filled(b).items()})
     rngs = {"loop": rng.bit_generator.state, "env": env.np_random.bit_generator.state,
             "python": random.getstate(), "numpy": np.random.get_state(),
             "torch": th.get_rng_state()}
@@ -167,9 +167,10 @@ def load_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, run_dir: Pat
                         ) -> tuple[LoopState, np.random.Generator]:
     folder = checkpoint_dir(run_dir)
     agent.load_state_dict(th.load(folder / "hac.pt", weights_only=False))
-    with open(folder / "hac_buffers.pkl", "rb") as f:
-        buffers = pickle.load(f)
-    agent.low.buffer, agent.high.buffer = buffers["low"], buffers["high"]
+    with np.load(folder / "hac_buffers.npz") as data:
+        for name, b in agent.buffers().items():
+            _refill(b, {k.split(".", 1)[1]: data[k] for k in data.files
+                        if k.startswith(name + ".")})
     with open(folder / "rng.pkl", "rb") as f:
         rngs = pickle.load(f)
     rng = np.random.default_rng()
@@ -179,3 +180,22 @@ def load_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, run_dir: Pat
     np.random.set_state(rngs["numpy"])
     th.set_rng_state(rngs["torch"])
     return LoopState(**json.loads((folder / "state.json").read_text())), rng
+
+
+# Only the filled part of a replay buffer is written: SB3 pickles its whole preallocated
+# arrays (hundreds of MB for a mostly empty buffer at every epoch end).
+_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def _filled(buffer) -> dict[str, np.ndarray]:
+    n = buffer.size()
+    out = {k: getattr(buffer, k)[:n] for k in _FIELDS}
+    out["pos_full"] = np.array([buffer.pos, int(buffer.full)])
+    return out
+
+
+def _refill(buffer, data: dict[str, np.ndarray]) -> None:
+    n = len(data["rewards"])
+    for k in _FIELDS:
+        getattr(buffer, k)[:n] = data[k]
+    buffer.pos, buffer.full = int(data["pos_full"][0]), bool(data["pos_full"][1])
