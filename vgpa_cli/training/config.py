@@ -38,9 +38,9 @@ class TrainConfig:
     """torch intra-op threads (the machine has 2 cores shared by everyone)."""
 
     # -- Algorithm 1 loop sizes
-    epochs: int = 50
+    epochs: int = 100
     """M1: training epochs."""
-    episodes_per_epoch: int = 40
+    episodes_per_epoch: int = 50
     """M2: harvest episodes (trials) per epoch."""
     max_steps: int = 200
     """M3: primitive steps per episode (the trial's time limit)."""
