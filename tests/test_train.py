@@ -46,9 +46,11 @@ def test_smoke_run_from_the_cli_writes_run_epochs_episodes(tmp_path):
     assert eps["steps"].sum() == run.env_steps
     assert eps["vision_guided"].sum() == ep["vg_episodes"].sum()
     ckpt = Path(run.run_dir) / "checkpoint"
-    for f in ("low_model.zip", "low_buffer.pkl", "diol.pt", "diol_buffer.npz", "rng.pkl",
+    for f in ("low_model.zip", "low_buffer.npz", "diol.pt", "diol_buffer.npz", "rng.pkl",
               "state.json"):
         assert (ckpt / f).is_file(), f
+    # only the filled part of the 5000-slot HER buffer is written
+    assert (ckpt / "low_buffer.npz").stat().st_size < 5000 * 45 * 4
     assert json.loads((ckpt / "state.json").read_text())["epoch"] == 2
 
 
@@ -66,6 +68,14 @@ def test_killed_mid_epoch_then_resumed_continues_without_duplicates(tmp_path):
     rec = store.get_run(run_id)
     assert rec.status == "KILLED" and rec.episodes_done == 4
     assert len(store.episodes_frame(run_id)) == 4  # epoch 2's first episode was written
+    from vgpa_cli.training.build import build_agent
+    from vgpa_cli.training.checkpoint import load_checkpoint
+    saved = build_agent(cfg)
+    state, _ = load_checkpoint(saved, Path(rec.run_dir))
+    rb = saved.low.replay_buffer
+    assert state.epoch == 1 and state.episode == 3 and rb.pos == state.env_steps
+    assert rb.ep_length[: rb.pos].min() > 0  # HER knows every stored option episode
+    assert saved.low.num_timesteps == state.env_steps
     resume_run(run_id, store)
     rec = store.get_run(run_id)
     assert rec.status == "FINISHED" and rec.epochs_done == 3 and rec.episodes_done == 9

@@ -1,7 +1,9 @@
 """Epoch-end checkpoints under `runs/<run>/checkpoint/`: everything `--resume` needs.
 
-- `low_model.zip` + `low_buffer.pkl`: the SB3 model (with its PAES schedule and exploration
-  RNG) and its HER replay buffer (SB3 does not save the buffer with the model);
+- `low_model.zip` + `low_buffer.npz`: the SB3 model (with its PAES schedule and exploration
+  RNG) and the filled part of its HER replay buffer (SB3 does not save the buffer with the
+  model, and its `save_replay_buffer` pickles the whole preallocated arrays: 392 MB at every
+  epoch end for the default preset's 1e6 slots);
 - `diol.pt` + `diol_buffer.npz`: the two option-value nets, their targets, the optimiser and
   the high-level buffer;
 - `state.json`: the loop's counters (epoch, episode, env steps, EMA of high success, wall time,
@@ -65,7 +67,7 @@ def save_checkpoint(agent: Agent, state: LoopState, rng: np.random.Generator,
     shutil.rmtree(new, ignore_errors=True)
     new.mkdir(parents=True)
     agent.low.save(new / "low_model.zip")
-    agent.low.save_replay_buffer(new / "low_buffer.pkl")
+    save_her_buffer(agent.low.replay_buffer, new / "low_buffer.npz")
     agent.high.save(new)
     rngs = {"loop": rng.bit_generator.state,
             "env": agent.env.base.np_random.bit_generator.state,
@@ -87,7 +89,7 @@ def load_checkpoint(agent: Agent, run_dir: Path) -> tuple[LoopState, np.random.G
     the loop's generator."""
     folder = checkpoint_dir(run_dir)
     low = PaesDDPG.load(folder / "low_model.zip", env=agent.vec_env, device="cpu")
-    low.load_replay_buffer(folder / "low_buffer.pkl")
+    load_her_buffer(low.replay_buffer, folder / "low_buffer.npz")
     low.set_logger(Logger(folder=None, output_formats=[]))
     agent.low = low
     agent.high.load(folder)
@@ -101,3 +103,31 @@ def load_checkpoint(agent: Agent, run_dir: Path) -> tuple[LoopState, np.random.G
     th.set_rng_state(rngs["torch"])
     data = json.loads((folder / "state.json").read_text())
     return LoopState(**data), rng
+
+
+_HER_FIELDS = ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length", "failed")
+
+
+def save_her_buffer(buf, path: Path) -> None:
+    """The filled slots of a (failure-aware) `HerReplayBuffer`, with HER's episode bounds."""
+    n = buf.buffer_size if buf.full else buf.pos
+    arrays = {f"obs.{k}": v[:n] for k, v in buf.observations.items()}
+    arrays |= {f"next_obs.{k}": v[:n] for k, v in buf.next_observations.items()}
+    arrays |= {f: getattr(buf, f)[:n] for f in _HER_FIELDS if hasattr(buf, f)}
+    arrays["pos_full"] = np.array([buf.pos, int(buf.full)])
+    arrays["current_ep_start"] = buf._current_ep_start  # noqa: SLF001 - HER's own bookkeeping
+    np.savez(path, **arrays)
+
+
+def load_her_buffer(buf, path: Path) -> None:
+    """Refill a freshly built buffer of the same capacity from `save_her_buffer`'s file."""
+    with np.load(path) as d:
+        for name in d.files:
+            kind, _, key = name.partition(".")
+            if kind in ("obs", "next_obs"):
+                target = buf.observations if kind == "obs" else buf.next_observations
+                target[key][: len(d[name])] = d[name]
+            elif name in _HER_FIELDS:
+                getattr(buf, name)[: len(d[name])] = d[name]
+        buf.pos, buf.full = int(d["pos_full"][0]), bool(d["pos_full"][1])
+        buf._current_ep_start[:] = d["current_ep_start"]  # noqa: SLF001
