@@ -3,6 +3,7 @@
 # make bench — the benchmarks (numbers into reports/)
 # make bench-sweep — the 5-method × 3-seed sweep and Fig. 2 / Fig. 3 (hours)
 # make yolo-setup — the optional YOLO11 detector in its own .venv-yolo (torch 2.14.1)
+# make bench-yolo — dataset, ≤ 18 min YOLO11n training, perception benchmark (yolo vs colour)
 PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -14,7 +15,7 @@ YVENV ?= .venv-yolo
 YPY := $(YVENV)/bin/python
 YSTAMP := $(YVENV)/.installed
 
-.PHONY: setup yolo-setup test demo bench clean
+.PHONY: setup yolo-setup test demo bench bench-yolo clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -57,6 +58,15 @@ bench: setup
 	$(PY) benchmarks/env_throughput.py
 	$(PY) benchmarks/perception.py --suite scenarios
 	$(PY) benchmarks/train_vgpa.py --preset default --seed 0
+
+# the YOLO11 detector end to end: dataset, ≤ 18 min of training, the perception benchmark on
+# the held-out test suite for it and for the colour detector (same frames, same process kind)
+YOLO_RUN ?= yolo11n-fruit-crop160
+bench-yolo: setup yolo-setup
+	$(VGPA) detector dataset --suite scenarios/train --out runs/datasets/fruit-crop160 --images 2400 --seed 0 --crop 160
+	$(YVENV)/bin/vgpa detector train --data runs/datasets/fruit-crop160/data.yaml --epochs 200 --imgsz 160 --max-minutes 18 --name $(YOLO_RUN)
+	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-out reports/noise_model-yolo.json
+	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-out reports/noise_model-color-test.json
 
 # issue 6: 5 methods × 3 seeds on the default preset, then Fig. 2, Fig. 3 and the claims
 # (hours on 2 cores; a re-run resumes: finished runs are skipped)

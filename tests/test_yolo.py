@@ -187,6 +187,20 @@ def test_boxes_to_detections_rounds_outwards_clips_and_sorts():
                    ((10, 20, 31, 40), "unripe", pytest.approx(0.4))]
 
 
+def test_box_surface_picks_the_fruit_not_its_occluder():
+    from vgpa_cli.perception.yolo import box_surface
+
+    z = np.full((40, 40), 2.0)  # far background
+    z[10:30, 10:30] = 0.32      # the detected fruit's visible extent: the 20×20 box
+    z[10:30, 10:16] = 0.30      # a nearer fruit in front of its left 6 columns (20 mm nearer)
+    rows, cols = box_surface(z, (10, 10, 30, 30))
+    # layers: 0.30 m spans columns 10..15 (bbox ≤ 6×20 → ≤ 0.3 of the box), 0.32 m 16..29
+    # (14×20 → 0.7): the fruit is the 0.32 m layer; the nearest depth would be the occluder
+    assert cols.min() == 16 and cols.max() == 29
+    assert np.allclose(z[rows, cols], 0.32)
+    assert box_surface(np.full((40, 40), 2.0), (10, 10, 30, 30)) is None  # only background
+
+
 def test_yolo_detector_needs_weights(tmp_path):
     from vgpa_cli.perception.yolo import YoloDetector
 
@@ -243,6 +257,9 @@ def test_train_one_epoch_offline_and_detect(small_suite, small_dataset, tmp_path
     for d in found:
         assert d.label in ("ripe", "unripe") and 0.0 <= d.score <= 1.0
         assert 0 <= d.x0 < d.x1 <= frame.width and 0 <= d.y0 < d.y1 <= frame.height
-        assert d.rows is None  # box-only: the pipeline finds the surface from depth
+        if d.rows is not None:  # its surface, found in the box from depth
+            assert len(d.rows) == len(d.cols) >= 8
+            assert (d.y0 <= d.rows).all() and (d.rows < d.y1).all()
+            assert (d.x0 <= d.cols).all() and (d.cols < d.x1).all()
     assert [d.score for d in found] == sorted((d.score for d in found), reverse=True)
     assert no_network == []

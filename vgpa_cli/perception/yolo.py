@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.perception.geometry import metric_depth
 
 DETECTORS_DIR = Path("runs/detectors")
 """Where `vgpa detector train` writes its runs (weights in NAME/weights/best.pt)."""
@@ -139,8 +140,8 @@ def boxes_to_detections(xyxy, classes, scores, names: dict[int, str], width: int
 
 
 class YoloDetector:
-    """A trained YOLO11 behind the `Detector` interface: boxes only (no surface pixels; the
-    pipeline finds a box's visible surface from depth).
+    """A trained YOLO11 behind the `Detector` interface: boxes with a class and score, and
+    each box's visible surface pixels found from depth (`box_surface`).
 
     The model is loaded and warmed up once here, so `detect` times the steady state (the
     first ultralytics call builds its predictor and is several times slower)."""
@@ -189,4 +190,46 @@ class YoloDetector:
         b = res.boxes
         found = boxes_to_detections(b.xyxy.cpu().numpy(), b.cls.cpu().numpy(),
                                     b.conf.cpu().numpy(), self.names, frame.width, frame.height)
-        return [Detection(*box, label=label, score=score) for box, label, score in found]
+        z = metric_depth(frame.depth, frame.near, frame.far)
+        out = []
+        for box, label, score in found:
+            surface = box_surface(z, box)
+            rows, cols = surface if surface is not None else (None, None)
+            out.append(Detection(*box, label=label, score=score, rows=rows, cols=cols))
+        return out
+
+
+def box_surface(z: np.ndarray, box, jump: float = 0.006, max_depth: float = 1.0,
+                min_pixels: int = 8):
+    """The fruit's visible pixels inside a detection box, from metric depth `z` alone.
+
+    A box holds depth layers (surfaces separated by a jump > `jump` m): the fruit, maybe a
+    nearer fruit or the cup in front of part of it, the gutter or far background behind. The
+    box is the fruit's *visible* extent (that is what the net was trained on), so the fruit is
+    the layer whose own bounding box best matches the detection's (IoU); a nearer occluder
+    covers only part of it. Taking the nearest depth instead would put a half-hidden fruit
+    on its occluder. Returns (rows, cols) or None when no layer is large enough."""
+    x0, y0, x1, y1 = box
+    sub = z[y0:y1, x0:x1].copy()
+    # only the box's inscribed ellipse: the fruit is round, the corners hold its stem and
+    # whatever lies beside it
+    h, w = sub.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    ell = ((xx + 0.5 - w / 2) / (w / 2)) ** 2 + ((yy + 0.5 - h / 2) / (h / 2)) ** 2 <= 1.0
+    sub[~ell] = np.inf
+    vals = np.sort(sub[sub < max_depth])
+    if len(vals) < min_pixels:
+        return None
+    breaks = np.nonzero(np.diff(vals) > jump)[0]
+    lows = np.r_[vals[0], vals[breaks + 1]]
+    highs = np.r_[vals[breaks], vals[-1]]
+    area = float((x1 - x0) * (y1 - y0))
+    best, best_iou = None, 0.0
+    for lo, hi in zip(lows, highs):
+        rr, cc = np.nonzero((sub >= lo) & (sub <= hi))
+        if len(rr) < min_pixels:
+            continue
+        iou = float((cc.max() + 1 - cc.min()) * (rr.max() + 1 - rr.min())) / area
+        if iou > best_iou + 1e-9:  # layers come nearest first: a tie keeps the nearer
+            best, best_iou = (rr + y0, cc + x0), iou
+    return best
