@@ -79,33 +79,46 @@ def ray_visibility(eye, centres, radii, cup: tuple[np.ndarray, np.ndarray, float
     """Visible share of each fruit (spheres `centres`, `radii`) seen from `eye`.
 
     `cup` = (end-effector point, unit axis, outer radius, depth below the ee point of the cup
-    bottom, height above it of the rim), or None. Returns one fraction per fruit."""
+    bottom, height above it of the rim), or None. Returns one fraction per fruit.
+
+    All N fruit × P pattern rays are tested against all N spheres (and the cup) in one batch:
+    `NoisyState` calls this at every training step, and the per-fruit Python loop it replaces
+    cost more than the physics step."""
     eye = np.asarray(eye, dtype=float)
     centres = np.asarray(centres, dtype=float).reshape(-1, 3)
-    out = np.ones(len(centres))
-    for i, (c, r) in enumerate(zip(centres, radii)):
-        fwd = c - eye
-        dist = float(np.linalg.norm(fwd))
-        fwd = fwd / dist
-        u = np.cross(fwd, [0.0, 0.0, 1.0])
-        u = u / max(float(np.linalg.norm(u)), 1e-9)
-        v = np.cross(u, fwd)
-        pts = c + r * (_PATTERN[:, :1] * u + _PATTERN[:, 1:] * v)
-        dirs = pts - eye
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        own = _ray_sphere(eye, dirs, c, r)
-        own = np.where(np.isfinite(own), own, dist)  # a sample at the very rim: its distance
-        blocked = np.zeros(len(dirs), dtype=bool)
-        for j, (c2, r2) in enumerate(zip(centres, radii)):
-            if j != i:
-                blocked |= _ray_sphere(eye, dirs, c2, r2) < own
-        if cup is not None:
-            ee, axis, radius, below, above = cup
-            axis = np.asarray(axis, dtype=float)
-            base = np.asarray(ee, dtype=float) - below * axis
-            blocked |= _ray_cylinder(eye, dirs, base, axis, radius, below + above) < own
-        out[i] = 1.0 - blocked.mean()
-    return out
+    radii = np.asarray(radii, dtype=float).reshape(-1)
+    n = len(centres)
+    if n == 0:
+        return np.ones(0)
+    fwd = centres - eye
+    dist = np.linalg.norm(fwd, axis=1)
+    fwd = fwd / dist[:, None]
+    u = np.cross(fwd, [0.0, 0.0, 1.0])
+    u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
+    v = np.cross(u, fwd)
+    pts = (centres[:, None, :] + radii[:, None, None]
+           * (_PATTERN[None, :, :1] * u[:, None, :] + _PATTERN[None, :, 1:] * v[:, None, :]))
+    dirs = pts - eye
+    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True)              # (N, P, 3)
+    oc = eye - centres                                                # (N, 3)
+    b = np.einsum("ipk,jk->ipj", dirs, oc)                            # (N, P, N)
+    c = (oc * oc).sum(axis=1) - radii * radii                         # (N,)
+    disc = b * b - c
+    t = -b - np.sqrt(np.maximum(disc, 0.0))
+    hits = np.where((disc >= 0) & (t > 0), t, np.inf)                # ray of i vs sphere j
+    own = np.diagonal(hits, axis1=0, axis2=2).T                       # (N, P)
+    own = np.where(np.isfinite(own), own, dist[:, None])  # a sample at the very rim
+    others = hits.copy()
+    idx = np.arange(n)
+    others[idx, :, idx] = np.inf
+    blocked = (others < own[:, :, None]).any(axis=2)
+    if cup is not None:
+        ee, axis, radius, below, above = cup
+        axis = np.asarray(axis, dtype=float)
+        base = np.asarray(ee, dtype=float) - below * axis
+        t_cup = _ray_cylinder(eye, dirs.reshape(-1, 3), base, axis, radius, below + above)
+        blocked |= t_cup.reshape(n, -1) < own
+    return 1.0 - blocked.mean(axis=1)
 
 
 def mask_visibility(frame: Frame, uid: int, centre, radius: float) -> float:
