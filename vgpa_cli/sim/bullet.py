@@ -6,13 +6,50 @@ process without sharing state.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import functools
 import inspect
+import os
+import sys
+from collections.abc import Iterator
 
-import pybullet as p
-from pybullet_utils import bullet_client
 
-from vgpa_cli.config import PhysicsConfig
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence file descriptors 1 and 2 for a moment: PyBullet's C code prints its build time
+    on import and `argv[0]=` on every connect, which would land in the middle of CLI output."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        saved = [os.dup(1), os.dup(2)]
+    except (OSError, ValueError, AttributeError):  # no real descriptors (some test runners)
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        _flush_c_stdio()  # C's printf buffers: flush them into /dev/null, not into our output
+        for fd, target in zip(saved, (1, 2)):
+            os.dup2(fd, target)
+            os.close(fd)
+
+
+def _flush_c_stdio() -> None:
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+with _quiet_stdout():
+    import pybullet as p
+from pybullet_utils import bullet_client  # noqa: E402
+
+from vgpa_cli.config import PhysicsConfig  # noqa: E402
 
 
 class Client(bullet_client.BulletClient):
@@ -44,7 +81,8 @@ class Client(bullet_client.BulletClient):
 
 def make_client(physics: PhysicsConfig) -> Client:
     """A headless client set to the configured step, gravity and solver."""
-    client = Client(connection_mode=p.DIRECT)
+    with _quiet_stdout():
+        client = Client(connection_mode=p.DIRECT)
     client.resetSimulation()
     client.setGravity(0.0, 0.0, physics.gravity)
     client.setPhysicsEngineParameter(
