@@ -106,18 +106,15 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
 
         # -- line 27: validation, then the VG and PAES parameters for the next epoch
         val = validate(agent)
-        state.ema_high = ema(state.ema_high, val["high_success"], cfg.ema_beta)
+        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+                          time.perf_counter() - t_epoch)
         old = low.schedule
         stage_rate = [reached[j] / tried[j] if tried[j] else old.success[j] for j in (0, 1)]
         success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
         low.schedule = paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma,
                                      c_g=cfg.c_g, gamma_min=cfg.gamma_min,
-                                     gamma_max=cfg.gamma_max, mastery=cfg.mastery)
-        state.epoch = epoch
-        state.wall_time_s += time.perf_counter() - t_epoch
-        for level in ("0.9", "0.97"):
-            if state.first_reached[level] is None and val["high_success"] >= float(level):
-                state.first_reached[level] = state.episode
+                                     gamma_max=cfg.gamma_max, mastery=cfg.mastery,
+                                     previous_only=not cfg.guide_from_later)
         sch = low.schedule
         row = dict(epoch=epoch, high_success=val["high_success"],
                    low_success=val["low_success"], vg_episodes=d,

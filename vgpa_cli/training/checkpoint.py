@@ -29,6 +29,7 @@ import torch as th
 from stable_baselines3.common.logger import Logger
 
 from vgpa_cli.agents.paes import PaesDDPG
+from vgpa_cli.agents.vision_guidance import ema
 from vgpa_cli.training.build import Agent
 
 CHECKPOINT = "checkpoint"
@@ -50,6 +51,17 @@ class LoopState:
     first_reached: dict[str, int | None] = field(default_factory=lambda: {"0.9": None,
                                                                           "0.97": None})
     """Episodes done when validation first reached 90 % / 97 % high-level success."""
+
+    def close_epoch(self, epoch: int, high_success: float, ema_beta: float,
+                    seconds: float) -> None:
+        """The bookkeeping every training loop does after an epoch's validation: EMA(sr_h)
+        for Eq. 3, the epoch and wall-time counters, and the first time 90 % / 97 % was met."""
+        self.ema_high = ema(self.ema_high, high_success, ema_beta)
+        self.epoch = epoch
+        self.wall_time_s += seconds
+        for level in ("0.9", "0.97"):
+            if self.first_reached[level] is None and high_success >= float(level):
+                self.first_reached[level] = self.episode
 
 
 def checkpoint_dir(run_dir: Path) -> Path:

@@ -25,7 +25,6 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from vgpa_cli.agents.flat import FlatController, batch, build_flat
 from vgpa_cli.agents.hac import task_goal
 from vgpa_cli.agents.paes import PaesDDPG
-from vgpa_cli.agents.vision_guidance import ema
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink
@@ -159,12 +158,8 @@ def train_flat(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             if hooks.after_episode:
                 hooks.after_episode(state)
         val = validate_flat(agent)
-        state.ema_high = ema(state.ema_high, val["high_success"], cfg.ema_beta)
-        state.epoch = epoch
-        state.wall_time_s += time.perf_counter() - t_epoch
-        for level in ("0.9", "0.97"):
-            if state.first_reached[level] is None and val["high_success"] >= float(level):
-                state.first_reached[level] = state.episode
+        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+                          time.perf_counter() - t_epoch)
         row = dict(epoch=epoch, high_success=val["high_success"],
                    low_success=val["low_success"], vg_episodes=0,
                    episodes_total=state.episode, env_steps_total=state.env_steps,

@@ -25,7 +25,6 @@ import torch as th
 from stable_baselines3.common.utils import set_random_seed
 
 from vgpa_cli.agents.hac import HACAgent, HACConfig, horizon_for, task_goal
-from vgpa_cli.agents.vision_guidance import ema
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink
@@ -116,12 +115,8 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
                 hooks.after_episode(state)
 
         val = validate_hac(agent, env, val_scenes)
-        state.ema_high = ema(state.ema_high, val["high_success"], cfg.ema_beta)
-        state.epoch = epoch
-        state.wall_time_s += time.perf_counter() - t_epoch
-        for level in ("0.9", "0.97"):
-            if state.first_reached[level] is None and val["high_success"] >= float(level):
-                state.first_reached[level] = state.episode
+        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+                          time.perf_counter() - t_epoch)
         row = dict(epoch=epoch, high_success=val["high_success"],
                    low_success=val["low_success"], vg_episodes=0,
                    episodes_total=state.episode, env_steps_total=state.env_steps,
