@@ -113,8 +113,7 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
         success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
         low.schedule = paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma,
                                      c_g=cfg.c_g, gamma_min=cfg.gamma_min,
-                                     gamma_max=cfg.gamma_max, mastery=cfg.mastery,
-                                     previous_only=not cfg.guide_from_later)
+                                     gamma_max=cfg.gamma_max, mastery=cfg.mastery)
         sch = low.schedule
         row = dict(epoch=epoch, high_success=val["high_success"],
                    low_success=val["low_success"], vg_episodes=d,
