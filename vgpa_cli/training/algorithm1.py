@@ -54,6 +54,19 @@ class Hooks:
     after_episode: Callable[[LoopState], None] | None = None
 
 
+def record_episode(state: LoopState, epoch: int, k: int, m2: int, result: EpisodeResult,
+                   sink: Sink, progress: Progress | None, hooks: Hooks) -> None:
+    """What every training loop does after an episode: count it, write its row, show it,
+    and give the hooks their turn (they may raise KeyboardInterrupt)."""
+    state.env_steps += result.steps
+    sink.episode(state, epoch, result)
+    state.episode += 1
+    if progress:
+        progress.episode(epoch, k, m2, result)
+    if hooks.after_episode:
+        hooks.after_episode(state)
+
+
 def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
     """The high level's ε, linear from `epsilon[0]` at epoch 1 to `epsilon[1]` at the end."""
     start, end = cfg.epsilon
@@ -96,13 +109,7 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
                 tried[o["option"]] += 1
                 reached[o["option"]] += int(o["achieved"])
             harvests += result.success
-            state.env_steps += result.steps
-            sink.episode(state, epoch, result)
-            state.episode += 1
-            if progress:
-                progress.episode(epoch, k, m2, result)
-            if hooks.after_episode:
-                hooks.after_episode(state)
+            record_episode(state, epoch, k, m2, result, sink, progress, hooks)
 
         # -- line 27: validation, then the VG and PAES parameters for the next epoch
         val = validate(agent)

@@ -27,7 +27,7 @@ from vgpa_cli.agents.hac import task_goal
 from vgpa_cli.agents.paes import PaesDDPG
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink
+from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink, record_episode
 from vgpa_cli.training.build import pick_scenarios
 from vgpa_cli.training.checkpoint import (
     LoopState, has_checkpoint, load_checkpoint, save_checkpoint,
@@ -149,14 +149,8 @@ def train_flat(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
                     model.train(gradient_steps=n, batch_size=cfg.low_batch_size)
             harvests += success
             reached += int(hit)
-            state.env_steps += steps
             result = EpisodeResult(scene, False, task_goal(), success, reason, steps, [])
-            sink.episode(state, epoch, result)
-            state.episode += 1
-            if progress:
-                progress.episode(epoch, k, m2, result)
-            if hooks.after_episode:
-                hooks.after_episode(state)
+            record_episode(state, epoch, k, m2, result, sink, progress, hooks)
         val = validate_flat(agent)
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
                           time.perf_counter() - t_epoch)

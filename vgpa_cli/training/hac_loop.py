@@ -27,7 +27,7 @@ from stable_baselines3.common.utils import set_random_seed
 from vgpa_cli.agents.hac import HACAgent, HACConfig, horizon_for, task_goal
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
-from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink
+from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink, record_episode
 from vgpa_cli.training.build import make_training_observer, pick_scenarios
 from vgpa_cli.training.checkpoint import CHECKPOINT, LoopState, checkpoint_dir, has_checkpoint
 from vgpa_cli.training.config import TrainConfig
@@ -104,15 +104,9 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
             reached += ep.subgoals_reached
             tested += ep.tested
             penalties += ep.test_penalties
-            state.env_steps += ep.steps
             result = EpisodeResult(scene, False, task_goal(), int(ep.success),
                                    ep.failure_reason, ep.steps, [])
-            sink.episode(state, epoch, result)
-            state.episode += 1
-            if progress:
-                progress.episode(epoch, k, m2, result)
-            if hooks.after_episode:
-                hooks.after_episode(state)
+            record_episode(state, epoch, k, m2, result, sink, progress, hooks)
 
         val = validate_hac(agent, env, val_scenes)
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
