@@ -34,7 +34,7 @@ from vgpa_cli.training.checkpoint import (
 )
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.episode import EpisodeResult, validation_seed
-from vgpa_cli.training.hac_loop import NO_SCHEDULE, make_env
+from vgpa_cli.training.hac_loop import baseline_epoch_row, make_env
 
 
 class _NoHighLevel:
@@ -154,12 +154,8 @@ def train_flat(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
         val = validate_flat(agent)
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
                           time.perf_counter() - t_epoch)
-        row = dict(epoch=epoch, high_success=val["high_success"],
-                   low_success=val["low_success"], vg_episodes=0,
-                   episodes_total=state.episode, env_steps_total=state.env_steps,
-                   wall_time_s=state.wall_time_s, ema_high=state.ema_high, **NO_SCHEDULE,
-                   extra={"train_success": harvests / m2, "train_goal_reached": reached / m2,
-                          "levels": 1, "first_reached": dict(state.first_reached)})
+        row = baseline_epoch_row(epoch, val, state, {
+            "train_success": harvests / m2, "train_goal_reached": reached / m2, "levels": 1})
         save_checkpoint(agent, state, rng, run_dir)  # type: ignore[arg-type]
         sink.epoch(state, row)
         if progress:

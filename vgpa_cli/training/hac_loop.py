@@ -17,6 +17,7 @@ import pickle
 import random
 import shutil
 import time
+from typing import Any
 from dataclasses import asdict
 from pathlib import Path
 
@@ -36,6 +37,16 @@ from vgpa_cli.training.episode import EpisodeResult, validation_seed
 #: the PAES / vision-guidance columns of an epoch row, which HAC has none of
 NO_SCHEDULE = {f"{k}_{j}": None for k in ("alpha", "sigma", "gamma", "s")
                for j in ("push", "grasp")}
+
+
+def baseline_epoch_row(epoch: int, val: dict[str, float], state: LoopState,
+                       extra: dict[str, Any]) -> dict[str, Any]:
+    """The `epochs` row of a method without vision guidance or a PAES schedule (HAC, flat)."""
+    return dict(epoch=epoch, high_success=val["high_success"],
+                low_success=val["low_success"], vg_episodes=0,
+                episodes_total=state.episode, env_steps_total=state.env_steps,
+                wall_time_s=state.wall_time_s, ema_high=state.ema_high, **NO_SCHEDULE,
+                extra={**extra, "first_reached": dict(state.first_reached)})
 
 
 def hac_config(cfg: TrainConfig) -> HACConfig:
@@ -111,14 +122,10 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
         val = validate_hac(agent, env, val_scenes)
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
                           time.perf_counter() - t_epoch)
-        row = dict(epoch=epoch, high_success=val["high_success"],
-                   low_success=val["low_success"], vg_episodes=0,
-                   episodes_total=state.episode, env_steps_total=state.env_steps,
-                   wall_time_s=state.wall_time_s, ema_high=state.ema_high, **NO_SCHEDULE,
-                   extra={"train_success": harvests / m2,
-                          "train_subgoals_reached": reached / subgoals if subgoals else 0.0,
-                          "subgoals_tested": tested, "test_penalties": penalties,
-                          "first_reached": dict(state.first_reached)})
+        row = baseline_epoch_row(epoch, val, state, {
+            "train_success": harvests / m2,
+            "train_subgoals_reached": reached / subgoals if subgoals else 0.0,
+            "subgoals_tested": tested, "test_penalties": penalties})
         save_hac_checkpoint(agent, env, state, rng, run_dir)
         sink.epoch(state, row)
         if progress:
