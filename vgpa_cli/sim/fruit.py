@@ -96,10 +96,6 @@ def fruit_position(client, fruit: Fruit) -> np.ndarray:
     return np.asarray(client.getLinkState(fruit.uid, FRUIT_LINK, computeLinkVelocity=0)[0], dtype=float)
 
 
-def fruit_velocity(client, fruit: Fruit) -> np.ndarray:
-    return np.asarray(client.getLinkState(fruit.uid, FRUIT_LINK, computeLinkVelocity=1)[6], dtype=float)
-
-
 def stem_angle(position, attach) -> float:
     """Angle of the stem from hanging straight down (rad)."""
     dx, dy, dz = attach[0] - position[0], attach[1] - position[1], attach[2] - position[2]

@@ -16,12 +16,6 @@ import numpy as np
 from vgpa_cli.config import GripperConfig
 
 
-def tilt_from_roll_pitch(roll: float, pitch: float) -> float:
-    """Angle between the cup axis and the vertical for a roll-then-pitch orientation (rad)."""
-    c = math.cos(roll) * math.cos(pitch)
-    return math.acos(max(-1.0, min(1.0, c)))
-
-
 @dataclass
 class Gripper:
     uid: int
@@ -88,24 +82,18 @@ def drive(client, gripper: Gripper, position: np.ndarray, roll: float, pitch: fl
                             maxForce=gripper.cfg.max_force)
 
 
-def gripper_pose(client, gripper: Gripper) -> tuple[np.ndarray, np.ndarray]:
-    """(end-effector position, quaternion xyzw) of the cup body."""
-    pos, orn = client.getBasePositionAndOrientation(gripper.uid)
-    return np.asarray(pos, dtype=float), np.asarray(orn, dtype=float)
-
-
 def cup_axis(client, orn) -> np.ndarray:
     """The cup's axis (its body z) in the world frame."""
     m = client.getMatrixFromQuaternion(orn)
     return np.array([m[2], m[5], m[8]], dtype=float)
 
 
-def in_cavity(cfg: GripperConfig, ee: np.ndarray, axis: np.ndarray, point: np.ndarray) -> bool:
-    """Is `point` inside the cup's cavity (a cylinder from the floor to the rim)?"""
-    d = np.asarray(point, dtype=float) - ee
-    h = float(d @ axis)
-    floor = -(cfg.height - cfg.ee_below_rim) + cfg.floor_thickness
-    if not floor <= h <= cfg.ee_below_rim:
+def in_cavity(cfg: GripperConfig, ee, axis, point) -> bool:
+    """Is `point` (an obstacle centre) inside the cup's cavity, a cylinder from the floor to the
+    rim? Plain floats: it runs for every fruit at every control step."""
+    dx, dy, dz = point[0] - ee[0], point[1] - ee[1], point[2] - ee[2]
+    h = dx * axis[0] + dy * axis[1] + dz * axis[2]
+    if not -(cfg.height - cfg.ee_below_rim) + cfg.floor_thickness <= h <= cfg.ee_below_rim:
         return False
-    radial = d - h * axis
-    return float(np.linalg.norm(radial)) < cfg.cavity_radius
+    rx, ry, rz = dx - h * axis[0], dy - h * axis[1], dz - h * axis[2]
+    return rx * rx + ry * ry + rz * rz < cfg.cavity_radius * cfg.cavity_radius

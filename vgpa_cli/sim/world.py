@@ -19,7 +19,7 @@ from vgpa_cli.sim.bullet import make_client
 from vgpa_cli.sim.camera import CameraPose, Frame, camera_pose_for, render
 from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle, stem_reaction
 from vgpa_cli.sim.gripper import (
-    Gripper, build_gripper, cup_axis, drive, tilt_from_roll_pitch,
+    Gripper, build_gripper, cup_axis, drive, in_cavity,
 )
 from vgpa_cli.sim.outcome import FAILURE_REASONS, Outcome, judge
 
@@ -252,29 +252,19 @@ class World:
         axis = cup_axis(c, orn)
         roll, pitch, _ = c.getEulerFromQuaternion(orn)
         tilt = math.acos(max(-1.0, min(1.0, float(axis[2]))))
-        cavity = self._cavity
+        gcfg = self.cfg.gripper
         states = []
         for fr, rest in zip(self.fruits, self._rests):
             ls = c.getLinkState(fr.uid, FRUIT_LINK, computeLinkVelocity=1)
             p = np.array(ls[0])
             states.append(FruitState(
                 position=p, velocity=np.array(ls[6]), rest=rest, radius=fr.radius,
-                is_target=fr.is_target, in_cavity=cavity(ee_t, axis, ls[0]),
+                is_target=fr.is_target, in_cavity=in_cavity(gcfg, ee_t, axis, ls[0]),
             ))
         return WorldState(ee=ee, ee_velocity=vel, axis=axis, roll=float(roll),
                           pitch=float(pitch), tilt=tilt, target=states[0],
                           obstacles=tuple(states[1:]), sim_time=self.sim_time,
                           step=self.step_count)
-
-    def _cavity(self, ee, axis, point) -> bool:
-        """`in_cavity` in plain floats: it runs for every fruit at every control step."""
-        g = self.cfg.gripper
-        dx, dy, dz = point[0] - ee[0], point[1] - ee[1], point[2] - ee[2]
-        h = dx * axis[0] + dy * axis[1] + dz * axis[2]
-        if not (-(g.height - g.ee_below_rim) + g.floor_thickness <= h <= g.ee_below_rim):
-            return False
-        rx, ry, rz = dx - h * axis[0], dy - h * axis[1], dz - h * axis[2]
-        return rx * rx + ry * ry + rz * rz < g.cavity_radius * g.cavity_radius
 
     @property
     def sim_time(self) -> float:
@@ -294,10 +284,6 @@ class World:
         return judge(s, self.cfg, nan=m.nan, max_contact=contact,
                      target_tension=target_tension, obstacle_tension=obstacle_tension,
                      target_stem_angle=angle)
-
-    def commanded_tilt(self) -> float:
-        assert self.gripper is not None
-        return tilt_from_roll_pitch(self.gripper.target_roll, self.gripper.target_pitch)
 
     # ------------------------------------------------------------------ saving
     def save(self) -> tuple[int, dict]:
