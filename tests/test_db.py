@@ -132,3 +132,31 @@ def test_env_var_chooses_the_database(tmp_path, monkeypatch):
     url = f"sqlite:///{tmp_path / 'env.db'}"
     monkeypatch.setenv("VGPA_DB", url)
     assert Store().url == url
+
+
+def _open_new(url, q):
+    try:
+        from vgpa_cli.db.store import Store
+        Store(url)
+        q.put("ok")
+    except Exception as e:  # noqa: BLE001 - the test reports it
+        q.put(repr(e))
+
+
+def test_workers_opening_a_new_database_at_once_all_succeed(tmp_path):
+    """A sweep's first runs create the database together: the losers of the creation race
+    must find the winner's schema, not fail with 'table meta already exists'."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    outcomes = []
+    for k in range(4):
+        url = f"sqlite:///{tmp_path / f'new{k}.db'}"
+        q = ctx.Queue()
+        procs = [ctx.Process(target=_open_new, args=(url, q)) for _ in range(3)]
+        for p in procs:
+            p.start()
+        for p in procs:
+            p.join(60)
+        outcomes += [q.get(timeout=10) for _ in procs]
+    assert outcomes == ["ok"] * 12

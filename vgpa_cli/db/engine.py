@@ -12,11 +12,12 @@
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 from sqlalchemy import Engine, create_engine, event, inspect, select
 from sqlalchemy.engine import URL, make_url
-from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
+from sqlalchemy.exc import ArgumentError, IntegrityError, NoSuchModuleError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from vgpa_cli.db.models import SCHEMA_VERSION, Base, Meta
@@ -80,13 +81,28 @@ def open_database(url: str | None = None) -> Engine:
     have replaced the file) and its tables created if new."""
     text = resolve_url(url)
     engine = get_engine(text)
-    try:
-        _prepare(engine, text)
-    except SQLAlchemyError as e:
-        _engines.pop((os.getpid(), text), None)
-        engine.dispose()
-        raise DatabaseError(f"cannot open database '{text}': {_first_line(e)}") from None
-    return engine
+    for attempt in range(_CREATE_ATTEMPTS):
+        try:
+            _prepare(engine, text)
+            return engine
+        except SQLAlchemyError as e:
+            # Several workers opening a new database at once (a sweep's first runs) race to
+            # create it: the loser sees "table ... already exists" or a duplicate version
+            # row. By then the winner has made the schema, so preparing again just checks it.
+            if _lost_creation_race(e) and attempt + 1 < _CREATE_ATTEMPTS:
+                time.sleep(0.05 * (attempt + 1))
+                continue
+            _engines.pop((os.getpid(), text), None)
+            engine.dispose()
+            raise DatabaseError(f"cannot open database '{text}': {_first_line(e)}") from None
+    return engine  # pragma: no cover - the loop returns or raises
+
+
+_CREATE_ATTEMPTS = 5
+
+
+def _lost_creation_race(e: SQLAlchemyError) -> bool:
+    return isinstance(e, IntegrityError) or "already exists" in str(getattr(e, "orig", e))
 
 
 def _prepare(engine: Engine, text: str) -> None:
