@@ -71,7 +71,7 @@ bench-yolo: setup yolo-setup
 # issue 6: 5 methods × 3 seeds on the default preset, then Fig. 2, Fig. 3 and the claims
 # (hours on 2 cores; a re-run resumes: finished runs are skipped)
 bench-sweep: setup
-	$(PY) benchmarks/sweep.py --preset default --seeds 0-2 --workers 2
+	$(PY) benchmarks/sweep.py --preset default --seeds 0-2 --workers 2 --eval-perception state,camera
 
 clean:
 	rm -rf $(VENV) $(YVENV) runs reports

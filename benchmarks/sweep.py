@@ -6,9 +6,11 @@
 
 It runs `vgpa sweep`'s machinery (finished runs are skipped, so a re-run resumes), writes the
 comparison of `vgpa report` into `--out` (fig2_vgpa_vs_hac.png, fig3_ablation.png,
-comparison.md, epochs_to_90.csv, final_success.csv) and `sweep.json`: per run its wall time
-and env steps/s, and each must-hold claim with whether it held on these runs. Timings on a
-shared 2-core machine are noisy: compare ratios within one run of this script.
+comparison.md, epochs_to_90.csv, final_success.csv), evaluates every finished run and the two
+scripted baselines on the held-out suite that are not evaluated yet (Table I with every
+method: table1.md/.csv/.tex), and writes `sweep.json`: per run its wall time and env steps/s,
+and each must-hold claim with whether it held on these runs. Timings on a shared 2-core
+machine are noisy: compare ratios within one run of this script.
 """
 
 from __future__ import annotations
@@ -20,8 +22,11 @@ import time
 from pathlib import Path
 
 from vgpa_cli.db.store import Store
+from vgpa_cli.evaluation.protocol import evaluate_missing
 from vgpa_cli.reports.aggregate import epochs_to_threshold, final_success
 from vgpa_cli.reports.figures import claims, write_comparison
+from vgpa_cli.reports.table1 import to_markdown, write_table1
+from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.sweep import parse_methods, parse_seeds, plan_sweep, run_sweep
 
 
@@ -40,6 +45,11 @@ def main() -> None:
     ap.add_argument("--db", default="sqlite:///runs/sweep.db")
     ap.add_argument("--runs-dir", default="runs")
     ap.add_argument("--out", default="reports")
+    ap.add_argument("--eval-suite", default="scenarios/test",
+                    help="held-out suite for Table I (every finished run + the baselines)")
+    ap.add_argument("--eval-trials", type=int, default=1, help="trials per test scene")
+    ap.add_argument("--eval-perception", default="state", help="state, camera or state,camera")
+    ap.add_argument("--no-eval", action="store_true", help="skip the Table I evaluations")
     args = ap.parse_args()
 
     overrides = {k: v for k, v in (("epochs", args.epochs), ("episodes_per_epoch", args.episodes),
@@ -64,6 +74,15 @@ def main() -> None:
     out = Path(args.out)
     paths = write_comparison(epochs, out)
     final, to90 = final_success(epochs), epochs_to_threshold(epochs)
+    if not args.no_eval:  # Table I with every method: only what is not evaluated yet
+        scen = load_suite(args.eval_suite)
+        for perception in [p.strip() for p in args.eval_perception.split(",") if p.strip()]:
+            new = evaluate_missing(store, scen, args.eval_suite, args.eval_trials, perception,
+                                   run_ids=ids, baselines=["direct", "scripted-push"])
+            print(f"Table I, {perception}: {len(new)} new evaluations", flush=True)
+        table, tpaths = write_table1(store.trials_frame(), out)
+        paths += tpaths
+        print(to_markdown(table))
     per_run = []
     for r in results:
         ep = epochs[epochs["run_id"] == r.run_id]

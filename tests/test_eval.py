@@ -97,3 +97,24 @@ def test_killed_eval_keeps_the_trials_written(tmp_path):
     (ev,) = store.list_evaluations()
     assert len(df) >= n and not ev.finished and ev.n_trials == len(df)
     assert df["scenario_id"].notna().all()
+
+
+def test_evaluate_missing_does_only_what_is_not_there(suite3, tmp_path):
+    from vgpa_cli.evaluation.protocol import evaluate_missing
+    from vgpa_cli.scenarios.io import load_suite
+
+    store = Store(f"sqlite:///{tmp_path / 'm.db'}")
+    scen = load_suite(suite3)
+    first = evaluate_missing(store, scen, str(suite3), 1, "state", baselines=["direct"],
+                             progress=False)
+    assert len(first) == 1 and store.get_evaluation(first[0]).n_trials == 3
+    # the same request again evaluates nothing; another trial count is another evaluation
+    assert evaluate_missing(store, scen, str(suite3), 1, "state", baselines=["direct"],
+                            progress=False) == []
+    again = evaluate_missing(store, scen, str(suite3), 2, "state",
+                             baselines=["direct", "scripted-push"], progress=False)
+    assert [store.get_evaluation(e).method for e in again] == ["direct", "scripted-push"]
+    # an unfinished (killed) evaluation does not count as done
+    ev = store.create_evaluation("scripted-push", str(suite3), "state", 3)
+    assert ev and len(evaluate_missing(store, scen, str(suite3), 3, "state",
+                                       baselines=["scripted-push"], progress=False)) == 1

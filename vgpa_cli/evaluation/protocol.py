@@ -149,3 +149,42 @@ class _progress:
     def __exit__(self, *exc) -> None:
         if self.enabled:
             self.bar.__exit__(*exc)
+
+
+def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, trials: int,
+                     perception: str, run_ids: Sequence[int] = (),
+                     baselines: Sequence[str] = (), detector: str | None = "color",
+                     progress: bool = True) -> list[int]:
+    """Evaluate every finished run of `run_ids` and every scripted baseline of `baselines` on
+    `suite` that has no finished evaluation there yet (same perception and trials per scene);
+    return the new evaluation ids. What is already evaluated is left alone, so a sweep's
+    Table I step resumes like its training does; an evaluation killed half-way stays
+    unfinished and is done again."""
+    from vgpa_cli.evaluation.perception import make_env
+
+    have = {(e.method, e.run_id) for e in store.list_evaluations()
+            if e.finished and e.suite == str(suite) and e.perception == perception
+            and e.trials_per_scene == int(trials)
+            and (perception != "camera" or e.detector == detector)}
+    todo: list[tuple[str, int | None]] = [(b, None) for b in baselines if (b, None) not in have]
+    for run_id in run_ids:
+        record = store.get_run(run_id)
+        if record.status == "FINISHED" and (record.method, run_id) not in have:
+            todo.append((record.method, run_id))
+    if not todo:
+        return []
+    from vgpa_cli.agents.registry import controller_for_run
+    from vgpa_cli.agents.scripted import make_baseline
+
+    new: list[int] = []
+    env = make_env(scenarios, perception, detector)
+    try:
+        for method, run_id in todo:
+            controller = (make_baseline(method) if run_id is None
+                          else controller_for_run(store.get_run(run_id)))
+            new.append(evaluate(controller, scenarios, trials, perception, store, method,
+                                run_id=run_id, suite=str(suite), detector=detector,
+                                progress=progress, env=env))
+    finally:
+        env.close()
+    return new
