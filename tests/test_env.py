@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import gymnasium as gym
@@ -158,3 +159,28 @@ def test_start_jitter_varies_trials_but_not_seeds():
     assert np.linalg.norm(offset) > 1e-4
     base = np.array(make_scenario().gripper_start.position)
     assert np.all(np.abs(starts[2] - base) <= TASK.start_jitter + 1e-3)
+
+
+@pytest.mark.parametrize("mode", ["lateral", "x"])
+def test_push_offset_is_what_eq8_measures(mode):
+    """An obstacle hanging 12 mm along x and 16 mm along y from the target's axis: the push's
+    achieved offset is their hypotenuse, 20 mm ('lateral'), or 12 mm ('x', the paper's
+    literal (obs-to-tar)_x)."""
+    ob = dataclasses.replace(beneath_obstacle(), attach=(0.012, 0.016, 1.0))
+    env = StrawberryHarvestEnv(scenarios=[make_scenario([ob])],
+                               world_config={"task": {"push_offset": mode}})
+    env.reset(seed=0, options={"option": "push"})
+    s = env.world_state
+    d = np.asarray(s.obstacles[0].position) - np.asarray(s.target.position)
+    want = math.hypot(d[0], d[1]) if mode == "lateral" else abs(d[0])
+    ag = env._obs()["achieved_goal"]
+    assert ag[R.I_OFFSET] == pytest.approx(want, abs=1e-6)
+    assert ag[R.I_OFFSET] == pytest.approx(0.020 if mode == "lateral" else 0.012, abs=0.002)
+    env.close()
+
+
+def test_bad_push_offset_is_a_config_error():
+    from vgpa_cli.config import WorldConfig
+    from vgpa_cli.errors import ConfigError
+    with pytest.raises(ConfigError, match="push_offset"):
+        WorldConfig.from_dict({"task": {"push_offset": "y"}})

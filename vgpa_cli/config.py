@@ -140,7 +140,13 @@ class TaskConfig:
     damage_force: float = 10.0
     """A gripper contact force on any fruit above this is `damage` (N)."""
     push_band: tuple[float, float] = (0.040, 0.045)
-    """Eq. 8: an obstacle is separated when its |x − x_target| lies in this band (m)."""
+    """Eq. 8: an obstacle is separated when its offset from the target lies in this band (m)."""
+    push_offset: str = "x"
+    """What Eq. 8's band measures: `x` — |x_obstacle − x_target|, the paper's (obs-to-tar)_x
+    (default); `lateral` — the handled obstacle's horizontal distance from the target's
+    vertical axis (the ROI's own measure: the band begins at its edge). In this world x runs
+    along the gutter, where the side neighbours hang, and the learned push moves obstacles
+    along y, which only `lateral` rewards (docs/decisions.md, issue 5)."""
     roi_radius: float = 0.040
     """Radius of the region of interest around the target's vertical axis (m): an obstacle
     centre closer than this laterally is in the way of the rising cup."""
@@ -181,6 +187,9 @@ class WorldConfig:
         lo, hi = self.task.push_band
         if not 0 <= lo < hi:
             raise ConfigError("task.push_band must be (low, high) with 0 ≤ low < high")
+        if self.task.push_offset not in ("lateral", "x"):
+            raise ConfigError(f"task.push_offset must be 'lateral' or 'x', "
+                              f"not '{self.task.push_offset}'")
 
     @property
     def control_dt(self) -> float:

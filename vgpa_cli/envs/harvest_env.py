@@ -19,6 +19,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -269,7 +270,10 @@ class StrawberryHarvestEnv(gym.Env):
         s = self.world_state
         assert s is not None
         if self._handled is not None:
-            offset = abs(float(s.obstacles[self._handled].position[0] - s.target.position[0]))
+            q, t = s.obstacles[self._handled].position, s.target.position
+            dx = float(q[0] - t[0])
+            offset = (math.hypot(dx, float(q[1] - t[1])) if self.cfg.task.push_offset == "lateral"
+                      else abs(dx))
         else:  # nothing to push: the push sub-goal holds
             offset = sum(self.cfg.task.push_band) / 2.0
         return R.achieved_goal(self.option, offset, s.ee - s.target.position, s.tilt)

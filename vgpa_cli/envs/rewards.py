@@ -5,8 +5,10 @@ Goal vector (`GOAL_DIM` = 7), achieved and desired alike:
     [o_push, o_grasp, push_offset, ee−target x, y, z, tilt]
 
 - `o_push, o_grasp`: one-hot of the option the goal belongs to;
-- `push_offset`: |x_obstacle − x_target| of the obstacle being pushed (achieved) or the wanted
-  offset (desired: the middle of Eq. 8's band, so a ±half-band tolerance is exactly Eq. 8);
+- `push_offset`: the offset of the obstacle being pushed from the target (achieved: its
+  horizontal distance from the target's axis, or |x_obstacle − x_target| with
+  `task.push_offset = "x"`) or the wanted offset (desired: the middle of Eq. 8's band, so a
+  ±half-band tolerance is exactly Eq. 8);
 - `ee−target`: p_ee − p_target (achieved) or its wanted value (desired: 0, Eq. 9);
 - `tilt`: the cup's angle from vertical (achieved; Eq. 10 needs it; desired keeps 0).
 
