@@ -15,6 +15,9 @@ Figures written to `reports/train_vgpa.json` and `reports/train_vgpa.md`:
     python benchmarks/train_vgpa.py [--preset default] [--seed 0] [--trials 1]
         [--run RUN_ID  (skip training, evaluate that run)] [--throughput-steps 3000]
         [--config FILE (TrainConfig overrides)] [--db URL] [--out reports/train_vgpa]
+
+It also evaluates the trained low level under two other option schedules (vision-guided,
+grasp only) to show what the high level costs and what the low level can do.
 """
 
 from __future__ import annotations
@@ -127,6 +130,45 @@ def evaluate_all(store: Store, run_id: int, suite: Path, trials: int) -> dict:
     return out
 
 
+def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
+    """What limits the method: the same trained low level with its options taken from π^H
+    (the method), from the vision-guided module (push while the ROI holds an obstacle), or
+    grasp only (learned direct picking); ground-truth state, the test trials. Per schedule:
+    success per level, failure reasons, pushes run and the share that reached Eq. 8's band.
+    Kept out of the results database (an in-memory one): these are not methods."""
+    import dataclasses
+
+    scenes = load_suite(suite)
+    base = controller_for_run(store.get_run(run_id))
+    scratch = Store("sqlite://")
+    out: dict = {}
+    for schedule in ("policy", "vision", "grasp"):
+        controller = dataclasses.replace(base, schedule=schedule)
+        pushes = reached = 0
+
+        def count(_result, c=controller) -> None:
+            nonlocal pushes, reached
+            pushes += sum(o.option == 0 for o in c.options)
+            reached += sum(o.option == 0 and o.achieved for o in c.options)
+
+        env = make_env(scenes, "state", None)
+        eid = evaluate(controller, scenes, trials, "state", scratch, f"vgpa[{schedule}]",
+                       suite=str(suite), progress=False, env=env, on_trial=count)
+        env.close()
+        trials_df = scratch.trials_frame([eid])
+        summ = level_summary(trials_df)
+        out[schedule] = {
+            **{r.level: round(float(r.success_rate), 4) for r in summ.itertuples()},
+            "failures": {str(k): int(v) for k, v in
+                         trials_df["failure_reason"].dropna().value_counts().items()},
+            "pushes": pushes, "pushes_reaching_band": reached}
+        print(f"schedule {schedule:6s} " + "  ".join(
+            f"{lvl} {out[schedule].get(lvl, math.nan):.1%}" for lvl in LEVELS)
+            + f"  pushes {pushes} (band reached {reached})  failures {out[schedule]['failures']}",
+            flush=True)
+    return out
+
+
 def curve(store: Store, run_id: int) -> list[dict]:
     ep = store.epochs_frame([run_id])
     return [{"epoch": int(r.epoch), "episodes": int(r.episodes_total),
@@ -152,6 +194,16 @@ def write_markdown(path: Path, result: dict) -> None:
     for key, v in result["test"].items():
         lines.append(f"| {key} | " + " | ".join(
             f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS) + " |")
+    if "schedules" in result:
+        lines += ["", "What limits it — the same low level with its options from π^H (the method), "
+                  "the vision-guided module, or grasp only (state perception, test trials):", "",
+                  "| schedule | " + " | ".join(LEVELS) + " | pushes (reached Eq. 8) | failures |",
+                  "|---|" + "---|" * (len(LEVELS) + 2)]
+        for key, v in result["schedules"].items():
+            fails = ", ".join(f"{k} {n}" for k, n in v["failures"].items()) or "–"
+            lines.append(f"| {key} | " + " | ".join(
+                f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS)
+                + f" | {v['pushes']} ({v['pushes_reaching_band']}) | {fails} |")
     lines += ["", "| epoch | episodes | env steps | high | low | D | wall s |",
               "|---|---|---|---|---|---|---|"]
     for r in result["curve"]:
@@ -195,6 +247,8 @@ def main() -> None:
     result["first_reached"] = json.loads(last["extra"])["first_reached"]
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")  # partial
     result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    result["schedules"] = diagnose(store, run_id, Path(args.suite), args.trials)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     if args.throughput_steps > 0:  # last: the trained run's figures are safe by then
         result["throughput"] = throughput(cfg, args.throughput_steps)

@@ -249,3 +249,24 @@ def test_harmful_failure_is_absorbing_in_real_and_relabelled_samples():
     assert absorbed.any() and (~absorbed).any()
     assert np.all(d[absorbed] == 1.0) and np.all(d[~absorbed] == 0.0)
     assert 0.2 < absorbed.mean() < 0.5  # one transition in three
+
+
+def test_controller_schedules_take_options_from_vision_or_grasp_only():
+    """The diagnostic schedules: same low level, options from the vision-guided module (push
+    while an obstacle is in the ROI) or grasp only; π^H is not asked."""
+    from vgpa_cli.agents.controller import HierarchicalController
+
+    env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
+    still = lambda obs: np.zeros((1, 5), np.float32)  # noqa: E731 - a stub actor
+    for schedule, first in (("vision", R.PUSH), ("grasp", R.GRASP)):
+        c = HierarchicalController(high=None, actor=still, caps={R.PUSH: 2, R.GRASP: 2},
+                                   schedule=schedule)
+        obs, _ = env.reset(seed=0)
+        c.begin_trial(env)
+        for _ in range(3):  # the push's cap of 2 ends it; the next option is chosen again
+            obs, *_ = env.step(c.act(env, obs)[0])
+        assert [o.option for o in c.options] == [first, first]
+        assert all(o.source == schedule for o in c.options)
+    with pytest.raises(ValueError, match="schedule"):
+        HierarchicalController(high=None, actor=still, caps={}, schedule="oracle")
+    env.close()

@@ -1,7 +1,10 @@
 """The trained VGPA hierarchy as an evaluation `Controller` (and the epoch's validation).
 
 Greedy all the way: the high level asks g^H = (0, 1) (harvest) and takes argmax Q; the low
-level's actor acts deterministically. An option ends when its sub-goal is reached (its reward
+level's actor acts deterministically. For diagnosis, `schedule` can take the options from
+elsewhere with the same low level: `vision` (the vision-guided option of Eq. 3's module —
+push while the perceived ROI holds an obstacle) or `grasp` (grasp only: learned direct
+picking), which separates what the high level costs from what the low level can do. An option ends when its sub-goal is reached (its reward
 is 0, judged from the observation's goal vectors) or after its step cap, and the high level
 then chooses again. It sees the world only through `obs` and the env's perception hooks,
 never `env.world_state`.
@@ -20,6 +23,7 @@ from vgpa_cli.envs import rewards as R
 
 HARVEST_GOAL = np.array([0.0, 1.0], dtype=np.float32)
 SEPARATE_GOAL = np.array([1.0, 0.0], dtype=np.float32)
+SCHEDULES = ("policy", "vision", "grasp")
 
 
 @dataclass
@@ -39,8 +43,14 @@ class HierarchicalController:
     """Deterministic low-level action in [−1, 1] for one observation (leading axis 1)."""
     caps: dict[int, int]
     name: str = "vgpa"
+    schedule: str = "policy"
+    """Where options come from: `policy` (π^H, the method itself), `vision`, `grasp`."""
     goal: np.ndarray = field(default_factory=lambda: HARVEST_GOAL.copy())
     options: list[OptionRecord] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"unknown schedule '{self.schedule}' ({', '.join(SCHEDULES)})")
 
     def begin_trial(self, env) -> None:
         self.options = []
@@ -51,14 +61,20 @@ class HierarchicalController:
             reached = float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
             cur.achieved = reached == 0.0
         if cur is None or cur.achieved or cur.steps >= self.caps[cur.option]:
-            seen = scale_obs(obs)
-            option = self.high.greedy(high_level_obs(seen["observation"]), self.goal)
+            option = self.choose(env, obs)
             env.set_option(option)
             obs = current_obs(env)
-            cur = OptionRecord(option, "policy")
+            cur = OptionRecord(option, self.schedule)
             self.options.append(cur)
         cur.steps += 1
         return self.actor({k: v[None] for k, v in scale_obs(obs).items()})
+
+    def choose(self, env, obs: dict[str, np.ndarray]) -> int:
+        if self.schedule == "vision":
+            return int(env.vision_guided_option())
+        if self.schedule == "grasp":
+            return R.GRASP
+        return self.high.greedy(high_level_obs(scale_obs(obs)["observation"]), self.goal)
 
     def end_trial(self, info: dict) -> None:
         """Close the last option with the trial's final step (the protocol has no such call;
