@@ -23,8 +23,8 @@ from pathlib import Path
 
 from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.protocol import evaluate_missing
-from vgpa_cli.reports.aggregate import epochs_to_threshold, final_success
-from vgpa_cli.reports.figures import claims, write_comparison
+from vgpa_cli.reports.aggregate import curve_area, epochs_to_threshold, final_success
+from vgpa_cli.reports.figures import FINAL_EPOCHS, claims, write_comparison
 from vgpa_cli.reports.table1 import to_markdown, write_table1
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.sweep import parse_methods, parse_seeds, plan_sweep, run_sweep
@@ -73,7 +73,8 @@ def main() -> None:
     epochs = store.epochs_frame(ids)
     out = Path(args.out)
     paths = write_comparison(epochs, out)
-    final, to90 = final_success(epochs), epochs_to_threshold(epochs)
+    final, to90 = final_success(epochs, last=FINAL_EPOCHS), epochs_to_threshold(epochs)
+    area = curve_area(epochs)
     if not args.no_eval:  # Table I with every method: only what is not evaluated yet
         scen = load_suite(args.eval_suite)
         for perception in [p.strip() for p in args.eval_perception.split(",") if p.strip()]:
@@ -98,7 +99,8 @@ def main() -> None:
               "overrides": overrides, "backend": args.backend, "workers": args.workers,
               "sweep_wall_s": round(wall, 1), "runs": per_run,
               "final_success": final.to_dict("records"),
-              "epochs_to_90": to90.to_dict("records"), "claims": claims(final, to90),
+              "epochs_to_90": to90.to_dict("records"), "curve_area": area.to_dict("records"),
+              "claims": claims(final, to90, area),
               "files": [str(p) for p in paths]}
     (out / "sweep.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     print((out / "comparison.md").read_text())

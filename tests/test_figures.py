@@ -9,7 +9,7 @@ import pytest
 
 from vgpa_cli.db.store import Store
 from vgpa_cli.reports.aggregate import (
-    curves, epochs_to_threshold, final_success, intervals_overlap, mean_ci,
+    curve_area, curves, epochs_to_threshold, final_success, intervals_overlap, mean_ci,
 )
 from vgpa_cli.reports.figures import FIG2, FIG3, claims, write_comparison
 
@@ -120,3 +120,29 @@ def test_claims_are_undecided_when_nobody_reaches_90(tmp_path):
     epochs = st.epochs_frame()
     [text] = claims(final_success(epochs), epochs_to_threshold(epochs))
     assert "undecided" in text and "within 1 epochs" in text
+
+
+def test_curve_area_is_the_per_seed_mean_over_epochs(store):
+    a = curve_area(store.epochs_frame())
+    v = a[a.method == "vgpa"].iloc[0]
+    # per seed: (0.2+0.9+1.0)/3 = 0.7, (0.5+0.8+0.9)/3 = 0.7333, (0.8+0.95+1.0)/3 = 0.9167
+    assert v["mean"] == pytest.approx((0.7 + 2.2 / 3 + 2.75 / 3) / 3)
+    assert (v.ci_low, v.ci_high) == pytest.approx((0.7, 2.75 / 3))   # 3 seeds: [min, max]
+    h = a[a.method == "hac"].iloc[0]
+    assert h["mean"] == pytest.approx(0.2 / 3) and h.ci_low == h.ci_high  # all seeds equal
+
+
+def test_undecided_ablation_claim_compares_the_whole_curves(tmp_path):
+    """Nobody reaches 90 %: the claim stays undecided at 90 % and adds the curve areas —
+    NO-PAES's [0.0, 0.1] lies below VGPA's [0.3, 0.5], so it reads 'below VGPA'."""
+    st = Store(f"sqlite:///{tmp_path / 'area.db'}")
+    for method, per_seed in (("vgpa", (0.3, 0.4, 0.5)), ("no-paes", (0.0, 0.05, 0.1))):
+        for seed, v in enumerate(per_seed):
+            rid = st.create_run(f"{method}-{seed}", method, "smoke", {}, seed, str(tmp_path))
+            for epoch in (1, 2):
+                st.add_epoch(rid, epoch=epoch, high_success=v, low_success=v)
+    epochs = st.epochs_frame()
+    [text] = claims(final_success(epochs), epochs_to_threshold(epochs), curve_area(epochs))
+    assert "undecided" in text and "5.0 % vs VGPA 40.0 %" in text and "below VGPA" in text
+    md = write_comparison(epochs, tmp_path / "r")[-1].read_text()
+    assert "Learning speed" in md and "| NO-PAES | 3 | 5.0 % [0.0, 10.0] |" in md

@@ -121,6 +121,14 @@ def final_success(epochs: pd.DataFrame, metrics: Sequence[str] = ("high_success"
     return pd.DataFrame(rows, columns=cols)
 
 
+def curve_area(epochs: pd.DataFrame, metrics: Sequence[str] = ("high_success",)
+               ) -> pd.DataFrame:
+    """Learning speed without a threshold: per method and metric, each seed's mean validation
+    success over all its epochs (the area under its curve, per epoch), then the mean and 95 %
+    interval over seeds. It still ranks methods when none reaches 90 %."""
+    return final_success(epochs, metrics, last=10 ** 9)
+
+
 def intervals_overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
     """Do the closed intervals a = (lo, hi) and b overlap?"""
     return not (a[1] < b[0] or b[1] < a[0])

@@ -21,7 +21,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from vgpa_cli.reports.aggregate import (  # noqa: E402
-    curves, epochs_to_threshold, final_success, intervals_overlap,
+    curve_area, curves, epochs_to_threshold, final_success, intervals_overlap,
 )
 
 FIG2 = "fig2_vgpa_vs_hac.png"
@@ -33,6 +33,9 @@ LABELS = {"vgpa": "VGPA", "hac": "HAC", "no-vg": "NO-VG", "no-paes": "NO-PAES",
 COLOURS = {"vgpa": "tab:red", "hac": "tab:blue", "no-vg": "tab:green", "no-paes": "tab:orange",
            "flat": "tab:purple"}
 PANELS = (("high_success", "high level"), ("low_success", "low level"))
+FINAL_EPOCHS = 10
+"""'Final' success is each seed's mean over its last this-many epochs: one epoch's validation
+is 12 scenes (a binomial SE of up to 0.14), too noisy to end a curve on."""
 
 
 def plot_curves(curve: pd.DataFrame, methods: Sequence[str], path: Path, title: str) -> Path:
@@ -91,8 +94,8 @@ def epochs_to_90_markdown(table: pd.DataFrame) -> str:
 
 
 def final_markdown(table: pd.DataFrame) -> str:
-    lines = ["| method | seeds | final high-level success | final low-level success |",
-             "|---|---|---|---|"]
+    lines = [f"| method | seeds | final high-level success (last {FINAL_EPOCHS} epochs) | "
+             "final low-level success |", "|---|---|---|---|"]
     for method, g in table.groupby("method", sort=True):
         cells = {r.metric: _fmt(r.mean, r.ci_low, r.ci_high, pct=True) for r in g.itertuples()}
         lines.append(f"| {LABELS.get(method, method)} | {int(g['seeds'].max())} | "
@@ -100,9 +103,23 @@ def final_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def claims(final: pd.DataFrame, to90: pd.DataFrame) -> list[str]:
-    """The issue's must-hold comparisons, each as one sentence saying whether it held here."""
+def area_markdown(table: pd.DataFrame) -> str:
+    lines = ["| method | seeds | mean high-level validation success over all epochs |",
+             "|---|---|---|"]
+    for r in table[table["metric"] == "high_success"].itertuples():
+        lines.append(f"| {LABELS.get(r.method, r.method)} | {r.seeds} | "
+                     f"{_fmt(r.mean, r.ci_low, r.ci_high, pct=True)} |")
+    return "\n".join(lines) + "\n"
+
+
+def claims(final: pd.DataFrame, to90: pd.DataFrame,
+           area: pd.DataFrame | None = None) -> list[str]:
+    """The issue's must-hold comparisons, each as one sentence saying whether it held here.
+    With `area` (`curve_area`), an ablation comparison that 90 % cannot decide (nobody got
+    there) also says how the two curves compare over the whole training."""
     out = []
+    ar = (area[area["metric"] == "high_success"].set_index("method")
+          if area is not None and not area.empty else None)
     hi = final[final["metric"] == "high_success"].set_index("method")
     if {"vgpa", "hac"} <= set(hi.index):
         v, h = hi.loc["vgpa"], hi.loc["hac"]
@@ -123,6 +140,15 @@ def claims(final: pd.DataFrame, to90: pd.DataFrame) -> list[str]:
                     f"({int(v['reached'])}/{int(v['seeds'])}): ")
             if v["reached"] == 0 and a["reached"] == 0:  # both censored: nothing to compare
                 verdict = f"undecided — neither reached 90 % within {int(v['budget'])} epochs"
+                if ar is not None and {"vgpa", abl} <= set(ar.index):
+                    va, aa = ar.loc["vgpa"], ar.loc[abl]
+                    apart = not intervals_overlap((va["ci_low"], va["ci_high"]),
+                                                  (aa["ci_low"], aa["ci_high"]))
+                    word = ("below VGPA" if aa["mean"] < va["mean"] else "above VGPA") \
+                        if apart else "not distinguishable from VGPA"
+                    verdict += (f"; over the whole training its mean validation success is "
+                                f"{100 * aa['mean']:.1f} % vs VGPA {100 * va['mean']:.1f} %, "
+                                f"{word} at 95 %")
             else:
                 slower = (a["reached"] == 0 and v["reached"] > 0) or a["mean"] > v["mean"]
                 verdict = "holds" if slower else "does NOT hold"
@@ -140,15 +166,19 @@ def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
         plot_curves(curve, FIG3_METHODS, out_dir / FIG3, "Fig. 3 — ablations of VG and PAES"),
     ]
     to90 = epochs_to_threshold(epochs)
-    final = final_success(epochs)
+    final = final_success(epochs, last=FINAL_EPOCHS)
+    area = curve_area(epochs)
     curve.to_csv(out_dir / "comparison_curves.csv", index=False)
     to90.to_csv(out_dir / "epochs_to_90.csv", index=False)
     final.to_csv(out_dir / "final_success.csv", index=False)
+    area.to_csv(out_dir / "curve_area.csv", index=False)
     md = out_dir / "comparison.md"
+    found = claims(final, to90, area) or ["(not enough methods)"]
     md.write_text("# Training comparison (validation success, mean and 95 % bootstrap CI over "
                   "seeds)\n\n## Final success\n\n" + final_markdown(final) +
                   "\n## Epochs to 90 % high-level success\n\n" + epochs_to_90_markdown(to90) +
+                  "\n## Learning speed without a threshold\n\n" + area_markdown(area) +
                   "\n## Claims of the paper, checked on these runs\n\n" +
-                  "".join(f"- {c}\n" for c in claims(final, to90) or ["- (not enough methods)"]))
+                  "".join(f"- {c}\n" for c in found))
     return [*paths, out_dir / "comparison_curves.csv", out_dir / "epochs_to_90.csv",
-            out_dir / "final_success.csv", md]
+            out_dir / "final_success.csv", out_dir / "curve_area.csv", md]
