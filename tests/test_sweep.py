@@ -146,3 +146,17 @@ def test_cli_sweep_smoke(tmp_path):
     assert "started" in r.output and "FINISHED" in r.output
     r = CliRunner().invoke(app, args)
     assert r.exit_code == 0 and "skipped" in r.output
+
+
+def test_a_stored_config_without_a_newer_field_counts_as_its_default(tmp_path):
+    """A run stored before `TrainConfig` gained a field matches a job whose value for it is
+    the default (new fields default to the old behaviour), and not one that changes it."""
+    url = db(tmp_path)
+    [job] = plan_sweep(["vgpa"], [0], "smoke", url, tmp_path / "runs", ONE_EPOCH)
+    cfg = job_config(job)
+    old = json.loads(json.dumps(cfg.to_dict(), default=str))
+    del old["failure_absorbing"]  # as if stored before the field existed (default False)
+    store = Store(url)
+    rid = store.create_run("old", cfg.method, cfg.preset, old, cfg.seed, str(tmp_path))
+    assert find_existing(store, cfg).id == rid
+    assert find_existing(store, cfg.replace(failure_absorbing=True)) is None

@@ -131,10 +131,19 @@ def job_config(job: SweepJob):
 
 
 def find_existing(store, cfg) -> Any | None:
-    """The latest run of this exact resolved config, if any."""
-    wanted = json.loads(json.dumps(cfg.to_dict(), default=str))
+    """The latest run of this exact resolved config, if any.
+
+    A stored config that lacks a field `TrainConfig` has gained since counts as having that
+    field's default: the convention is that a new field defaults to the behaviour before it
+    existed, so adding a knob does not orphan every stored run of a sweep."""
+    from vgpa_cli.training.config import TrainConfig
+
+    def plain(d: dict) -> dict:
+        return json.loads(json.dumps(d, default=str))
+
+    wanted, defaults = plain(cfg.to_dict()), plain(TrainConfig().to_dict())
     same = [r for r in store.list_runs() if r.method == cfg.method and r.preset == cfg.preset
-            and r.seed == cfg.seed and r.config == wanted]
+            and r.seed == cfg.seed and {**defaults, **r.config} == wanted]
     return same[-1] if same else None
 
 
