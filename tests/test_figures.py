@@ -146,3 +146,23 @@ def test_undecided_ablation_claim_compares_the_whole_curves(tmp_path):
     assert "undecided" in text and "5.0 % vs VGPA 40.0 %" in text and "below VGPA" in text
     md = write_comparison(epochs, tmp_path / "r")[-1].read_text()
     assert "Learning speed" in md and "| NO-PAES | 3 | 5.0 % [0.0, 10.0] |" in md
+
+
+def test_report_compares_finished_runs_only(tmp_path):
+    """A run still training would end its seed's curve early (and censor epochs-to-90 at its
+    last epoch): `vgpa report` leaves it out of the comparison."""
+    from typer.testing import CliRunner
+
+    from vgpa_cli.cli.app import app
+
+    url = f"sqlite:///{tmp_path / 'mixed.db'}"
+    st = Store(url)
+    for seed, status in ((0, "FINISHED"), (1, "RUNNING")):
+        rid = st.create_run(f"vgpa-{seed}", "vgpa", "smoke", {}, seed, str(tmp_path))
+        for epoch in range(1, (4 if status == "FINISHED" else 2) + 1):
+            st.add_epoch(rid, epoch=epoch, high_success=0.5, low_success=0.5)
+        st.set_status(rid, status)
+    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(tmp_path / "r")])
+    assert r.exit_code == 0, r.output
+    md = (tmp_path / "r" / "comparison.md").read_text()
+    assert "| VGPA | 0/1 | never within 4 epochs |" in md

@@ -24,7 +24,8 @@ def report_command(
 
     Table I rows are method × level: success rate, its 95 % Wilson interval and the mean
     harvest time of the successful trials, from the latest finished evaluation of each
-    method, perception and run.
+    method, perception and run. Fig. 2, Fig. 3 and the comparison tables count finished
+    runs only.
 
     Example: vgpa report --db sqlite:///runs/vgpa.db --out reports/
     """
@@ -37,7 +38,9 @@ def report_command(
     curves = write_run_curves(store.epochs_frame(), out)
     # Fig. 2, Fig. 3, epochs to 90 % and final success over seeds (issue 6)
     from vgpa_cli.reports.figures import write_comparison
-    curves += write_comparison(store.epochs_frame(), out)
+    # (finished runs only: a run still training would end its curve, and its seed, early)
+    finished = [r.id for r in store.list_runs() if r.status == "FINISHED"]
+    curves += write_comparison(store.epochs_frame(finished), out)
     if table.empty:
         console.print("no finished evaluations in the database yet "
                       "(run `vgpa eval --baseline direct` first)")
