@@ -166,3 +166,12 @@ def test_report_compares_finished_runs_only(tmp_path):
     assert r.exit_code == 0, r.output
     md = (tmp_path / "r" / "comparison.md").read_text()
     assert "| VGPA | 0/1 | never within 4 epochs |" in md
+
+
+def test_smoothed_curves_are_trailing_means_per_seed(store):
+    c = curves(store.epochs_frame(), smooth=2)
+    row = c[(c.method == "vgpa") & (c.epoch == 2) & (c.metric == "high_success")].iloc[0]
+    # seeds at epoch 2: (0.2+0.9)/2, (0.5+0.8)/2, (0.8+0.95)/2
+    assert row["mean"] == pytest.approx((0.55 + 0.65 + 0.875) / 3)
+    first = c[(c.method == "vgpa") & (c.epoch == 1) & (c.metric == "high_success")].iloc[0]
+    assert first["mean"] == pytest.approx((0.2 + 0.5 + 0.8) / 3)  # one epoch: itself

@@ -44,16 +44,22 @@ def mean_ci(values: Sequence[float], confidence: float = CONFIDENCE,
 
 
 def curves(epochs: pd.DataFrame, metrics: Sequence[str] = ("high_success", "low_success"),
-           ) -> pd.DataFrame:
+           smooth: int = 1) -> pd.DataFrame:
     """One row per (method, epoch, metric): n seeds, mean, ci_low, ci_high.
 
     `epochs` is `Store.epochs_frame()`; several runs of one method and seed (a rerun) keep the
-    latest run only, so a seed is never counted twice.
+    latest run only, so a seed is never counted twice. `smooth` > 1: each seed's curve is
+    first its trailing moving average over that many epochs (fewer at the start).
     """
     cols = ["method", "epoch", "metric", "n", "mean", "ci_low", "ci_high"]
     if epochs.empty:
         return pd.DataFrame(columns=cols)
     df = latest_run_per_seed(epochs)
+    if smooth > 1:
+        df = df.sort_values(["run_id", "epoch"]).copy()
+        for metric in metrics:
+            df[metric] = (df.groupby("run_id")[metric]
+                          .transform(lambda x: x.rolling(smooth, min_periods=1).mean()))
     rows = []
     for (method, epoch), g in df.groupby(["method", "epoch"], sort=True):
         for metric in metrics:

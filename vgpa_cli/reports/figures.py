@@ -34,6 +34,8 @@ COLOURS = {"vgpa": "tab:red", "hac": "tab:blue", "no-vg": "tab:green", "no-paes"
            "flat": "tab:purple"}
 PANELS = (("high_success", "high level"), ("low_success", "low level"))
 FINAL_EPOCHS = 10
+SMOOTH_EPOCHS = 5
+"""The figures draw each seed's 5-epoch trailing mean (the CSV keeps the raw epochs)."""
 """'Final' success is each seed's mean over its last this-many epochs: one epoch's validation
 is 12 scenes (a binomial SE of up to 0.14), too noisy to end a curve on."""
 
@@ -161,9 +163,12 @@ def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = curves(epochs)
+    smoothed = curves(epochs, smooth=SMOOTH_EPOCHS)
+    note = f" ({SMOOTH_EPOCHS}-epoch moving average per seed)"
     paths = [
-        plot_curves(curve, FIG2_METHODS, out_dir / FIG2, "Fig. 2 — VGPA vs HAC"),
-        plot_curves(curve, FIG3_METHODS, out_dir / FIG3, "Fig. 3 — ablations of VG and PAES"),
+        plot_curves(smoothed, FIG2_METHODS, out_dir / FIG2, "Fig. 2 — VGPA vs HAC" + note),
+        plot_curves(smoothed, FIG3_METHODS, out_dir / FIG3,
+                    "Fig. 3 — ablations of VG and PAES" + note),
     ]
     to90 = epochs_to_threshold(epochs)
     final = final_success(epochs, last=FINAL_EPOCHS)
