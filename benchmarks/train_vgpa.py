@@ -195,8 +195,9 @@ def write_markdown(path: Path, result: dict) -> None:
         lines.append(f"| {key} | " + " | ".join(
             f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS) + " |")
     if "schedules" in result:
-        lines += ["", "What limits it — the same low level with its options from π^H (the method), "
-                  "the vision-guided module, or grasp only (state perception, test trials):", "",
+        lines += ["", "What limits it — the same low level with its options from π^H (the "
+                  "method), the vision-guided module, or grasp only (state perception, test "
+                  "trials):", "",
                   "| schedule | " + " | ".join(LEVELS) + " | pushes (reached Eq. 8) | failures |",
                   "|---|" + "---|" * (len(LEVELS) + 2)]
         for key, v in result["schedules"].items():

@@ -1,13 +1,15 @@
 """The trained VGPA hierarchy as an evaluation `Controller` (and the epoch's validation).
 
 Greedy all the way: the high level asks g^H = (0, 1) (harvest) and takes argmax Q; the low
-level's actor acts deterministically. For diagnosis, `schedule` can take the options from
-elsewhere with the same low level: `vision` (the vision-guided option of Eq. 3's module —
-push while the perceived ROI holds an obstacle) or `grasp` (grasp only: learned direct
-picking), which separates what the high level costs from what the low level can do. An option ends when its sub-goal is reached (its reward
-is 0, judged from the observation's goal vectors) or after its step cap, and the high level
-then chooses again. It sees the world only through `obs` and the env's perception hooks,
-never `env.world_state`.
+level's actor acts deterministically. An option ends when its sub-goal is reached (its
+reward is 0, judged from the observation's goal vectors) or after its step cap, and the high
+level then chooses again. It sees the world only through `obs` and the env's perception
+hooks, never `env.world_state`.
+
+For diagnosis, `schedule` takes the options from elsewhere with the same low level:
+`vision` (the vision-guided option of Eq. 3's module — push while the perceived ROI holds an
+obstacle) or `grasp` (grasp only: learnt direct picking). That separates what the high level
+costs from what the low level can do.
 """
 
 from __future__ import annotations

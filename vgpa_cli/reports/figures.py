@@ -34,10 +34,11 @@ COLOURS = {"vgpa": "tab:red", "hac": "tab:blue", "no-vg": "tab:green", "no-paes"
            "flat": "tab:purple"}
 PANELS = (("high_success", "high level"), ("low_success", "low level"))
 FINAL_EPOCHS = 10
-SMOOTH_EPOCHS = 5
-"""The figures draw each seed's 5-epoch trailing mean (the CSV keeps the raw epochs)."""
 """'Final' success is each seed's mean over its last this-many epochs: one epoch's validation
 is 12 scenes (a binomial SE of up to 0.14), too noisy to end a curve on."""
+SMOOTH_EPOCHS = 5
+"""The figures draw each seed's trailing mean over this many epochs (the CSVs keep the raw
+epochs)."""
 
 
 def plot_curves(curve: pd.DataFrame, methods: Sequence[str], path: Path, title: str) -> Path:
