@@ -166,11 +166,11 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
             if e.finished and e.suite == str(suite) and e.perception == perception
             and e.trials_per_scene == int(trials)
             and (perception != "camera" or e.detector == detector)}
-    todo: list[tuple[str, int | None]] = [(b, None) for b in baselines if (b, None) not in have]
+    todo: list[tuple[str, Any]] = [(b, None) for b in baselines if (b, None) not in have]
     for run_id in run_ids:
         record = store.get_run(run_id)
         if record.status == "FINISHED" and (record.method, run_id) not in have:
-            todo.append((record.method, run_id))
+            todo.append((record.method, record))
     if not todo:
         return []
     from vgpa_cli.agents.registry import controller_for_run
@@ -179,12 +179,12 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     new: list[int] = []
     env = make_env(scenarios, perception, detector)
     try:
-        for method, run_id in todo:
-            controller = (make_baseline(method) if run_id is None
-                          else controller_for_run(store.get_run(run_id)))
+        for method, record in todo:
+            controller = make_baseline(method) if record is None else controller_for_run(record)
             new.append(evaluate(controller, scenarios, trials, perception, store, method,
-                                run_id=run_id, suite=str(suite), detector=detector,
-                                progress=progress, env=env))
+                                run_id=None if record is None else record.id,
+                                suite=str(suite), detector=detector, progress=progress,
+                                env=env))
     finally:
         env.close()
     return new
