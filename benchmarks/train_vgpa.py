@@ -142,6 +142,7 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
     base = controller_for_run(store.get_run(run_id))
     scratch = Store("sqlite://")
     out: dict = {}
+    env = make_env(scenes, "state", None)
     for schedule in ("policy", "vision", "grasp"):
         controller = dataclasses.replace(base, schedule=schedule)
         pushes = reached = 0
@@ -151,10 +152,8 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             pushes += sum(o.option == 0 for o in c.options)
             reached += sum(o.option == 0 and o.achieved for o in c.options)
 
-        env = make_env(scenes, "state", None)
         eid = evaluate(controller, scenes, trials, "state", scratch, f"vgpa[{schedule}]",
                        suite=str(suite), progress=False, env=env, on_trial=count)
-        env.close()
         trials_df = scratch.trials_frame([eid])
         summ = level_summary(trials_df)
         out[schedule] = {
@@ -166,6 +165,7 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             f"{lvl} {out[schedule].get(lvl, math.nan):.1%}" for lvl in LEVELS)
             + f"  pushes {pushes} (band reached {reached})  failures {out[schedule]['failures']}",
             flush=True)
+    env.close()
     return out
 
 
