@@ -58,7 +58,8 @@ class RichProgress:
             f"{row['episodes_total']:<6} steps {row['env_steps_total']:<8}{s}")
 
     def stop(self) -> None:
-        self.bar.stop()
+        if self.bar.live.is_started:  # stopping a display never started prints a blank line
+            self.bar.stop()
 
 
 def train(
