@@ -5,6 +5,7 @@ Examples:
     vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
     vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+    vgpa render --run 2 --scenario scenarios/test/test-dense-000.json
     vgpa report --out reports/
     vgpa runs list
 """
@@ -16,6 +17,7 @@ import typer
 from vgpa_cli import __version__
 from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli
+from vgpa_cli.cli import render as render_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
 from vgpa_cli.cli import sweep as sweep_cli
@@ -30,6 +32,7 @@ app = typer.Typer(
 app.add_typer(scenarios.app, name="scenarios")
 app.command("train")(train_cli.train)
 app.command("eval")(eval_cli.eval_command)
+app.command("render")(render_cli.render_command)
 app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")
 app.command("sweep")(sweep_cli.sweep_command)

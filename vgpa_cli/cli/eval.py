@@ -19,6 +19,37 @@ from vgpa_cli.cli._common import DbOption, console, fail, is_tty
 BASELINE_NAMES = ("direct", "scripted-push")
 
 
+def check_choices(baseline: str | None, run: int | None, perception: str,
+                  detector: str) -> None:
+    """One-line errors for a bad method choice, perception or detector."""
+    from vgpa_cli.evaluation.perception import DETECTORS, PERCEPTIONS
+
+    if (baseline is None) == (run is None):
+        fail("give exactly one of --baseline NAME or --run RUN_ID")
+    if baseline is not None and baseline not in BASELINE_NAMES:
+        fail(f"unknown baseline '{baseline}' ({', '.join(BASELINE_NAMES)})")
+    if perception not in PERCEPTIONS:
+        fail(f"unknown perception '{perception}' (state or camera)")
+    if detector not in DETECTORS:
+        fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
+
+
+def make_controller(store, baseline: str | None, run: int | None):
+    """(controller, method name) of a scripted baseline or of a trained run's agent."""
+    if run is not None:
+        record = store.get_run(run)
+        try:
+            from vgpa_cli.agents.registry import controller_for_run
+        except ModuleNotFoundError as e:
+            if e.name and e.name.startswith("vgpa_cli.agents"):
+                fail("trained-agent evaluation is not available in this build")
+            raise
+        return controller_for_run(record), record.method
+    from vgpa_cli.agents.scripted import make_baseline
+
+    return make_baseline(baseline), baseline  # type: ignore[arg-type]
+
+
 def eval_command(
     baseline: Annotated[str | None, typer.Option(
         "--baseline", help="A scripted baseline: direct or scripted-push.")] = None,
@@ -43,36 +74,14 @@ def eval_command(
     Example: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
     """
     from vgpa_cli.db.store import Store
-    from vgpa_cli.evaluation.perception import DETECTORS, PERCEPTIONS
     from vgpa_cli.evaluation.protocol import evaluate
     from vgpa_cli.reports.table1 import level_summary
     from vgpa_cli.scenarios.io import load_suite
 
-    if (baseline is None) == (run is None):
-        fail("give exactly one of --baseline NAME or --run RUN_ID")
-    if baseline is not None and baseline not in BASELINE_NAMES:
-        fail(f"unknown baseline '{baseline}' ({', '.join(BASELINE_NAMES)})")
-    if perception not in PERCEPTIONS:
-        fail(f"unknown perception '{perception}' (state or camera)")
-    if detector not in DETECTORS:
-        fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
+    check_choices(baseline, run, perception, detector)
     scenarios = load_suite(suite)
     store = Store(db)
-    if run is not None:
-        record = store.get_run(run)
-        try:
-            from vgpa_cli.agents.registry import controller_for_run
-        except ModuleNotFoundError as e:
-            if e.name and e.name.startswith("vgpa_cli.agents"):
-                fail("trained-agent evaluation is not available in this build")
-            raise
-        controller = controller_for_run(record)
-        method = record.method
-    else:
-        from vgpa_cli.agents.scripted import make_baseline
-
-        controller = make_baseline(baseline)  # type: ignore[arg-type]
-        method = baseline  # type: ignore[assignment]
+    controller, method = make_controller(store, baseline, run)
     from vgpa_cli.evaluation.perception import make_env
 
     env = make_env(scenarios, perception, detector, weights)

@@ -64,10 +64,15 @@ def trial_seed(scenario: Scenario, trial: int) -> int:
     return int(np.random.SeedSequence([int(scenario.seed), int(trial)]).generate_state(1)[0])
 
 
-def run_trial(env, controller: Controller, scenario: Scenario, trial: int) -> TrialResult:
-    """One harvest trial of `controller` on `scenario` (the env's step limit ends it)."""
+def run_trial(env, controller: Controller, scenario: Scenario, trial: int,
+              on_step: Callable[[int], None] | None = None) -> TrialResult:
+    """One harvest trial of `controller` on `scenario` (the env's step limit ends it).
+    `on_step(k)` is called after the reset (k = 0) and after every step k (a GIF grabs its
+    frames there); its time does not count as compute time."""
     base = env.unwrapped
     obs, info = env.reset(seed=trial_seed(scenario, trial), options={"scenario": scenario})
+    if on_step is not None:
+        on_step(0)
     act_time = 0.0
     t0 = time.perf_counter()
     controller.begin_trial(base)
@@ -79,6 +84,8 @@ def run_trial(env, controller: Controller, scenario: Scenario, trial: int) -> Tr
         act_time += time.perf_counter() - t0
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
+        if on_step is not None:
+            on_step(steps)
         if terminated or truncated:
             break
     success = bool(info["harvest_success"])
