@@ -52,6 +52,9 @@ demo: setup
 	# a short VGPA run (smoke preset), evaluated beside the baselines, then Table I
 	$(VGPA) train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
 	$(VGPA) eval --run $$($(PY) -c "from vgpa_cli.db.store import Store; print(Store().list_runs()[-1].id)") --suite scenarios/test --trials 3 --perception camera
+	# episode GIFs of one dense scene: the scripted push, and the short run's own trial
+	$(VGPA) render --baseline scripted-push --scenario scenarios/test/test-dense-000.json
+	$(VGPA) render --run $$($(PY) -c "from vgpa_cli.db.store import Store; print(Store().list_runs()[-1].id)") --scenario scenarios/test/test-dense-000.json
 	$(VGPA) report --out reports
 
 bench: setup
