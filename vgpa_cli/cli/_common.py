@@ -44,6 +44,14 @@ DbOption = Annotated[
                  "(default sqlite:///runs/vgpa.db; also VGPA_DB)."),
 ]
 SuiteArg = Annotated[Path, typer.Argument(help="A folder of scenario .json files.")]
+BaselineOption = Annotated[str | None, typer.Option(
+    "--baseline", help="A scripted baseline: direct or scripted-push.")]
+PerceptionOption = Annotated[str, typer.Option(
+    "--perception", help="Where fruit positions come from: state or camera.")]
+DetectorOption = Annotated[str, typer.Option(
+    "--detector", help="Camera detector: color, mask or yolo.")]
+WeightsOption = Annotated[Path | None, typer.Option(
+    "--weights", help="YOLO weights file (with --detector yolo).")]
 
 
 def is_tty() -> bool:

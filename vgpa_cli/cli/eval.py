@@ -14,7 +14,10 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from vgpa_cli.cli._common import DbOption, console, fail, is_tty
+from vgpa_cli.cli._common import (
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption,
+    console, fail, is_tty,
+)
 
 BASELINE_NAMES = ("direct", "scripted-push")
 
@@ -51,19 +54,15 @@ def make_controller(store, baseline: str | None, run: int | None):
 
 
 def eval_command(
-    baseline: Annotated[str | None, typer.Option(
-        "--baseline", help="A scripted baseline: direct or scripted-push.")] = None,
+    baseline: BaselineOption = None,
     run: Annotated[int | None, typer.Option(
         "--run", help="Evaluate the trained agent of this run id instead.")] = None,
     suite: Annotated[Path, typer.Option("--suite", help="Folder of scenario .json files.")]
     = Path("scenarios/test"),
     trials: Annotated[int, typer.Option("--trials", min=1, help="Trials per scene.")] = 3,
-    perception: Annotated[str, typer.Option(
-        "--perception", help="Where fruit positions come from: state or camera.")] = "state",
-    detector: Annotated[str, typer.Option(
-        "--detector", help="Camera detector: color, mask or yolo.")] = "color",
-    weights: Annotated[Path | None, typer.Option(
-        "--weights", help="YOLO weights file (with --detector yolo).")] = None,
+    perception: PerceptionOption = "state",
+    detector: DetectorOption = "color",
+    weights: WeightsOption = None,
     db: DbOption = None,
 ) -> None:
     """Evaluate a baseline (or a trained run) on a suite: every scene × trial, one row each.

@@ -14,25 +14,24 @@ from typing import Annotated
 
 import typer
 
-from vgpa_cli.cli._common import DbOption, console, fail
+from vgpa_cli.cli._common import (
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption,
+    console, fail,
+)
 from vgpa_cli.cli.eval import check_choices, make_controller
 
 
 def render_command(
     scenario: Annotated[Path, typer.Option("--scenario", help="A scenario .json file.")],
-    baseline: Annotated[str | None, typer.Option(
-        "--baseline", help="A scripted baseline: direct or scripted-push.")] = None,
+    baseline: BaselineOption = None,
     run: Annotated[int | None, typer.Option(
         "--run", help="Render the trained agent of this run id instead.")] = None,
     trial: Annotated[int, typer.Option(
         "--trial", min=0, help="Trial index k: the same world and noise as Table I's trial k.")]
     = 0,
-    perception: Annotated[str, typer.Option(
-        "--perception", help="Where fruit positions come from: state or camera.")] = "state",
-    detector: Annotated[str, typer.Option(
-        "--detector", help="Camera detector: color, mask or yolo.")] = "color",
-    weights: Annotated[Path | None, typer.Option(
-        "--weights", help="YOLO weights file (with --detector yolo).")] = None,
+    perception: PerceptionOption = "state",
+    detector: DetectorOption = "color",
+    weights: WeightsOption = None,
     schedule: Annotated[str, typer.Option(
         "--schedule", help="Where a VGPA run's options come from: policy (π^H), vision "
         "(the vision-guided module) or grasp (grasp only) — a diagnosis.")] = "policy",
