@@ -47,7 +47,8 @@ def main() -> None:
     ap.add_argument("--out", default="reports")
     ap.add_argument("--eval-suite", default="scenarios/test",
                     help="held-out suite for Table I (every finished run + the baselines)")
-    ap.add_argument("--eval-trials", type=int, default=1, help="trials per test scene")
+    ap.add_argument("--eval-trials", type=int, default=3,
+                    help="trials per test scene (DESIGN §6: 60 scenes × 3 trials)")
     ap.add_argument("--eval-perception", default="state", help="state, camera or state,camera")
     ap.add_argument("--no-eval", action="store_true", help="skip the Table I evaluations")
     args = ap.parse_args()
