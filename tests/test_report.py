@@ -66,10 +66,30 @@ def test_report_gives_the_table_worked_by_hand(fixture_db, tmp_path):
     assert rows["dense"].success_rate == 0.0 and pd.isna(rows["dense"].mean_harvest_time_s)
     assert (rows["all"].trials, rows["all"].successes) == (6, 2)
     md = (out / "table1.md").read_text()
-    assert "| direct | state | slight | 4 | 50.0 | [15.0, 85.0] | 2.50 |" in md
+    assert "| direct | state | slight | – | 4 | 50.0 | [15.0, 85.0] | – | 2.50 |" in md
+    assert rows["slight"].runs == 0 and pd.isna(rows["slight"].seed_ci_low)
     tex = (out / "table1.tex").read_text()
     assert r"\begin{tabular}" in tex and "50.0" in tex
     assert (out / "curves" / "run-1-vgpa-smoke-s0-1.png").stat().st_size > 1000
+
+
+def test_table1_seed_interval_by_hand():
+    """Two runs of one method on the same 4 slight trials: 1/4 and 3/4 succeed. Pooled 4/8;
+    the runs' rates are 0.25 and 0.75, and with two values the percentile bootstrap interval
+    is [min, max] (each extreme is drawn twice with chance 1/4 > 2.5 %)."""
+    from vgpa_cli.reports.table1 import level_summary
+
+    rows = [{"method": "vgpa", "perception": "state", "level": "slight", "run_id": rid,
+             "success": ok, "harvest_time_s": 1.0}
+            for rid, oks in ((1, [1, 0, 0, 0]), (2, [1, 1, 1, 0])) for ok in oks]
+    t = level_summary(pd.DataFrame(rows)).set_index("level")
+    r = t.loc["slight"]
+    assert (r.trials, r.successes, r.runs) == (8, 4, 2)
+    assert r.success_rate == 0.5
+    assert (r.seed_ci_low, r.seed_ci_high) == (0.25, 0.75)
+    # one run: no interval over seeds
+    one = level_summary(pd.DataFrame([x for x in rows if x["run_id"] == 1])).set_index("level")
+    assert one.loc["slight"].runs == 1 and pd.isna(one.loc["slight"].seed_ci_low)
 
 
 def test_runs_list_and_show(fixture_db, monkeypatch):
