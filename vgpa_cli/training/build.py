@@ -4,6 +4,7 @@ and the high level (DIOL), all from one `TrainConfig`."""
 from __future__ import annotations
 
 import warnings
+from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -95,8 +96,13 @@ def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None) -> 
 
 def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
     task = vec_env.envs[0].base.cfg.task
+    policy: Any = "MultiInputPolicy"
+    if cfg.low_actor == "per_option":
+        from vgpa_cli.agents.gated_policy import OptionGatedPolicy
+
+        policy = OptionGatedPolicy
     model = PaesDDPG(
-        "MultiInputPolicy", vec_env,
+        policy, vec_env,
         learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
         learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
         gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,

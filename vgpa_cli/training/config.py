@@ -73,6 +73,10 @@ class TrainConfig:
     failure_value: float = 0.0
     """The absorbing failure's target when `failure_absorbing` (0: the value floor
     −1/(1 − low_gamma), i.e. −1 for ever; a milder negative number penalises less)."""
+    low_actor: str = "shared"
+    """`shared` (DESIGN §5: one universal actor and critic for both options) or `per_option`
+    (an experiment: one actor and critic per option, gated by the goal's option one-hot;
+    `vgpa_cli.agents.gated_policy`)."""
     push_cap: int = 60
     """Step cap of one push option execution."""
     grasp_cap: int = 120
@@ -156,6 +160,8 @@ class TrainConfig:
             (self.push_cap >= 1 and self.grasp_cap >= 1, "option caps must be ≥ 1"),
             (self.torch_threads >= 1, "torch_threads must be ≥ 1"),
             (self.failure_value <= 0, "failure_value must be ≤ 0"),
+            (self.low_actor in ("shared", "per_option"),
+             "low_actor must be 'shared' or 'per_option'"),
         ]
         for ok, message in checks:
             if not ok:
