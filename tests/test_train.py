@@ -150,3 +150,45 @@ def test_controller_for_run_acts_greedily_from_the_checkpoint(tmp_path, suites):
     assert [o.option for o in first["options"]] == [o.option for o in again["options"]]
     with pytest.raises(Exception, match="unknown run id 99"):
         controller_for_run(store.get_run(99))
+
+
+def test_sigterm_marks_the_run_killed_even_with_sigint_ignored(tmp_path):
+    """A run started in the background by a script has SIGINT ignored (no job control), so
+    only SIGTERM can stop it cleanly: it must end as KILLED, resumable, not stay RUNNING."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    url = f"sqlite:///{tmp_path / 't.db'}"
+    cfg = tmp_path / "long.json"
+    cfg.write_text('{"epochs": 200}')
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "vgpa_cli.cli.app", "train", "--preset", "smoke", "--seed", "0",
+         "--config", str(cfg), "--db", url, "--runs-dir", str(tmp_path / "runs")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    try:
+        deadline = time.time() + 120
+        epochs = 0
+        while time.time() < deadline and epochs < 1 and proc.poll() is None:
+            time.sleep(0.3)
+            try:
+                runs = Store(url).list_runs()
+                epochs = runs[0].epochs_done if runs else 0
+            except Exception:  # the schema may be half-created this instant
+                epochs = 0
+        assert epochs >= 1, "the run wrote no epoch"
+        proc.send_signal(signal.SIGINT)  # ignored, as in a background job
+        time.sleep(1.0)
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    (rec,) = Store(url).list_runs()
+    assert rec.status == "KILLED" and 1 <= rec.epochs_done < 200
+    assert os.path.isdir(rec.run_dir)

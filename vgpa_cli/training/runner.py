@@ -9,6 +9,10 @@ FAILED, the end FINISHED.
 from __future__ import annotations
 
 import json
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -107,11 +111,33 @@ def resume_run(run_id: int, store: Store, progress: Progress | None = None,
     return run_id
 
 
+@contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """Inside: SIGTERM (a scheduler's or `kill`'s stop) raises KeyboardInterrupt like Ctrl-C,
+    so the run is marked KILLED, not left RUNNING. Also the way to stop a run started in the
+    background by a script: a shell without job control starts background jobs with SIGINT
+    ignored, and Python keeps it ignored, so Ctrl-C/`kill -INT` never reach them. Outside
+    the main thread (no signals there) it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, _frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def _execute(cfg: TrainConfig, run_id: int, run_dir: Path, store: Store,
              progress: Progress | None, hooks: Hooks | None, resume: bool) -> None:
     train = METHODS[cfg.method]
     try:
-        train(cfg, run_dir, StoreSink(store, run_id), progress, resume=resume, hooks=hooks)
+        with terminate_as_interrupt():
+            train(cfg, run_dir, StoreSink(store, run_id), progress, resume=resume, hooks=hooks)
     except KeyboardInterrupt:
         store.set_status(run_id, "KILLED")
         raise
