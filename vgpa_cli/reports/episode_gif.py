@@ -14,8 +14,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
@@ -87,19 +85,20 @@ def record_episode_gif(env, controller: Controller, scenario: Scenario, trial: i
     base = env.unwrapped
     title = f"{method} · {scenario.id} ({scenario.level}) · trial {trial}"
     frames: list[Image.Image] = []
-    last: dict[str, Any] = {}
+
+    def frame(step: int, result: TrialResult | None) -> Image.Image:
+        text, colour = _caption(step, base, controller, result)
+        return compose_frame(base.world.render_camera().rgb, base.world.render_side().rgb,
+                             title, text, colour)
 
     def grab(step: int) -> None:
-        cam, side = base.world.render_camera(), base.world.render_side()
-        last.update(camera=cam.rgb, side=side.rgb, step=step)
         if step % every == 0:
-            text, colour = _caption(step, base, controller, None)
-            frames.append(compose_frame(cam.rgb, side.rgb, title, text, colour))
+            frames.append(frame(step, None))
 
     result = run_trial(env, controller, scenario, trial, on_step=grab)
-    text, colour = _caption(last["step"], base, controller, result)
-    final = compose_frame(last["camera"], last["side"], title, text, colour)
-    if last["step"] % every == 0 and frames:
+    # the world is still as the last step left it: its frame again, with the outcome
+    final = frame(result.steps, result)
+    if result.steps % every == 0:
         frames[-1] = final
     else:
         frames.append(final)
