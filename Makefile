@@ -9,6 +9,8 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 VGPA := $(VENV)/bin/vgpa
 STAMP := $(VENV)/.installed
+# the id of the newest run in the default database (expanded by the shell at each use)
+LAST_RUN = $$($(PY) -c "from vgpa_cli.db.store import Store; print(Store().list_runs()[-1].id)")
 # The yolo extra needs torchvision 0.29.1, which runs only beside torch 2.14.1 (a CUDA build
 # that runs on the CPU), while the base install keeps torch 2.13.0: so it gets its own venv.
 YVENV ?= .venv-yolo
@@ -51,10 +53,10 @@ demo: setup
 	$(VGPA) eval --baseline scripted-push --suite scenarios/test --trials 3 --perception camera
 	# a short VGPA run (smoke preset), evaluated beside the baselines, then Table I
 	$(VGPA) train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
-	$(VGPA) eval --run $$($(PY) -c "from vgpa_cli.db.store import Store; print(Store().list_runs()[-1].id)") --suite scenarios/test --trials 3 --perception camera
+	$(VGPA) eval --run $(LAST_RUN) --suite scenarios/test --trials 3 --perception camera
 	# episode GIFs of one dense scene: the scripted push, and the short run's own trial
 	$(VGPA) render --baseline scripted-push --scenario scenarios/test/test-dense-000.json
-	$(VGPA) render --run $$($(PY) -c "from vgpa_cli.db.store import Store; print(Store().list_runs()[-1].id)") --scenario scenarios/test/test-dense-000.json
+	$(VGPA) render --run $(LAST_RUN) --scenario scenarios/test/test-dense-000.json
 	$(VGPA) report --out reports
 
 bench: setup

@@ -61,6 +61,7 @@ def test_render_cli_writes_a_gif(tmp_path):
     (["--baseline", "direct", "--scenario", str(SCENE), "--schedule", "vision"],
      "applies to the option hierarchy's runs"),
     (["--baseline", "teleport", "--scenario", str(SCENE)], "unknown baseline"),
+    (["--run", "41", "--scenario", str(SCENE), "--schedule", "random"], "unknown schedule"),
 ])
 def test_render_bad_input_is_one_line_exit_2(args, message, tmp_path):
     r = CliRunner().invoke(app, ["render", *args, "--db", f"sqlite:///{tmp_path / 'x.db'}",

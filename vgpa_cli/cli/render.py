@@ -58,16 +58,16 @@ def render_command(
     from vgpa_cli.reports.episode_gif import record_episode_gif
     from vgpa_cli.scenarios.io import load_scenario
 
+    from vgpa_cli.agents.controller import SCHEDULES
+
     check_choices(baseline, run, perception, detector)
+    if schedule not in SCHEDULES:
+        fail(f"unknown schedule '{schedule}' ({', '.join(SCHEDULES)})")
     scen = load_scenario(scenario)
     controller, method = make_controller(Store(db) if run is not None else None, baseline, run)
     if schedule != "policy":
-        from vgpa_cli.agents.controller import SCHEDULES
-
         if not hasattr(controller, "schedule"):
             fail(f"--schedule applies to the option hierarchy's runs, not to '{method}'")
-        if schedule not in SCHEDULES:
-            fail(f"unknown schedule '{schedule}' ({', '.join(SCHEDULES)})")
         controller.schedule = schedule
         method = f"{method} ({schedule} options)"
     stem = f"run{run}-{controller.name}" if run is not None else str(baseline)

@@ -4,9 +4,9 @@ and the high level (DIOL), all from one `TrainConfig`."""
 from __future__ import annotations
 
 import warnings
-from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch as th
