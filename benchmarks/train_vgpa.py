@@ -39,7 +39,7 @@ from vgpa_cli.evaluation.protocol import evaluate
 from vgpa_cli.reports.table1 import level_summary
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.build import build_agent
-from vgpa_cli.training.config import resolve_config
+from vgpa_cli.training.config import config_from_dict, resolve_config
 from vgpa_cli.training.episode import optimise, run_episode
 from vgpa_cli.training.runner import start_run
 
@@ -191,7 +191,7 @@ def write_markdown(path: Path, result: dict) -> None:
                      f"{th_['ratio']} (goal ≥ 0.9)")
     lines += ["", "| method / perception | " + " | ".join(LEVELS) + " |",
               "|---|" + "---|" * len(LEVELS)]
-    for key, v in result["test"].items():
+    for key, v in result.get("test", {}).items():
         lines.append(f"| {key} | " + " | ".join(
             f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS) + " |")
     if "schedules" in result:
@@ -222,15 +222,21 @@ def main() -> None:
     ap.add_argument("--db", default="sqlite:///runs/bench.db")
     ap.add_argument("--suite", default="scenarios/test")
     ap.add_argument("--trials", type=int, default=1)
-    ap.add_argument("--run", type=int, default=None, help="evaluate this run, do not train")
+    ap.add_argument("--run", type=int, default=None, help="evaluate this run (with its own config), do not train")
+    ap.add_argument("--diagnose-only", action="store_true",
+                    help="with --run: only the option-schedule diagnosis (writes nothing to "
+                         "the database, so a sweep's Table I stays as it is)")
     ap.add_argument("--throughput-steps", type=int, default=3000,
                     help="steps per throughput round (0: skip)")
     ap.add_argument("--out", default="reports/train_vgpa")
     args = ap.parse_args()
     store = Store(args.db)
-    cfg = resolve_config(args.preset, Path(args.config) if args.config else None,
-                         seed=args.seed)
-    result: dict = {"preset": args.preset, "seed": args.seed, "config": cfg.to_dict()}
+    if args.run is None:
+        cfg = resolve_config(args.preset, Path(args.config) if args.config else None,
+                             seed=args.seed)
+    else:  # the run's own config (the flags' would misreport it, and its throughput)
+        cfg = config_from_dict(store.get_run(args.run).config)
+    result: dict = {"preset": cfg.preset, "seed": cfg.seed, "config": cfg.to_dict()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.run is None:
@@ -247,11 +253,14 @@ def main() -> None:
     last = store.epochs_frame([run_id]).iloc[-1]
     result["first_reached"] = json.loads(last["extra"])["first_reached"]
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")  # partial
-    result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
-    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    if args.diagnose_only and args.run is None:
+        raise SystemExit("error: --diagnose-only needs --run RUN_ID")
+    if not args.diagnose_only:
+        result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
+        out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     result["schedules"] = diagnose(store, run_id, Path(args.suite), args.trials)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    if args.throughput_steps > 0:  # last: the trained run's figures are safe by then
+    if args.throughput_steps > 0 and not args.diagnose_only:  # last: the trained run's figures are safe by then
         result["throughput"] = throughput(cfg, args.throughput_steps)
         print("throughput", result["throughput"], flush=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
