@@ -45,7 +45,8 @@ DbOption = Annotated[
 ]
 SuiteArg = Annotated[Path, typer.Argument(help="A folder of scenario .json files.")]
 BaselineOption = Annotated[str | None, typer.Option(
-    "--baseline", help="A scripted baseline: direct or scripted-push.")]
+    "--baseline", help="A scripted baseline: direct, scripted-push, or oracle (privileged: "
+    "the true world and a plan search in a copy of it; the ceiling of a suite).")]
 PerceptionOption = Annotated[str, typer.Option(
     "--perception", help="Where fruit positions come from: state or camera.")]
 DetectorOption = Annotated[str, typer.Option(

@@ -19,7 +19,7 @@ from vgpa_cli.cli._common import (
     console, fail, is_tty,
 )
 
-BASELINE_NAMES = ("direct", "scripted-push")
+BASELINE_NAMES = ("direct", "scripted-push", "oracle")
 
 
 def check_choices(baseline: str | None, run: int | None, perception: str,

@@ -2,26 +2,50 @@
 
 Examples:
     vgpa scenarios gen --out scenarios/ --seed 0
+    vgpa scenarios certify scenarios/test --trials 3
     vgpa scenarios list scenarios/test
     vgpa scenarios show scenarios/test/test-dense-000.json --png reports/dense-000.png
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import shutil
 from collections import Counter
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
-from vgpa_cli.cli._common import console
+from vgpa_cli.cli._common import console, is_tty
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.scenarios.generator import generate_suites
-from vgpa_cli.scenarios.io import load_scenario, load_suite, write_scenario
+from vgpa_cli.scenarios.generator import GeneratorConfig, generate_suites
+from vgpa_cli.scenarios.io import (
+    load_scenario, load_suite, suite_files, write_scenario, write_scenario_file,
+)
+from vgpa_cli.scenarios.model import LEVELS, Scenario
 
 app = typer.Typer(help="Generate, list and render scenario suites.", no_args_is_help=True)
+
+
+@contextmanager
+def _bar(label: str, total: int) -> Iterator[Callable[[Scenario], None]]:
+    """A rich progress bar advanced once per scenario (silent when not on a terminal)."""
+    if not is_tty():
+        yield lambda s: None
+        return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+    from rich.progress import TimeElapsedColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[last]}"), TimeElapsedColumn(),
+                  TimeRemainingColumn(), console=console) as bar:
+        task = bar.add_task(label, total=total, last="")
+        yield lambda s: bar.update(task, advance=1, last=s.id)
 
 
 @app.command("gen")
@@ -30,12 +54,33 @@ def gen(
     = Path("scenarios"),
     seed: Annotated[int, typer.Option("--seed", min=0, help="Suite seed: same seed, same bytes.")]
     = 0,
+    certify: Annotated[bool, typer.Option(
+        "--certify/--no-certify", help="Keep only scenes the oracle solves at every trial "
+        "start (default), redrawing the others; --no-certify skips the oracle (fast, for "
+        "trying generator settings; the files carry no certificate).")] = True,
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Trial starts certified per "
+                                        "scene (the evaluation protocol's trial seeds).")] = 3,
 ) -> None:
     """Write the training suite (100) and the held-out test suite (60, 20 per level).
 
+    Every draw is certified by the privileged oracle at each of its trial starts; a draw no
+    plan solves is redrawn, and DIR/manifest.json records per suite and level how many were
+    drawn and rejected.
+
     Example: vgpa scenarios gen --out scenarios/ --seed 0
     """
-    suites = generate_suites(seed)
+    from vgpa_cli.evaluation.certify import Certifier
+
+    cfg = GeneratorConfig()
+    certifier = Certifier(trials) if certify else None
+    manifest: dict = {}
+    try:
+        with _bar("generating", cfg.train_count + cfg.test_count) as advance:
+            suites = generate_suites(seed, cfg, certify=certifier, manifest=manifest,
+                                     on_scene=advance)
+    finally:
+        if certifier is not None:
+            certifier.close()
     for name, scenarios in suites.items():
         folder = out / name
         if folder.is_dir():  # a stale file of an older generation must not join the suite
@@ -43,15 +88,71 @@ def gen(
                 old.unlink()
         for s in scenarios:
             write_scenario(s, folder)
-    table = Table(title=f"scenarios written to {out}/ (seed {seed})")
+    if certify:
+        _write_json(out / "manifest.json", manifest)
+    table = Table(title=f"scenarios written to {out}/ (seed {seed}"
+                        f"{', certified' if certify else ', not certified'})")
     table.add_column("suite")
-    for lvl in ("slight", "moderate", "dense"):
+    for lvl in LEVELS:
         table.add_column(lvl, justify="right")
     table.add_column("total", justify="right")
     for name, scenarios in suites.items():
         c = Counter(s.level for s in scenarios)
-        table.add_row(name, str(c["slight"]), str(c["moderate"]), str(c["dense"]),
-                      str(len(scenarios)))
+        cells = [str(c[lvl]) + (f" ({manifest[name][lvl]['rejected']} of "
+                                f"{manifest[name][lvl]['drawn']} draws rejected)"
+                                if certify else "") for lvl in LEVELS]
+        table.add_row(name, *cells, str(len(scenarios)))
+    console.print(table)
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(path)
+
+
+@app.command("certify")
+def certify_command(
+    suite: Annotated[Path, typer.Argument(help="A folder of scenario .json files (or the top "
+                                          "folder holding train/ and test/).")],
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Trial starts per scene (the "
+                                        "evaluation protocol's trial seeds 0..N-1).")] = 3,
+) -> None:
+    """Certify every scene of a suite with the privileged oracle and write the certificate
+    into each scenario file (key `certificate`: per trial, solved or not, the plan that
+    harvests and the rollouts the search took).
+
+    Example: vgpa scenarios certify scenarios/test --trials 3
+    """
+    from vgpa_cli.evaluation.certify import Certifier, certificate_summary
+
+    files = suite_files(suite)
+    scenarios = [load_scenario(f) for f in files]
+    certifier = Certifier(trials)
+    done: list[Scenario] = []
+    try:
+        with _bar("certifying", len(files)) as advance:
+            for f, s in zip(files, scenarios):
+                c = dataclasses.replace(s, certificate=certifier(s))
+                write_scenario_file(c, f)
+                done.append(c)
+                advance(c)
+    finally:
+        certifier.close()
+    _print_certificates(certificate_summary(done), f"{suite}: {len(done)} scenes certified "
+                                                   f"({trials} trial starts each)")
+
+
+def _print_certificates(summary: dict, title: str) -> None:
+    table = Table(title=title)
+    for col in ("level", "scenes", "trial starts solved", "mean rollouts"):
+        table.add_column(col, justify="left" if col == "level" else "right")
+    for lvl in LEVELS:
+        if lvl in summary:
+            r = summary[lvl]
+            table.add_row(lvl, str(r["scenes"]), f"{r['solved']}/{r['trials']}",
+                          "–" if r["rollouts"] != r["rollouts"] else f"{r['rollouts']:.1f}")
     console.print(table)
 
 
@@ -59,7 +160,7 @@ def gen(
 def list_(
     suite: Annotated[Path, typer.Argument(help="A folder of scenario .json files.")],
 ) -> None:
-    """Print a table of a suite's scenarios: id, level, obstacle count.
+    """Print a table of a suite's scenarios: id, level, obstacle count, certificate.
 
     Example: vgpa scenarios list scenarios/test
     """
@@ -68,8 +169,17 @@ def list_(
     table.add_column("id")
     table.add_column("level")
     table.add_column("obstacles", justify="right")
+    table.add_column("certified", justify="right")
+    table.add_column("rollouts", justify="right")
     for s in scenarios:
-        table.add_row(s.id, s.level, str(len(s.obstacles)))
+        cert = s.certificate
+        if cert:
+            ts = cert["trials"]
+            solved = f"{sum(t['solved'] for t in ts)}/{len(ts)}"
+            rollouts = ",".join(str(t["rollouts"]) for t in ts)
+        else:
+            solved, rollouts = "no", "–"
+        table.add_row(s.id, s.level, str(len(s.obstacles)), solved, rollouts)
     console.print(table)
 
 

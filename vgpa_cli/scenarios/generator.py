@@ -13,7 +13,9 @@ same bytes. Fruit never start touching (centres ≥ r_i + r_j + `min_gap` apart)
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,9 +42,13 @@ class GeneratorConfig:
     """Every peduncle's length lies in this range (m)."""
     target_spread: tuple[float, float] = (0.03, 0.01)
     """Target attach point: uniform within ± these in x and y (m)."""
-    beneath_offset: tuple[float, float] = (0.0, 0.030)
+    beneath_offset: tuple[float, float] = (0.011, 0.040)
     """Lateral offset of a beneath obstacle from the target's axis (m): the lower-middle region
-    reaches past the cavity's 24 mm radius, where a rising cup wall can deflect the fruit."""
+    reaches past the cavity's 24 mm radius to the ROI's edge, where a rising cup wall deflects
+    the fruit (direct picking swallows a beneath fruit closer than ~22 mm, passes one beyond
+    ~25 mm). Calibrated so that direct picking meets the paper's per-level rates
+    (docs/decisions.md). Within a level of a suite the first beneath obstacle's offset is
+    stratified over this range (`generate_suite`), so 20 scenes span it evenly."""
     beneath_gap: tuple[float, float] = (0.002, 0.012)
     """Clearance between a beneath obstacle and the target (m)."""
     side_gap: tuple[float, float] = (0.001, 0.008)
@@ -51,8 +57,10 @@ class GeneratorConfig:
     """Height of a side obstacle's centre relative to the target's (m): about mid height."""
     side_depth: float = 0.008
     """Side obstacles sit within ± this of the target in y (m)."""
-    dense_single_beneath: float = 0.4
+    dense_single_beneath: float = 0.6
     """Probability that a dense cluster has one obstacle beneath the target (else two)."""
+    slight_side_prob: float = 0.35
+    """Probability that a slight cluster's one obstacle hangs at a side (else beneath)."""
     min_gap: float = 0.001
     """No two fruit start closer than this surface to surface (m)."""
     start_below: tuple[float, float] = (0.040, 0.070)
@@ -76,8 +84,11 @@ def _unripe_color(rng: np.random.Generator) -> tuple[float, float, float]:
 class _Cluster:
     """Places fruit one by one, rejecting overlaps and peduncles out of range."""
 
-    def __init__(self, rng: np.random.Generator, cfg: GeneratorConfig, gutter_z: float):
+    def __init__(self, rng: np.random.Generator, cfg: GeneratorConfig, gutter_z: float,
+                 rho_quantile: float | None = None):
         self.rng, self.cfg, self.gutter_z = rng, cfg, gutter_z
+        self.rho_quantile = rho_quantile
+        """Where in `beneath_offset` the first beneath obstacle hangs (None: at random)."""
         self.centres: list[np.ndarray] = []
         self.radii: list[float] = []
 
@@ -107,7 +118,9 @@ def _obstacle(cl: _Cluster, placement: str, side_sign: float = 1.0) -> FruitSpec
         d = _u(rng, cfg.obstacle_diameter)
         r = d / 2.0
         if placement == "beneath":
-            rho = _u(rng, cfg.beneath_offset)
+            lo, hi = cfg.beneath_offset
+            rho = _u(rng, cfg.beneath_offset) if cl.rho_quantile is None else (
+                lo + cl.rho_quantile * (hi - lo))
             phi = float(rng.uniform(0.0, 2.0 * math.pi))
             dist = rt + r + _u(rng, cfg.beneath_gap)
             dz = -math.sqrt(max(dist * dist - rho * rho, 0.0))
@@ -125,18 +138,25 @@ def _obstacle(cl: _Cluster, placement: str, side_sign: float = 1.0) -> FruitSpec
             dy = math.sqrt(max(dist * dist - dz * dz - dx * dx, 0.0))
             c = t + np.array([dx, dy, dz])
         if cl.fits(c, r):
+            if placement == "beneath":
+                cl.rho_quantile = None  # stratified: the first beneath obstacle only
             return cl.add(c, d, _u(rng, cfg.obstacle_mass), _unripe_color(rng), placement)
     return None
 
 
-def _placements(level: Level, rng: np.random.Generator,
-                dense_single_beneath: float = 0.6) -> list[tuple[str, float]]:
+def _placements(level: Level, rng: np.random.Generator, cfg: GeneratorConfig,
+                variant: bool | None = None) -> list[tuple[str, float]]:
+    """The obstacles of a `level` cluster. `variant` picks slight's side obstacle (else one
+    beneath) or dense's single beneath obstacle (else two); None draws it with the level's
+    probability."""
     s = 1.0 if rng.random() < 0.5 else -1.0
     if level == "slight":
-        return [("side", s)] if rng.random() < 0.5 else [("beneath", 0.0)]
+        side = rng.random() < cfg.slight_side_prob if variant is None else variant
+        return [("side", s)] if side else [("beneath", 0.0)]
     if level == "moderate":
         return [("beneath", 0.0), ("side", s)]
-    n_beneath = 1 if rng.random() < dense_single_beneath else 2
+    single = rng.random() < cfg.dense_single_beneath if variant is None else variant
+    n_beneath = 1 if single else 2
     out = [("beneath", 0.0)] * n_beneath + [("side", 1.0), ("side", -1.0)]
     if len(out) < 5 and rng.random() < 0.4:
         out.append(("behind", 0.0))
@@ -145,19 +165,23 @@ def _placements(level: Level, rng: np.random.Generator,
 
 def generate_scenario(rng: np.random.Generator, level: Level, scenario_id: str, suite: str,
                       cfg: GeneratorConfig | None = None,
-                      gutter: GutterConfig | None = None) -> Scenario:
-    """One scenario of `level`, every number drawn from `rng`."""
+                      gutter: GutterConfig | None = None,
+                      rho_quantile: float | None = None,
+                      variant: bool | None = None) -> Scenario:
+    """One scenario of `level`, every number drawn from `rng` (the first beneath obstacle's
+    lateral offset at `rho_quantile` of its range, and the level's variant, if given: see
+    `_placements`)."""
     cfg = cfg or GeneratorConfig()
     gz = (gutter or GutterConfig()).underside_z
     for _ in range(100):
-        cl = _Cluster(rng, cfg, gz)
+        cl = _Cluster(rng, cfg, gz, rho_quantile)
         length = _u(rng, cfg.target_peduncle)
         x0 = float(rng.uniform(-cfg.target_spread[0], cfg.target_spread[0]))
         y0 = float(rng.uniform(-cfg.target_spread[1], cfg.target_spread[1]))
         target = cl.add(np.array([x0, y0, gz - length]), _u(rng, cfg.target_diameter),
                         _u(rng, cfg.target_mass), RIPE, "target")
         obstacles = [_obstacle(cl, kind, sign)
-                     for kind, sign in _placements(level, rng, cfg.dense_single_beneath)]
+                     for kind, sign in _placements(level, rng, cfg, variant)]
         if all(o is not None for o in obstacles):
             break
     else:  # pragma: no cover - the ranges above always leave room
@@ -182,22 +206,78 @@ def level_counts(total: int) -> dict[Level, int]:
     return {lvl: base + (1 if i < extra else 0) for i, lvl in enumerate(LEVELS)}
 
 
-def generate_suite(seed: int, suite: str, count: int,
-                   cfg: GeneratorConfig | None = None) -> list[Scenario]:
-    """`count` scenarios named `<suite>-<level>-<k>`, levels split evenly."""
+Certifier = Callable[[Scenario], dict]
+"""Returns a scenario's certificate: `{"trials": [{"trial", "solved", "plan", "rollouts"}, …]}`
+(the oracle's, `vgpa_cli.evaluation.certify`); the generator keeps a draw only if every trial
+start is solved. Passed in, so the generator knows nothing of agents."""
+
+MAX_DRAWS = 50
+"""A scene slot whose draws the oracle rejects this many times in a row is an error: the
+level's parameters leave it unsolvable."""
+
+
+def certified(certificate: dict) -> bool:
+    """Every trial start of the certificate solved."""
+    trials = certificate.get("trials", [])
+    return bool(trials) and all(t.get("solved") for t in trials)
+
+
+def generate_suite(seed: int, suite: str, count: int, cfg: GeneratorConfig | None = None,
+                   certify: Certifier | None = None,
+                   manifest: dict[str, dict[str, int]] | None = None,
+                   on_scene: Callable[[Scenario], None] | None = None) -> list[Scenario]:
+    """`count` scenarios named `<suite>-<level>-<k>`, levels split evenly.
+
+    Within a level the draws are stratified, so a 20-scene level has the composition its
+    parameters say rather than a lucky one: the first beneath obstacle's offset gets scene
+    slot k of n its own 1/n of the range (in a random order), and the level's variant
+    (slight: side or beneath; dense: one beneath or two) holds in exactly round(p·n) slots. With `certify`, a draw the oracle cannot solve at every trial start
+    is redrawn (same slot, fresh numbers) and `manifest[level]` counts `drawn` and
+    `rejected`; the kept scenario carries its certificate."""
     stream = {"train": 0, "test": 1}.get(suite, 2)
     rng = np.random.default_rng(np.random.SeedSequence([seed, stream]))
     out: list[Scenario] = []
     for level, n in level_counts(count).items():
+        strata = rng.permutation(n)
+        p = {"slight": cfg.slight_side_prob, "dense": cfg.dense_single_beneath}.get(level, 0.0)
+        variants = rng.permutation(np.arange(n) < round(p * n))
+        counts = {"drawn": 0, "rejected": 0}
         for k in range(n):
-            out.append(generate_scenario(rng, level, f"{suite}-{level}-{k:03d}", suite, cfg))
+            u = (float(strata[k]) + float(rng.random())) / n
+            sid = f"{suite}-{level}-{k:03d}"
+            for _ in range(MAX_DRAWS):
+                s = generate_scenario(rng, level, sid, suite, cfg, rho_quantile=u,
+                                      variant=bool(variants[k]))
+                counts["drawn"] += 1
+                if certify is None:
+                    break
+                cert = certify(s)
+                if certified(cert):
+                    s = dataclasses.replace(s, certificate=cert)
+                    break
+                counts["rejected"] += 1
+            else:
+                raise RuntimeError(f"{sid}: {MAX_DRAWS} draws in a row rejected by the oracle")
+            out.append(s)
+            if on_scene is not None:
+                on_scene(s)
+        if manifest is not None:
+            manifest[level] = counts
     return out
 
 
-def generate_suites(seed: int, cfg: GeneratorConfig | None = None) -> dict[str, list[Scenario]]:
-    """The training suite (100) and the disjoint held-out test suite (60, 20 per level)."""
+def generate_suites(seed: int, cfg: GeneratorConfig | None = None,
+                    certify: Certifier | None = None,
+                    manifest: dict | None = None,
+                    on_scene: Callable[[Scenario], None] | None = None,
+                    ) -> dict[str, list[Scenario]]:
+    """The training suite (100) and the disjoint held-out test suite (60, 20 per level);
+    `manifest` (if given) gets `{"train" | "test": {level: {"drawn", "rejected"}}}`."""
     cfg = cfg or GeneratorConfig()
-    return {
-        "train": generate_suite(seed, "train", cfg.train_count, cfg),
-        "test": generate_suite(seed, "test", cfg.test_count, cfg),
-    }
+    out = {}
+    for name, count in (("train", cfg.train_count), ("test", cfg.test_count)):
+        counts: dict[str, dict[str, int]] = {}
+        out[name] = generate_suite(seed, name, count, cfg, certify, counts, on_scene)
+        if manifest is not None:
+            manifest[name] = counts
+    return out

@@ -31,9 +31,15 @@ def dumps(scenario: Scenario) -> str:
 
 
 def write_scenario(scenario: Scenario, directory: str | Path) -> Path:
+    """Write `DIR/<id>.json`."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    path = d / f"{scenario.id}.json"
+    return write_scenario_file(scenario, d / f"{scenario.id}.json")
+
+
+def write_scenario_file(scenario: Scenario, path: str | Path) -> Path:
+    """Write `scenario` to `path`, atomically."""
+    path = Path(path)
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(dumps(scenario), encoding="utf-8")
     tmp.replace(path)  # atomic: a killed writer never leaves half a file

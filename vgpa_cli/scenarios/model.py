@@ -98,6 +98,10 @@ class Scenario:
     seed: int
     suite: str = ""
     extra: dict[str, Any] = field(default_factory=dict, compare=False)
+    certificate: dict[str, Any] | None = field(default=None, compare=False)
+    """The oracle's certificate (`vgpa scenarios certify`): `{"oracle": version, "trials":
+    [{"trial", "solved", "plan", "rollouts"}, …]}`; None if not certified. Not part of the
+    scene: a certified file holds the same world as before."""
 
     @property
     def fruits(self) -> tuple[FruitSpec, ...]:
@@ -105,7 +109,7 @@ class Scenario:
         return (self.target, *self.obstacles)
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        doc = {
             "schema_version": SCHEMA_VERSION,
             "id": self.id,
             "level": self.level,
@@ -115,6 +119,9 @@ class Scenario:
             "obstacles": [o.to_json() for o in self.obstacles],
             "gripper_start": self.gripper_start.to_json(),
         }
+        if self.certificate is not None:
+            doc["certificate"] = self.certificate
+        return doc
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> Scenario:
@@ -126,4 +133,5 @@ class Scenario:
             gripper_start=GripperStart.from_json(d["gripper_start"]),
             seed=int(d["seed"]),
             suite=str(d.get("suite", "")),
+            certificate=d.get("certificate"),
         )

@@ -24,6 +24,23 @@ _FRUIT = {
         "placement": {"enum": ["target", "beneath", "side", "behind"]},
     },
 }
+_PLAN = {"type": ["object", "null"]}
+_CERTIFICATE = {
+    "type": "object",
+    "required": ["trials"],
+    "additionalProperties": False,
+    "properties": {
+        "oracle": {"type": "integer", "minimum": 1},
+        "trials": {"type": "array", "items": {
+            "type": "object",
+            "required": ["trial", "solved", "plan", "rollouts"],
+            "additionalProperties": False,
+            "properties": {"trial": {"type": "integer", "minimum": 0},
+                           "solved": {"type": "boolean"}, "plan": _PLAN,
+                           "rollouts": {"type": "integer", "minimum": 0}},
+        }},
+    },
+}
 SCENARIO_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "vgpa scenario",
@@ -45,6 +62,7 @@ SCENARIO_SCHEMA: dict[str, Any] = {
             "properties": {"position": _VEC3, "roll": {"type": "number"},
                            "pitch": {"type": "number"}},
         },
+        "certificate": _CERTIFICATE,
     },
 }
 _VALIDATOR = jsonschema.Draft202012Validator(SCENARIO_SCHEMA)
