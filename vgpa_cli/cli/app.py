@@ -7,6 +7,7 @@ Examples:
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json
     vgpa report --out reports/
+    vgpa demos --suite scenarios/train --out runs/demos/train.npz
     vgpa runs list
 """
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 import typer
 
 from vgpa_cli import __version__
+from vgpa_cli.cli import demos as demos_cli
 from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import render as render_cli
@@ -37,6 +39,7 @@ app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")
 app.command("sweep")(sweep_cli.sweep_command)
 app.add_typer(detector.app, name="detector")
+app.command("demos")(demos_cli.demos_command)
 
 
 def _version(value: bool) -> None:
