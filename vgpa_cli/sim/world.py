@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vgpa_cli.config import WorldConfig
+from vgpa_cli.config import FruitConfig, WorldConfig
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.bullet import make_client
-from vgpa_cli.sim.camera import CameraPose, Frame, camera_pose_for, render
+from vgpa_cli.sim.camera import CameraPose, CameraShift, Frame, camera_pose_for, render
 from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle, stem_reaction
 from vgpa_cli.sim.gripper import (
     Gripper, build_gripper, cup_axis, drive, in_cavity,
@@ -80,6 +80,10 @@ class World:
         self.cfg = cfg or WorldConfig()
         self.client = make_client(self.cfg.physics)
         self.scenario: Scenario | None = None
+        self.fruit_cfg: FruitConfig = self.cfg.fruit
+        """The peduncles of the loaded trial: `cfg.fruit`, or a domain shift's override."""
+        self.camera_shift: CameraShift | None = None
+        """The loaded trial's sensor shift (knocked camera, light, depth noise), if any."""
         self.fruits: list[Fruit] = []
         self.gripper: Gripper | None = None
         self.gutter: int = -1
@@ -90,9 +94,16 @@ class World:
         self._rot_step = math.radians(self.cfg.action.max_rotation_deg)
 
     # ------------------------------------------------------------------ building
-    def load(self, scenario: Scenario) -> WorldState:
-        """Rebuild the world for `scenario`, at rest, and return its state."""
+    def load(self, scenario: Scenario, *, fruit: FruitConfig | None = None,
+             camera: CameraShift | None = None) -> WorldState:
+        """Rebuild the world for `scenario`, at rest, and return its state.
+
+        A domain shift (`vgpa_cli.sim.shift`) overrides, for this trial only, the peduncles'
+        `fruit` config (hinge damping, buckle force) and the robot camera (`camera`); the
+        fruit sizes, masses and stem lengths it changes come in `scenario` itself."""
         c = self.client
+        self.fruit_cfg = fruit or self.cfg.fruit
+        self.camera_shift = camera
         c.resetSimulation()
         ph = self.cfg.physics
         c.setGravity(0.0, 0.0, ph.gravity)
@@ -106,8 +117,8 @@ class World:
         vis = c.createVisualShape(c.GEOM_BOX, halfExtents=[hx, hy, hz],
                                   rgbaColor=[0.15, 0.15, 0.17, 1.0])
         self.gutter = c.createMultiBody(0.0, col, vis, [tx, ty, g.underside_z + hz])
-        self.fruits = [build_fruit(c, scenario.target, self.cfg.fruit, True)]
-        self.fruits += [build_fruit(c, o, self.cfg.fruit, False) for o in scenario.obstacles]
+        self.fruits = [build_fruit(c, scenario.target, self.fruit_cfg, True)]
+        self.fruits += [build_fruit(c, o, self.fruit_cfg, False) for o in scenario.obstacles]
         self._fruit_uids = {f.uid for f in self.fruits}
         self._fruit_by_uid = {f.uid: f for f in self.fruits}
         gs = scenario.gripper_start
@@ -314,11 +325,19 @@ class World:
 
     # ------------------------------------------------------------------ seeing
     def camera_pose(self) -> CameraPose:
+        """The robot camera's calibrated pose: where the robot believes its camera is."""
         assert self.scenario is not None
         return camera_pose_for(self.cfg.camera, self.scenario.target.rest_position)
 
     def render_camera(self, pose: CameraPose | None = None, **light) -> Frame:
-        """The robot camera's RGB-D frame (and the simulator's segmentation mask)."""
+        """The robot camera's RGB-D frame (and the simulator's segmentation mask).
+
+        Under the trial's camera shift the frame comes from the knocked camera, lit and with
+        depth noise as the shift says, and keeps the calibrated view as `Frame.view`. An
+        explicit `pose` (pictures, datasets) renders exactly that pose, unshifted."""
+        if pose is None and self.camera_shift is not None:
+            return self.camera_shift.render(self.client, self.cfg.camera, self.camera_pose(),
+                                            self.step_count)
         return render(self.client, self.cfg.camera, pose or self.camera_pose(), **light)
 
     def render_side(self) -> Frame:
