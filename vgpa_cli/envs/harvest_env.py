@@ -14,6 +14,12 @@
   `failure_reason`, `option`, `sim_time`, `separated`, `scenario_id`. Wall-clock perception
   time is not in `info` (it would break step determinism): read `env.unwrapped.compute_time`.
 - Ground truth for perception checks and the noise model: `env.unwrapped.world_state`.
+- Domain shift (`shift=`, a name, a TOML file or a loaded `Shift`; `vgpa_cli.sim.shift`): each
+  reset draws the trial's sample from the reset seed on the shift's own streams, never from
+  `np_random`, so a (scene, seed, shift) triple is one world for every method and an
+  unshifted trial is unchanged. The draw is `env.unwrapped.shift_sample`. Under the `state`
+  observer only the physical shifts (fruit, stems) reach the policy; the sensor shifts
+  (camera pose, depth noise, light) act on rendered frames, i.e. the `camera` observer.
 """
 
 from __future__ import annotations
@@ -35,6 +41,7 @@ from vgpa_cli.errors import VgpaError
 from vgpa_cli.perception.roi import obstacles_in_roi, vision_guided_option
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.outcome import Outcome
+from vgpa_cli.sim.shift import Shift, ShiftSample, load_shift, shifted_trial
 from vgpa_cli.sim.world import World, WorldState
 
 MAX_OBSTACLES = 4
@@ -49,6 +56,7 @@ OBS_LAYOUT = {
     "option": slice(13 + 4 * MAX_OBSTACLES, 15 + 4 * MAX_OBSTACLES),
 }
 OBS_DIM = 15 + 4 * MAX_OBSTACLES
+SHIFT_RESEEDS = 0x5253  # the stream of shift seeds for unseeded resets
 
 
 def default_scenarios() -> list[Scenario]:
@@ -69,7 +77,7 @@ class StrawberryHarvestEnv(gym.Env):
     def __init__(self, scenarios: Sequence[Scenario] | str | Path | None = None,
                  world_config: WorldConfig | dict | None = None,
                  observer: Observer | None = None, render_mode: str | None = None,
-                 max_steps: int | None = None) -> None:
+                 max_steps: int | None = None, shift: Shift | str | Path | None = None) -> None:
         super().__init__()
         if isinstance(world_config, dict) or world_config is None:
             world_config = WorldConfig.from_dict(world_config)
@@ -104,13 +112,23 @@ class StrawberryHarvestEnv(gym.Env):
         self.outcome: Outcome = Outcome.running()
         self._handled: int | None = None  # index into the world's obstacles
         self.compute_time = 0.0
+        self.shift = load_shift(shift)
+        self.shift_sample: ShiftSample | None = None
+        """This trial's draw of `shift` (None without a shift)."""
+        self._shift_seeds: np.random.Generator | None = None
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         options = options or {}
         self.scenario = self._pick_scenario(options.get("scenario"))
-        self.world_state = self.world.load(self._jittered(self.scenario))
+        if self.shift is None:
+            self.world_state = self.world.load(self._jittered(self.scenario))
+        else:
+            self.shift_sample = self.shift.sample(self._shift_seed(seed), self.cfg.camera)
+            trial = shifted_trial(self.shift_sample, self.scenario, self.cfg)
+            self.world_state = self.world.load(self._jittered(trial.scenario), fruit=trial.fruit,
+                                               camera=trial.camera)
         self.observer.reset(self.world, self.np_random)
         self.outcome = Outcome.running()
         self.compute_time = 0.0
@@ -215,6 +233,18 @@ class StrawberryHarvestEnv(gym.Env):
         offset = self.np_random.uniform(-j, j, 3)
         moved = tuple(float(v) for v in np.asarray(gs.position) + offset)
         return dataclasses.replace(scenario, gripper_start=dataclasses.replace(gs, position=moved))
+
+    def _shift_seed(self, seed: int | None) -> int:
+        """The trial's shift seed: the reset seed itself, so trial k of a scene meets the same
+        shifted world whatever the method. An unseeded reset takes the next seed of a stream
+        started at the last seeded one (from OS entropy before any), as `np_random` does."""
+        if seed is not None:
+            self._shift_seeds = np.random.default_rng(
+                np.random.SeedSequence([seed, SHIFT_RESEEDS]))
+            return int(seed)
+        if self._shift_seeds is None:
+            self._shift_seeds = np.random.default_rng()
+        return int(self._shift_seeds.integers(2**63))
 
     def _perceive(self) -> None:
         assert self.world_state is not None
