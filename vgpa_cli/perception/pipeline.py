@@ -24,7 +24,7 @@ from vgpa_cli.perception.geometry import (
     spheres_from_surface, world_to_pixels,
 )
 from vgpa_cli.perception.roi import GRASP, PUSH, obstacles_in_roi, occlusion_level
-from vgpa_cli.sim.camera import Frame
+from vgpa_cli.sim.camera import NO_RETURN, Frame
 
 
 @dataclass(frozen=True)
@@ -95,9 +95,12 @@ def localise(det: Detection, frame: Frame, cfg: LocaliseConfig, eye: np.ndarray
     when fruit of one colour overlap in the image and the detector joined them."""
     r0 = cfg.radius[det.label]
     rows, cols = surface_pixels(det, frame.depth, r0, frame.near, frame.far, cfg.box_depth_band)
+    d = frame.depth[rows, cols]
+    seen = d < NO_RETURN  # a real sensor's pixels with no depth return carry no surface point
+    if not seen.all():
+        rows, cols, d = rows[seen], cols[seen], d[seen]
     if len(rows) == 0:
         return []
-    d = frame.depth[rows, cols]
     pts = pixels_to_world(rows, cols, d, frame.view, frame.projection, frame.width, frame.height)
     fits = spheres_from_surface(pts, cfg.radius_range[det.label])
     if not fits:  # too small or too odd a patch for a sphere: push the nearest point back

@@ -123,10 +123,12 @@ def ray_visibility(eye, centres, radii, cup: tuple[np.ndarray, np.ndarray, float
 
 def mask_visibility(frame: Frame, uid: int, centre, radius: float) -> float:
     """Share of the fruit's projected disk covered by its own pixels in the segmentation mask
-    (its own peduncle, above the disk, is not counted; anything in front of it is occlusion)."""
-    rows, cols, _ = world_to_pixels(centre, frame.view, frame.projection, frame.width,
-                                    frame.height)
-    dist = float(np.linalg.norm(np.asarray(centre) - camera_eye(frame.view)))
+    (its own peduncle, above the disk, is not counted; anything in front of it is occlusion).
+    Ground truth: it projects through the view that rendered the frame, not the calibrated one
+    perception believes under a camera-pose shift."""
+    view = frame.render_view
+    rows, cols, _ = world_to_pixels(centre, view, frame.projection, frame.width, frame.height)
+    dist = float(np.linalg.norm(np.asarray(centre) - camera_eye(view)))
     r_px = focal_px(frame.projection, frame.height) * radius / max(dist, 1e-6)
     rc, cc = float(rows[0]), float(cols[0])
     r0, r1 = int(np.floor(rc - r_px)), int(np.ceil(rc + r_px)) + 1
