@@ -8,6 +8,7 @@ Examples:
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json
     vgpa report --out reports/
     vgpa runs list
+    vgpa shifts show camera-pose --seed 7
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import render as render_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
+from vgpa_cli.cli import shifts as shifts_cli
 from vgpa_cli.cli import sweep as sweep_cli
 from vgpa_cli.cli import train as train_cli
 from vgpa_cli.cli._common import VgpaGroup
@@ -37,6 +39,7 @@ app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")
 app.command("sweep")(sweep_cli.sweep_command)
 app.add_typer(detector.app, name="detector")
+app.add_typer(shifts_cli.app, name="shifts")
 
 
 def _version(value: bool) -> None:

@@ -87,6 +87,15 @@ KEYS: dict[str, dict[str, Key]] = {
               "color_scale": Key(1.0, (0.0, 2.0), 3)},
 }
 TOP_LEVEL = ("description", "include")
+SAMPLE_FIELD = {
+    "fruit.radius_scale": "radius_scale", "fruit.mass_scale": "mass_scale",
+    "stem.length_scale": "length_scale", "stem.damping_scale": "damping_scale",
+    "stem.buckle_scale": "buckle_scale", "camera.eye_offset": "eye_offset",
+    "camera.rotation_deg": "rotation_deg", "depth.sigma": "depth_sigma",
+    "depth.dropout": "depth_dropout", "light.direction_offset": "light_direction",
+    "light.color_scale": "light_color",
+}
+"""Which `ShiftSample` field a key's draw lands in (the light's direction resolved)."""
 
 
 @dataclass(frozen=True)
