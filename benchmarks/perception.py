@@ -9,6 +9,9 @@ scored against the simulator:
 - recall: detected fruit / fruit with ≥ 20 % of their silhouette visible (segmentation mask);
 - precision: detections matching a true fruit of their class (within 20 mm) / detections;
 - mean / p95 3-D error of matched detections (mm);
+- target_found / target_error_mm: frames with a target estimate, and its mean distance from
+  the true target with no match gate (what a policy is handed; a knocked camera moves every
+  estimate by about the knock, past the 20 mm gate that recall uses);
 - vg_accuracy: frames where the observer's vision-guided option (push iff an obstacle centre
   is in the ROI) equals the one from ground truth;
 - ms_per_frame: detection + localisation (+ ROI) per frame; rendering is timed apart.
@@ -16,8 +19,17 @@ scored against the simulator:
 It also fits the noise model of perceived positions from the same measurements and writes it
 (`--noise-out`; the shipped one is `vgpa_cli/data/noise_model.json`).
 
+With `--shift` (issue 15) the same frames are measured again under each named domain shift
+(`camera-pose`, `depth-noise`, `lighting`, … or a TOML file; repeat the option or give a comma
+list): scene s draws the sample of its trial 0, `trial_seed(s, 0)`, as `vgpa eval` would, and
+the random pushes are the same as unshifted (a sensor shift leaves the physics alone). The
+unshifted pass always runs first: the targets, the noise model and the top-level numbers are
+its own; `by_shift` holds each pass's recall, precision, 3-D error and VG accuracy and the
+markdown table beside `--out` (same name, `.md`) sets them side by side.
+
     python benchmarks/perception.py --suite scenarios [--detector color|mask|yolo]
         [--weights FILE] [--out reports/perception.json] [--pushes 2] [--split both|train|test]
+        [--shift camera-pose,depth-noise,lighting]
 """
 
 from __future__ import annotations
@@ -37,11 +49,13 @@ import vgpa_cli  # noqa: F401
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.observers import CameraObserver
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.perception.detectors import make_detector
 from vgpa_cli.perception.noise import NoiseModel
 from vgpa_cli.perception.roi import vision_guided_option
 from vgpa_cli.perception.visibility import mask_visibility, ray_visibility
 from vgpa_cli.scenarios.io import load_suite
+from vgpa_cli.sim.shift import NO_SHIFT, Shift, load_shift, shifted_trial
 from vgpa_cli.sim.world import World
 
 MIN_VISIBLE = 0.2
@@ -100,6 +114,9 @@ def main() -> None:
     ap.add_argument("--split", default="both", choices=["both", "train", "test"],
                     help="which suites under --suite to measure (test: the held-out one only, "
                          "e.g. for a detector trained on scenes of the training suite)")
+    ap.add_argument("--shift", action="append", default=[],
+                    help="also measure under this domain shift (a name or a TOML file; "
+                         "repeat, or a comma list), e.g. camera-pose,depth-noise,lighting")
     args = ap.parse_args()
     try:
         run(args)
@@ -118,12 +135,73 @@ def run(args: argparse.Namespace) -> None:
     scenarios = [s for f in folders for s in load_suite(f)]
     if args.limit:
         scenarios = scenarios[: args.limit]
+    shifts = [load_shift(name) for spec in getattr(args, "shift", []) for name in
+              str(spec).split(",") if name.strip() and name.strip() != NO_SHIFT]
     cfg = WorldConfig()
     world = World(cfg)
     detector = make_detector(args.detector, world=world, weights=args.weights)
+    result, records = measure(world, detector, scenarios, args, None)
+    by_shift = {NO_SHIFT: _summary(result)}
+    for shift in shifts:
+        assert shift is not None
+        by_shift[shift.name] = _summary(measure(world, detector, scenarios, args, shift)[0])
+        by_shift[shift.name]["varies"] = shift.summary()
+    world.close()
+    if shifts:
+        result["by_shift"] = by_shift
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    table = shift_table(by_shift, args.detector, len(scenarios))
+    Path(args.out).with_suffix(".md").write_text(table)
+    model = NoiseModel.fit(records, detector=args.detector, source={
+        "suites": [str(f) for f in folders], "frames": result["frames"], "pushes": args.pushes,
+        "seed": args.seed, "code": _git_version(), "date": time.strftime("%Y-%m-%d")})
+    model.save(args.noise_out)
+    for k in ("recall", "precision", "mean_error_mm", "p95_error_mm", "vg_accuracy",
+              "ms_per_frame"):
+        flag = "" if k not in TARGETS else ("  ok" if result["targets_met"][k] else "  MISSED")
+        print(f"{k:>16}: {result[k]}{flag}")
+    print(f"{'render ms':>16}: {result['render_ms_per_frame']} (excluded)  "
+          f"frames: {result['frames']}")
+    if shifts:
+        print(table, end="")
+    print(f"wrote {args.out}, {Path(args.out).with_suffix('.md')} and {args.noise_out}")
+
+
+SUMMARY = ("frames", "recall", "precision", "mean_error_mm", "p95_error_mm", "target_found",
+           "target_error_mm", "vg_accuracy", "ms_per_frame")
+
+
+def _summary(result: dict) -> dict:
+    return {k: result[k] for k in SUMMARY}
+
+
+def shift_table(by_shift: dict[str, dict], detector: str, scenes: int) -> str:
+    """The per-shift numbers as a markdown table."""
+    lines = [f"Perception under domain shift ({detector} detector, {scenes} scenes; "
+             "ms on a shared 2-core machine: noisy)", "",
+             "| shift | frames | recall | precision | mean 3-D error (mm) | p95 (mm) | "
+             "target found | target error (mm) | VG accuracy | ms/frame |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in by_shift.items():
+        lines.append(f"| {name} | {r['frames']} | {r['recall']:.3f} | {r['precision']:.3f} | "
+                     f"{r['mean_error_mm']:.2f} | {r['p95_error_mm']:.2f} | "
+                     f"{r['target_found']:.3f} | {r['target_error_mm']:.2f} | "
+                     f"{r['vg_accuracy']:.3f} | {r['ms_per_frame']:.1f} |")
+    lines += ["", "recall and the 3-D errors count a detection within 20 mm of a fruit of its "
+              "class; target error: the perceived target's distance from the true one in "
+              "every frame it was found, ungated."]
+    return "\n".join(lines) + "\n"
+
+
+def measure(world: World, detector, scenarios, args: argparse.Namespace, shift: Shift | None
+            ) -> tuple[dict, list[dict]]:
+    """One pass over the scenes (under `shift`, if any): the metrics and the noise records."""
+    cfg = world.cfg
     g = cfg.gripper
     visible = detected = n_est = n_correct = 0
     errors: list[float] = []
+    target_err: list[float] = []
     vg_ok = vg_raw_ok = frames = 0
     level_ok = 0
     det_ms: list[float] = []
@@ -132,8 +210,13 @@ def run(args: argparse.Namespace) -> None:
     by_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}  # recall per frame kind
     vg_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}
     rng = np.random.default_rng(args.seed)
-    for s in progress(scenarios, description=f"perception ({args.detector})"):
-        world.load(s)
+    label = args.detector if shift is None else f"{args.detector}, {shift.name}"
+    for s in progress(scenarios, description=f"perception ({label})"):
+        if shift is None:
+            world.load(s)
+        else:
+            trial = shifted_trial(shift.sample(trial_seed(s, 0), cfg.camera), s, cfg)
+            world.load(trial.scenario, fruit=trial.fruit, camera=trial.camera)
         obs = CameraObserver(detector)
         obs.reset(world, rng)
         sequence = [("rest", [])]
@@ -180,6 +263,9 @@ def run(args: argparse.Namespace) -> None:
                                 "error": None if err is None else [float(v) for v in err]})
             n_est += len(ests)
             n_correct += len(m)
+            if fp.target is not None:  # what the policy is handed, with no match gate
+                target_err.append(float(np.linalg.norm(fp.target.position
+                                                       - state.target.position)) * 1e3)
             true_vg = vision_guided_option(state.target.position,
                                            [o.position for o in state.obstacles], cfg.task)
             agree = vision_guided_option(perceived.target, perceived.obstacles, cfg.task) == true_vg
@@ -189,7 +275,6 @@ def run(args: argparse.Namespace) -> None:
             vg_raw_ok += fp.option == true_vg
             if kind == "rest":
                 level_ok += fp.occlusion_level == s.level
-    world.close()
     err = np.asarray(errors) if errors else np.array([np.nan])
     result = {
         "recall": round(detected / max(visible, 1), 4),
@@ -203,6 +288,8 @@ def run(args: argparse.Namespace) -> None:
         "scenarios": len(scenarios),
         "fruit_visible_20pct": visible,
         "max_error_mm": round(float(err.max()), 3),
+        "target_found": round(len(target_err) / max(frames, 1), 4),
+        "target_error_mm": round(float(np.mean(target_err)) if target_err else float("nan"), 3),
         "p95_ms_per_frame": round(float(np.percentile(det_ms, 95)), 3),
         "render_ms_per_frame": round(float(np.mean(render_ms)), 3),
         "vg_accuracy_single_frame": round(vg_raw_ok / max(frames, 1), 4),
@@ -214,18 +301,7 @@ def run(args: argparse.Namespace) -> None:
     }
     result["targets_met"] = {k: (result[k] >= v if op == ">=" else result[k] <= v)
                              for k, (op, v) in TARGETS.items()}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-    model = NoiseModel.fit(records, detector=args.detector, source={
-        "suites": [str(f) for f in folders], "frames": frames, "pushes": args.pushes,
-        "seed": args.seed, "code": _git_version(), "date": time.strftime("%Y-%m-%d")})
-    model.save(args.noise_out)
-    for k in ("recall", "precision", "mean_error_mm", "p95_error_mm", "vg_accuracy",
-              "ms_per_frame"):
-        flag = "" if k not in TARGETS else ("  ok" if result["targets_met"][k] else "  MISSED")
-        print(f"{k:>16}: {result[k]}{flag}")
-    print(f"{'render ms':>16}: {result['render_ms_per_frame']} (excluded)  frames: {frames}")
-    print(f"wrote {args.out} and {args.noise_out}")
+    return result, records
 
 
 def _git_version() -> str:

@@ -418,3 +418,31 @@ def test_shifts_commands(tmp_path):
     for cmd in (["shifts", "list"], ["shifts", "show"]):
         res = runner.invoke(app, [*cmd, "--help"])
         assert res.exit_code == 0 and "Example" in res.output
+
+
+def test_perception_benchmark_reports_each_shift(tmp_path, suites):
+    """benchmarks/perception.py --shift on a tiny budget: a row per shift, JSON and markdown."""
+    import argparse
+    import importlib.util
+
+    from vgpa_cli.scenarios.io import write_scenario
+
+    for split in ("train", "test"):
+        write_scenario(suites[split][0], tmp_path / "suite" / split)
+    spec = importlib.util.spec_from_file_location("perception_bench", "benchmarks/perception.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out = tmp_path / "perception.json"
+    bench.run(argparse.Namespace(
+        suite=str(tmp_path / "suite"), detector="color", weights=None, out=str(out),
+        noise_out=str(tmp_path / "noise.json"), pushes=0, seed=0, limit=0, split="both",
+        shift=["camera-pose,depth-noise", "lighting"]))
+    result = json.loads(out.read_text())
+    assert list(result["by_shift"]) == ["none", "camera-pose", "depth-noise", "lighting"]
+    for row in result["by_shift"].values():
+        assert row["frames"] == 2 and 0.0 <= row["recall"] <= 1.0
+    # the knocked camera moves the perceived target; the unshifted one is sub-millimetre
+    assert result["by_shift"]["none"]["target_error_mm"] < 1.0
+    assert result["by_shift"]["camera-pose"]["target_error_mm"] > 3.0
+    table = out.with_suffix(".md").read_text()
+    assert all(f"| {name} |" in table for name in result["by_shift"])
