@@ -212,26 +212,28 @@ def load_shift(spec: Shift | str | Path | None) -> Shift | None:
         return spec
     if str(spec) == NO_SHIFT:
         return None
-    return _load(spec, set())
+    return _load(spec, frozenset())
 
 
-def _load(spec: str | Path, seen: set[str], base: Path | None = None) -> Shift:
-    text, path, name = _read(spec, base)
-    if path in seen:
-        raise ConfigError(f"shift file {path}: includes itself")
+def _load(spec: str | Path, seen: frozenset[str], base: Path | None = None) -> Shift:
+    text, where, name, home = _read(spec, base)
+    key = where if home is None else str(home / Path(where).name)  # one file, however named
+    if key in seen:
+        raise ConfigError(f"shift file {where}: includes itself")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"shift file {path}: not valid TOML ({e})") from None
-    return _parse(data, name, path, seen | {path})
+        raise ConfigError(f"shift file {where}: not valid TOML ({e})") from None
+    return _parse(data, name, where, home, seen | {key})
 
 
-def _read(spec: str | Path, base: Path | None) -> tuple[str, str, str]:
-    """(text, where it came from, shift name) of a built-in name or a file."""
+def _read(spec: str | Path, base: Path | None) -> tuple[str, str, str, Path | None]:
+    """(text, where it came from, shift name, the folder its includes are relative to; None
+    for a built-in, whose includes are built-in names) of a built-in name or a file."""
     s = str(spec)
     if s in BUILT_IN:
         ref = resources.files("vgpa_cli") / "data" / "shifts" / f"{s}.toml"
-        return ref.read_text(), f"{s}.toml (built in)", s
+        return ref.read_text(), f"{s}.toml (built in)", s, None
     p = Path(spec)
     if base is not None and not p.is_absolute():
         p = base / p
@@ -239,12 +241,13 @@ def _read(spec: str | Path, base: Path | None) -> tuple[str, str, str]:
         raise ConfigError(f"unknown shift '{s}': not a built-in ({', '.join(BUILT_IN)}) "
                           f"and no such file")
     try:
-        return p.read_text(), str(p), p.stem
+        return p.read_text(), str(p), p.stem, p.resolve().parent
     except (OSError, UnicodeDecodeError) as e:
         raise ConfigError(f"shift file {p}: cannot be read ({e})") from None
 
 
-def _parse(data: dict[str, Any], name: str, path: str, seen: set[str]) -> Shift:
+def _parse(data: dict[str, Any], name: str, path: str, home: Path | None,
+           seen: frozenset[str]) -> Shift:
     ranges: dict[str, Range] = {}
     desc = data.get("description", "")
     if not isinstance(desc, str):
@@ -252,9 +255,8 @@ def _parse(data: dict[str, Any], name: str, path: str, seen: set[str]) -> Shift:
     include = data.get("include", [])
     if not isinstance(include, list) or not all(isinstance(i, str) for i in include):
         raise ConfigError(f"shift file {path}: 'include' must be a list of shift names or files")
-    base = None if path.endswith("(built in)") else Path(path).parent
     for inc in include:
-        ranges.update(_load(inc, seen, base).ranges)
+        ranges.update(_load(inc, seen, home).ranges)
     for section, body in data.items():
         if section in TOP_LEVEL:
             continue
