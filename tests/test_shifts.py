@@ -369,6 +369,13 @@ def test_no_shift_is_the_world_as_before(tmp_path):
     assert _rollout(shifted_env("lighting", observer=NoisyState()), 3)[0] == noisy
 
 
+def test_a_shifted_env_keeps_the_gymnasium_contract():
+    from gymnasium.utils.env_checker import check_env
+    env = shifted_env("all")
+    check_env(env, skip_render_check=True)  # among others: one seed, one reset
+    env.close()
+
+
 def test_unseeded_resets_follow_the_last_seeded_one():
     a, b = shifted_env("stem"), shifted_env("stem")
     for env in (a, b):
