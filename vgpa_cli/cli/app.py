@@ -9,6 +9,7 @@ Examples:
     vgpa report --out reports/
     vgpa demos --suite scenarios/train --out runs/demos/train.npz
     vgpa runs list
+    vgpa shifts show camera-pose --seed 7
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import render as render_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
+from vgpa_cli.cli import shifts as shifts_cli
 from vgpa_cli.cli import sweep as sweep_cli
 from vgpa_cli.cli import train as train_cli
 from vgpa_cli.cli._common import VgpaGroup
@@ -40,6 +42,7 @@ app.add_typer(runs_cli.app, name="runs")
 app.command("sweep")(sweep_cli.sweep_command)
 app.add_typer(detector.app, name="detector")
 app.command("demos")(demos_cli.demos_command)
+app.add_typer(shifts_cli.app, name="shifts")
 
 
 def _version(value: bool) -> None:
