@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vgpa_cli.agents.scripted import DIRECT_PLAN, PlanController, PushPlan
-from vgpa_cli.config import WorldConfig
+from vgpa_cli.config import FruitConfig, WorldConfig
 
 ORACLE_VERSION = 1
 """Bump when the plan family or its order changes: certificates name the version."""
@@ -89,12 +89,14 @@ class Planner:
             scenarios=[scenario], world_config=self.cfg, observer=GroundTruth(),
             max_steps=max_steps)
 
-    def rollout(self, scenario, plan: PushPlan) -> tuple[bool, list[np.ndarray], list[int]]:
-        """Run `plan` on `scenario` (the world as a trial's reset built it) in the copy."""
+    def rollout(self, scenario, plan: PushPlan, fruit: FruitConfig | None = None,
+                ) -> tuple[bool, list[np.ndarray], list[int]]:
+        """Run `plan` in the copy on the world a trial's reset built: its `scenario` (start
+        jitter and any shifted fruit included) and its peduncles' `fruit` config."""
         if self.copy is None:
             self.copy = self._make(scenario)
         env = self.copy
-        obs, _ = env.reset(options={"scenario": scenario})
+        obs, _ = env.reset(options={"scenario": scenario, "fruit": fruit})
         ctrl = PlanController(plan, name="oracle-plan", privileged=True)
         ctrl.begin_trial(env)
         actions: list[np.ndarray] = []
@@ -107,11 +109,11 @@ class Planner:
             if term or trunc:
                 return bool(info["harvest_success"]), actions, options
 
-    def search(self, scenario) -> SearchResult:
-        """The first plan of the family that harvests `scenario`."""
+    def search(self, scenario, fruit: FruitConfig | None = None) -> SearchResult:
+        """The first plan of the family that harvests `scenario` (see `rollout`)."""
         best: tuple[list[np.ndarray], list[int]] | None = None
         for n, plan in enumerate(self.family, start=1):
-            ok, actions, options = self.rollout(scenario, plan)
+            ok, actions, options = self.rollout(scenario, plan, fruit)
             if ok:
                 return SearchResult(True, plan, n, actions, options)
             if best is None or len(actions) > len(best[0]):
@@ -149,7 +151,7 @@ class Oracle:
 
     def begin_trial(self, env) -> None:
         t0 = time.perf_counter()
-        self.result = self.planner_for(env).search(env.world.scenario)
+        self.result = self.planner_for(env).search(env.world.scenario, env.world.fruit_cfg)
         self.search_time = time.perf_counter() - t0
         self.k = 0
         self.option: int | None = None

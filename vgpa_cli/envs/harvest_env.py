@@ -122,8 +122,9 @@ class StrawberryHarvestEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         self.scenario = self._pick_scenario(options.get("scenario"))
-        if self.shift is None:
-            self.world_state = self.world.load(self._jittered(self.scenario))
+        if self.shift is None:  # `fruit`: a trial's own peduncles (an oracle's replica of it)
+            self.world_state = self.world.load(self._jittered(self.scenario),
+                                               fruit=options.get("fruit"))
         else:
             self.shift_sample = self.shift.sample(self._shift_seed(seed), self.cfg.camera)
             trial = shifted_trial(self.shift_sample, self.scenario, self.cfg)

@@ -41,7 +41,8 @@ class Certifier:
         trials = []
         for k in range(self.trials):
             self.env.reset(seed=trial_seed(scenario, k), options={"scenario": scenario})
-            trials.append(self.planner.search(self.env.world.scenario).certificate(k))
+            w = self.env.world
+            trials.append(self.planner.search(w.scenario, w.fruit_cfg).certificate(k))
         return {"oracle": ORACLE_VERSION, "trials": trials}
 
     def close(self) -> None:
