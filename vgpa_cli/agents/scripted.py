@@ -95,9 +95,11 @@ class PushPlan:
 DIRECT_PLAN = PushPlan(pushes=0)
 """The paper's baseline: beneath the target at the starting height, straight up."""
 
-TUNED_PUSH_PLAN = PushPlan()
-"""The `scripted-push` baseline's parameters, chosen on the training suite only
-(`benchmarks/tune_scripted_push.py`; docs/decisions.md)."""
+TUNED_PUSH_PLAN = PushPlan(rim=0.0, overshoot=0.012, push_within=0.024, targets="all")
+"""The `scripted-push` baseline's parameters, chosen on the training suite only: the best of
+96 plans on `scenarios/train` × 3 trials, state perception, 94.0 % (slight 100, moderate 100,
+dense 81.8; `benchmarks/tune_scripted_push.py`, docs/decisions.md). Before tuning (rim half
+a radius up, 2 mm overshoot, every ROI obstacle the rim reaches): 77.3 % there."""
 
 
 @dataclass

@@ -231,9 +231,11 @@ def generate_suite(seed: int, suite: str, count: int, cfg: GeneratorConfig | Non
     Within a level the draws are stratified, so a 20-scene level has the composition its
     parameters say rather than a lucky one: the first beneath obstacle's offset gets scene
     slot k of n its own 1/n of the range (in a random order), and the level's variant
-    (slight: side or beneath; dense: one beneath or two) holds in exactly round(p·n) slots. With `certify`, a draw the oracle cannot solve at every trial start
-    is redrawn (same slot, fresh numbers) and `manifest[level]` counts `drawn` and
-    `rejected`; the kept scenario carries its certificate."""
+    (slight: side or beneath; dense: one beneath or two) holds in exactly round(p·n) slots.
+    With `certify`, a draw the oracle cannot solve at every trial start is redrawn (same slot,
+    fresh numbers) and `manifest[level]` counts `drawn` and `rejected`; the kept scenario
+    carries its certificate."""
+    cfg = cfg or GeneratorConfig()
     stream = {"train": 0, "test": 1}.get(suite, 2)
     rng = np.random.default_rng(np.random.SeedSequence([seed, stream]))
     out: list[Scenario] = []
