@@ -43,14 +43,17 @@ test: setup yolo-setup
 	$(PY) -m pytest -q
 	$(YPY) -m pytest -q tests/test_yolo.py
 
+# the committed suites are certified by the oracle (`vgpa scenarios gen --out scenarios --seed 0`
+# regenerates them byte for byte in about a minute); the demo uses them as they are
 demo: setup
-	$(VGPA) scenarios gen --out scenarios --seed 0
 	$(VGPA) scenarios list scenarios/test
 	$(VGPA) scenarios show scenarios/test/test-slight-000.json --png reports/scenes/test-slight-000.png
 	$(VGPA) scenarios show scenarios/test/test-moderate-000.json --png reports/scenes/test-moderate-000.png
 	$(VGPA) scenarios show scenarios/test/test-dense-000.json --png reports/scenes/test-dense-000.png
 	$(VGPA) eval --baseline direct --suite scenarios/test --trials 3 --perception camera
 	$(VGPA) eval --baseline scripted-push --suite scenarios/test --trials 3 --perception camera
+	# the suite's ceiling: the privileged oracle (true world, plan search in a copy of it)
+	$(VGPA) eval --baseline oracle --suite scenarios/test --trials 3 --perception camera
 	# a short VGPA run (smoke preset), evaluated beside the baselines, then Table I
 	$(VGPA) train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
 	$(VGPA) eval --run $(LAST_RUN) --suite scenarios/test --trials 3 --perception camera
@@ -61,6 +64,7 @@ demo: setup
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/tune_scripted_push.py --suite scenarios/train
 	$(PY) benchmarks/perception.py --suite scenarios
 	$(PY) benchmarks/train_vgpa.py --preset default --seed 0
 

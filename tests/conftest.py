@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -12,7 +13,12 @@ from vgpa_cli.scenarios.model import FruitSpec, GripperStart, Scenario  # noqa: 
 
 @pytest.fixture(scope="session")
 def suites():
-    """The seed-0 suites, in memory (what `vgpa scenarios gen --seed 0` writes)."""
+    """The committed seed-0 suites (what `vgpa scenarios gen --seed 0` writes, certified)."""
+    from vgpa_cli.scenarios.io import load_suite
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    if (root / "train").is_dir() and (root / "test").is_dir():
+        return {name: load_suite(root / name) for name in ("train", "test")}
     return generate_suites(0)
 
 

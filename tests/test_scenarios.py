@@ -20,8 +20,12 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
     out = tmp_path_factory.mktemp("suites")
-    res = runner.invoke(app, ["scenarios", "gen", "--out", str(out), "--seed", "5"])
+    # --no-certify: the generator's own contracts (the oracle's certification of a draw is
+    # tested in test_oracle.py on small suites; 160 certified scenes cost half a minute)
+    res = runner.invoke(app, ["scenarios", "gen", "--out", str(out), "--seed", "5",
+                              "--no-certify"])
     assert res.exit_code == 0, res.output
+    assert not (out / "manifest.json").exists()
     return out
 
 
@@ -37,7 +41,8 @@ def test_gen_writes_the_two_suites(generated):
 
 
 def test_same_seed_writes_byte_identical_files(generated, tmp_path):
-    res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path), "--seed", "5"])
+    res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path), "--seed", "5",
+                              "--no-certify"])
     assert res.exit_code == 0
     for sub in ("train", "test"):
         a = sorted((generated / sub).glob("*.json"))
@@ -45,7 +50,7 @@ def test_same_seed_writes_byte_identical_files(generated, tmp_path):
         assert [x.name for x in a] == [x.name for x in b]
         assert all(x.read_bytes() == y.read_bytes() for x, y in zip(a, b))
     other = tmp_path / "other"
-    runner.invoke(app, ["scenarios", "gen", "--out", str(other), "--seed", "6"])
+    runner.invoke(app, ["scenarios", "gen", "--out", str(other), "--seed", "6", "--no-certify"])
     assert (other / "test" / "test-dense-000.json").read_bytes() != (
         generated / "test" / "test-dense-000.json").read_bytes()
 
@@ -125,6 +130,7 @@ def test_missing_and_non_json_files_are_one_line_errors(tmp_path):
 
 
 def test_every_command_has_help_with_an_example():
-    for cmd in (["scenarios", "gen"], ["scenarios", "list"], ["scenarios", "show"]):
+    for cmd in (["scenarios", "gen"], ["scenarios", "list"], ["scenarios", "show"],
+                ["scenarios", "certify"], ["demos"]):
         res = runner.invoke(app, [*cmd, "--help"])
         assert res.exit_code == 0 and "Example" in res.output
