@@ -70,8 +70,8 @@ YOLO_RUN ?= yolo11n-fruit-crop160
 bench-yolo: setup yolo-setup
 	$(VGPA) detector dataset --suite scenarios/train --out runs/datasets/fruit-crop160 --images 2400 --seed 0 --crop 160
 	$(YVENV)/bin/vgpa detector train --data runs/datasets/fruit-crop160/data.yaml --epochs 200 --imgsz 160 --max-minutes 18 --name $(YOLO_RUN)
-	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-out reports/noise_model-yolo.json
-	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-out reports/noise_model-color-test.json
+	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-split test --noise-out reports/noise_model-yolo.json
+	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-split test --noise-out reports/noise_model-color-test.json
 
 # issue 6: 5 methods × 3 seeds on the default preset, then Fig. 2, Fig. 3 and the claims
 # (hours on 2 cores; a re-run resumes: finished runs are skipped)

@@ -13,11 +13,15 @@ scored against the simulator:
   is in the ROI) equals the one from ground truth;
 - ms_per_frame: detection + localisation (+ ROI) per frame; rendering is timed apart.
 
-It also fits the noise model of perceived positions from the same measurements and writes it
-(`--noise-out`; the shipped one is `vgpa_cli/data/noise_model.json`).
+It also fits the noise model of perceived positions from the measurements of the *training*
+split only (`--noise-split train`, the default) and writes it (`--noise-out`; the shipped one
+is `vgpa_cli/data/noise_model.json`): the noisy observer that training uses must not carry
+anything measured on the held-out test scenes. `--split` chooses what the accuracy figures
+measure; the noise model is fitted on the part of it that `--noise-split` names.
 
     python benchmarks/perception.py --suite scenarios [--detector color|mask|yolo]
         [--weights FILE] [--out reports/perception.json] [--pushes 2] [--split both|train|test]
+        [--noise-out FILE] [--noise-split train|test|both]
 """
 
 from __future__ import annotations
@@ -100,6 +104,10 @@ def main() -> None:
     ap.add_argument("--split", default="both", choices=["both", "train", "test"],
                     help="which suites under --suite to measure (test: the held-out one only, "
                          "e.g. for a detector trained on scenes of the training suite)")
+    ap.add_argument("--noise-split", default="train", choices=["train", "test", "both"],
+                    help="which measured split the noise model is fitted on (default train: "
+                         "training never sees the test suite; a model fitted on test scenes "
+                         "is for comparing detectors, never for training)")
     args = ap.parse_args()
     try:
         run(args)
@@ -115,7 +123,14 @@ def run(args: argparse.Namespace) -> None:
         raise VgpaError(f"{root}: expected train/ and test/ inside (vgpa scenarios gen --out DIR)")
     if getattr(args, "split", "both") != "both":
         folders = [root / args.split]
-    scenarios = [s for f in folders for s in load_suite(f)]
+    noise_split = getattr(args, "noise_split", "train")
+    fit_on = [f.name for f in folders if noise_split in ("both", f.name)]
+    if not fit_on:
+        raise VgpaError(f"--noise-split {noise_split}: that split is not measured "
+                        f"(--split {args.split}); measure it, or name the split measured")
+    loaded = {f.name: load_suite(f) for f in folders}
+    split_of = {s.id: name for name, suite in loaded.items() for s in suite}
+    scenarios = [s for suite in loaded.values() for s in suite]
     if args.limit:
         scenarios = scenarios[: args.limit]
     cfg = WorldConfig()
@@ -131,6 +146,7 @@ def run(args: argparse.Namespace) -> None:
     records: list[dict] = []
     by_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}  # recall per frame kind
     vg_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}
+    split_frames: dict[str, int] = {}
     rng = np.random.default_rng(args.seed)
     for s in progress(scenarios, description=f"perception ({args.detector})"):
         world.load(s)
@@ -155,6 +171,7 @@ def run(args: argparse.Namespace) -> None:
             assert fp is not None
             det_ms.append(fp.timings["total_s"] * 1e3)
             frames += 1
+            split_frames[split_of[s.id]] = split_frames.get(split_of[s.id], 0) + 1
             truth = [(f.position, "ripe" if f.is_target else "unripe") for f in state.fruits]
             ests = ([(fp.target.position, "ripe")] if fp.target is not None else [])
             ests += [(o.position, "unripe") for o in fp.obstacles]
@@ -175,7 +192,8 @@ def run(args: argparse.Namespace) -> None:
                 err = (ests[m[i]][0] - st.position) if hit else None
                 if hit:
                     errors.append(float(np.linalg.norm(err)) * 1e3)
-                records.append({"level": s.level, "visibility": float(vis_ray[i]),
+                records.append({"split": split_of[s.id], "level": s.level,
+                                "visibility": float(vis_ray[i]),
                                 "detected": hit,
                                 "error": None if err is None else [float(v) for v in err]})
             n_est += len(ests)
@@ -216,9 +234,15 @@ def run(args: argparse.Namespace) -> None:
                              for k, (op, v) in TARGETS.items()}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
-    model = NoiseModel.fit(records, detector=args.detector, source={
-        "suites": [str(f) for f in folders], "frames": frames, "pushes": args.pushes,
-        "seed": args.seed, "code": _git_version(), "date": time.strftime("%Y-%m-%d")})
+    fitted = [r for r in records if r["split"] in fit_on]
+    model = NoiseModel.fit(fitted, detector=args.detector, source={
+        "suites": [str(root / name) for name in fit_on], "split": "+".join(fit_on),
+        "note": ("fitted on the training split only: no held-out test scene went into it"
+                 if fit_on == ["train"] else
+                 "fitted on held-out test scenes: for comparing detectors, never for training"),
+        "frames": sum(n for split, n in split_frames.items() if split in fit_on),
+        "fruit_measured": len(fitted), "pushes": args.pushes, "seed": args.seed,
+        "code": _git_version(), "date": time.strftime("%Y-%m-%d")})
     model.save(args.noise_out)
     for k in ("recall", "precision", "mean_error_mm", "p95_error_mm", "vg_accuracy",
               "ms_per_frame"):
