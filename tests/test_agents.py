@@ -199,28 +199,28 @@ def test_scaling_and_high_level_state():
 
 # ---------------------------------------------------------------------------- PAES in SB3
 def test_paes_ddpg_samples_through_its_schedule():
-    from vgpa_cli.training.build import build_agent, obs_batch
+    from vgpa_cli.agents.sb3_adapter import batch, behaviour_action
+    from vgpa_cli.training.build import build_agent
     from vgpa_cli.training.config import preset_config
 
     agent = build_agent(preset_config("smoke"))
     low = agent.low
     obs = agent.env.begin_option(R.PUSH)
-    low._last_obs = obs_batch(obs)
     low.num_timesteps = 0  # warm-up: uniform, SB3's branch
-    a, buf = low._sample_action(learning_starts=10)
-    assert a.shape == (1, 5) and np.array_equal(a, buf)
+    a, buf = behaviour_action(low, obs, learning_starts=10)
+    assert a.shape == (5,) and np.array_equal(a, buf[0])
     low.num_timesteps = 10
     # σ = 0 and α = γ = 0: the behaviour action is the deterministic actor's
     low.schedule = P.PaesSchedule([0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [None, None])
-    a, _ = low._sample_action(learning_starts=10)
-    np.testing.assert_allclose(a[0], low.actor_action(obs_batch(obs)), atol=1e-6)
+    a, _ = behaviour_action(low, obs, learning_starts=10)
+    np.testing.assert_allclose(a, low.actor_action(batch(obs)), atol=1e-6)
     # α = 1: uniform whatever the actor says
     low.schedule = P.PaesSchedule([1.0, 1.0], [0.0, 0.0], [0.0, 0.0], [None, None])
     before = low.mode_counts[P.UNIFORM]
-    low._sample_action(learning_starts=10)
+    behaviour_action(low, obs, learning_starts=10)
     assert low.mode_counts[P.UNIFORM] == before + 1
     # the guide observation asks for the other stage's goal and flag
-    g = low.as_stage(obs_batch(obs), R.GRASP)
+    g = low.as_stage(batch(obs), R.GRASP)
     assert g["desired_goal"][0, R.GRASP] == 1.0 and g["desired_goal"][0, R.PUSH] == 0.0
     assert math.isclose(float(g["observation"][0, -1]), 1.0)
     assert math.isclose(float(g["observation"][0, -2]), 0.0)

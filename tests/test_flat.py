@@ -25,7 +25,7 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
     assert episodes["episode"].tolist() == list(range(6))
     assert (episodes["n_options"] == 0).all() and not episodes["vision_guided"].any()
     assert run.env_steps == int(episodes.steps.sum())
-    from vgpa_cli.agents.registry import controller_for_run
+    from vgpa_cli.training.methods import controller_for_run
     ctl = controller_for_run(run)
     assert ctl.name == "flat"
     obs = {"observation": np.zeros(31, np.float32), "achieved_goal": np.zeros(7, np.float32),
@@ -42,7 +42,9 @@ def test_flat_explores_with_plain_gaussian_only(tmp_path):
     success, reason, steps, _ = run_flat_episode(agent, agent.train_scenes[0], seed=3)
     # every step past warm-up is the actor plus N(0, σ²): no uniform or guided draws
     assert agent.low.mode_counts == {"uniform": 0, "guide": 0, "policy": steps}
-    assert agent.low.replay_buffer.size() == steps and reason is not None or success
+    # every step went into HER's buffer, whatever the trial's outcome
+    assert agent.low.replay_buffer.size() == steps
+    assert (reason is None) == bool(success)
 
 
 def test_flat_controller_runs_an_evaluation_trial():
@@ -50,11 +52,23 @@ def test_flat_controller_runs_an_evaluation_trial():
     from vgpa_cli.evaluation.protocol import run_trial
     from vgpa_cli.training.flat_loop import build_flat_agent
     agent = build_flat_agent(smoke_cfg("flat"))
-    env = agent.env.base
+    env = agent.env
     r = run_trial(env, FlatController(agent.low), agent.val_scenes[0], trial=0)
-    assert r.steps <= cfg_steps(agent) and r.success in (0, 1)
+    assert_judged_trial(r, agent.cfg.max_steps)
     assert np.isfinite(r.harvest_time_s) and r.harvest_time_s >= r.sim_time_s
+    # the trial is a function of scene and trial index: the greedy policy repeats it exactly
+    again = run_trial(env, FlatController(agent.low), agent.val_scenes[0], trial=0)
+    assert (again.success, again.failure_reason, again.steps) == (r.success, r.failure_reason,
+                                                                  r.steps)
 
 
-def cfg_steps(agent):
-    return agent.cfg.max_steps
+def assert_judged_trial(r, max_steps):
+    """A trial the judge ended: within the step limit, and a success exactly when it has no
+    failure reason (one of the judge's; a trial that used every step timed out)."""
+    from vgpa_cli.sim.outcome import FAILURE_REASONS
+
+    assert 1 <= r.steps <= max_steps
+    assert (r.success == 1) == (r.failure_reason is None)
+    assert r.failure_reason in (None, *FAILURE_REASONS)
+    if r.steps < max_steps:
+        assert r.failure_reason != "timeout"

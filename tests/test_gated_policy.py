@@ -70,7 +70,7 @@ def test_per_option_smoke_run_resumes(tmp_path):
     state = train_vgpa(cfg, tmp_path, Sink())
     assert state.epoch == 1
     fresh = build_agent(cfg)
-    load_checkpoint(fresh, tmp_path)
+    load_checkpoint(tmp_path, fresh.env_rng, fresh.load_parts)
     assert isinstance(fresh.low.actor, OptionGatedActor)
     obs = _batch(fresh, R.PUSH, n=1)
     with th.no_grad():

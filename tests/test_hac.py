@@ -149,14 +149,13 @@ def test_state_dict_round_trip_gives_identical_actions():
 # ---------------------------------------------------------------------------- the loop
 def smoke_cfg(method, **kw):
     """The smoke preset on ground-truth state (the noise model is perception's to test)."""
-    from vgpa_cli.training.config import preset_config
-    from vgpa_cli.training.runner import method_config
-    return method_config(preset_config("smoke", **{"observer": "state", **kw}), method)
+    from vgpa_cli.training.methods import method_config
+    return method_config(method, "smoke", **{"observer": "state", **kw})
 
 
 def interrupt_at(n):
     """A hook that stops the run (like Ctrl-C) once `n` episodes are done."""
-    from vgpa_cli.training.algorithm1 import Hooks
+    from vgpa_cli.training.contract import Hooks
 
     def hook(state):
         if state.episode >= n:
@@ -189,7 +188,7 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
     assert ep["high_success"].between(0, 1).all() and ep["low_success"].between(0, 1).all()
     assert run.env_steps == int(ep["env_steps_total"].iloc[-1]) == int(episodes.steps.sum())
     # the checkpoint alone rebuilds the greedy HAC for `vgpa eval --run`
-    from vgpa_cli.agents.registry import controller_for_run
+    from vgpa_cli.training.methods import controller_for_run
     from vgpa_cli.evaluation.protocol import run_trial
     from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
     ctl = controller_for_run(run)
@@ -197,24 +196,26 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
     env = StrawberryHarvestEnv("scenarios/train", max_steps=cfg.max_steps)
     scen = env.scenarios[0]
     r = run_trial(env, ctl, scen, trial=0)
-    assert 1 <= r.steps <= cfg.max_steps and r.success in (0, 1)
+    from test_flat import assert_judged_trial
+    assert_judged_trial(r, cfg.max_steps)
 
 
 def test_checkpoint_keeps_only_the_filled_buffer_and_restores_it(tmp_path):
-    from vgpa_cli.training.checkpoint import LoopState
-    from vgpa_cli.training.hac_loop import load_hac_checkpoint, save_hac_checkpoint
+    from vgpa_cli.training.checkpoint import load_checkpoint, save_checkpoint
+    from vgpa_cli.training.contract import LoopState
+    from vgpa_cli.training.hac_loop import load_hac_parts, save_hac_parts
     cfg = HACConfig(horizon_low=4, horizon_high=3, buffer_size=100_000, net_arch=(8,))
     agent = HACAgent(cfg, TASK, seed=0)
     env = PointEnv(max_steps=12)
     env.np_random = np.random.default_rng(0)  # what the loop saves of a real env
     agent.run_episode(env, train=True)
     n = agent.low.buffer.size()
-    folder = save_hac_checkpoint(agent, env, LoopState(epoch=1, episode=1), np.random.default_rng(1),
-                                 tmp_path)
+    folder = save_checkpoint(tmp_path, LoopState(epoch=1, episode=1), np.random.default_rng(1),
+                             env.np_random, lambda f: save_hac_parts(agent, f))
     # 100 000 slots × 35 floats preallocated would be ~28 MB a level; the filled part is tiny
     assert (folder / "hac_buffers.npz").stat().st_size < 200_000
     other = HACAgent(cfg, TASK, seed=9)
-    state, _ = load_hac_checkpoint(other, env, tmp_path)
+    state, _ = load_checkpoint(tmp_path, env.np_random, lambda f: load_hac_parts(other, f))
     assert state.epoch == 1 and other.low.buffer.size() == n
     assert np.array_equal(other.low.buffer.observations[:n], agent.low.buffer.observations[:n])
     assert other.high.buffer.pos == agent.high.buffer.pos

@@ -66,7 +66,7 @@ def test_report_gives_the_table_worked_by_hand(fixture_db, tmp_path):
     assert rows["dense"].success_rate == 0.0 and pd.isna(rows["dense"].mean_harvest_time_s)
     assert (rows["all"].trials, rows["all"].successes) == (6, 2)
     md = (out / "table1.md").read_text()
-    assert "| direct | state | slight | – | 4 | 50.0 | [15.0, 85.0] | – | 2.50 |" in md
+    assert "| direct | state | – | slight | – | 4 | 50.0 | [15.0, 85.0] | – | 2.50 |" in md
     assert rows["slight"].runs == 0 and pd.isna(rows["slight"].seed_ci_low)
     tex = (out / "table1.tex").read_text()
     assert r"\begin{tabular}" in tex and "50.0" in tex

@@ -12,8 +12,9 @@ import vgpa_cli  # noqa: F401
 from vgpa_cli.cli.app import app
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import ConfigError
-from vgpa_cli.training.algorithm1 import Hooks, epsilon_at
-from vgpa_cli.training.config import preset_config, resolve_config
+from vgpa_cli.training.algorithm1 import epsilon_at
+from vgpa_cli.training.config import preset_config, read_config
+from vgpa_cli.training.contract import Hooks
 from vgpa_cli.training.runner import create_run, resume_run, start_run, train_run
 
 pytestmark = pytest.mark.filterwarnings("ignore:observer 'noisy' unavailable")
@@ -71,7 +72,7 @@ def test_killed_mid_epoch_then_resumed_continues_without_duplicates(tmp_path):
     from vgpa_cli.training.build import build_agent
     from vgpa_cli.training.checkpoint import load_checkpoint
     saved = build_agent(cfg)
-    state, _ = load_checkpoint(saved, Path(rec.run_dir))
+    state, _ = load_checkpoint(Path(rec.run_dir), saved.env_rng, saved.load_parts)
     rb = saved.low.replay_buffer
     assert state.epoch == 1 and state.episode == 3 and rb.pos == state.env_steps
     assert rb.ep_length[: rb.pos].min() > 0  # HER knows every stored option episode
@@ -100,11 +101,17 @@ def test_same_seed_same_first_epoch(tmp_path):
     assert rows[0] == rows[1]
 
 
+def resolve_config(preset, file, **overrides):
+    return preset_config(preset, **{**read_config(file).train, **overrides})
+
+
 def test_config_file_overrides_and_errors(tmp_path):
     toml = tmp_path / "c.toml"
     toml.write_text("[train]\nepochs = 7\nlow_net = [64, 64]\npaes = false\n")
     cfg = resolve_config("smoke", toml, seed=2)
     assert (cfg.epochs, cfg.low_net, cfg.paes, cfg.seed) == (7, (64, 64), False, 2)
+    inline = resolve_config("smoke", '{"epochs": 4}')
+    assert inline.epochs == 4
     js = tmp_path / "c.json"
     js.write_text(json.dumps({"epochs": 0}))
     with pytest.raises(ConfigError, match="epochs"):
@@ -136,7 +143,7 @@ def test_cli_user_errors_are_one_line(tmp_path):
 
 def test_controller_for_run_acts_greedily_from_the_checkpoint(tmp_path, suites):
     from vgpa_cli.agents.controller import run_greedy_trial
-    from vgpa_cli.agents.registry import controller_for_run
+    from vgpa_cli.training.methods import controller_for_run
     from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 
     store = Store(f"sqlite:///{tmp_path}/v.db")

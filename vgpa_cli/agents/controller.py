@@ -16,12 +16,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from vgpa_cli.agents.diol import DIOL
-from vgpa_cli.agents.low_level import current_obs, high_level_obs, scale_obs
+from vgpa_cli.agents.low_level import HIGH_OBS_DIM, current_obs, high_level_obs, scale_obs
+from vgpa_cli.agents.paes import PaesDDPG
+from vgpa_cli.agents.sb3_adapter import MODEL_FILE, load_actor
 from vgpa_cli.envs import rewards as R
+from vgpa_cli.errors import VgpaError
 
 HARVEST_GOAL = np.array([0.0, 1.0], dtype=np.float32)
 SEPARATE_GOAL = np.array([1.0, 0.0], dtype=np.float32)
@@ -101,3 +106,20 @@ def run_greedy_trial(env, controller: HierarchicalController, scenario, seed: in
             "failure_reason": info["failure_reason"], "n_options": len(opts),
             "options_achieved": sum(o.achieved for o in opts), "options": opts,
             "pushes": sum(o.option == R.PUSH for o in opts)}
+
+
+def load_vgpa_controller(record: Any) -> HierarchicalController:
+    """The greedy VGPA hierarchy of a run's last epoch-end checkpoint (also its no-vg /
+    no-paes ablations), for `vgpa eval --run RUN_ID`: the actor and DIOL's nets, no replay
+    data, no env of its own."""
+    cfg = record.config
+    folder = Path(record.run_dir) / "checkpoint"
+    if not (folder / MODEL_FILE).is_file():
+        raise VgpaError(f"run {record.id} has no checkpoint in {folder} (no epoch finished)")
+    low = load_actor(PaesDDPG, folder / MODEL_FILE)
+    high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
+                buffer_size=1)
+    high.load(folder, with_buffer=False)
+    caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
+    return HierarchicalController(high=high, actor=low.actor_action,  # type: ignore[attr-defined]
+                                  caps=caps, name=record.method)

@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3 import HerReplayBuffer
-from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.agents.paes import PaesDDPG
+from vgpa_cli.agents.sb3_adapter import batch, load_actor, silence
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
 
@@ -41,12 +41,7 @@ def build_flat(env: StrawberryHarvestEnv, *, lr: float, buffer_size: int,
         stage_goals=[R.desired_goal(R.PUSH, task), R.desired_goal(R.GRASP, task)],
         option_slice=OBS_LAYOUT["option"], paes=False, schedule=None,
         plain_sigma=sigma, explore_seed=seed + 1)
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    return model, vec_env
-
-
-def batch(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    return {k: np.asarray(v, dtype=np.float32)[None] for k, v in obs.items()}
+    return silence(model), vec_env  # type: ignore[return-value]
 
 
 @dataclass
@@ -68,13 +63,9 @@ class FlatController:
 def load_flat_controller(record: Any) -> FlatController:
     """The greedy flat policy of a run's last checkpoint (`vgpa eval --run RUN_ID`): the actor
     only, without HER's buffer (as VGPA's loader does)."""
-    from stable_baselines3.common.buffers import DictReplayBuffer
-
     from vgpa_cli.errors import VgpaError
 
     path = Path(record.run_dir) / "checkpoint" / "low_model.zip"
     if not path.is_file():
         raise VgpaError(f"run {record.id} has no checkpoint at {path} (no epoch finished)")
-    model = PaesDDPG.load(path, device="cpu", custom_objects={
-        "buffer_size": 1, "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}})
-    return FlatController(model, name=record.method)
+    return FlatController(load_actor(PaesDDPG, path), name=record.method)  # type: ignore[arg-type]

@@ -427,11 +427,14 @@ class HACController:
 
 
 def load_hac_controller(record: Any) -> HACController:
-    """The greedy HAC of a run's last checkpoint (`vgpa eval --run RUN_ID`)."""
+    """The greedy HAC of a run's last checkpoint (`vgpa eval --run RUN_ID`), with the task
+    of the world it trained in (its goal space reads the ROI's height band)."""
+    from vgpa_cli.config import WorldConfig
     from vgpa_cli.errors import VgpaError
 
     path = Path(record.run_dir) / "checkpoint" / "hac.pt"
     if not path.is_file():
         raise VgpaError(f"run {record.id} has no checkpoint at {path} (no epoch finished)")
     d = th.load(path, weights_only=False)
-    return HACController(HACAgent.from_state_dict(d, TaskConfig()))
+    task = WorldConfig.from_dict(getattr(record, "world_config", None)).task
+    return HACController(HACAgent.from_state_dict(d, task))

@@ -12,6 +12,7 @@ from rich.console import Console
 from typer.core import TyperGroup
 
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.training.methods import BASELINE_NAMES
 
 console = Console()
 err_console = Console(stderr=True)
@@ -45,13 +46,17 @@ DbOption = Annotated[
 ]
 SuiteArg = Annotated[Path, typer.Argument(help="A folder of scenario .json files.")]
 BaselineOption = Annotated[str | None, typer.Option(
-    "--baseline", help="A scripted baseline: direct or scripted-push.")]
+    "--baseline", help=f"A baseline: {', '.join(BASELINE_NAMES)}.")]
 PerceptionOption = Annotated[str, typer.Option(
     "--perception", help="Where fruit positions come from: state or camera.")]
 DetectorOption = Annotated[str, typer.Option(
     "--detector", help="Camera detector: color, mask or yolo.")]
 WeightsOption = Annotated[Path | None, typer.Option(
     "--weights", help="YOLO weights file (with --detector yolo).")]
+WorldOption = Annotated[str | None, typer.Option(
+    "--world", help="The world to run in: a JSON/TOML file whose [world] table overrides "
+    "WorldConfig fields, or 'default'. Default: a run's own world (the one it trained in); "
+    "the default world for a baseline.")]
 
 
 def is_tty() -> bool:

@@ -4,6 +4,7 @@ Examples:
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
     vgpa eval --baseline scripted-push --perception state --db sqlite:///runs/vgpa.db
     vgpa eval --run 3 --suite scenarios/test --perception camera --detector color
+    vgpa eval --run 3 --world default          # not the run's own world: the default one
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ import typer
 from rich.table import Table
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption,
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption, WorldOption,
     console, fail, is_tty,
 )
+from vgpa_cli.training.methods import BASELINE, BASELINE_NAMES, controller_for_run, method
 
-BASELINE_NAMES = ("direct", "scripted-push")
+__all__ = ["BASELINE_NAMES", "check_choices", "eval_command", "make_controller"]
 
 
 def check_choices(baseline: str | None, run: int | None, perception: str,
@@ -29,28 +31,34 @@ def check_choices(baseline: str | None, run: int | None, perception: str,
 
     if (baseline is None) == (run is None):
         fail("give exactly one of --baseline NAME or --run RUN_ID")
-    if baseline is not None and baseline not in BASELINE_NAMES:
-        fail(f"unknown baseline '{baseline}' ({', '.join(BASELINE_NAMES)})")
+    if baseline is not None:
+        method(baseline, BASELINE)
     if perception not in PERCEPTIONS:
         fail(f"unknown perception '{perception}' (state or camera)")
     if detector not in DETECTORS:
         fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
 
 
-def make_controller(store, baseline: str | None, run: int | None):
-    """(controller, method name) of a scripted baseline or of a trained run's agent."""
+def make_controller(store, baseline: str | None, run: int | None, world: str | None = None):
+    """(controller, method name, world) of a baseline or of a trained run's agent. The world
+    is `--world`'s if given, else the run's own (the one it trained in), else the default."""
+    from vgpa_cli.config import WorldConfig
+    from vgpa_cli.training.config import read_config, resolve_world
+
+    chosen: WorldConfig | None = None
+    if world == "default":
+        chosen = WorldConfig()
+    elif world is not None:
+        file = read_config(Path(world))
+        if file.train:
+            fail(f"--world {world}: only its [world] table is read, but it sets "
+                 f"{', '.join(sorted(file.train))}")
+        chosen = resolve_world(file.world)
     if run is not None:
         record = store.get_run(run)
-        try:
-            from vgpa_cli.agents.registry import controller_for_run
-        except ModuleNotFoundError as e:
-            if e.name and e.name.startswith("vgpa_cli.agents"):
-                fail("trained-agent evaluation is not available in this build")
-            raise
-        return controller_for_run(record), record.method
-    from vgpa_cli.agents.scripted import make_baseline
-
-    return make_baseline(baseline), baseline  # type: ignore[arg-type]
+        return (controller_for_run(record), record.method,
+                chosen or WorldConfig.from_dict(record.world_config))
+    return method(baseline, BASELINE).controller(), baseline, chosen or WorldConfig()
 
 
 def eval_command(
@@ -63,12 +71,15 @@ def eval_command(
     perception: PerceptionOption = "state",
     detector: DetectorOption = "color",
     weights: WeightsOption = None,
+    world: WorldOption = None,
     db: DbOption = None,
 ) -> None:
     """Evaluate a baseline (or a trained run) on a suite: every scene × trial, one row each.
 
-    Every method meets the identical world and noise in scene s, trial k. Harvest time is
-    simulated time plus measured compute (perception + decision) time.
+    Every method meets the identical world and noise in scene s, trial k. A trained run is
+    evaluated in the world it trained in unless --world says otherwise. Harvest time is
+    simulated time plus measured compute (perception + decision) time. The evaluation is
+    recorded with the suite's content hash, so Table I never mixes it with another suite's.
 
     Example: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
     """
@@ -80,15 +91,16 @@ def eval_command(
     check_choices(baseline, run, perception, detector)
     scenarios = load_suite(suite)
     store = Store(db)
-    controller, method = make_controller(store, baseline, run)
+    controller, name, run_world = make_controller(store, baseline, run, world)
     from vgpa_cli.evaluation.perception import make_env
 
-    env = make_env(scenarios, perception, detector, weights)
+    env = make_env(scenarios, perception, detector, weights, run_world)
     done: list[int] = []
     try:
-        eval_id = evaluate(controller, scenarios, trials, perception, store, method,
+        eval_id = evaluate(controller, scenarios, trials, perception, store, name,
                            run_id=run, suite=str(suite), detector=detector, progress=is_tty(),
-                           env=env, on_trial=lambda r: done.append(r.success))
+                           env=env, on_trial=lambda r: done.append(r.success),
+                           weights=weights)
     except KeyboardInterrupt:
         console.print(f"interrupted: the {len(done)} trials written so far are kept "
                       "(the evaluation stays unfinished and out of Table I)")
@@ -96,7 +108,7 @@ def eval_command(
     finally:
         env.close()
     summary = level_summary(store.trials_frame([eval_id]))
-    table = Table(title=f"evaluation {eval_id}: {method} on {suite} ({perception}, "
+    table = Table(title=f"evaluation {eval_id}: {name} on {suite} ({perception}, "
                         f"{trials} trials/scene)")
     for col in ("level", "trials", "success %", "95 % CI", "mean harvest time (s)"):
         table.add_column(col, justify="left" if col == "level" else "right")

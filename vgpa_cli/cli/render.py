@@ -15,7 +15,7 @@ from typing import Annotated
 import typer
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption,
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption, WorldOption,
     console, fail,
 )
 from vgpa_cli.cli.eval import check_choices, make_controller
@@ -32,6 +32,7 @@ def render_command(
     perception: PerceptionOption = "state",
     detector: DetectorOption = "color",
     weights: WeightsOption = None,
+    world: WorldOption = None,
     schedule: Annotated[str, typer.Option(
         "--schedule", help="Where a VGPA run's options come from: policy (π^H), vision "
         "(the vision-guided module) or grasp (grasp only) — a diagnosis.")] = "policy",
@@ -64,7 +65,8 @@ def render_command(
     if schedule not in SCHEDULES:
         fail(f"unknown schedule '{schedule}' ({', '.join(SCHEDULES)})")
     scen = load_scenario(scenario)
-    controller, method = make_controller(Store(db) if run is not None else None, baseline, run)
+    controller, method, run_world = make_controller(Store(db) if run is not None else None,
+                                                    baseline, run, world)
     if schedule != "policy":
         if not hasattr(controller, "schedule"):
             fail(f"--schedule applies to the option hierarchy's runs, not to '{method}'")
@@ -73,7 +75,7 @@ def render_command(
     stem = f"run{run}-{controller.name}" if run is not None else str(baseline)
     stem += "" if schedule == "policy" else f"-{schedule}"
     target = out or Path("reports/episodes") / f"{stem}-{scen.id}-t{trial}.gif"
-    env = make_env([scen], perception, detector, weights)
+    env = make_env([scen], perception, detector, weights, run_world)
     try:
         with console.status(f"rendering {method} on {scen.id}, trial {trial} …"):
             gif = record_episode_gif(env, controller, scen, trial, target, method,

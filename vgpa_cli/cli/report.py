@@ -2,6 +2,7 @@
 
 Examples:
     vgpa report
+    vgpa report --suite scenarios/test --out reports/
     vgpa report --db sqlite:///runs/vgpa.db --out reports/
 """
 
@@ -18,23 +19,38 @@ from vgpa_cli.cli._common import DbOption, console
 def report_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for the tables and figures.")]
     = Path("reports"),
+    suite: Annotated[Path | None, typer.Option(
+        "--suite", help="Only this suite's Table I (the folder's scenarios, by content; "
+        "default: every suite, each under its own heading, the held-out one first).")] = None,
     db: DbOption = None,
 ) -> None:
     """Write table1.md, table1.csv, table1.tex and one training-curve PNG per run.
 
-    Table I rows are method × level: success rate, its 95 % Wilson interval and the mean
-    harvest time of the successful trials, from the latest finished evaluation of each
-    method, perception and run. Fig. 2, Fig. 3 and the comparison tables count finished
-    runs only.
+    A Table I row is one method × perception × suite × detector (and weights) × shift ×
+    world, per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
+    harvest time of the successful trials, from the latest finished evaluation of each key
+    and run. Suites are known by their content: a regenerated suite is a new suite, and rows
+    of different suites, detectors or shifts are never pooled. Fig. 2, Fig. 3 and the
+    comparison tables count finished runs only.
 
-    Example: vgpa report --db sqlite:///runs/vgpa.db --out reports/
+    Example: vgpa report --suite scenarios/test --out reports/
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.reports.curves import write_run_curves
-    from vgpa_cli.reports.table1 import to_markdown, write_table1
+    from vgpa_cli.reports.table1 import select_suite, to_markdown, write_table1
 
     store = Store(db)
-    table, paths = write_table1(store.trials_frame(), out)
+    trials = store.trials_frame()
+    if suite is not None:
+        from vgpa_cli.scenarios.io import load_suite
+        from vgpa_cli.suites import short, suite_hash
+
+        digest = suite_hash(load_suite(suite))
+        trials = select_suite(trials, digest)
+        if trials.empty:
+            console.print(f"no evaluations of the suite in {suite} (content {short(digest)}) "
+                          "in the database", markup=False, highlight=False)
+    table, paths = write_table1(trials, out)
     curves = write_run_curves(store.epochs_frame(), out)
     # Fig. 2, Fig. 3, epochs to 90 % and final success over seeds (issue 6)
     from vgpa_cli.reports.figures import write_comparison

@@ -18,11 +18,13 @@ from rich.table import Table
 
 from vgpa_cli.cli._common import DbOption, console
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.training.methods import TRAINED_NAMES
 
 
 def sweep_command(
-    methods: Annotated[str, typer.Option("--methods", help="Comma-separated methods: vgpa, "
-                                         "no-vg, no-paes, hac, flat.")] = "vgpa,no-vg,no-paes,hac,flat",
+    methods: Annotated[str, typer.Option("--methods", help="Comma-separated trained methods: "
+                                         + ", ".join(TRAINED_NAMES) + ".")]
+    = "vgpa,no-vg,no-paes,hac,flat",
     seeds: Annotated[str, typer.Option("--seeds", help="Seeds: a range 0-2, a list 0,3,5.")]
     = "0-2",
     preset: Annotated[str, typer.Option("--preset", help="smoke, default or paper.")]
@@ -36,8 +38,9 @@ def sweep_command(
     = None,
     scenarios: Annotated[Path | None, typer.Option("--scenarios", help="Training scenario "
                                                    "folder (default scenarios/train).")] = None,
-    config: Annotated[Path | None, typer.Option("--config", help="JSON or TOML file of "
-                                                "TrainConfig fields for every run.")] = None,
+    config: Annotated[str | None, typer.Option(
+        "--config", help="JSON or TOML file (or inline JSON) of TrainConfig fields for every "
+        "run; its [world] table sets the runs' world.")] = None,
     runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run folders go.")]
     = Path("runs"),
     db: DbOption = None,
@@ -51,12 +54,14 @@ def sweep_command(
     """
     from vgpa_cli.db.engine import resolve_url
     from vgpa_cli.db.store import Store
-    from vgpa_cli.training.config import load_config_file
+    from vgpa_cli.training.config import read_config
     from vgpa_cli.training.sweep import (
-        JobResult, find_existing, job_config, parse_methods, parse_seeds, plan_sweep, run_sweep,
+        JobResult, find_existing, job_config, job_world, parse_methods, parse_seeds, plan_sweep,
+        run_sweep,
     )
 
-    overrides: dict[str, Any] = load_config_file(config) if config is not None else {}
+    file = read_config(config)
+    overrides: dict[str, Any] = dict(file.train)
     if scenarios is not None:
         if not scenarios.is_dir():
             raise VgpaError(f"scenario folder not found: {scenarios}")
@@ -67,9 +72,9 @@ def sweep_command(
     url = resolve_url(db)
     store = Store(url)  # check the database (schema version) before starting anything
     jobs = plan_sweep(parse_methods(methods), parse_seeds(seeds), preset, url, runs_dir,
-                      overrides)
-    configs = [job_config(j) for j in jobs]
-    total_epochs = sum(c.epochs for c in configs)
+                      overrides, world=file.world)
+    configs = [(job_config(j), job_world(j)) for j in jobs]
+    total_epochs = sum(c.epochs for c, _ in configs)
     console.print(f"sweep: {len(jobs)} runs ({methods} × seeds {seeds}, preset {preset}) on "
                   f"{backend} with {workers} worker(s) → {url}")
 
@@ -85,8 +90,8 @@ def sweep_command(
             return
         last_poll[0] = time.monotonic()
         done = 0
-        for c in configs:
-            rec = find_existing(store, c)
+        for c, w in configs:
+            rec = find_existing(store, c, w)
             done += rec.epochs_done if rec is not None else 0
         bar.update(epochs_task, completed=done)
 

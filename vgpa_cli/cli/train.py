@@ -3,7 +3,8 @@
 Examples:
     vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     vgpa train --preset default --seed 1 --db sqlite:///runs/vgpa.db
-    vgpa train --preset default --config my.toml        # override fields of the preset
+    vgpa train --preset default --config my.toml        # preset fields; its [world] table
+    vgpa train --method no-paes --config '{"epochs": 50}'   # inline JSON
     vgpa train --resume 3                               # continue run 3 from its checkpoint
 """
 
@@ -20,6 +21,7 @@ from rich.progress import (
 
 from vgpa_cli.cli._common import DbOption, console, err_console
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.training.methods import TRAINED_NAMES
 
 EXAMPLE = "Example: vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train"
 
@@ -63,17 +65,18 @@ class RichProgress:
 
 
 def train(
-    method: Annotated[str, typer.Option("--method", help="vgpa, or a registered method / "
-                                        "ablation (no-vg, no-paes, …).")] = "vgpa",
+    method: Annotated[str, typer.Option("--method", help="The method to train: "
+                                        + ", ".join(TRAINED_NAMES) + ".")] = "vgpa",
     preset: Annotated[str, typer.Option("--preset", help="smoke (seconds), default (the "
                                         "2-core benchmark), paper (Sec. IV-A).")] = "default",
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of everything.")] = 0,
     scenarios: Annotated[Path | None, typer.Option("--scenarios", help="Training scenario "
                                                    "folder (default scenarios/train).")] = None,
     db: DbOption = None,
-    config: Annotated[Path | None, typer.Option("--config", help="JSON or TOML file of "
-                                                "TrainConfig fields overriding the preset.")]
-    = None,
+    config: Annotated[str | None, typer.Option(
+        "--config", help="JSON or TOML file (or inline JSON) of TrainConfig fields overriding "
+        "the preset; a [world] table overrides WorldConfig fields of the run's world. A field "
+        "that contradicts --method (e.g. paes = false for vgpa) is an error.")] = None,
     resume: Annotated[int | None, typer.Option("--resume", help="Continue this run id from "
                                                "its last checkpoint (other options ignored).")]
     = None,
@@ -82,14 +85,16 @@ def train(
 ) -> None:
     """Train VGPA: DIOL high level, DDPG+HER low level with PAES, vision guidance.
 
-    Every epoch writes its metrics and a checkpoint (runs/<run>/checkpoint); every episode
-    its row. Ctrl-C marks the run KILLED; --resume RUN_ID continues it.
+    The run stores its resolved config and world and trains in that world. Every epoch
+    writes its metrics and a checkpoint (runs/<run>/checkpoint); every episode its row.
+    Ctrl-C marks the run KILLED; --resume RUN_ID continues it. A training folder holding
+    scenarios of the held-out test split is refused.
 
     Example: vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     """
     from vgpa_cli.db.store import Store
-    from vgpa_cli.training.config import resolve_config
-    from vgpa_cli.training.runner import create_run, method_config, resume_run, train_run
+    from vgpa_cli.training.methods import run_settings
+    from vgpa_cli.training.runner import create_run, resume_run, train_run
 
     store = Store(db)
     progress = RichProgress()
@@ -105,11 +110,11 @@ def train(
                 if not scenarios.is_dir():
                     raise VgpaError(f"scenario folder not found: {scenarios}")
                 overrides["scenarios"] = str(scenarios)
-            cfg = method_config(resolve_config(preset, config, **overrides), method)
+            cfg, world = run_settings(method, preset, config, **overrides)
             if not Path(cfg.scenarios).is_dir():
                 raise VgpaError(f"scenario folder not found: {cfg.scenarios} "
                                 "(run `vgpa scenarios gen` first)")
-            run_id = create_run(cfg, store, runs_dir)
+            run_id = create_run(cfg, store, runs_dir, world)
             console.print(f"run {run_id}: {store.get_run(run_id).name}")
             train_run(run_id, store, progress)
     except KeyboardInterrupt:

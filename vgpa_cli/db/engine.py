@@ -3,24 +3,29 @@
 - The URL is `--db`, else `VGPA_DB`, else `sqlite:///runs/vgpa.db`; any SQLAlchemy URL works.
 - SQLite gets WAL, a busy timeout and foreign keys in a connect listener, so several
   processes (a training run, an eval, a report) can use one file at once.
+- `postgresql://…` uses psycopg 3 (the `postgres` extra: `pip install 'vgpa[postgres]'`)
+  unless the URL names another driver; a unix socket is `postgresql://user@/db?host=/dir`.
 - One engine per (process, URL): a forked worker makes its own instead of sharing the
   parent's connection pool, as SQLAlchemy requires.
-- The `meta` table records the schema version; a database of another version is refused
-  with one line rather than read wrongly.
+- The `meta` table records the schema version. An older database is migrated in place (the
+  columns each version added, `models.MIGRATIONS`, by `ALTER TABLE ADD COLUMN`: old rows
+  read NULL there); one of a version this vgpa does not know is refused with one line rather
+  than read wrongly.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import time
 from pathlib import Path
 
-from sqlalchemy import Engine, create_engine, event, inspect, select
+from sqlalchemy import Engine, create_engine, event, inspect, select, text, update
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.exc import ArgumentError, IntegrityError, NoSuchModuleError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
-from vgpa_cli.db.models import SCHEMA_VERSION, Base, Meta
+from vgpa_cli.db.models import MIGRATIONS, SCHEMA_VERSION, Base, Meta
 from vgpa_cli.errors import VgpaError
 
 DEFAULT_URL = "sqlite:///runs/vgpa.db"
@@ -56,20 +61,27 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
 
 def get_engine(url: str | None = None) -> Engine:
     """The engine for `url` in this process, created on first use (tables too)."""
-    text = resolve_url(url)
-    key = (os.getpid(), text)
+    url = resolve_url(url)
+    key = (os.getpid(), url)
     if key in _engines:
         return _engines[key]
-    u = parse_url(text)
+    u = parse_url(url)
     kwargs: dict = {}
     if u.get_backend_name() == "sqlite":
         if u.database and u.database != ":memory:":
             Path(u.database).parent.mkdir(parents=True, exist_ok=True)
         kwargs["connect_args"] = {"timeout": BUSY_TIMEOUT_MS / 1000}
+    if u.drivername == "postgresql":  # SQLAlchemy's default is psycopg2; ours is psycopg 3
+        if importlib.util.find_spec("psycopg") is not None or \
+                importlib.util.find_spec("psycopg2") is None:
+            u = u.set(drivername="postgresql+psycopg")
     try:
         engine = create_engine(u, **kwargs)
     except (NoSuchModuleError, ArgumentError, ImportError) as e:
-        raise DatabaseError(f"cannot use database URL '{text}': {_first_line(e)}") from None
+        hint = (" (PostgreSQL needs its driver: pip install 'vgpa[postgres]')"
+                if u.get_backend_name() == "postgresql" and isinstance(e, ImportError) else "")
+        raise DatabaseError(f"cannot use database URL '{url}': {_first_line(e)}{hint}") \
+            from None
     if u.get_backend_name() == "sqlite":
         event.listen(engine, "connect", _sqlite_pragmas)
     _engines[key] = engine
@@ -79,11 +91,11 @@ def get_engine(url: str | None = None) -> Engine:
 def open_database(url: str | None = None) -> Engine:
     """The engine for `url`, its schema version checked (every time: another process may
     have replaced the file) and its tables created if new."""
-    text = resolve_url(url)
-    engine = get_engine(text)
+    url = resolve_url(url)
+    engine = get_engine(url)
     for attempt in range(_CREATE_ATTEMPTS):
         try:
-            _prepare(engine, text)
+            _prepare(engine, url)
             return engine
         except SQLAlchemyError as e:
             # Several workers opening a new database at once (a sweep's first runs) race to
@@ -92,9 +104,9 @@ def open_database(url: str | None = None) -> Engine:
             if _lost_creation_race(e) and attempt + 1 < _CREATE_ATTEMPTS:
                 time.sleep(0.05 * (attempt + 1))
                 continue
-            _engines.pop((os.getpid(), text), None)
+            _engines.pop((os.getpid(), url), None)
             engine.dispose()
-            raise DatabaseError(f"cannot open database '{text}': {_first_line(e)}") from None
+            raise DatabaseError(f"cannot open database '{url}': {_first_line(e)}") from None
     return engine  # pragma: no cover - the loop returns or raises
 
 
@@ -102,21 +114,55 @@ _CREATE_ATTEMPTS = 5
 
 
 def _lost_creation_race(e: SQLAlchemyError) -> bool:
-    return isinstance(e, IntegrityError) or "already exists" in str(getattr(e, "orig", e))
+    return isinstance(e, IntegrityError) or _already_there(e)
 
 
-def _prepare(engine: Engine, text: str) -> None:
-    """Check the schema version of an existing database, or create the tables."""
+def _already_there(e: SQLAlchemyError) -> bool:
+    """Another process made it first: a table, or a column a migration adds."""
+    msg = str(getattr(e, "orig", e)).lower()
+    return "already exists" in msg or "duplicate column" in msg
+
+
+def _prepare(engine: Engine, url: str) -> None:
+    """Check the schema version of an existing database (migrating an older one), or
+    create the tables."""
     if inspect(engine).has_table("meta"):
         with Session(engine) as s:
             row = s.execute(select(Meta.value).where(Meta.key == "schema_version")).scalar()
         if row is not None and row != str(SCHEMA_VERSION):
-            raise DatabaseError(f"database '{text}' has schema version {row}; this vgpa "
-                                f"uses version {SCHEMA_VERSION} (use a new --db or migrate)")
+            if not _can_migrate(row):
+                raise DatabaseError(f"database '{url}' has schema version {row}; this vgpa "
+                                    f"uses version {SCHEMA_VERSION} and cannot migrate it "
+                                    "(use a new --db, or a vgpa that knows that version)")
+            migrate(engine, int(row))
     Base.metadata.create_all(engine)
     with Session(engine) as s, s.begin():
         if s.get(Meta, "schema_version") is None:
             s.add(Meta(key="schema_version", value=str(SCHEMA_VERSION)))
+
+
+def _can_migrate(version: str) -> bool:
+    return version.isdigit() and all(v in MIGRATIONS for v in
+                                     range(int(version) + 1, SCHEMA_VERSION + 1))
+
+
+def migrate(engine: Engine, version: int) -> None:
+    """Bring a database of schema `version` to `SCHEMA_VERSION`: add the columns of every
+    later version, then record the new version. Safe to run by several processes at once:
+    a column another one added first is left as it is."""
+    for v in range(version + 1, SCHEMA_VERSION + 1):
+        for table, column, sql_type in MIGRATIONS[v]:
+            if column in {c["name"] for c in inspect(engine).get_columns(table)}:
+                continue
+            try:
+                with engine.begin() as conn:
+                    conn.execute(text(f"ALTER TABLE {table} ADD COLUMN {column} {sql_type}"))
+            except SQLAlchemyError as e:
+                if not _already_there(e):
+                    raise
+    with engine.begin() as conn:
+        conn.execute(update(Meta).where(Meta.key == "schema_version")
+                     .values(value=str(SCHEMA_VERSION)))
 
 
 def sessionmaker_for(url: str | None = None) -> sessionmaker[Session]:

@@ -3,15 +3,25 @@
 Tables (names and columns are a contract shared by training, evaluation and reports):
 
 - `meta`: key/value; `schema_version` is the version of this file's layout.
-- `runs`: one training run (method, preset, resolved config as JSON text, seed, code version,
-  status RUNNING/FINISHED/FAILED/KILLED, start/finish/heartbeat times, progress counters).
+- `runs`: one training run (method, preset, resolved config and world as JSON text, seed,
+  code version with a dirty flag, status RUNNING/FINISHED/FAILED/KILLED,
+  start/finish/heartbeat times, progress counters).
 - `epochs`: one row per finished epoch of a run: greedy validation success (Fig. 2/3), the
   vision-guided episode count D of Eq. 3, the PAES schedule (Eqs. 4–6), cumulative counters.
 - `episodes`: one row per training episode; `options`: one row per high-level step.
-- `evaluations`: one evaluation of a method on a suite; `trials`: its scene × trial results.
+- `evaluations`: one evaluation of a method on a suite — what Table I keys a row by: the suite
+  by content (`suite_hash`), perception, detector and its weights, domain shift, world;
+  `trials`: its scene × trial results.
 
 Only portable types are used (no SQLite-only SQL), so any SQLAlchemy URL works, PostgreSQL
 included. Times are UTC.
+
+Schema history (`db.engine` migrates a version-1 database in place, by `ALTER TABLE ADD
+COLUMN`; `MIGRATIONS` lists what each version added):
+- 1: issue 4's tables.
+- 2 (issue 14): `runs.world_config`; `evaluations.suite_hash`, `suite_split`, `weights`,
+  `shift`, `shift_params`, `world_config`; `trials.search_time_s`. Rows migrated from
+  version 1 have NULL there (unknown), and `shift` ''.
 """
 
 from __future__ import annotations
@@ -23,8 +33,9 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_VERSION = 1
-"""Bump when a table or column changes; a database of another version is refused."""
+SCHEMA_VERSION = 2
+"""Bump when a table or column changes (and add the change to `MIGRATIONS`); a database of
+a version that cannot be migrated is refused with one line."""
 
 RUN_STATUSES = ("RUNNING", "FINISHED", "FAILED", "KILLED")
 
@@ -56,6 +67,10 @@ class Run(Base):
     """The resolved config, JSON text."""
     seed: Mapped[int] = mapped_column(Integer)
     code_version: Mapped[str] = mapped_column(String(128))
+    """Package version + git commit, `.dirty` when the tree had uncommitted changes."""
+    world_config: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """The resolved `WorldConfig` the run trained in, JSON text (NULL: a schema-1 run, which
+    trained in the default world)."""
     run_dir: Mapped[str] = mapped_column(String(1024))
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
@@ -140,9 +155,24 @@ class Evaluation(Base):
         ForeignKey("runs.id", ondelete="SET NULL"), nullable=True)
     """Null for the scripted baselines."""
     suite: Mapped[str] = mapped_column(String(1024))
+    """The suite's folder as given (where it was, not what it was: see `suite_hash`)."""
+    suite_hash: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    """SHA-256 of the suite's canonical scenario content (`vgpa_cli.suites.suite_hash`): a
+    regenerated suite is a new suite. NULL: evaluated before schema 2, content unknown."""
+    suite_split: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    """The split its scenarios belong to (`test` = held out, `train`, or several)."""
     perception: Mapped[str] = mapped_column(String(16))
     """`state` or `camera`."""
     detector: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    weights: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    """SHA-256 (first 16 hex digits) of the detector's weights file, NULL without one."""
+    shift: Mapped[str] = mapped_column(String(64), default="", server_default="")
+    """Name of the domain shift trials were sampled under; '' for none. Table I never pools
+    shifted and unshifted trials."""
+    shift_params: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """The shift's parameters, JSON text."""
+    world_config: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """The `WorldConfig` the evaluation ran in, JSON text."""
     trials_per_scene: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished: Mapped[bool] = mapped_column(Boolean, default=False)
@@ -165,4 +195,22 @@ class Trial(Base):
     """sim_time_s + compute_time_s."""
     sim_time_s: Mapped[float] = mapped_column(Float)
     compute_time_s: Mapped[float] = mapped_column(Float)
+    """Perception + decision wall time; a planner's search (`search_time_s`) is not in it."""
     steps: Mapped[int] = mapped_column(Integer)
+    search_time_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    """A privileged planner's search time (the oracle's), apart from harvest time; NULL for
+    every other method."""
+
+
+MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
+    2: [("runs", "world_config", "TEXT"),
+        ("evaluations", "suite_hash", "VARCHAR(64)"),
+        ("evaluations", "suite_split", "VARCHAR(32)"),
+        ("evaluations", "weights", "VARCHAR(64)"),
+        ("evaluations", "shift", "VARCHAR(64) NOT NULL DEFAULT ''"),
+        ("evaluations", "shift_params", "TEXT"),
+        ("evaluations", "world_config", "TEXT"),
+        ("trials", "search_time_s", "FLOAT")],
+}
+"""What each schema version added: (table, column, portable SQL type) for `ALTER TABLE ADD
+COLUMN`, from the previous version."""

@@ -5,9 +5,11 @@ most the row in flight and another process never waits long on a lock. Readers g
 records (`RunRecord`) or pandas frames, never live ORM objects.
 
     store = Store()                       # VGPA_DB or sqlite:///runs/vgpa.db
-    rid = store.create_run("vgpa-default-s0-20261213T111500", "vgpa", "default", cfg, 0, "runs/x")
+    rid = store.create_run("vgpa-default-s0-20261213T111500", "vgpa", "default", cfg, 0, "runs/x",
+                           world_config=world.to_dict())
     store.add_epoch(rid, epoch=1, high_success=0.2, low_success=0.5)
-    eid = store.create_evaluation("direct", "scenarios/test", "camera", trials_per_scene=3)
+    eid = store.create_evaluation("direct", "scenarios/test", "camera", trials_per_scene=3,
+                                  suite_hash=suite_hash(scenarios), suite_split="test")
     store.add_trial(eid, scenario_id="test-dense-000", level="dense", trial=0, success=1, ...)
 """
 
@@ -35,8 +37,9 @@ from vgpa_cli.errors import NotFoundError, VgpaError
 
 EPOCH_COLUMNS = [c.name for c in Epoch.__table__.columns if c.name not in ("id",)]
 TRIAL_COLUMNS = [c.name for c in Trial.__table__.columns if c.name not in ("id",)]
-EVAL_COLUMNS = ["method", "run_id", "suite", "perception", "detector", "trials_per_scene",
-                "created_at", "finished"]
+EVAL_COLUMNS = ["method", "run_id", "suite", "suite_hash", "suite_split", "perception",
+                "detector", "weights", "shift", "shift_params", "world_config",
+                "trials_per_scene", "created_at", "finished"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +53,8 @@ class RunRecord:
     seed: int
     code_version: str
     run_dir: str
+    world_config: dict[str, Any] | None
+    """The resolved WorldConfig the run trained in (None: a schema-1 run, default world)."""
     started_at: datetime | None
     finished_at: datetime | None
     heartbeat_at: datetime | None
@@ -64,25 +69,40 @@ class EvaluationRecord:
     method: str
     run_id: int | None
     suite: str
+    suite_hash: str | None
+    suite_split: str | None
     perception: str
     detector: str | None
+    weights: str | None
+    shift: str
+    shift_params: dict[str, Any] | None
+    world_config: dict[str, Any] | None
     trials_per_scene: int
     created_at: datetime | None
     finished: bool
     n_trials: int
 
 
-@lru_cache(maxsize=1)
-def code_version() -> str:
-    """Package version plus the git commit of the source tree, if it is a checkout."""
-    here = Path(__file__).resolve().parent
+@lru_cache(maxsize=4)
+def code_version(root: Path | None = None) -> str:
+    """Package version plus the git commit of the source tree, if it is a checkout, and
+    `.dirty` when tracked files differ from that commit (the commit alone would then not
+    say what ran): `0.1.0+g1a2b3c4d5e6f.dirty`."""
+    here = Path(root) if root is not None else Path(__file__).resolve().parent
+    commit = _git(here, "rev-parse", "--short=12", "HEAD")
+    if not commit:
+        return __version__
+    dirty = _git(here, "status", "--porcelain", "--untracked-files=no")
+    return f"{__version__}+g{commit}" + (".dirty" if dirty else "")
+
+
+def _git(cwd: Path, *args: str) -> str:
     try:
-        out = subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], cwd=here,
-                             capture_output=True, text=True, timeout=5)
-        commit = out.stdout.strip() if out.returncode == 0 else ""
+        out = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True,
+                             timeout=10)
     except (OSError, subprocess.SubprocessError):
-        commit = ""
-    return f"{__version__}+g{commit}" if commit else __version__
+        return ""
+    return out.stdout.strip() if out.returncode == 0 else ""
 
 
 class Store:
@@ -94,11 +114,11 @@ class Store:
 
     # ------------------------------------------------------------------ runs
     def create_run(self, name: str, method: str, preset: str, config: dict[str, Any],
-                   seed: int, run_dir: str) -> int:
+                   seed: int, run_dir: str, world_config: dict[str, Any] | None = None) -> int:
         now = utcnow()
         run = Run(name=name, method=method, preset=preset, status="RUNNING",
-                  config=json.dumps(config, sort_keys=True, default=str), seed=int(seed),
-                  code_version=code_version(), run_dir=str(run_dir), started_at=now,
+                  config=_json(config), seed=int(seed), code_version=code_version(),
+                  world_config=_json(world_config), run_dir=str(run_dir), started_at=now,
                   heartbeat_at=now, epochs_done=0, episodes_done=0, env_steps=0)
         try:
             with self._sessions.begin() as s:
@@ -200,15 +220,25 @@ class Store:
     # ------------------------------------------------------------------ evaluations
     def create_evaluation(self, method: str, suite: str, perception: str,
                           trials_per_scene: int, run_id: int | None = None,
-                          detector: str | None = None) -> int:
+                          detector: str | None = None, *, suite_hash: str | None = None,
+                          suite_split: str | None = None, weights: str | None = None,
+                          shift: str = "", shift_params: dict[str, Any] | None = None,
+                          world_config: dict[str, Any] | None = None) -> int:
+        """One evaluation (unfinished until `finish_evaluation`). What Table I keys its rows
+        by: `suite_hash` (the suite's content), perception, detector and `weights` (their
+        content hash), `shift` ('' for none) and the world it ran in."""
         if perception not in ("state", "camera"):
             raise VgpaError(f"unknown perception '{perception}' (state or camera)")
         with self._sessions.begin() as s:
             if run_id is not None:
                 self._run(s, run_id)
-            ev = Evaluation(method=method, run_id=run_id, suite=str(suite), perception=perception,
-                            detector=detector, trials_per_scene=int(trials_per_scene),
-                            created_at=utcnow(), finished=False)
+            ev = Evaluation(method=method, run_id=run_id, suite=str(suite),
+                            suite_hash=suite_hash, suite_split=suite_split,
+                            perception=perception, detector=detector, weights=weights,
+                            shift=str(shift or ""), shift_params=_json(shift_params),
+                            world_config=_json(world_config),
+                            trials_per_scene=int(trials_per_scene), created_at=utcnow(),
+                            finished=False)
             s.add(ev)
             s.flush()
             return int(ev.id)
@@ -244,7 +274,11 @@ class Store:
             stmt = stmt.where(Evaluation.run_id == run_id)
         with self._sessions() as s:
             return [EvaluationRecord(id=e.id, method=e.method, run_id=e.run_id, suite=e.suite,
+                                     suite_hash=e.suite_hash, suite_split=e.suite_split,
                                      perception=e.perception, detector=e.detector,
+                                     weights=e.weights, shift=e.shift or "",
+                                     shift_params=_parse(e.shift_params),
+                                     world_config=_parse(e.world_config),
                                      trials_per_scene=e.trials_per_scene,
                                      created_at=e.created_at, finished=bool(e.finished),
                                      n_trials=int(k))
@@ -304,14 +338,25 @@ def _only(columns: dict[str, Any], allowed: list[str], table: str) -> dict[str, 
     return dict(columns)
 
 
-def _run_record(run: Run) -> RunRecord:
+def _json(value: dict[str, Any] | None) -> str | None:
+    return None if value is None else json.dumps(value, sort_keys=True, default=str)
+
+
+def _parse(text: str | None) -> dict[str, Any] | None:
+    if not text:
+        return None
     try:
-        config = json.loads(run.config) if run.config else {}
+        value = json.loads(text)
     except json.JSONDecodeError:
-        config = {}
+        return None
+    return value if isinstance(value, dict) else None
+
+
+def _run_record(run: Run) -> RunRecord:
     return RunRecord(id=run.id, name=run.name, method=run.method, preset=run.preset,
-                     status=run.status, config=config, seed=run.seed,
+                     status=run.status, config=_parse(run.config) or {}, seed=run.seed,
                      code_version=run.code_version, run_dir=run.run_dir,
+                     world_config=_parse(run.world_config),
                      started_at=run.started_at, finished_at=run.finished_at,
                      heartbeat_at=run.heartbeat_at, epochs_done=run.epochs_done,
                      episodes_done=run.episodes_done, env_steps=run.env_steps)

@@ -7,8 +7,12 @@ the world only through what the env perceives (`obs`, `env.perceived`,
 - trial k of scene s resets with `trial_seed(s, k)`, so every method starts from the identical
   world and draws the identical perception noise;
 - compute time = the observer's measured perception time + the wall time spent in `act`;
-  harvest time = simulated time to the end of the trial + compute time;
-- each trial is written in its own short transaction, so a killed eval keeps what it wrote.
+  harvest time = simulated time to the end of the trial + compute time; a planner that
+  searches (the privileged `oracle`) reports its search time apart (`search_time_s`), and
+  that time is not compute time;
+- each trial is written in its own short transaction, so a killed eval keeps what it wrote;
+- an evaluation records what its rows are keyed by in Table I: the suite's content hash
+  and split, perception, detector and weights, domain shift, and the world it ran in.
 """
 
 from __future__ import annotations
@@ -16,16 +20,23 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
+from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.suites import suite_hash, suite_split
 
 
 class Controller(Protocol):
-    """A policy under evaluation (scripted baseline or trained agent)."""
+    """A policy under evaluation (scripted baseline or trained agent).
+
+    A controller that searches plans may have a `search_time` attribute: the seconds its
+    search took in the current trial (reset by `begin_trial`). It is recorded as the trial's
+    `search_time_s` and taken out of its compute time."""
 
     name: str
 
@@ -45,7 +56,11 @@ class TrialResult:
     failure_reason: str | None
     sim_time_s: float
     compute_time_s: float
+    """Perception + decision wall time, without any plan search."""
     steps: int
+    search_time_s: float | None = None
+    """A planner's search time (the controller's `search_time`); None for a controller
+    without one."""
 
     @property
     def harvest_time_s(self) -> float:
@@ -55,7 +70,8 @@ class TrialResult:
         return {"scenario_id": self.scenario_id, "level": self.level, "trial": self.trial,
                 "success": self.success, "failure_reason": self.failure_reason,
                 "harvest_time_s": self.harvest_time_s, "sim_time_s": self.sim_time_s,
-                "compute_time_s": self.compute_time_s, "steps": self.steps}
+                "compute_time_s": self.compute_time_s, "steps": self.steps,
+                "search_time_s": self.search_time_s}
 
 
 def trial_seed(scenario: Scenario, trial: int) -> int:
@@ -89,27 +105,39 @@ def run_trial(env, controller: Controller, scenario: Scenario, trial: int,
         if terminated or truncated:
             break
     success = bool(info["harvest_success"])
+    search = getattr(controller, "search_time", None)
+    search_s = None if search is None else float(search)
     return TrialResult(scenario_id=scenario.id, level=scenario.level, trial=trial,
                        success=int(success),
                        failure_reason=None if success else (info["failure_reason"] or "timeout"),
                        sim_time_s=float(info["sim_time"]),
-                       compute_time_s=float(base.compute_time) + act_time, steps=steps)
+                       compute_time_s=float(base.compute_time) + max(0.0,
+                                                                     act_time - (search_s or 0.0)),
+                       steps=steps, search_time_s=search_s)
 
 
 def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
              perception: str, store: Store, method: str, run_id: int | None = None,
              suite: str = "", detector: str | None = None, progress: bool = True,
-             env=None, on_trial: Callable[[TrialResult], None] | None = None) -> int:
+             env=None, on_trial: Callable[[TrialResult], None] | None = None, *,
+             weights: str | Path | None = None, world: WorldConfig | None = None,
+             shift: str = "", shift_params: dict[str, Any] | None = None) -> int:
     """Run `controller` on every scene × `trials`, write one evaluation and its trials, and
-    return the evaluation id. `env` defaults to a harvest env on `scenarios` with the
-    observer of `perception` (and `detector` for the camera)."""
-    from vgpa_cli.evaluation.perception import make_env
+    return the evaluation id. `env` defaults to a harvest env on `scenarios` in `world` with
+    the observer of `perception` (and `detector`, `weights` for the camera); the evaluation
+    records the world of the env it ran in. `shift` names a domain shift the env samples
+    (its parameters in `shift_params`); '' is none."""
+    from vgpa_cli.evaluation.perception import make_env, weights_hash
 
     own = env is None
-    env = env or make_env(scenarios, perception, detector)
-    eval_id = store.create_evaluation(method=method, suite=suite, perception=perception,
-                                      trials_per_scene=trials, run_id=run_id,
-                                      detector=detector if perception == "camera" else None)
+    env = env or make_env(scenarios, perception, detector, weights, world)
+    camera = perception == "camera"
+    eval_id = store.create_evaluation(
+        method=method, suite=suite, perception=perception, trials_per_scene=trials,
+        run_id=run_id, detector=detector if camera else None,
+        weights=weights_hash(weights) if camera else None, suite_hash=suite_hash(scenarios),
+        suite_split=suite_split(scenarios), shift=shift, shift_params=shift_params,
+        world_config=env.unwrapped.cfg.to_dict())
     jobs = [(s, k) for s in scenarios for k in range(trials)]
     try:
         with _progress(progress, f"{method} · {perception}", len(jobs)) as advance:
@@ -162,36 +190,51 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
                      perception: str, run_ids: Sequence[int] = (),
                      baselines: Sequence[str] = (), detector: str | None = "color",
                      progress: bool = True) -> list[int]:
-    """Evaluate every finished run of `run_ids` and every scripted baseline of `baselines` on
-    `suite` that has no finished evaluation there yet (same perception and trials per scene);
-    return the new evaluation ids. What is already evaluated is left alone, so a sweep's
-    Table I step resumes like its training does; an evaluation killed half-way stays
-    unfinished and is done again."""
+    """Evaluate every finished run of `run_ids` and every baseline of `baselines` that has no
+    finished evaluation of its own on this suite yet — the same content (`suite_hash`),
+    perception, detector, trials per scene, no shift, and its own world (a run's: the one it
+    trained in; a baseline's: the default) — and return the new evaluation ids. What is
+    already evaluated is left alone, so a sweep's Table I step resumes like its training
+    does; an evaluation killed half-way stays unfinished and is done again."""
     from vgpa_cli.evaluation.perception import make_env
+    from vgpa_cli.training.methods import BASELINE, method
 
-    have = {(e.method, e.run_id) for e in store.list_evaluations()
-            if e.finished and e.suite == str(suite) and e.perception == perception
-            and e.trials_per_scene == int(trials)
+    digest = suite_hash(scenarios)
+    have = {(e.method, e.run_id, _world_key(e.world_config)) for e in store.list_evaluations()
+            if e.finished and e.suite_hash == digest and e.perception == perception
+            and e.trials_per_scene == int(trials) and not e.shift
             and (perception != "camera" or e.detector == detector)}
-    todo: list[tuple[str, Any]] = [(b, None) for b in baselines if (b, None) not in have]
+    todo: list[tuple[str, Any, WorldConfig]] = []
+    for b in baselines:
+        method(b, BASELINE)  # an unknown name fails before anything runs
+        if (b, None, _world_key(WorldConfig().to_dict())) not in have:
+            todo.append((b, None, WorldConfig()))
     for run_id in run_ids:
         record = store.get_run(run_id)
-        if record.status == "FINISHED" and (record.method, run_id) not in have:
-            todo.append((record.method, record))
-    if not todo:
-        return []
-    from vgpa_cli.agents.registry import controller_for_run
-    from vgpa_cli.agents.scripted import make_baseline
-
+        world = WorldConfig.from_dict(record.world_config)
+        if record.status == "FINISHED" and \
+                (record.method, run_id, _world_key(world.to_dict())) not in have:
+            todo.append((record.method, record, world))
     new: list[int] = []
-    env = make_env(scenarios, perception, detector)
-    try:
-        for method, record in todo:
-            controller = make_baseline(method) if record is None else controller_for_run(record)
-            new.append(evaluate(controller, scenarios, trials, perception, store, method,
-                                run_id=None if record is None else record.id,
-                                suite=str(suite), detector=detector, progress=progress,
-                                env=env))
-    finally:
-        env.close()
+    for world in {_world_key(w.to_dict()): w for _, _, w in todo}.values():
+        env = make_env(scenarios, perception, detector, world=world)
+        try:
+            for name, record, w in todo:
+                if w != world:
+                    continue
+                controller = method(name).controller(record)
+                new.append(evaluate(controller, scenarios, trials, perception, store, name,
+                                    run_id=None if record is None else record.id,
+                                    suite=str(suite), detector=detector, progress=progress,
+                                    env=env))
+        finally:
+            env.close()
     return new
+
+
+def _world_key(world: dict[str, Any] | None) -> str:
+    """A world as a comparable text (a schema-1 evaluation, None, ran in the default world)."""
+    import json
+
+    return json.dumps(world if world is not None else WorldConfig().to_dict(), sort_keys=True,
+                      default=str)

@@ -1,39 +1,64 @@
 """Table I: success rate (with its 95 % interval) and mean harvest time per method × level.
 
+What a row is (DESIGN §6): one method × perception × suite × detector (and weights) × shift
+× world. Rows of different suites, detectors, weights, shifts or worlds are never pooled:
+- the suite is known by its content (`suite_hash`): a regenerated suite is a new suite, and an
+  evaluation on the training suite never stands in for one on the held-out suite;
+- a shifted evaluation never enters its method's unshifted row;
+- the world is the `WorldConfig` the evaluation ran in (`default`, or a short hash).
+An evaluation written before schema 2 has no content hash: its suite is known only by its
+folder (`unhashed`), and it never pools with hashed evaluations of the same folder.
+
 Which trials count: the trials of *finished* evaluations (a killed eval keeps its trials in
-the database but does not enter the table); for each method, perception and run the latest
-such evaluation (a re-run of a baseline replaces its older result rather than doubling it).
-Trials of several runs of one method (seeds) are pooled.
+the database but does not enter the table); per key and run, the latest such evaluation (a
+re-run of a baseline replaces its older result rather than doubling it). Trials of several
+runs of one method (seeds) are pooled.
 
 - success rate = successes / trials, with the Wilson score 95 % interval (exact enough at
   n = 60 and well-behaved at 0 % and 100 %, where the normal interval collapses);
 - mean harvest time = mean of `harvest_time_s` over the *successful* trials (the paper's
-  grasp time is measured on harvests), empty when there are none;
+  grasp time is measured on harvests), empty when there are none; a planner's search time is
+  reported apart (`mean_search_time_s`), not in it;
 - for a trained method with several runs (seeds), also the 95 % percentile-bootstrap
   interval over the runs' own success rates (DESIGN §6: tables aggregate seeds with bootstrap
   intervals). The Wilson interval treats every trial as independent and so leaves out how
   much the result moves from seed to seed; the seed interval carries that. Every run meets
-  the same trials, so the mean of the runs' rates is the pooled rate.
+  the same trials, so the mean of the runs' rates is the pooled rate;
+- a privileged method (the `oracle`) is labelled so (`privileged`, and "(privileged)" after
+  its name): it sees what no robot can.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from pathlib import Path
 
 import pandas as pd
 
+from vgpa_cli.config import WorldConfig
 from vgpa_cli.scenarios.model import LEVELS
+from vgpa_cli.suites import HELD_OUT, short
+from vgpa_cli.training.methods import is_privileged
 
 Z95 = 1.959963984540054
-COLUMNS = ["method", "perception", "level", "trials", "successes", "success_rate", "ci_low",
-           "ci_high", "runs", "seed_ci_low", "seed_ci_high", "mean_harvest_time_s"]
+KEY = ["suite_key", "method", "perception", "detector", "weights", "shift", "world"]
+"""What one row of Table I is (with the level); rows of different keys are never pooled."""
+COLUMNS = ["suite", "split", "suite_path", "method", "privileged", "perception", "detector",
+           "weights", "shift", "world", "level", "trials", "successes", "success_rate",
+           "ci_low", "ci_high", "runs", "seed_ci_low", "seed_ci_high", "mean_harvest_time_s",
+           "mean_search_time_s"]
+UNHASHED = "unhashed"
+"""The `suite` of an evaluation written before schema 2 (its content was not recorded)."""
 
-
-NOTE = ("Success pools every trial of a method's runs (seeds). 95 % CI (trials): Wilson, "
-        "trials taken as independent. 95 % CI (seeds): percentile bootstrap over the runs' "
-        "own success rates — the one to compare methods by, since it carries the seed-to-seed "
-        "spread. Harvest time: successful trials only.")
+NOTE = ("One table per suite (by content; the held-out suite first). A row is one method × "
+        "perception × detector × shift × world; rows are never pooled across them. Success "
+        "pools every trial of a method's runs (seeds). 95 % CI (trials): Wilson, trials taken "
+        "as independent. 95 % CI (seeds): percentile bootstrap over the runs' own success "
+        "rates — the one to compare methods by, since it carries the seed-to-seed spread. "
+        "Harvest time: successful trials only. A privileged method sees the true state: it "
+        "is the suite's ceiling, not a robot's result.")
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -47,19 +72,70 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+# ---------------------------------------------------------------------------- the row key
+def world_label(world_config) -> str:
+    """`default` for the default world (and for a schema-1 evaluation, which ran in it),
+    else the first 8 hex digits of the SHA-256 of the world's canonical JSON."""
+    data = json.loads(world_config) if isinstance(world_config, str) else world_config
+    try:
+        world = WorldConfig.from_dict(data or {})
+    except Exception:  # noqa: BLE001 - a world of other code: keep it apart, by its text
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:8]
+    if world == WorldConfig():
+        return "default"
+    text = json.dumps(world.to_dict(), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:8]
+
+
+def keyed(trials: pd.DataFrame) -> pd.DataFrame:
+    """A trials frame with the columns of `KEY` (and `suite`, `split`, `suite_path`,
+    `privileged`) filled; absent columns read as a schema-1 evaluation's. The folder shown
+    for a suite is the one of its latest evaluation."""
+    if "suite_key" in trials:
+        return trials
+    t = trials.copy()
+
+    def col(name: str, default) -> pd.Series:
+        if name not in t:
+            return pd.Series([default] * len(t), index=t.index, dtype=object)
+        return t[name].astype(object).where(t[name].notna(), default)
+
+    digest = col("suite_hash", "")
+    path = col("suite", "")
+    t["suite_key"] = [h if h else f"path:{p}" for h, p in zip(digest, path)]
+    t["suite"] = [short(h) if h else UNHASHED for h in digest]
+    t["suite_path"] = t.assign(_p=path).groupby("suite_key")["_p"].transform("last")
+    t["split"] = col("suite_split", "")
+    t["detector"] = col("detector", "")
+    t["weights"] = col("weights", "")
+    t["shift"] = col("shift", "")
+    worlds = col("world_config", "")
+    labels = {w: world_label(w or None) for w in set(worlds)}
+    t["world"] = [labels[w] for w in worlds]
+    t["privileged"] = [is_privileged(m) for m in t["method"]]
+    return t
+
+
 def select_trials(trials: pd.DataFrame) -> pd.DataFrame:
     """The trials that enter Table I (see the module docstring)."""
     if trials.empty:
-        return trials
-    done = trials[trials["finished"].astype(bool)]
+        return keyed(trials)
+    done = keyed(trials[trials["finished"].astype(bool)])
     if done.empty:
         return done
-    key = done["run_id"].fillna(-1).astype(int)
-    latest = (done.assign(_run=key).groupby(["method", "perception", "_run"])["evaluation_id"]
-              .transform("max"))
+    run = done["run_id"].fillna(-1).astype(int)
+    latest = done.assign(_run=run).groupby(KEY + ["_run"])["evaluation_id"].transform("max")
     return done[done["evaluation_id"] == latest]
 
 
+def select_suite(trials: pd.DataFrame, digest: str) -> pd.DataFrame:
+    """Only the trials of the suite with content hash `digest` (`vgpa report --suite`)."""
+    if "suite_hash" not in trials:
+        return trials.iloc[0:0]
+    return trials[trials["suite_hash"] == digest]
+
+
+# ---------------------------------------------------------------------------- the table
 def seed_interval(trials: pd.DataFrame) -> tuple[int, float, float]:
     """(runs, low, high): the bootstrap interval over the runs' success rates, NaN for a
     scripted baseline (no run) or a single run."""
@@ -75,11 +151,12 @@ def seed_interval(trials: pd.DataFrame) -> tuple[int, float, float]:
 
 
 def level_summary(trials: pd.DataFrame) -> pd.DataFrame:
-    """Rows method × perception × level (slight, moderate, dense, then `all`)."""
+    """Rows key × level (slight, moderate, dense, then `all`); the suites in report order
+    (`suite_order`), within one by perception and method."""
     rows = []
-    if trials.empty:
-        return pd.DataFrame(rows, columns=COLUMNS)
-    for (method, perception), g in trials.groupby(["method", "perception"], sort=False):
+    t = keyed(trials)
+    for _, g in t.groupby(KEY, sort=False):
+        first = g.iloc[-1]
         for level in (*LEVELS, "all"):
             sub = g if level == "all" else g[g["level"] == level]
             n = int(len(sub))
@@ -89,13 +166,32 @@ def level_summary(trials: pd.DataFrame) -> pd.DataFrame:
             lo, hi = wilson_interval(k, n)
             runs, s_lo, s_hi = seed_interval(sub)
             ok = sub[sub["success"] == 1]["harvest_time_s"]
-            rows.append({"method": method, "perception": perception, "level": level,
-                         "trials": n, "successes": k, "success_rate": k / n, "ci_low": lo,
-                         "ci_high": hi, "runs": runs, "seed_ci_low": s_lo,
+            search = sub["search_time_s"].dropna() if "search_time_s" in sub else ()
+            rows.append({**{c: first[c] for c in ("suite", "split", "suite_path", "method",
+                                                  "privileged", "perception", "detector",
+                                                  "weights", "shift", "world", "suite_key")},
+                         "level": level, "trials": n, "successes": k, "success_rate": k / n,
+                         "ci_low": lo, "ci_high": hi, "runs": runs, "seed_ci_low": s_lo,
                          "seed_ci_high": s_hi,
-                         "mean_harvest_time_s": float(ok.mean()) if len(ok) else float("nan")})
-    out = pd.DataFrame(rows, columns=COLUMNS)
-    return out.sort_values(["perception", "method"], kind="stable").reset_index(drop=True)
+                         "mean_harvest_time_s": float(ok.mean()) if len(ok) else float("nan"),
+                         "mean_search_time_s": (float(pd.Series(search).mean()) if len(search)
+                                                else float("nan"))})
+    out = pd.DataFrame(rows, columns=COLUMNS + ["suite_key"])
+    if out.empty:
+        return out[COLUMNS]
+    rank = {key: i for i, key in enumerate(suite_order(out))}
+    out = out.assign(_rank=out["suite_key"].map(rank)).sort_values(
+        ["_rank", "perception", "method"], kind="stable")
+    return out[COLUMNS].reset_index(drop=True)
+
+
+def suite_order(rows: pd.DataFrame) -> list[str]:
+    """Suite keys in report order: the held-out suite(s) first, then the others by split and
+    folder; unhashed (schema-1) suites after the hashed ones."""
+    suites = rows.drop_duplicates("suite_key")
+    return [r.suite_key for r in sorted(
+        suites.itertuples(), key=lambda r: (r.suite == UNHASHED, r.split != HELD_OUT,
+                                            str(r.split), str(r.suite_path)))]
 
 
 def table1(trials: pd.DataFrame) -> pd.DataFrame:
@@ -103,6 +199,7 @@ def table1(trials: pd.DataFrame) -> pd.DataFrame:
     return level_summary(select_trials(trials))
 
 
+# ---------------------------------------------------------------------------- rendering
 def _pct(x: float) -> str:
     return "" if math.isnan(x) else f"{100 * x:.1f}"
 
@@ -115,36 +212,84 @@ def _sec(x: float) -> str:
     return "–" if math.isnan(x) else f"{x:.2f}"
 
 
+def _method(r) -> str:
+    return f"{r.method} (privileged)" if r.privileged else str(r.method)
+
+
+def _detector(r) -> str:
+    if not r.detector:
+        return "–"
+    return f"{r.detector} ({r.weights[:8]})" if r.weights else str(r.detector)
+
+
+def suite_heading(g: pd.DataFrame) -> str:
+    """`Suite scenarios/test — held-out (test split) · content 1a2b3c4d5e6f`."""
+    r = g.iloc[0]
+    split = ("held-out (test split)" if r.split == HELD_OUT else
+             f"{r.split} split" if r.split else "split not recorded")
+    content = ("content not recorded (evaluated before schema 2)" if r.suite == UNHASHED
+               else f"content {r.suite}")
+    return f"Suite {r.suite_path or '?'} — {split} · {content}"
+
+
+def _by_suite(t: pd.DataFrame):
+    """The table's rows one suite at a time, in the table's own (report) order."""
+    keys = (t["suite"].astype(str) + "\0" + t["suite_path"].astype(str))
+    for key in dict.fromkeys(keys):
+        yield t[keys == key]
+
+
 def to_markdown(t: pd.DataFrame) -> str:
-    lines = ["| method | perception | level | runs | trials | success % | 95 % CI (trials) | "
-             "95 % CI (seeds) | mean harvest time (s) |",
-             "|---|---|---|---:|---:|---:|---|---|---:|"]
-    for r in t.itertuples():
-        lines.append(f"| {r.method} | {r.perception} | {r.level} | {r.runs or '–'} | "
-                     f"{r.trials} | {_pct(r.success_rate)} | {_ci(r.ci_low, r.ci_high)} | "
-                     f"{_ci(r.seed_ci_low, r.seed_ci_high)} | {_sec(r.mean_harvest_time_s)} |")
-    return "\n".join(lines) + "\n"
+    """One heading and table per suite; shift and world columns only where a suite has
+    rows of more than the unshifted, default world."""
+    parts = []
+    for g in _by_suite(t):
+        extra = [c for c, plain in (("shift", ""), ("world", "default"))
+                 if (g[c] != plain).any()]
+        head = (["method", "perception", "detector"] + extra +
+                ["level", "runs", "trials", "success %", "95 % CI (trials)", "95 % CI (seeds)",
+                 "mean harvest time (s)"])
+        lines = [f"## {suite_heading(g)}", "", "| " + " | ".join(head) + " |",
+                 "|" + "|".join("---:" if c in ("runs", "trials", "success %",
+                                                "mean harvest time (s)") else "---"
+                                for c in head) + "|"]
+        for r in g.itertuples():
+            cells = [_method(r), r.perception, _detector(r)]
+            cells += [getattr(r, c) or "–" for c in extra]
+            cells += [r.level, str(r.runs or "–"), str(r.trials), _pct(r.success_rate),
+                      _ci(r.ci_low, r.ci_high), _ci(r.seed_ci_low, r.seed_ci_high),
+                      _sec(r.mean_harvest_time_s)]
+            lines.append("| " + " | ".join(cells) + " |")
+        parts.append("\n".join(lines) + "\n")
+    return "\n".join(parts)
 
 
 def to_latex(t: pd.DataFrame) -> str:
-    lines = [r"\begin{tabular}{l|l|l|r r r r}", r"\hline",
-             r"\textbf{Method} & \textbf{Perception} & \textbf{Scene} & \textbf{Success (\%)} & "
-             r"\textbf{95\,\% CI (trials)} & \textbf{95\,\% CI (seeds)} & "
-             r"\textbf{Harvest time (s)} \\", r"\hline"]
-    for (method, perception), g in t.groupby(["method", "perception"], sort=False):
-        for i, r in enumerate(g.itertuples()):
-            name = _tex(method) if i == 0 else ""
-            per = perception if i == 0 else ""
-            lines.append(f"{name} & {per} & {r.level} & {_pct(r.success_rate)} & "
-                         f"{_ci(r.ci_low, r.ci_high)} & {_ci(r.seed_ci_low, r.seed_ci_high)} & "
-                         f"{_sec(r.mean_harvest_time_s)} \\\\")
-        lines.append(r"\hline")
-    lines.append(r"\end{tabular}")
-    return "\n".join(lines) + "\n"
+    """One tabular per suite, headed by the suite."""
+    parts = []
+    for g in _by_suite(t):
+        lines = [f"% {suite_heading(g)}", r"\begin{tabular}{l|l|l|l|r r r r}", r"\hline",
+                 r"\multicolumn{8}{l}{" + _tex(suite_heading(g)) + r"} \\", r"\hline",
+                 r"\textbf{Method} & \textbf{Perception} & \textbf{Detector} & \textbf{Scene} & "
+                 r"\textbf{Success (\%)} & \textbf{95\,\% CI (trials)} & "
+                 r"\textbf{95\,\% CI (seeds)} & \textbf{Harvest time (s)} \\", r"\hline"]
+        for _, rows in g.groupby(KEY[1:], sort=False):
+            for i, r in enumerate(rows.itertuples()):
+                name = _tex(_method(r)) if i == 0 else ""
+                per = r.perception if i == 0 else ""
+                det = _tex(_detector(r)) if i == 0 else ""
+                lines.append(f"{name} & {per} & {det} & {r.level} & {_pct(r.success_rate)} & "
+                             f"{_ci(r.ci_low, r.ci_high)} & "
+                             f"{_ci(r.seed_ci_low, r.seed_ci_high)} & "
+                             f"{_sec(r.mean_harvest_time_s)} \\\\")
+            lines.append(r"\hline")
+        lines.append(r"\end{tabular}")
+        parts.append("\n".join(lines) + "\n")
+    return "\n".join(parts)
 
 
 def _tex(s: str) -> str:
-    return s.replace("_", r"\_").replace("%", r"\%")
+    return s.replace("_", r"\_").replace("%", r"\%").replace("—", "---")
 
 
 def write_table1(trials: pd.DataFrame, out: str | Path) -> tuple[pd.DataFrame, list[Path]]:

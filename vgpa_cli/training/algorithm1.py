@@ -6,65 +6,32 @@ vision-guided (Eq. 3), each episode runs options until the trial ends (lines 3�
 greedy validation, the PAES schedule (Eqs. 5–6) and EMA(sr_h) for next epoch's D (line 27),
 the database rows and a checkpoint.
 
-The loop reports through `sink` (database rows) and `progress` (the display), so it knows
-neither SQL nor rich. A `KeyboardInterrupt` propagates after the rows written so far; the
-caller marks the run KILLED, and `--resume` restarts the interrupted epoch from the last
-checkpoint.
+The loop keeps `training.contract`: it reports through `sink` (database rows) and
+`progress` (the display), so it knows neither SQL nor rich. A `KeyboardInterrupt` propagates
+after the rows written so far; the caller marks the run KILLED, and `--resume` restarts the
+interrupted epoch from the last checkpoint. The ablations `no-vg` and `no-paes` are this
+loop with a switch off (`training.methods`).
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
 
 import numpy as np
 from stable_baselines3.common.utils import set_random_seed
 
 from vgpa_cli.agents.paes import paes_schedule
 from vgpa_cli.agents.vision_guidance import ema, pick_guided_episodes, vision_guided_episodes
+from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.training.build import build_agent
-from vgpa_cli.training.checkpoint import (
-    LoopState, has_checkpoint, load_checkpoint, save_checkpoint,
-)
+from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
-from vgpa_cli.training.episode import EpisodeResult, optimise, run_episode, validate
-
-
-class Sink(Protocol):
-    """Where a run's rows go (the results database's store, bound to one run)."""
-
-    def episode(self, state: LoopState, epoch: int, result: EpisodeResult) -> None: ...
-    def epoch(self, state: LoopState, row: dict[str, Any]) -> None: ...
-
-
-class Progress(Protocol):
-    def start(self, cfg: TrainConfig, state: LoopState) -> None: ...
-    def episode(self, epoch: int, k: int, m2: int, result: EpisodeResult) -> None: ...
-    def epoch(self, row: dict[str, Any]) -> None: ...
-
-
-@dataclass
-class Hooks:
-    """Test and tooling hooks: called after every episode (may raise KeyboardInterrupt)."""
-
-    after_episode: Callable[[LoopState], None] | None = None
-
-
-def record_episode(state: LoopState, epoch: int, k: int, m2: int, result: EpisodeResult,
-                   sink: Sink, progress: Progress | None, hooks: Hooks) -> None:
-    """What every training loop does after an episode: count it, write its row, show it,
-    and give the hooks their turn (they may raise KeyboardInterrupt)."""
-    state.env_steps += result.steps
-    sink.episode(state, epoch, result)
-    state.episode += 1
-    if progress:
-        progress.episode(epoch, k, m2, result)
-    if hooks.after_episode:
-        hooks.after_episode(state)
+from vgpa_cli.training.contract import (
+    Hooks, LoopState, Progress, Sink, epoch_row, record_episode, record_epoch,
+)
+from vgpa_cli.training.episode import optimise, run_episode, validate
 
 
 def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
@@ -75,16 +42,17 @@ def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
 
 
 def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
-               resume: bool = False, hooks: Hooks | None = None) -> LoopState:
+               resume: bool = False, hooks: Hooks | None = None,
+               world: WorldConfig | None = None) -> LoopState:
     """Train VGPA (or an ablation, by the config's switches) for `cfg.epochs` epochs."""
     hooks = hooks or Hooks()
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
     set_random_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
-    agent = build_agent(cfg)
+    agent = build_agent(cfg, world)
     state = LoopState()
     if resume and has_checkpoint(run_dir):
-        state, rng = load_checkpoint(agent, run_dir)
+        state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
     low = agent.low
     if progress:
         progress.start(cfg, state)
@@ -122,49 +90,15 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
                                      c_g=cfg.c_g, gamma_min=cfg.gamma_min,
                                      gamma_max=cfg.gamma_max, mastery=cfg.mastery)
         sch = low.schedule
-        row = dict(epoch=epoch, high_success=val["high_success"],
-                   low_success=val["low_success"], vg_episodes=d,
-                   episodes_total=state.episode, env_steps_total=state.env_steps,
-                   wall_time_s=state.wall_time_s, ema_high=state.ema_high,
-                   alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
-                   sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
-                   gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
-                   s_push=sch.success[0], s_grasp=sch.success[1],
-                   extra={"epsilon": eps, "observer": agent.observer_name,
-                          "train_stage_rate": stage_rate,
-                          "train_success": harvests / m2,
-                          "paes_modes": dict(low.mode_counts), "guide": sch.guide,
-                          "first_reached": dict(state.first_reached)})
-        if not cfg.paes:  # no schedule for the ablation's plain Gaussian
-            for key in ("alpha", "sigma", "gamma", "s"):
-                row[f"{key}_push"] = row[f"{key}_grasp"] = None
-        save_checkpoint(agent, state, rng, run_dir)
-        sink.epoch(state, row)
-        if progress:
-            progress.epoch(row)
+        schedule = None if not cfg.paes else dict(  # no schedule for the plain Gaussian
+            alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
+            sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
+            gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
+            s_push=sch.success[0], s_grasp=sch.success[1])
+        row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
+            "epsilon": eps, "observer": agent.observer_name, "train_stage_rate": stage_rate,
+            "train_success": harvests / m2, "paes_modes": dict(low.mode_counts),
+            "guide": sch.guide})
+        save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
+        record_epoch(state, row, sink, progress)
     return state
-
-
-METHODS: dict[str, Callable[..., LoopState]] = {"vgpa": train_vgpa}
-"""The method registry of `vgpa train --method`: name → training function with
-`train_vgpa`'s signature. Ablations are config switches of the same loop (see
-`METHOD_OVERRIDES`); other methods (hac, flat) register their own function here."""
-
-METHOD_OVERRIDES: dict[str, dict[str, Any]] = {
-    "vgpa": {},
-    "no-vg": {"vision_guidance": False},
-    "no-paes": {"paes": False},
-}
-"""Config switches a method name implies on top of the preset."""
-for _name in ("no-vg", "no-paes"):
-    METHODS[_name] = train_vgpa
-
-# The baselines of issue 6 train through their own loops under this contract (imported last:
-# they import Hooks/Progress/Sink from here).
-from vgpa_cli.training.flat_loop import train_flat  # noqa: E402
-from vgpa_cli.training.hac_loop import train_hac  # noqa: E402
-
-METHODS.update({"hac": train_hac, "flat": train_flat})
-# no vision guidance and no PAES in either: the stored config says so
-METHOD_OVERRIDES.update({"hac": {"vision_guidance": False, "paes": False},
-                         "flat": {"vision_guidance": False, "paes": False}})

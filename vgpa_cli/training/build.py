@@ -1,5 +1,7 @@
-"""Building the pieces a VGPA run trains: the envs, the low level (SB3 DDPG + HER with PAES)
-and the high level (DIOL), all from one `TrainConfig`."""
+"""Building the pieces a run trains from its `TrainConfig` and its `WorldConfig`: the
+training scenes (never of the held-out split), the harvest env every method trains in, and
+VGPA's agent — the option env, the low level (SB3 DDPG + HER with PAES) and the high level
+(DIOL) — with the parts of it a checkpoint saves."""
 
 from __future__ import annotations
 
@@ -8,12 +10,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch as th
 from stable_baselines3 import HerReplayBuffer
-from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from vgpa_cli.agents import sb3_adapter
 from vgpa_cli.agents.controller import HierarchicalController
 from vgpa_cli.agents.diol import DIOL
 from vgpa_cli.agents.low_level import (
@@ -27,6 +28,7 @@ from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS, Scenario
+from vgpa_cli.suites import check_training_suite
 from vgpa_cli.training.config import TrainConfig
 
 
@@ -48,6 +50,21 @@ class Agent:
 
     def controller(self) -> HierarchicalController:
         return controller_from(self.high, self.low, self.env.caps)
+
+    @property
+    def env_rng(self):
+        """The harvest env's `np_random` (a checkpoint saves and restores it)."""
+        return self.env.base.np_random
+
+    def save_parts(self, folder: Path) -> None:
+        """What a checkpoint holds of VGPA: the low level with its HER buffer, DIOL with
+        its buffer."""
+        sb3_adapter.save_model(self.low, folder)
+        self.high.save(folder)
+
+    def load_parts(self, folder: Path) -> None:
+        self.low = sb3_adapter.load_model(PaesDDPG, folder, self.vec_env)  # type: ignore[assignment]
+        self.high.load(folder)
 
 
 def controller_from(high: DIOL, low: PaesDDPG, caps: dict[int, int]) -> HierarchicalController:
@@ -71,10 +88,12 @@ def make_training_observer(name: str):
 
 def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
     """The first `n` scenarios of `folder`, interleaved over the levels (slight, moderate,
-    dense, slight, …) so a small `n` still covers every level."""
+    dense, slight, …) so a small `n` still covers every level. A folder holding any scenario
+    of the held-out test split is refused: training never sees the test suite."""
     suite = load_suite(Path(folder))
     if not suite:
         raise VgpaError(f"no scenarios in {folder}")
+    check_training_suite(suite, folder)
     by_level = {lvl: [s for s in suite if s.level == lvl] for lvl in LEVELS}
     mixed: list[Scenario] = []
     for k in range(max(len(v) for v in by_level.values())):
@@ -87,11 +106,19 @@ def initial_schedule(cfg: TrainConfig) -> PaesSchedule:
                          gamma_min=cfg.gamma_min, gamma_max=cfg.gamma_max, mastery=cfg.mastery)
 
 
-def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None) -> OptionEnv:
-    base = StrawberryHarvestEnv(scenarios=scenes, world_config=WorldConfig(),
+def make_harvest_env(cfg: TrainConfig, scenes: list[Scenario], world: WorldConfig | None,
+                     observer=None) -> StrawberryHarvestEnv:
+    """The harvest env a run trains in: its scenes, its world, its training observer and
+    its trial length."""
+    return StrawberryHarvestEnv(scenarios=scenes, world_config=world or WorldConfig(),
                                 observer=observer or make_training_observer(cfg.observer),
                                 max_steps=cfg.max_steps)
-    return OptionEnv(base, push_cap=cfg.push_cap, grasp_cap=cfg.grasp_cap)
+
+
+def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None,
+                    world: WorldConfig | None = None) -> OptionEnv:
+    return OptionEnv(make_harvest_env(cfg, scenes, world, observer), push_cap=cfg.push_cap,
+                     grasp_cap=cfg.grasp_cap)
 
 
 def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
@@ -119,8 +146,7 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
         option_slice=OBS_LAYOUT["option"], paes=cfg.paes, schedule=initial_schedule(cfg),
         kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1,
     )
-    model.set_logger(Logger(folder=None, output_formats=[]))
-    return model
+    return sb3_adapter.silence(model)  # type: ignore[return-value]
 
 
 def build_high(cfg: TrainConfig) -> DIOL:
@@ -129,18 +155,14 @@ def build_high(cfg: TrainConfig) -> DIOL:
                 buffer_size=cfg.high_buffer_size, seed=cfg.seed + 2)
 
 
-def build_agent(cfg: TrainConfig) -> Agent:
+def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
+    """VGPA's agent for a run of `cfg` in `world` (default: the default world)."""
     th.set_num_threads(cfg.torch_threads)
     scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
-    env = make_option_env(cfg, scenes)
+    env = make_option_env(cfg, scenes, world=world)
     env.reset(seed=cfg.seed)
     vec_env = DummyVecEnv([lambda: env])
     low = build_low(cfg, vec_env)
     high = build_high(cfg)
     val = scenes[: cfg.validation_scenes]
     return Agent(cfg, env, vec_env, low, high, scenes, val)
-
-
-def obs_batch(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """One observation with SB3's leading n_envs axis."""
-    return {k: np.asarray(v, dtype=np.float32)[None] for k, v in obs.items()}

@@ -3,7 +3,16 @@
 One frozen dataclass with a docstring under each field (CleanRL's habit). A preset is a set
 of overrides of the defaults; a JSON or TOML file overrides a preset field by field (unknown
 fields and wrong types are one-line `ConfigError`s, through `vgpa_cli.config.from_dict`).
-The resolved config is stored with the run, so a run can be rebuilt and resumed exactly.
+
+The same file may carry a `[world]` table: `WorldConfig` fields for the run's simulated
+world (e.g. `[world.task]` `push_offset = "lateral"`), the defaults elsewhere. Both resolved
+configs are stored with the run, so a run can be rebuilt, resumed and evaluated exactly.
+
+    # run.toml                         # or inline: --config '{"paes": false}'
+    [train]
+    epochs = 50
+    [world.task]
+    push_offset = "lateral"
 """
 
 from __future__ import annotations
@@ -15,20 +24,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vgpa_cli.config import from_dict
+from vgpa_cli.config import WorldConfig, from_dict
 from vgpa_cli.errors import ConfigError
 
 
 @dataclass(frozen=True)
 class TrainConfig:
     method: str = "vgpa"
-    """Method name (the registry key): vgpa; its ablations flip `vision_guidance`/`paes`."""
+    """Method name (the key of `training.methods.METHODS`, which also fixes the switches the
+    name stands for: the ablations flip `vision_guidance`/`paes`)."""
     preset: str = "default"
     """The preset this config started from (smoke, default, paper)."""
     seed: int = 0
     """Seed of everything: Python, NumPy, torch, the env's `np_random`."""
     scenarios: str = "scenarios/train"
-    """Folder of training scenarios (the held-out test suite is never used in training)."""
+    """Folder of training scenarios (a folder holding any scenario of the held-out test
+    split is refused: training never sees the test suite)."""
     n_scenarios: int = 100
     """Use the first this-many scenarios of the folder, spread over the levels."""
     observer: str = "noisy"
@@ -200,28 +211,53 @@ def preset_config(preset: str, **overrides: Any) -> TrainConfig:
     return from_dict(TrainConfig, _jsonable(data))
 
 
-def load_config_file(path: Path) -> dict[str, Any]:
-    """A JSON or TOML file of TrainConfig fields (a `[train]` table in TOML is also read)."""
+@dataclass(frozen=True)
+class ConfigFile:
+    """What `--config` gives: TrainConfig fields and the `[world]` table's WorldConfig fields
+    (both partial: the preset's and the world's defaults fill the rest)."""
+
+    train: dict[str, Any] = dataclasses.field(default_factory=dict)
+    world: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+def read_config(source: str | Path | None) -> ConfigFile:
+    """A JSON or TOML file of TrainConfig fields (or inline JSON text starting with `{`).
+    Fields may sit at the top or in a `[train]` table; a `[world]` table holds WorldConfig
+    fields, checked here (unknown fields and wrong types are one-line errors)."""
+    if source is None:
+        return ConfigFile()
+    text, where, toml = _config_text(source)
+    try:
+        data = tomllib.loads(text) if toml else json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise ConfigError(f"config {where}: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config {where}: expected a table of fields")
+    world = data.pop("world", {})
+    train = data.pop("train", None)
+    if train is not None and data:
+        raise ConfigError(f"config {where}: fields outside [train] and [world]: "
+                          + ", ".join(sorted(data)))
+    train = data if train is None else train
+    if not isinstance(train, dict) or not isinstance(world, dict):
+        raise ConfigError(f"config {where}: [train] and [world] must be tables of fields")
+    resolve_world(world)  # fail now, with the field's name, not when the run starts
+    return ConfigFile(train=train, world=world)
+
+
+def _config_text(source: str | Path) -> tuple[str, str, bool]:
+    """(text, how to name it in an error, is TOML) of a config path or inline JSON."""
+    if isinstance(source, str) and source.lstrip().startswith("{"):
+        return source, "(inline JSON)", False
+    path = Path(source)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
-    text = path.read_text(encoding="utf-8")
-    try:
-        if path.suffix.lower() == ".toml":
-            data = tomllib.loads(text)
-            data = data.get("train", data)
-        else:
-            data = json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
-        raise ConfigError(f"config file {path}: {e}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"config file {path}: expected a table of fields")
-    return data
+    return path.read_text(encoding="utf-8"), str(path), path.suffix.lower() == ".toml"
 
 
-def resolve_config(preset: str, file: Path | None = None, **overrides: Any) -> TrainConfig:
-    """Preset, then the file's fields, then explicit overrides (the CLI's --seed etc.)."""
-    from_file = load_config_file(file) if file is not None else {}
-    return preset_config(preset, **{**from_file, **overrides})
+def resolve_world(world: dict[str, Any] | None) -> WorldConfig:
+    """The WorldConfig of a `[world]` table (or of a stored run; None: the defaults)."""
+    return from_dict(WorldConfig, dict(world or {}), "world")
 
 
 def config_from_dict(data: dict[str, Any]) -> TrainConfig:

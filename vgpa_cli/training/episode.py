@@ -12,27 +12,16 @@ value floor −1/(1 − γ): g^h can never reach g^H again, which is −1 for ev
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
+from vgpa_cli.agents import sb3_adapter as sb3
 from vgpa_cli.agents.controller import HARVEST_GOAL, SEPARATE_GOAL, run_greedy_trial
 from vgpa_cli.agents.low_level import high_level_obs
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.training.build import Agent, obs_batch
-
-
-@dataclass
-class EpisodeResult:
-    scenario: Scenario
-    vision_guided: bool
-    goal: np.ndarray
-    success: int
-    failure_reason: str | None
-    steps: int
-    options: list[dict] = field(default_factory=list)
-    """Per option: option, source, steps, achieved."""
+from vgpa_cli.training.build import Agent
+from vgpa_cli.training.contract import EpisodeResult, validation_seed
 
 
 def sample_high_goal(agent: Agent, rng: np.random.Generator) -> np.ndarray:
@@ -64,17 +53,14 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         obs = env.begin_option(option)
         record = {"option": option, "source": source, "steps": 0, "achieved": False}
         while True:                                                       # line 12
-            low._last_obs = obs_batch(obs)
-            action, buffer_action = low._sample_action(cfg.learning_starts)  # line 13: PAES
-            next_obs, reward, term, trunc, info = env.step(action[0])     # line 14
-            low.num_timesteps += 1
+            action, buffer_action = sb3.behaviour_action(low, obs, cfg.learning_starts)  # 13
+            next_obs, reward, term, trunc, info = env.step(action)        # line 14
             steps += 1
             record["steps"] += 1
             option_over = bool(term or trunc)
-            low.replay_buffer.add(                                        # line 15 (+ HER)
-                obs_batch(obs), obs_batch(next_obs), buffer_action,
-                np.array([reward], np.float32), np.array([option_over]),
-                [{"TimeLimit.truncated": bool(trunc and not term), "failed": info["failed"]}])
+            sb3.store_transition(                                         # line 15 (+ HER)
+                low, obs, next_obs, buffer_action, reward, option_over,
+                {"TimeLimit.truncated": bool(trunc and not term), "failed": info["failed"]})
             # the high level's intra-option transition, at every primitive step
             s_next = high_level_obs(next_obs["observation"])
             r_high = float(R.high_level_reward(goal, env.base.high_level_achieved()))
@@ -89,35 +75,18 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
                 break
         if goal_met and not option_over:
             # a separation episode stopped mid-option: close the HER episode there
-            _close_her_episode(agent)
+            sb3.close_her_episode(low.replay_buffer)
         options.append(record)
     return EpisodeResult(scenario, vision_guided, goal, int(bool(info["harvest_success"])),
                          info["failure_reason"], steps, options)
 
 
-def _close_her_episode(agent: Agent) -> None:
-    """Mark the last stored low-level transition as an episode end (a time-limit truncation:
-    it bootstraps), so HER can sample the option segment that was cut short."""
-    rb = agent.low.replay_buffer
-    pos = (rb.pos - 1) % rb.buffer_size
-    rb.dones[pos] = 1.0
-    rb.timeouts[pos] = 1.0
-    rb._compute_episode_length(0)  # noqa: SLF001 - HER's own bookkeeping of episode bounds
-
-
 def optimise(agent: Agent, env_steps: int) -> None:
     """Lines 24–25: DDPG then DIOL gradient steps in proportion to the episode's steps."""
-    cfg, low = agent.cfg, agent.low
-    if low.num_timesteps >= cfg.learning_starts:
-        n = math.ceil(env_steps * cfg.update_ratio)
-        if n > 0:
-            low.train(gradient_steps=n, batch_size=cfg.low_batch_size)
+    cfg = agent.cfg
+    sb3.train_after_episode(agent.low, env_steps, cfg.update_ratio, cfg.low_batch_size,
+                            cfg.learning_starts)
     agent.high.train(math.ceil(env_steps * cfg.high_update_ratio))
-
-
-def validation_seed(scenario: Scenario) -> int:
-    """A fixed reset seed per validation scene: every epoch meets the same worlds and noise."""
-    return int(np.random.SeedSequence([int(scenario.seed), 7]).generate_state(1)[0])
 
 
 def validate(agent: Agent) -> dict[str, float]:

@@ -1,9 +1,9 @@
-"""Training loop of the HAC baseline (`vgpa train --method hac`), under VGPA's contract.
+"""Training loop of the HAC baseline (`vgpa train --method hac`), under `training.contract`.
 
-Same env, same scenes, same budget (`TrainConfig`'s epochs × episodes × steps), same sink
-rows, same validation scenes and seeds, same epoch-end checkpoint folder and `LoopState`
-counters as Algorithm 1, so a HAC run resumes, sweeps and reports like a VGPA run. What HAC
-does within an episode is `agents.hac.HACAgent.run_episode`.
+Same env, same scenes, same world, same budget (`TrainConfig`'s epochs × episodes × steps),
+same sink rows, same validation scenes and seeds, same epoch-end checkpoint (`LoopState`
+counters, RNGs, atomic swap) as Algorithm 1, so a HAC run resumes, sweeps and reports like a
+VGPA run. What HAC does within an episode is `agents.hac.HACAgent.run_episode`.
 
 Shared knobs come from `TrainConfig` (learning rate, batch, nets, discount, τ, buffer, update
 ratio); HAC's own (H, λ, thresholds, sub-goal bounds) are `HACConfig`'s defaults.
@@ -11,14 +11,8 @@ ratio); HAC's own (H, λ, thresholds, sub-goal bounds) are `HACConfig`'s default
 
 from __future__ import annotations
 
-import json
 import math
-import pickle
-import random
-import shutil
 import time
-from typing import Any
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -28,25 +22,13 @@ from stable_baselines3.common.utils import set_random_seed
 from vgpa_cli.agents.hac import HACAgent, HACConfig, horizon_for, task_goal
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
-from vgpa_cli.training.algorithm1 import Hooks, Progress, Sink, record_episode
-from vgpa_cli.training.build import make_training_observer, pick_scenarios
-from vgpa_cli.training.checkpoint import CHECKPOINT, LoopState, checkpoint_dir, has_checkpoint
+from vgpa_cli.training.build import make_harvest_env, pick_scenarios
+from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
-from vgpa_cli.training.episode import EpisodeResult, validation_seed
-
-#: the PAES / vision-guidance columns of an epoch row, which HAC has none of
-NO_SCHEDULE = {f"{k}_{j}": None for k in ("alpha", "sigma", "gamma", "s")
-               for j in ("push", "grasp")}
-
-
-def baseline_epoch_row(epoch: int, val: dict[str, float], state: LoopState,
-                       extra: dict[str, Any]) -> dict[str, Any]:
-    """The `epochs` row of a method without vision guidance or a PAES schedule (HAC, flat)."""
-    return dict(epoch=epoch, high_success=val["high_success"],
-                low_success=val["low_success"], vg_episodes=0,
-                episodes_total=state.episode, env_steps_total=state.env_steps,
-                wall_time_s=state.wall_time_s, ema_high=state.ema_high, **NO_SCHEDULE,
-                extra={**extra, "first_reached": dict(state.first_reached)})
+from vgpa_cli.training.contract import (
+    EpisodeResult, Hooks, LoopState, Progress, Sink, epoch_row, record_episode, record_epoch,
+    validation_seed,
+)
 
 
 def hac_config(cfg: TrainConfig) -> HACConfig:
@@ -64,12 +46,6 @@ def hac_config(cfg: TrainConfig) -> HACConfig:
         noise_low=cfg.plain_sigma, noise_high=cfg.plain_sigma)
 
 
-def make_env(cfg: TrainConfig, scenes) -> StrawberryHarvestEnv:
-    return StrawberryHarvestEnv(scenarios=scenes, world_config=WorldConfig(),
-                                observer=make_training_observer(cfg.observer),
-                                max_steps=cfg.max_steps)
-
-
 def validate_hac(agent: HACAgent, env: StrawberryHarvestEnv, scenes) -> dict[str, float]:
     """Greedy validation on VGPA's validation scenes and seeds: harvests (high level) and
     sub-goals reached within H (low level)."""
@@ -84,7 +60,8 @@ def validate_hac(agent: HACAgent, env: StrawberryHarvestEnv, scenes) -> dict[str
 
 
 def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
-              resume: bool = False, hooks: Hooks | None = None) -> LoopState:
+              resume: bool = False, hooks: Hooks | None = None,
+              world: WorldConfig | None = None) -> LoopState:
     """Train the two-level HAC baseline for `cfg.epochs` epochs of `cfg.episodes_per_epoch`."""
     hooks = hooks or Hooks()
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
@@ -93,12 +70,13 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
     rng = np.random.default_rng(cfg.seed)
     scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
     val_scenes = scenes[: cfg.validation_scenes]
-    env = make_env(cfg, scenes)
+    env = make_harvest_env(cfg, scenes, world)
     env.reset(seed=cfg.seed)
     agent = HACAgent(hac_config(cfg), env.cfg.task, seed=cfg.seed + 1)
     state = LoopState()
     if resume and has_checkpoint(run_dir):
-        state, rng = load_hac_checkpoint(agent, env, run_dir)
+        state, rng = load_checkpoint(run_dir, env.np_random,
+                                     lambda folder: load_hac_parts(agent, folder))
     if progress:
         progress.start(cfg, state)
 
@@ -122,60 +100,33 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
         val = validate_hac(agent, env, val_scenes)
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
                           time.perf_counter() - t_epoch)
-        row = baseline_epoch_row(epoch, val, state, {
+        row = epoch_row(epoch, val, state, {
             "train_success": harvests / m2,
             "train_subgoals_reached": reached / subgoals if subgoals else 0.0,
             "subgoals_tested": tested, "test_penalties": penalties})
-        save_hac_checkpoint(agent, env, state, rng, run_dir)
-        sink.epoch(state, row)
-        if progress:
-            progress.epoch(row)
+        save_checkpoint(run_dir, state, rng, env.np_random,
+                        lambda folder: save_hac_parts(agent, folder))
+        record_epoch(state, row, sink, progress)
     return state
 
 
 # ---------------------------------------------------------------------------- checkpoints
-# The folder and `state.json` are VGPA's (`training.checkpoint`), so the runner's resume reads
-# the epoch the same way; the nets and both replay buffers are HAC's own.
-def save_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, state: LoopState,
-                        rng: np.random.Generator, run_dir: Path) -> Path:
-    final = checkpoint_dir(run_dir)
-    new, old = final.with_name(CHECKPOINT + "-new"), final.with_name(CHECKPOINT + "-old")
-    shutil.rmtree(new, ignore_errors=True)
-    new.mkdir(parents=True)
-    th.save(agent.state_dict(), new / "hac.pt")
-    np.savez(new / "hac_buffers.npz", **{f"{name}.{k}": v for name, b in agent.buffers().items()
-                                          for k, v in _filled(b).items()})
-    rngs = {"loop": rng.bit_generator.state, "env": env.np_random.bit_generator.state,
-            "python": random.getstate(), "numpy": np.random.get_state(),
-            "torch": th.get_rng_state()}
-    with open(new / "rng.pkl", "wb") as f:
-        pickle.dump(rngs, f)
-    (new / "state.json").write_text(json.dumps(asdict(state), indent=2) + "\n")
-    if final.exists():  # swap by renames: a kill mid-write keeps the old checkpoint
-        shutil.rmtree(old, ignore_errors=True)
-        final.rename(old)
-    new.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
-    return final
+# What a checkpoint holds of HAC (`training.checkpoint` writes the rest): both levels' nets,
+# optimisers and exploration generator in `hac.pt` (which alone rebuilds the greedy agent
+# for `vgpa eval --run`), and the filled part of both replay buffers.
+def save_hac_parts(agent: HACAgent, folder: Path) -> None:
+    th.save(agent.state_dict(), folder / "hac.pt")
+    np.savez(folder / "hac_buffers.npz", **{f"{name}.{k}": v
+                                             for name, b in agent.buffers().items()
+                                             for k, v in _filled(b).items()})
 
 
-def load_hac_checkpoint(agent: HACAgent, env: StrawberryHarvestEnv, run_dir: Path
-                        ) -> tuple[LoopState, np.random.Generator]:
-    folder = checkpoint_dir(run_dir)
+def load_hac_parts(agent: HACAgent, folder: Path) -> None:
     agent.load_state_dict(th.load(folder / "hac.pt", weights_only=False))
     with np.load(folder / "hac_buffers.npz") as data:
         for name, b in agent.buffers().items():
             _refill(b, {k.split(".", 1)[1]: data[k] for k in data.files
                         if k.startswith(name + ".")})
-    with open(folder / "rng.pkl", "rb") as f:
-        rngs = pickle.load(f)
-    rng = np.random.default_rng()
-    rng.bit_generator.state = rngs["loop"]
-    env.np_random.bit_generator.state = rngs["env"]
-    random.setstate(rngs["python"])
-    np.random.set_state(rngs["numpy"])
-    th.set_rng_state(rngs["torch"])
-    return LoopState(**json.loads((folder / "state.json").read_text())), rng
 
 
 # Only the filled part of a replay buffer is written: SB3 pickles its whole preallocated

@@ -1,9 +1,9 @@
 """A training run's life in the results database: create or resume, train, mark the end.
 
-`start_run` names the run (`<method>-<preset>-s<seed>-<UTC time>`), stores its resolved config
-and seed, and trains; `resume_run` rebuilds the config from the run row, drops rows beyond the
-last checkpoint and continues every counter. Ctrl-C marks the run KILLED, any other error
-FAILED, the end FINISHED.
+`start_run` names the run (`<method>-<preset>-s<seed>-<UTC time>`), stores its resolved
+`TrainConfig` and `WorldConfig` and its seed, and trains in that world; `resume_run` rebuilds
+both from the run row, drops rows beyond the last checkpoint and continues every counter.
+Ctrl-C (or SIGTERM) marks the run KILLED, any other error FAILED, the end FINISHED.
 """
 
 from __future__ import annotations
@@ -18,12 +18,14 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
-from vgpa_cli.db.store import Store
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.db.store import RunRecord, Store
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.training.algorithm1 import METHOD_OVERRIDES, METHODS, Hooks, Progress
-from vgpa_cli.training.checkpoint import LoopState, checkpoint_dir, has_checkpoint
-from vgpa_cli.training.config import TrainConfig, config_from_dict
-from vgpa_cli.training.episode import EpisodeResult
+from vgpa_cli.training import methods
+from vgpa_cli.training.build import pick_scenarios
+from vgpa_cli.training.checkpoint import saved_epoch
+from vgpa_cli.training.config import TrainConfig, config_from_dict, resolve_world
+from vgpa_cli.training.contract import EpisodeResult, Hooks, LoopState, Progress
 
 
 @dataclass
@@ -52,27 +54,28 @@ class StoreSink:
         self.store.heartbeat(self.run_id, state.epoch, state.episode, state.env_steps)
 
 
-def method_config(cfg: TrainConfig, method: str) -> TrainConfig:
-    if method not in METHODS:
-        raise VgpaError(f"unknown method '{method}' ({', '.join(sorted(METHODS))})")
-    return cfg.replace(method=method, **METHOD_OVERRIDES.get(method, {}))
-
-
 def run_name(cfg: TrainConfig) -> str:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     return f"{cfg.method}-{cfg.preset}-s{cfg.seed}-{stamp}"
 
 
 def start_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
-              progress: Progress | None = None, hooks: Hooks | None = None) -> int:
+              progress: Progress | None = None, hooks: Hooks | None = None,
+              world: WorldConfig | None = None) -> int:
     """Create the run row and train it; returns the run id."""
-    run_id = create_run(cfg, store, runs_dir)
+    run_id = create_run(cfg, store, runs_dir, world)
     train_run(run_id, store, progress, hooks)
     return run_id
 
 
-def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs")) -> int:
-    """The run's row (RUNNING, resolved config, seed) and its folder; returns the run id."""
+def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
+               world: WorldConfig | None = None) -> int:
+    """The run's row (RUNNING, resolved config and world, seed) and its folder; returns the
+    run id. Refuses, before writing anything, a method that contradicts its config and a
+    training suite holding held-out test scenarios."""
+    _check_trainable(cfg)
+    pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    world = world or WorldConfig()
     name = run_name(cfg)
     run_dir = Path(runs_dir) / name
     if run_dir.exists():  # two runs in the same second: make the name unique
@@ -80,35 +83,44 @@ def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs")) ->
         run_dir = Path(runs_dir) / name
     run_dir.mkdir(parents=True)
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    (run_dir / "world.json").write_text(json.dumps(world.to_dict(), indent=2) + "\n")
     return store.create_run(name, cfg.method, cfg.preset, cfg.to_dict(), cfg.seed,
-                            str(run_dir))
+                            str(run_dir), world_config=world.to_dict())
 
 
 def train_run(run_id: int, store: Store, progress: Progress | None = None,
               hooks: Hooks | None = None) -> None:
     """Train a freshly created run from its first epoch."""
     rec = store.get_run(run_id)
-    _execute(config_from_dict(rec.config), run_id, Path(rec.run_dir), store, progress, hooks,
-             resume=False)
+    _execute(rec, store, progress, hooks, resume=False)
 
 
 def resume_run(run_id: int, store: Store, progress: Progress | None = None,
                hooks: Hooks | None = None) -> int:
     """Continue run `run_id` from its last epoch-end checkpoint."""
     rec = store.get_run(run_id)
-    cfg = config_from_dict(rec.config)
     if rec.status == "FINISHED":
         raise VgpaError(f"run {run_id} has finished ({rec.epochs_done} epochs): nothing to resume")
-    if cfg.method not in METHODS:
-        raise VgpaError(f"run {run_id} has method '{cfg.method}', which this build cannot train")
-    run_dir = Path(rec.run_dir)
-    done = 0
-    if has_checkpoint(run_dir):
-        done = int(json.loads((checkpoint_dir(run_dir) / "state.json").read_text())["epoch"])
-    store.delete_after(run_id, done)
+    _check_trainable(config_from_dict(rec.config), f"run {run_id}: ")
+    store.delete_after(run_id, saved_epoch(Path(rec.run_dir)))
     store.set_status(run_id, "RUNNING")
-    _execute(cfg, run_id, run_dir, store, progress, hooks, resume=True)
+    _execute(store.get_run(run_id), store, progress, hooks, resume=True)
     return run_id
+
+
+def run_world(rec: RunRecord) -> WorldConfig:
+    """The world a run trained in (a run stored before schema 2 has none: the defaults it
+    was trained with)."""
+    return resolve_world(rec.world_config)
+
+
+def _check_trainable(cfg: TrainConfig, where: str = "") -> None:
+    """The config's method is a trained method and its switches are the method's own."""
+    try:
+        methods.check_consistent(cfg.method, {k: getattr(cfg, k)
+                                              for k in methods.method(cfg.method).forces})
+    except VgpaError as e:
+        raise VgpaError(f"{where}{e}") from None
 
 
 @contextmanager
@@ -132,12 +144,15 @@ def terminate_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def _execute(cfg: TrainConfig, run_id: int, run_dir: Path, store: Store,
-             progress: Progress | None, hooks: Hooks | None, resume: bool) -> None:
-    train = METHODS[cfg.method]
+def _execute(rec: RunRecord, store: Store, progress: Progress | None, hooks: Hooks | None,
+             resume: bool) -> None:
+    cfg = config_from_dict(rec.config)
+    train = methods.method(cfg.method, methods.TRAINED).train_function()
+    run_id = rec.id
     try:
         with terminate_as_interrupt():
-            train(cfg, run_dir, StoreSink(store, run_id), progress, resume=resume, hooks=hooks)
+            train(cfg, Path(rec.run_dir), StoreSink(store, run_id), progress, resume=resume,
+                  hooks=hooks, world=run_world(rec))
     except KeyboardInterrupt:
         store.set_status(run_id, "KILLED")
         raise

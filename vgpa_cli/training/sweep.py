@@ -3,9 +3,9 @@
     jobs = plan_sweep(["vgpa", "hac"], [0, 1, 2], "default", db_url="sqlite:///runs/vgpa.db")
     results = run_sweep(jobs, workers=2, backend="local")        # or backend="ray"
 
-A job is (method, seed, preset, overrides). Before it trains, the worker looks for a run of
-the same method, preset, seed *and resolved config* in the database: a FINISHED one is
-skipped, an unfinished one (KILLED, FAILED, or RUNNING left behind by a killed sweep) is
+A job is (method, seed, preset, overrides, world). Before it trains, the worker looks for a
+run of the same method, preset, seed, *resolved config and world* in the database: a
+FINISHED one is skipped, an unfinished one (KILLED, FAILED, or RUNNING left behind by a killed sweep) is
 resumed from its last checkpoint, none is created. So a sweep started again after a crash runs
 only what is missing, and a sweep with a changed config does not mistake old runs for its own.
 
@@ -44,6 +44,8 @@ class SweepJob:
     runs_dir: str
     overrides: dict[str, Any] = field(default_factory=dict)
     """TrainConfig fields on top of the preset (a config file's contents, --scenarios)."""
+    world: dict[str, Any] = field(default_factory=dict)
+    """WorldConfig fields of the runs' world (a config file's [world] table)."""
 
     @property
     def label(self) -> str:
@@ -86,32 +88,39 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def parse_methods(text: str) -> list[str]:
-    from vgpa_cli.training.algorithm1 import METHODS
+    from vgpa_cli.training.methods import TRAINED_NAMES
     methods = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
+    unknown = [m for m in methods if m not in TRAINED_NAMES]
     if unknown or not methods:
         raise VgpaError(f"unknown method(s) {', '.join(unknown) or '(none)'} "
-                        f"(choose from {', '.join(sorted(METHODS))})")
+                        f"(choose from {', '.join(TRAINED_NAMES)})")
     return list(dict.fromkeys(methods))
 
 
 def plan_sweep(methods: Sequence[str], seeds: Sequence[int], preset: str, db_url: str,
-               runs_dir: str | Path = "runs", overrides: dict[str, Any] | None = None
-               ) -> list[SweepJob]:
+               runs_dir: str | Path = "runs", overrides: dict[str, Any] | None = None,
+               world: dict[str, Any] | None = None) -> list[SweepJob]:
     """The jobs of a sweep, seeds outermost, so an interrupted sweep has every method at the
     first seeds rather than every seed of the first method. Paths are made absolute: a worker
-    may start in another directory (Ray)."""
-    from vgpa_cli.training.config import preset_config
+    may start in another directory (Ray). A bad override, a config contradicting a method,
+    a missing folder or one holding test scenarios fails here, once, before any job."""
+    from vgpa_cli.training.build import pick_scenarios
+    from vgpa_cli.training.config import resolve_world
+    from vgpa_cli.training.methods import method_config
     overrides = dict(overrides or {})
     if "scenarios" in overrides:
         overrides["scenarios"] = str(Path(overrides["scenarios"]).resolve())
-    cfg = preset_config(preset, **overrides)  # fail here, once, on a bad override
-    if not Path(cfg.scenarios).is_dir():
-        raise VgpaError(f"scenario folder not found: {cfg.scenarios} "
+    cfgs = [method_config(m, preset, **overrides) for m in methods]
+    resolve_world(world)
+    folder = cfgs[0].scenarios if cfgs else overrides.get("scenarios", "scenarios/train")
+    if not Path(folder).is_dir():
+        raise VgpaError(f"scenario folder not found: {folder} "
                         "(run `vgpa scenarios gen` first)")
-    overrides.setdefault("scenarios", str(Path(cfg.scenarios).resolve()))
+    pick_scenarios(folder, 1)
+    overrides.setdefault("scenarios", str(Path(folder).resolve()))
     url = absolute_sqlite(db_url)
-    return [SweepJob(m, int(s), preset, url, str(Path(runs_dir).resolve()), overrides)
+    return [SweepJob(m, int(s), preset, url, str(Path(runs_dir).resolve()), overrides,
+                     dict(world or {}))
             for s in seeds for m in methods]
 
 
@@ -124,26 +133,40 @@ def absolute_sqlite(url: str) -> str:
 
 
 def job_config(job: SweepJob):
-    from vgpa_cli.training.config import preset_config
-    from vgpa_cli.training.runner import method_config
-    return method_config(preset_config(job.preset, **{**job.overrides, "seed": job.seed}),
-                         job.method)
+    from vgpa_cli.training.methods import method_config
+    return method_config(job.method, job.preset, **{**job.overrides, "seed": job.seed})
 
 
-def find_existing(store, cfg) -> Any | None:
-    """The latest run of this exact resolved config, if any.
+def job_world(job: SweepJob):
+    from vgpa_cli.training.config import resolve_world
+    return resolve_world(job.world)
+
+
+def find_existing(store, cfg, world=None) -> Any | None:
+    """The latest run of this exact resolved config and world (None: the default), if any.
 
     A stored config that lacks a field `TrainConfig` has gained since counts as having that
     field's default: the convention is that a new field defaults to the behaviour before it
-    existed, so adding a knob does not orphan every stored run of a sweep."""
+    existed, so adding a knob does not orphan every stored run of a sweep. The same holds for
+    the world, and a run stored before worlds were (schema 1) trained in the default one."""
+    from vgpa_cli.config import WorldConfig
     from vgpa_cli.training.config import TrainConfig
 
     def plain(d: dict) -> dict:
         return json.loads(json.dumps(d, default=str))
 
     wanted, defaults = plain(cfg.to_dict()), plain(TrainConfig().to_dict())
+    wanted_world = plain((world or WorldConfig()).to_dict())
+
+    def same_world(stored: dict | None) -> bool:
+        try:
+            return plain(WorldConfig.from_dict(stored).to_dict()) == wanted_world
+        except VgpaError:  # a world of fields this code no longer has
+            return False
+
     same = [r for r in store.list_runs() if r.method == cfg.method and r.preset == cfg.preset
-            and r.seed == cfg.seed and {**defaults, **r.config} == wanted]
+            and r.seed == cfg.seed and {**defaults, **r.config} == wanted
+            and same_world(r.world_config)]
     return same[-1] if same else None
 
 
@@ -157,8 +180,8 @@ def run_job(job: SweepJob) -> JobResult:
     th.set_num_threads(1)
     t0 = time.perf_counter()
     store = Store(job.db_url)
-    cfg = job_config(job)
-    found = find_existing(store, cfg)
+    cfg, world = job_config(job), job_world(job)
+    found = find_existing(store, cfg, world)
     if found is not None and found.status == "FINISHED":
         action, run_id = "skipped", found.id
     elif found is not None:
@@ -166,7 +189,7 @@ def run_job(job: SweepJob) -> JobResult:
         resume_run(run_id, store)
     else:
         action = "started"
-        run_id = create_run(cfg, store, Path(job.runs_dir))
+        run_id = create_run(cfg, store, Path(job.runs_dir), world)
         train_run(run_id, store)
     rec = store.get_run(run_id)
     ep = store.epochs_frame([run_id])
