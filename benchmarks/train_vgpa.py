@@ -31,26 +31,27 @@ from pathlib import Path
 import numpy as np
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.registry import controller_for_run
 from vgpa_cli.agents.scripted import make_baseline
+from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.perception import make_env
 from vgpa_cli.evaluation.protocol import evaluate
 from vgpa_cli.reports.table1 import level_summary
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.build import build_agent
-from vgpa_cli.training.config import config_from_dict, resolve_config
+from vgpa_cli.training.config import config_from_dict
 from vgpa_cli.training.episode import optimise, run_episode
-from vgpa_cli.training.runner import start_run
+from vgpa_cli.training.methods import controller_for_run, run_settings
+from vgpa_cli.training.runner import run_world, start_run
 
 LEVELS = ("slight", "moderate", "dense", "all")
 
 
 # ---------------------------------------------------------------------------- throughput
-def trainer_rate(cfg, steps: int) -> float:
+def trainer_rate(cfg, steps: int, world=None) -> float:
     """Env steps/s of Algorithm 1's episode loop (PAES acting, both buffers, DDPG and DIOL
     updates after each episode), after the warm-up."""
-    agent = build_agent(cfg)
+    agent = build_agent(cfg, world)
     rng = np.random.default_rng(0)
 
     def run(n: int) -> int:
@@ -68,7 +69,7 @@ def trainer_rate(cfg, steps: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def sb3_rate(cfg, steps: int) -> float:
+def sb3_rate(cfg, steps: int, world=None) -> float:
     """Env steps/s of plain SB3 DDPG + HER `learn()` on the same option env, same nets,
     batch and update ratio (train_freq k steps, k·ratio gradient steps)."""
     from stable_baselines3 import DDPG, HerReplayBuffer
@@ -76,7 +77,8 @@ def sb3_rate(cfg, steps: int) -> float:
 
     from vgpa_cli.training.build import make_option_env, pick_scenarios
 
-    agent_env = make_option_env(cfg, pick_scenarios(cfg.scenarios, cfg.n_scenarios))
+    agent_env = make_option_env(cfg, pick_scenarios(cfg.scenarios, cfg.n_scenarios),
+                                world=world)
     freq = 4
     model = DDPG("MultiInputPolicy", agent_env, learning_rate=cfg.low_lr,
                  buffer_size=cfg.low_buffer_size, learning_starts=cfg.learning_starts,
@@ -93,13 +95,13 @@ def sb3_rate(cfg, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def throughput(cfg, steps: int, rounds: int = 2) -> dict:
+def throughput(cfg, steps: int, rounds: int = 2, world=None) -> dict:
     # a smaller buffer for both (same for both): a 1e6 HER buffer is ~0.5 GB per build
     cfg = cfg.replace(low_buffer_size=100_000)
     ours, theirs = [], []
     for _ in range(rounds):  # interleaved, so the machine's noise hits both alike
-        ours.append(trainer_rate(cfg, steps))
-        theirs.append(sb3_rate(cfg, steps))
+        ours.append(trainer_rate(cfg, steps, world))
+        theirs.append(sb3_rate(cfg, steps, world))
     o, t = float(np.median(ours)), float(np.median(theirs))
     return {"trainer_steps_per_s": round(o, 1), "sb3_learn_steps_per_s": round(t, 1),
             "ratio": round(o / t, 3), "steps_per_round": steps, "rounds": rounds,
@@ -113,9 +115,10 @@ def evaluate_all(store: Store, run_id: int, suite: Path, trials: int) -> dict:
     rec = store.get_run(run_id)
     out: dict = {}
     for perception in ("state", "camera"):
-        for method, controller, rid in (("vgpa", controller_for_run(rec), run_id),
-                                        ("direct", make_baseline("direct"), None)):
-            env = make_env(scenes, perception, "color")
+        for method, controller, rid, world in (
+                (rec.method, controller_for_run(rec), run_id, run_world(rec)),
+                ("direct", make_baseline("direct"), None, WorldConfig())):
+            env = make_env(scenes, perception, "color", world=world)
             t0 = time.perf_counter()
             eid = evaluate(controller, scenes, trials, perception, store, method, run_id=rid,
                            suite=str(suite), detector="color", progress=False, env=env)
@@ -139,10 +142,11 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
     import dataclasses
 
     scenes = load_suite(suite)
-    base = controller_for_run(store.get_run(run_id))
+    rec = store.get_run(run_id)
+    base = controller_for_run(rec)
     scratch = Store("sqlite://")
     out: dict = {}
-    env = make_env(scenes, "state", None)
+    env = make_env(scenes, "state", None, world=run_world(rec))
     for schedule in ("policy", "vision", "grasp"):
         controller = dataclasses.replace(base, schedule=schedule)
         pushes = reached = 0
@@ -218,7 +222,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--preset", default="default")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--config", default=None, help="JSON/TOML TrainConfig overrides")
+    ap.add_argument("--method", default="vgpa", help="vgpa or an ablation (no-vg, no-paes)")
+    ap.add_argument("--config", default=None, help="JSON/TOML TrainConfig overrides (and a "
+                                                   "[world] table), or inline JSON")
     ap.add_argument("--db", default="sqlite:///runs/bench.db")
     ap.add_argument("--suite", default="scenarios/test")
     ap.add_argument("--trials", type=int, default=1)
@@ -232,16 +238,16 @@ def main() -> None:
     args = ap.parse_args()
     store = Store(args.db)
     if args.run is None:
-        cfg = resolve_config(args.preset, Path(args.config) if args.config else None,
-                             seed=args.seed)
-    else:  # the run's own config (the flags' would misreport it, and its throughput)
-        cfg = config_from_dict(store.get_run(args.run).config)
+        cfg, world = run_settings(args.method, args.preset, args.config, seed=args.seed)
+    else:  # the run's own config and world (the flags' would misreport it, and its throughput)
+        rec = store.get_run(args.run)
+        cfg, world = config_from_dict(rec.config), run_world(rec)
     result: dict = {"preset": cfg.preset, "seed": cfg.seed, "config": cfg.to_dict()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.run is None:
         t0 = time.perf_counter()
-        run_id = start_run(cfg, store)
+        run_id = start_run(cfg, store, world=world)
         result["train_wall_s"] = round(time.perf_counter() - t0, 1)
     else:
         run_id = args.run
@@ -261,7 +267,7 @@ def main() -> None:
     result["schedules"] = diagnose(store, run_id, Path(args.suite), args.trials)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     if args.throughput_steps > 0 and not args.diagnose_only:  # last: the trained run's figures are safe by then
-        result["throughput"] = throughput(cfg, args.throughput_steps)
+        result["throughput"] = throughput(cfg, args.throughput_steps, world=world)
         print("throughput", result["throughput"], flush=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     write_markdown(out.with_suffix(".md"), result)
