@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sqlite3
+from pathlib import Path
 
 import pytest
 
@@ -113,12 +114,78 @@ def test_other_schema_version_is_refused(tmp_path):
     path = tmp_path / "old.db"
     Store(f"sqlite:///{path}")
     con = sqlite3.connect(path)
-    con.execute("UPDATE meta SET value = '0' WHERE key = 'schema_version'")
+    con.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
     con.commit()
     con.close()
-    with pytest.raises(DatabaseError, match=f"schema version 0; this vgpa uses version "
-                                            f"{SCHEMA_VERSION}"):
+    with pytest.raises(DatabaseError, match=f"schema version 99; this vgpa uses version "
+                                            f"{SCHEMA_VERSION} and cannot migrate it"):
         Store(f"sqlite:///{path}")
+
+
+V1_DUMP = Path(__file__).parent / "data" / "schema_v1.sql"
+
+
+def v1_database(path):
+    """A file holding what vgpa wrote before issue 14 (schema version 1)."""
+    con = sqlite3.connect(path)
+    con.executescript(V1_DUMP.read_text())
+    con.close()
+    return f"sqlite:///{path}"
+
+
+def test_a_schema_1_database_is_migrated_and_keeps_its_rows(tmp_path):
+    url = v1_database(tmp_path / "v1.db")
+    store = Store(url)
+    con = sqlite3.connect(tmp_path / "v1.db")
+    assert con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone() == (
+        str(SCHEMA_VERSION),)
+    columns = {t: {r[1] for r in con.execute(f"PRAGMA table_info({t})")}
+               for t in ("runs", "evaluations", "trials")}
+    con.close()
+    assert {"world_config"} <= columns["runs"]
+    assert {"suite_hash", "suite_split", "weights", "shift", "shift_params",
+            "world_config"} <= columns["evaluations"]
+    assert "search_time_s" in columns["trials"]
+    (run,) = store.list_runs()
+    assert (run.method, run.status, run.world_config) == ("vgpa", "FINISHED", None)
+    assert store.epochs_frame([run.id])["high_success"].tolist() == [0.25]
+    evs = store.list_evaluations()
+    assert [(e.method, e.suite_hash, e.shift) for e in evs] == [("direct", None, ""),
+                                                                 ("vgpa", None, "")]
+    assert len(store.trials_frame()) == 4 and store.trials_frame()["search_time_s"].isna().all()
+    # the migrated database takes schema-2 rows beside the old ones, and opens again
+    eid = store.create_evaluation("direct", "scenarios/test", "state", 1, suite_hash="ab" * 32,
+                                  suite_split="test", shift="")
+    store.add_trial(eid, scenario_id="a", level="slight", trial=0, success=1, harvest_time_s=1,
+                    sim_time_s=1, compute_time_s=0, steps=1, search_time_s=0.25)
+    assert Store(url).get_evaluation(eid).suite_hash == "ab" * 32
+
+
+def test_report_on_a_migrated_database_keeps_old_suites_apart(tmp_path):
+    """Schema-1 evaluations recorded no content: their suite is known by its folder only and
+    stands under its own heading, never pooled with a hashed evaluation of that folder."""
+    import pandas as pd
+    from typer.testing import CliRunner
+
+    from vgpa_cli.cli.app import app
+
+    url = v1_database(tmp_path / "v1.db")
+    store = Store(url)
+    eid = store.create_evaluation("direct", "scenarios/test", "state", 1, suite_hash="cd" * 32,
+                                  suite_split="test")
+    store.add_trial(eid, scenario_id="a", level="slight", trial=0, success=0,
+                    failure_reason="timeout", harvest_time_s=8, sim_time_s=8,
+                    compute_time_s=0, steps=200)
+    store.finish_evaluation(eid)
+    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(tmp_path / "rep")])
+    assert r.exit_code == 0, r.output
+    t = pd.read_csv(tmp_path / "rep" / "table1.csv", keep_default_na=False)
+    direct = t[(t.method == "direct") & (t.level == "all")]
+    assert sorted(direct.suite) == ["cdcdcdcdcdcd", "unhashed"]
+    assert direct.set_index("suite").loc["unhashed", "trials"] == 3  # the v1 evaluation alone
+    assert direct.set_index("suite").loc["cdcdcdcdcdcd", "trials"] == 1
+    md = (tmp_path / "rep" / "table1.md").read_text()
+    assert md.index("content cdcdcdcdcdcd") < md.index("content not recorded")
 
 
 def test_bad_urls_are_one_line_errors(tmp_path):

@@ -142,8 +142,9 @@ def _prepare(engine: Engine, url: str) -> None:
 
 
 def _can_migrate(version: str) -> bool:
-    return version.isdigit() and all(v in MIGRATIONS for v in
-                                     range(int(version) + 1, SCHEMA_VERSION + 1))
+    """An older version whose every later version's changes are known."""
+    return (version.isdigit() and int(version) < SCHEMA_VERSION
+            and all(v in MIGRATIONS for v in range(int(version) + 1, SCHEMA_VERSION + 1)))
 
 
 def migrate(engine: Engine, version: int) -> None:
