@@ -100,3 +100,117 @@ def test_runs_list_and_show(fixture_db, monkeypatch):
     assert r.exit_code == 0 and "RUNNING" in r.output and "0.750" in r.output
     r = CliRunner().invoke(app, ["runs", "show", "7", "--db", fixture_db])
     assert r.exit_code == 2 and "unknown run id 7" in r.output
+
+
+# ---------------------------------------------------------------------------- issue 14: keys
+def _eval(store, method, suite_dir, perception="state", detector=None, shift="", oks=(1, 0),
+          run_id=None, search=None):
+    """A finished evaluation of `method` on the scenarios in `suite_dir`, recorded as
+    `evaluate` records it (the suite's content hash and split)."""
+    from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import suite_hash, suite_split
+
+    scen = load_suite(suite_dir)
+    eid = store.create_evaluation(method, str(suite_dir), perception, 1, run_id=run_id,
+                                  detector=detector, suite_hash=suite_hash(scen),
+                                  suite_split=suite_split(scen), shift=shift)
+    for s, ok in zip(scen, oks):
+        store.add_trial(eid, scenario_id=s.id, level="slight", trial=0, success=ok,
+                        failure_reason=None if ok else "timeout", harvest_time_s=3.0,
+                        sim_time_s=2.5, compute_time_s=0.5, steps=60, search_time_s=search)
+    store.finish_evaluation(eid)
+    return eid
+
+
+@pytest.fixture()
+def two_suites(tmp_path):
+    """Two scenes of the held-out suite and two of the training suite, as folders."""
+    import shutil
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    out = {}
+    for split, ids in (("test", ["test-slight-000", "test-slight-001"]),
+                       ("train", ["train-slight-000", "train-slight-001"])):
+        d = tmp_path / split
+        d.mkdir()
+        for sid in ids:
+            shutil.copy(root / split / f"{sid}.json", d / f"{sid}.json")
+        out[split] = d
+    return out
+
+
+def _report(url, out, *extra):
+    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(out), *extra])
+    assert r.exit_code == 0, r.output
+    t = pd.read_csv(out / "table1.csv")
+    text = ["suite", "split", "detector", "weights", "shift", "world"]
+    t[text] = t[text].fillna("").astype(str)
+    return t, (out / "table1.md").read_text()
+
+
+def test_a_later_eval_on_another_suite_does_not_replace_the_held_out_row(two_suites, tmp_path):
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    s = Store(url)
+    _eval(s, "direct", two_suites["test"], oks=(1, 1))
+    _eval(s, "direct", two_suites["train"], oks=(0, 0))  # later, on the training suite
+    t, md = _report(url, tmp_path / "rep")
+    assert {"suite", "detector", "split", "shift", "privileged"} <= set(t.columns)
+    rows = t[t.level == "all"].set_index("split")
+    assert rows.loc["test", "success_rate"] == 1.0 and rows.loc["train", "success_rate"] == 0.0
+    # one heading per suite, the held-out one first, then the other
+    assert md.index("held-out (test split)") < md.index("train split")
+    assert t["split"].tolist()[0] == "test"
+
+
+def test_rows_of_other_detectors_shifts_and_regenerated_suites_are_never_pooled(
+        two_suites, tmp_path):
+    import json
+
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    s = Store(url)
+    _eval(s, "direct", two_suites["test"], "camera", "color", oks=(1, 1))
+    _eval(s, "direct", two_suites["test"], "camera", "mask", oks=(0, 1))
+    _eval(s, "direct", two_suites["test"], "state", oks=(1, 0))
+    _eval(s, "direct", two_suites["test"], "state", shift="camera_pose", oks=(0, 0))
+    t, md = _report(url, tmp_path / "rep")
+    rows = t[t.level == "all"]
+    got = sorted(zip(rows.perception, rows.detector, rows["shift"], rows.success_rate))
+    assert got == [("camera", "color", "", 1.0), ("camera", "mask", "", 0.5),
+                   ("state", "", "", 0.5), ("state", "", "camera_pose", 0.0)]
+    assert "| shift |" in md  # the suite has a shifted row: the column is shown
+    # the same folder regenerated (other content) is another suite, not a replacement
+    f = two_suites["test"] / "test-slight-000.json"
+    doc = json.loads(f.read_text())
+    doc["target"]["mass"] += 0.001
+    f.write_text(json.dumps(doc))
+    _eval(s, "direct", two_suites["test"], "state", oks=(1, 1))
+    t, _ = _report(url, tmp_path / "rep2")
+    state = t[(t.level == "all") & (t.perception == "state") & (t["shift"] == "")]
+    assert sorted(state.success_rate) == [0.5, 1.0] and state.suite.nunique() == 2
+
+
+def test_report_suite_selects_one_suite(two_suites, tmp_path):
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    s = Store(url)
+    _eval(s, "direct", two_suites["test"])
+    _eval(s, "scripted-push", two_suites["train"])
+    t, md = _report(url, tmp_path / "rep", "--suite", str(two_suites["train"]))
+    assert t["method"].unique().tolist() == ["scripted-push"] and set(t.split) == {"train"}
+    assert "held-out (test split)" not in md and "train split" in md
+    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(tmp_path / "r3"),
+                                 "--suite", str(tmp_path / "nowhere")])
+    assert r.exit_code == 2 and r.output.startswith("error:")
+
+
+def test_privileged_rows_are_labelled(two_suites, tmp_path):
+    url = f"sqlite:///{tmp_path / 'k.db'}"
+    s = Store(url)
+    _eval(s, "oracle", two_suites["test"], oks=(1, 1), search=1.5)
+    _eval(s, "direct", two_suites["test"])
+    t, md = _report(url, tmp_path / "rep")
+    by = t[t.level == "all"].set_index("method")
+    assert bool(by.loc["oracle", "privileged"]) and not bool(by.loc["direct", "privileged"])
+    assert by.loc["oracle", "mean_search_time_s"] == pytest.approx(1.5)
+    assert by.loc["oracle", "mean_harvest_time_s"] == pytest.approx(3.0)  # search not in it
+    assert "| oracle (privileged) | state |" in md
