@@ -15,3 +15,200 @@ def test_shipped_noise_model_is_fitted_on_the_training_split_only():
     assert source["split"] == "train"
     assert source["suites"] and all(not s.rstrip("/").endswith("test") for s in source["suites"])
     assert "training split only" in source["note"]
+
+
+# ---------------------------------------------------------------------------- suites
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+from typer.testing import CliRunner  # noqa: E402
+
+from vgpa_cli.cli.app import app  # noqa: E402
+from vgpa_cli.db.store import Store  # noqa: E402
+from vgpa_cli.scenarios.io import load_suite  # noqa: E402
+from vgpa_cli.suites import suite_hash  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAIN, TEST = ROOT / "scenarios" / "train", ROOT / "scenarios" / "test"
+
+
+def _copy(ids, dest: Path) -> Path:
+    dest.mkdir(parents=True, exist_ok=True)
+    for sid in ids:
+        split = sid.split("-")[0]
+        shutil.copy(ROOT / "scenarios" / split / f"{sid}.json", dest / f"{sid}.json")
+    return dest
+
+
+def test_a_suite_is_known_by_its_content_not_its_folder_or_certificate(tmp_path, monkeypatch):
+    from vgpa_cli.scenarios.model import Scenario
+
+    ids = ["test-slight-000", "test-dense-000"]
+    a, b = _copy(ids, tmp_path / "a"), _copy(ids, tmp_path / "b")
+    digest = suite_hash(load_suite(a))
+    assert suite_hash(load_suite(b)) == digest == suite_hash(load_suite(b)[::-1])
+    # a file written another way (indent, key order) is the same suite
+    f = b / "test-dense-000.json"
+    doc = json.loads(f.read_text())
+    f.write_text(json.dumps(doc, indent=None, sort_keys=False))
+    assert suite_hash(load_suite(b)) == digest
+    # any number the world is built from makes it another suite
+    doc["obstacles"][0]["diameter"] += 0.0005
+    f.write_text(json.dumps(doc))
+    assert suite_hash(load_suite(b)) != digest
+    # certifying a scene (the oracle's `certificate`) says something about it, not what it is
+    plain = Scenario.to_json
+    monkeypatch.setattr(Scenario, "to_json",
+                        lambda self: {**plain(self), "certificate": {"plan": ["push"]}})
+    assert suite_hash(load_suite(a)) == digest
+
+
+@pytest.mark.parametrize("ids", [["test-slight-000", "test-moderate-000"],
+                                 ["train-slight-000", "train-dense-000", "test-dense-003"]])
+def test_train_refuses_a_suite_holding_test_scenarios(ids, tmp_path):
+    """Every scenario says which split it belongs to: a held-out scene in a training folder
+    (the whole test suite, or one copied in) is refused before any run is written."""
+    folder = _copy(ids, tmp_path / "suite")
+    db = f"sqlite:///{tmp_path / 'v.db'}"
+    for args in (["train", "--preset", "smoke", "--scenarios", str(folder)],
+                 ["sweep", "--methods", "vgpa", "--seeds", "0", "--preset", "smoke",
+                  "--scenarios", str(folder)]):
+        r = CliRunner().invoke(app, [*args, "--db", db, "--runs-dir", str(tmp_path / "runs")])
+        assert r.exit_code == 2, r.output
+        lines = r.output.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error:") and "held-out" in lines[0]
+    assert Store(db).list_runs() == [] and not (tmp_path / "runs").exists()
+
+
+def test_the_shipped_test_suite_itself_is_refused(tmp_path):
+    r = CliRunner().invoke(app, ["train", "--preset", "smoke", "--scenarios", str(TEST),
+                                 "--db", f"sqlite:///{tmp_path / 'v.db'}"])
+    assert r.exit_code == 2 and "60 of 60 scenarios belong to the held-out 'test' split" in \
+        r.output
+
+
+# ---------------------------------------------------------------------------- one method record
+def test_a_config_contradicting_its_method_is_a_one_line_error(tmp_path):
+    db = f"sqlite:///{tmp_path / 'v.db'}"
+    cases = [(["--method", "vgpa", "--config", '{"paes": false}'], "method 'no-paes'"),
+             (["--method", "no-vg", "--config", '{"vision_guidance": true}'], "method 'vgpa'"),
+             (["--method", "hac", "--config", '{"paes": true}'], "no registered method"),
+             (["--method", "vgpa", "--config", '{"method": "flat"}'], "config says method")]
+    for args, message in cases:
+        r = CliRunner().invoke(app, ["train", "--preset", "smoke", "--scenarios", str(TRAIN),
+                                     "--db", db, "--runs-dir", str(tmp_path / "runs"), *args])
+        lines = r.output.strip().splitlines()
+        assert r.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error:"), r.output
+        assert message in lines[0], lines[0]
+    assert Store(db).list_runs() == []
+
+
+def test_a_consistent_config_is_stored_under_its_method(tmp_path):
+    from vgpa_cli.training.methods import run_settings
+
+    cfg, world = run_settings("no-paes", "smoke", '{"paes": false, "epochs": 3}', seed=4)
+    assert (cfg.method, cfg.paes, cfg.vision_guidance, cfg.epochs, cfg.seed) == (
+        "no-paes", False, True, 3, 4)
+    hac, _ = run_settings("hac", "smoke")  # the name forces its switches
+    assert (hac.paes, hac.vision_guidance) == (False, False)
+
+
+def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch):
+    from vgpa_cli.agents import scripted
+    from vgpa_cli.cli import eval as eval_cli
+    from vgpa_cli.training import methods
+
+    for m in methods.METHODS.values():
+        if m.kind == methods.TRAINED:
+            assert callable(m.train_function()) and callable(methods._resolve(m.loader))
+    assert eval_cli.BASELINE_NAMES == methods.BASELINE_NAMES == ("direct", "scripted-push",
+                                                                 "oracle")
+    assert methods.PRIVILEGED == {"oracle"} and methods.METHODS["oracle"].label == \
+        "oracle (privileged)"
+    # a baseline's factory is looked up when used: a controller added to BASELINES later
+    # (the oracle) needs no change here
+    class Fake:
+        name = "oracle"
+
+    monkeypatch.setitem(scripted.BASELINES, "oracle", Fake)
+    assert isinstance(methods.method("oracle").controller(), Fake)
+    assert methods.method("direct").controller().name == "direct"
+    with pytest.raises(Exception, match="unknown baseline 'hac'"):
+        methods.method("hac", methods.BASELINE)
+
+
+# ---------------------------------------------------------------------------- code version
+def test_code_version_says_when_the_tree_was_dirty(tmp_path):
+    from vgpa_cli import __version__
+    from vgpa_cli.db.store import code_version
+
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(tmp_path)]
+    subprocess.run([*git, "init", "-q"], check=True)
+    (tmp_path / "a.py").write_text("x = 1\n")
+    subprocess.run([*git, "add", "a.py"], check=True)
+    subprocess.run([*git, "commit", "-qm", "one"], check=True)
+    clean = code_version(tmp_path)
+    assert clean.startswith(f"{__version__}+g") and not clean.endswith(".dirty")
+    (tmp_path / "a.py").write_text("x = 2\n")
+    code_version.cache_clear()
+    assert code_version(tmp_path) == clean + ".dirty"
+    code_version.cache_clear()
+
+
+# ---------------------------------------------------------------------------- structure
+PACKAGE = ROOT / "vgpa_cli"
+
+
+def _imports(path: Path) -> set[str]:
+    import ast
+
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+    return names
+
+
+def test_the_training_package_has_no_import_loop():
+    """Every import inside training/ (at the top or in a function) points one way."""
+    mods = {f"vgpa_cli.training.{p.stem}": p for p in (PACKAGE / "training").glob("*.py")}
+    graph = {m: {i for i in _imports(p) if i in mods} for m, p in mods.items()}
+    state: dict[str, int] = {}
+
+    def visit(m: str, path: list[str]) -> None:
+        state[m] = 1
+        for n in graph[m]:
+            assert state.get(n) != 1, "import loop: " + " -> ".join(path + [m, n])
+            if n not in state:
+                visit(n, path + [m])
+        state[m] = 2
+
+    for m in mods:
+        if m not in state:
+            visit(m, [])
+    # the loop contract imports no loop; the loops do not import each other
+    loops = {"algorithm1", "hac_loop", "flat_loop"}
+    for name in ("contract", *loops):
+        imported = {i.rsplit(".", 1)[-1] for i in graph[f"vgpa_cli.training.{name}"]}
+        assert not imported & (loops - {name}), name
+
+
+def test_sb3_private_members_and_checkpoint_mechanics_live_in_one_place_each():
+    private = ("_last_obs", "_sample_action(", "_compute_episode_length", "_current_ep_start")
+    mechanics = (".rename(", "rng.pkl", "random.setstate")
+    found: dict[str, set[str]] = {w: set() for w in private + mechanics}
+    for path in PACKAGE.rglob("*.py"):
+        text = path.read_text()
+        for word in found:
+            if word in text:
+                found[word].add(path.relative_to(PACKAGE).as_posix())
+    adapter, paes = "agents/sb3_adapter.py", "agents/paes.py"  # paes: the override itself
+    for word in private:
+        assert found[word] <= {adapter, paes}, (word, found[word])
+    assert found["rng.pkl"] == {"training/checkpoint.py"}
+    assert found[".rename("] == {"training/checkpoint.py"}
+    assert found["random.setstate"] == {"training/checkpoint.py"}

@@ -30,10 +30,43 @@ def test_gen_writes_the_two_suites(generated):
     assert len(train) == 100 and len(test) == 60
     assert all(n >= 25 for n in Counter(s.level for s in train).values())
     assert Counter(s.level for s in test) == {"slight": 20, "moderate": 20, "dense": 20}
-    assert not {s.id for s in train} & {s.id for s in test}
+    assert_disjoint(train, test)
     for f in (generated / "test").glob("*.json"):
         doc = json.loads(f.read_text())
         assert doc["id"] == f.stem and doc["level"] in ("slight", "moderate", "dense")
+
+
+def scene_content(s):
+    """What a scene is, without its name: ids differ by prefix ("train-", "test-") whatever
+    the scenes are, so comparing ids could never find a shared scene."""
+    doc = s.to_json()
+    return json.dumps({k: v for k, v in doc.items() if k not in ("id", "suite")},
+                      sort_keys=True)
+
+
+def assert_disjoint(train, test):
+    """No held-out scene (its content, or its seed) is in the training suite, and each suite
+    says which split it is — what `vgpa train` checks before training."""
+    assert {s.suite for s in train} == {"train"} and {s.suite for s in test} == {"test"}
+    assert not {scene_content(s) for s in train} & {scene_content(s) for s in test}
+    assert not {s.seed for s in train} & {s.seed for s in test}
+
+
+def test_disjointness_check_finds_a_held_out_scene_under_another_name(suites):
+    import dataclasses
+
+    train, test = suites["train"], suites["test"]
+    assert_disjoint(train, test)
+    leaked = dataclasses.replace(test[7], id="train-slight-999", suite="train")
+    with pytest.raises(AssertionError):
+        assert_disjoint([*train, leaked], test)
+
+
+def test_shipped_suites_are_disjoint():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "scenarios"
+    assert_disjoint(load_suite(root / "train"), load_suite(root / "test"))
 
 
 def test_same_seed_writes_byte_identical_files(generated, tmp_path):
