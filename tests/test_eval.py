@@ -14,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from vgpa_cli.cli.app import app
+from vgpa_cli.config import WorldConfig
 from vgpa_cli.db import Store
 from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.scenarios.io import load_suite
@@ -118,3 +119,63 @@ def test_evaluate_missing_does_only_what_is_not_there(suite3, tmp_path):
     ev = store.create_evaluation("scripted-push", str(suite3), "state", 3)
     assert ev and len(evaluate_missing(store, scen, str(suite3), 3, "state",
                                        baselines=["scripted-push"], progress=False)) == 1
+
+
+def test_a_planners_search_time_is_recorded_apart_from_compute(suite3, tmp_path):
+    """The oracle's planning search is not harvest time: `evaluate` records a controller's
+    `search_time` as the trial's `search_time_s` and leaves it out of compute time."""
+    from vgpa_cli.agents.scripted import make_baseline
+    from vgpa_cli.evaluation.protocol import evaluate
+
+    class Searching:
+        name = "oracle"
+
+        def __init__(self):
+            self.inner = make_baseline("direct")
+
+        def begin_trial(self, env):
+            self.search_time = 0.0
+            self.inner.begin_trial(env)
+
+        def act(self, env, obs):
+            if self.search_time == 0.0:  # plans once, at the first step, for 0.2 s
+                t0 = time.perf_counter()
+                time.sleep(0.2)
+                self.search_time = time.perf_counter() - t0
+            return self.inner.act(env, obs)
+
+    store = Store(f"sqlite:///{tmp_path / 's.db'}")
+    scen = load_suite(suite3)
+    plain = evaluate(make_baseline("direct"), scen, 1, "state", store, "direct",
+                     suite=str(suite3), progress=False)
+    searched = evaluate(Searching(), scen, 1, "state", store, "oracle", suite=str(suite3),
+                        progress=False)
+    df = store.trials_frame().set_index(["evaluation_id", "scenario_id"])
+    assert df.loc[plain, "search_time_s"].isna().all()
+    s = df.loc[searched]
+    assert (s["search_time_s"] >= 0.2).all()
+    assert (s["compute_time_s"] < 0.2).all()  # the sleep is in search time, not compute
+    assert ((s["harvest_time_s"] - s["sim_time_s"] - s["compute_time_s"]).abs() < 1e-9).all()
+    # the same trials otherwise: the search did not change what happened
+    assert s["steps"].tolist() == df.loc[plain, "steps"].tolist()
+    ev = store.get_evaluation(searched)
+    assert ev.suite_hash and ev.suite_split == "test" and ev.shift == ""
+    assert WorldConfig.from_dict(ev.world_config) == WorldConfig()
+
+
+def test_evaluate_missing_knows_a_regenerated_suite_under_the_same_folder(suite3, tmp_path):
+    import json
+
+    from vgpa_cli.evaluation.protocol import evaluate_missing
+
+    store = Store(f"sqlite:///{tmp_path / 'm.db'}")
+    assert len(evaluate_missing(store, load_suite(suite3), str(suite3), 1, "state",
+                                baselines=["direct"], progress=False)) == 1
+    f = suite3 / "test-dense-000.json"
+    doc = json.loads(f.read_text())
+    doc["target"]["diameter"] -= 0.001
+    f.write_text(json.dumps(doc))
+    # same folder, other scenes: not evaluated yet
+    again = evaluate_missing(store, load_suite(suite3), str(suite3), 1, "state",
+                             baselines=["direct"], progress=False)
+    assert len(again) == 1 and len({e.suite_hash for e in store.list_evaluations()}) == 2
