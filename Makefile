@@ -23,8 +23,9 @@ $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	# the exact CPU torch from this machine's disk; an unpinned one pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py)
-	$(PY) -m pip install --quiet -e '.[test,ray]'
+	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py);
+	# postgres: psycopg 3, tested against a throwaway local server (test_postgres.py)
+	$(PY) -m pip install --quiet -e '.[test,ray,postgres]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -37,8 +38,9 @@ $(YSTAMP): pyproject.toml Makefile
 
 yolo-setup: $(YSTAMP)
 
-# the main suite in the base venv (test_yolo's training test skips there), then the yolo
-# tests for real in .venv-yolo
+# the main suite in the base venv (test_yolo's training test skips there; test_postgres starts
+# its own PostgreSQL server with initdb/pg_ctl, and skips only where none is installed), then
+# the yolo tests for real in .venv-yolo
 test: setup yolo-setup
 	$(PY) -m pytest -q
 	$(YPY) -m pytest -q tests/test_yolo.py
