@@ -87,6 +87,10 @@ def test_the_shipped_test_suite_itself_is_refused(tmp_path):
                                  "--db", f"sqlite:///{tmp_path / 'v.db'}"])
     assert r.exit_code == 2 and "60 of 60 scenarios belong to the held-out 'test' split" in \
         r.output
+    # nor does the detector learn from held-out scenes (its dataset is rendered from a suite)
+    r = CliRunner().invoke(app, ["detector", "dataset", "--suite", str(TEST), "--out",
+                                 str(tmp_path / "ds"), "--images", "2"])
+    assert r.exit_code == 2 and "held-out" in r.output and not (tmp_path / "ds").exists()
 
 
 # ---------------------------------------------------------------------------- one method record

@@ -76,6 +76,8 @@ def test_eval_of_a_run_uses_its_world_unless_told_otherwise(easy, tmp_path):
     trials = store.trials_frame()
     steps = trials.groupby("evaluation_id")["steps"].max()
     assert steps[own.id] == 1 and steps[default.id] > 1
+    r = CliRunner().invoke(app, ["runs", "show", str(rid), "--db", db])
+    assert "world: task.capture_distance = 1.0, task.push_offset = 'lateral'" in r.output
     # Table I keeps the three worlds apart
     r = CliRunner().invoke(app, ["report", "--db", db, "--out", str(tmp_path / "rep")])
     assert r.exit_code == 0 and "| world |" in (tmp_path / "rep" / "table1.md").read_text()

@@ -26,7 +26,8 @@ app = typer.Typer(help="The YOLO11 fruit detector: render a dataset, train offli
 @app.command("dataset")
 def dataset(
     suite: Annotated[Path, typer.Option("--suite", help="Scenario suite to render scenes from "
-                                        "(use the training suite: the test suite stays held out).")],
+                                        "(the training suite: one holding scenarios of the "
+                                        "held-out test split is refused).")],
     out: Annotated[Path, typer.Option("--out", help="Folder to write the YOLO dataset into.")],
     images: Annotated[int, typer.Option("--images", min=2, help="Number of images to render.")],
     seed: Annotated[int, typer.Option("--seed", min=0, help="Same seed, same dataset.")] = 0,
@@ -42,6 +43,10 @@ def dataset(
     Example: vgpa detector dataset --suite scenarios/train --out runs/datasets/fruit --images 1200
     """
     from vgpa_cli.perception.dataset import export_dataset
+    from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import check_training_suite
+
+    check_training_suite(load_suite(suite), suite)  # a detector trained on test scenes leaks
 
     with Progress(TextColumn("rendering"), BarColumn(), MofNCompleteColumn(),
                   TimeRemainingColumn(), console=console) as bar:

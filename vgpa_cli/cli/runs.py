@@ -68,6 +68,7 @@ def show(
     console.print(info)
     console.print("config: " + json.dumps(r.config, sort_keys=True), markup=False,
                   highlight=False)
+    console.print("world: " + world_summary(r.world_config), markup=False, highlight=False)
     epochs = store.epochs_frame([r.id]).tail(10)
     if not epochs.empty:
         t = Table(title="last epochs")
@@ -81,10 +82,32 @@ def show(
         console.print(t)
     evals = store.list_evaluations(run_id=r.id)
     if evals:
+        from vgpa_cli.suites import short
+
         t = Table(title="evaluations")
-        for col in ("id", "suite", "perception", "trials", "finished", "created (UTC)"):
+        for col in ("id", "suite", "content", "split", "perception", "detector", "shift",
+                    "trials", "finished", "created (UTC)"):
             t.add_column(col)
         for e in evals:
-            t.add_row(str(e.id), e.suite, e.perception, str(e.n_trials), str(e.finished),
-                      _when(e.created_at))
+            t.add_row(str(e.id), e.suite, short(e.suite_hash) or "–", e.suite_split or "–",
+                      e.perception, e.detector or "–", e.shift or "–", str(e.n_trials),
+                      str(e.finished), _when(e.created_at))
         console.print(t)
+
+
+def world_summary(world: dict | None) -> str:
+    """The fields of a run's world that differ from the default world ('default' if none;
+    a run stored before schema 2 trained in the default world)."""
+    from vgpa_cli.config import WorldConfig
+
+    def flat(d: dict, prefix: str = "") -> dict:
+        out: dict = {}
+        for k, v in d.items():
+            out |= flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v}
+        return out
+
+    if world is None:
+        return "default (not recorded: a run from before schema 2)"
+    base, mine = flat(json.loads(json.dumps(WorldConfig().to_dict()))), flat(world)
+    changed = {k: v for k, v in mine.items() if base.get(k) != v}
+    return ", ".join(f"{k} = {v!r}" for k, v in sorted(changed.items())) or "default"
