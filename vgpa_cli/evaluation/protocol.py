@@ -27,6 +27,7 @@ import numpy as np
 
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.suites import suite_hash, suite_split
 
@@ -200,23 +201,22 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     from vgpa_cli.training.methods import BASELINE, method
 
     digest = suite_hash(scenarios)
-    have = {(e.method, e.run_id, _world_key(e.world_config)) for e in store.list_evaluations()
+    have = {(e.method, e.run_id, _world_of(e.world_config)) for e in store.list_evaluations()
             if e.finished and e.suite_hash == digest and e.perception == perception
             and e.trials_per_scene == int(trials) and not e.shift
             and (perception != "camera" or e.detector == detector)}
     todo: list[tuple[str, Any, WorldConfig]] = []
     for b in baselines:
         method(b, BASELINE)  # an unknown name fails before anything runs
-        if (b, None, _world_key(WorldConfig().to_dict())) not in have:
+        if (b, None, WorldConfig()) not in have:
             todo.append((b, None, WorldConfig()))
     for run_id in run_ids:
         record = store.get_run(run_id)
         world = WorldConfig.from_dict(record.world_config)
-        if record.status == "FINISHED" and \
-                (record.method, run_id, _world_key(world.to_dict())) not in have:
+        if record.status == "FINISHED" and (record.method, run_id, world) not in have:
             todo.append((record.method, record, world))
     new: list[int] = []
-    for world in {_world_key(w.to_dict()): w for _, _, w in todo}.values():
+    for world in dict.fromkeys(w for _, _, w in todo):  # one env per world, in order
         env = make_env(scenarios, perception, detector, world=world)
         try:
             for name, record, w in todo:
@@ -232,9 +232,10 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     return new
 
 
-def _world_key(world: dict[str, Any] | None) -> str:
-    """A world as a comparable text (a schema-1 evaluation, None, ran in the default world)."""
-    import json
-
-    return json.dumps(world if world is not None else WorldConfig().to_dict(), sort_keys=True,
-                      default=str)
+def _world_of(stored: dict[str, Any] | None) -> WorldConfig | None:
+    """The world an evaluation ran in (a schema-1 one, None: the default); None for a world
+    of fields this code does not know, which then matches nothing."""
+    try:
+        return WorldConfig.from_dict(stored)
+    except VgpaError:
+        return None
