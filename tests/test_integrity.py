@@ -109,6 +109,21 @@ def test_a_config_contradicting_its_method_is_a_one_line_error(tmp_path):
     assert Store(db).list_runs() == []
 
 
+def test_a_stored_run_whose_config_contradicts_its_method_is_not_resumed(tmp_path):
+    """Before issue 14 `--method vgpa` with `paes = false` stored a `vgpa` run that was
+    NO-PAES; such a run is not continued under the wrong name."""
+    from vgpa_cli.errors import VgpaError
+    from vgpa_cli.training.runner import resume_run
+
+    store = Store(f"sqlite:///{tmp_path / 'v.db'}")
+    rid = store.create_run("vgpa-smoke-s0-old", "vgpa", "smoke",
+                           {"method": "vgpa", "preset": "smoke", "paes": False}, 0,
+                           str(tmp_path / "run"))
+    with pytest.raises(VgpaError, match=f"run {rid}: method 'vgpa' stands for .* that is "
+                                        "method 'no-paes'"):
+        resume_run(rid, store)
+
+
 def test_a_consistent_config_is_stored_under_its_method(tmp_path):
     from vgpa_cli.training.methods import run_settings
 
