@@ -64,8 +64,9 @@ def test_crop_around_keeps_the_fruit_in_the_window():
 @pytest.fixture(scope="module")
 def small_suite(tmp_path_factory, suites):
     folder = tmp_path_factory.mktemp("suite")
-    for s in suites["test"][::20]:  # one per level: slight-000, moderate-000, dense-000
-        write_scenario(s, folder)
+    for level in ("slight", "moderate", "dense"):  # one training scene per level (a dataset
+        # of held-out scenes is refused: the detector must not learn the test suite)
+        write_scenario(next(s for s in suites["train"] if s.level == level), folder)
     return folder
 
 
