@@ -23,8 +23,9 @@ $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	# the exact CPU torch from this machine's disk; an unpinned one pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py)
-	$(PY) -m pip install --quiet -e '.[test,ray]'
+	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py);
+	# postgres: psycopg 3, tested against a throwaway local server (test_postgres.py)
+	$(PY) -m pip install --quiet -e '.[test,ray,postgres]'
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -37,8 +38,9 @@ $(YSTAMP): pyproject.toml Makefile
 
 yolo-setup: $(YSTAMP)
 
-# the main suite in the base venv (test_yolo's training test skips there), then the yolo
-# tests for real in .venv-yolo
+# the main suite in the base venv (test_yolo's training test skips there; test_postgres starts
+# its own PostgreSQL server with initdb/pg_ctl, and skips only where none is installed), then
+# the yolo tests for real in .venv-yolo
 test: setup yolo-setup
 	$(PY) -m pytest -q
 	$(YPY) -m pytest -q tests/test_yolo.py
@@ -74,8 +76,8 @@ YOLO_RUN ?= yolo11n-fruit-crop160
 bench-yolo: setup yolo-setup
 	$(VGPA) detector dataset --suite scenarios/train --out runs/datasets/fruit-crop160 --images 2400 --seed 0 --crop 160
 	$(YVENV)/bin/vgpa detector train --data runs/datasets/fruit-crop160/data.yaml --epochs 200 --imgsz 160 --max-minutes 18 --name $(YOLO_RUN)
-	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-out reports/noise_model-yolo.json
-	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-out reports/noise_model-color-test.json
+	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-split test --noise-out reports/noise_model-yolo.json
+	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-split test --noise-out reports/noise_model-color-test.json
 
 # issue 6: 5 methods × 3 seeds on the default preset, then Fig. 2, Fig. 3 and the claims
 # (hours on 2 cores; a re-run resumes: finished runs are skipped)
