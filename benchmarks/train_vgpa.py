@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.scripted import make_baseline
+from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.perception import make_env

@@ -135,7 +135,7 @@ def test_a_consistent_config_is_stored_under_its_method(tmp_path):
 
 
 def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch):
-    from vgpa_cli.agents import scripted
+    from vgpa_cli.agents import baselines
     from vgpa_cli.cli import eval as eval_cli
     from vgpa_cli.training import methods
 
@@ -151,7 +151,7 @@ def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch
     class Fake:
         name = "oracle"
 
-    monkeypatch.setitem(scripted.BASELINES, "oracle", Fake)
+    monkeypatch.setitem(baselines.BASELINES, "oracle", Fake)
     assert isinstance(methods.method("oracle").controller(), Fake)
     assert methods.method("direct").controller().name == "direct"
     with pytest.raises(Exception, match="unknown baseline 'hac'"):

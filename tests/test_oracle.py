@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 import vgpa_cli.sim.world as world_module
 from vgpa_cli.agents.oracle import Oracle, plan_family
-from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan, make_baseline
+from vgpa_cli.agents.baselines import make_baseline
+from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
 from vgpa_cli.cli.app import app
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.errors import VgpaError

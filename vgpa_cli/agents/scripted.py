@@ -297,18 +297,3 @@ def DirectPicking() -> PlanController:  # noqa: N802 - a baseline's constructor 
 def ScriptedPush() -> PlanController:  # noqa: N802
     """Rule-based linear pushes of the ROI obstacles (Xiong-style), then the swallow."""
     return PlanController(TUNED_PUSH_PLAN, name="scripted-push")
-
-
-def _oracle():
-    from vgpa_cli.agents.oracle import Oracle
-    return Oracle()
-
-
-BASELINES = {"direct": DirectPicking, "scripted-push": ScriptedPush, "oracle": _oracle}
-
-
-def make_baseline(name: str):
-    """A fresh scripted controller by its Table I name."""
-    if name not in BASELINES:
-        raise VgpaError(f"unknown baseline '{name}' ({', '.join(BASELINES)})")
-    return BASELINES[name]()

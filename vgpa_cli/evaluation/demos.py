@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.agents.scripted import make_baseline
+from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.model import Scenario

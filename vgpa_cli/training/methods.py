@@ -10,7 +10,7 @@ A config that contradicts its method — `--method vgpa` with `paes = false` —
 (`method_config`, one line naming the method that config really is), so a stored run's
 `method` always says what it trained (DESIGN §6). Code is referred to by dotted name and
 imported only when used, so the registry can be read (CLI choices, Table I labels) without
-loading torch, and a baseline added to `agents.scripted.BASELINES` needs only its record here.
+loading torch, and a baseline added to `agents.baselines.BASELINES` needs only its record here.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ class Method:
     def controller(self, record: Any = None):
         """A fresh evaluation controller: a baseline's, or a trained run's (`record`)."""
         if self.kind == BASELINE:
-            return _resolve("vgpa_cli.agents.scripted:make_baseline")(self.name)
+            return _resolve("vgpa_cli.agents.baselines:make_baseline")(self.name)
         return _resolve(self.loader)(record)
 
     @property
