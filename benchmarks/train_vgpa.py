@@ -59,7 +59,7 @@ def trainer_rate(cfg, steps: int, world=None) -> float:
         while done < n:
             scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
             r = run_episode(agent, scene, False, 0.2, rng)
-            optimise(agent, r.steps)
+            optimise(agent, r)
             done += r.steps
         return done
 

@@ -20,7 +20,7 @@ from vgpa_cli.agents.vision_guidance import (
     ema, pick_guided_episodes, sigmoid, vision_guided_episodes,
 )
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_DIM, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
 
 th.set_num_threads(1)  # as training does: the machine's 2 cores are shared
 VG = dict(alpha_max=0.9, alpha_min=0.1, k=0.5, tau0=10.0, lam=1.0)
@@ -194,7 +194,9 @@ def test_scaling_and_high_level_state():
     assert s["observation"][0] == 20.0 and s["observation"][-1] == 1.0  # ee offset, flag
     np.testing.assert_allclose(s["desired_goal"], GOAL_SCALE)
     h = high_level_obs(np.arange(OBS_DIM, dtype=np.float32))
-    assert h.shape == (HIGH_OBS_DIM,) and 9 not in h and 12 not in h and OBS_DIM - 1 not in h
+    handled = OBS_LAYOUT["handled_minus_target"].start
+    assert h.shape == (HIGH_OBS_DIM,) and handled not in h and handled + 3 not in h
+    assert OBS_DIM - 1 not in h and OBS_LAYOUT["target_displacement"].start in h
 
 
 # ---------------------------------------------------------------------------- PAES in SB3
@@ -204,7 +206,8 @@ def test_paes_ddpg_samples_through_its_schedule():
     from vgpa_cli.training.config import preset_config
 
     agent = build_agent(preset_config("smoke"))
-    low = agent.low
+    low = agent.low[R.PUSH]
+    assert low.stage == R.PUSH and agent.low[R.GRASP].stage == R.GRASP
     obs = agent.env.begin_option(R.PUSH)
     low.num_timesteps = 0  # warm-up: uniform, SB3's branch
     a, buf = behaviour_action(low, obs, learning_starts=10)
@@ -219,36 +222,36 @@ def test_paes_ddpg_samples_through_its_schedule():
     before = low.mode_counts[P.UNIFORM]
     behaviour_action(low, obs, learning_starts=10)
     assert low.mode_counts[P.UNIFORM] == before + 1
-    # the guide observation asks for the other stage's goal and flag
-    g = low.as_stage(batch(obs), R.GRASP)
+    # γ = 1 with a guide: the guide's action (σ = 0: no noise on it)
+    low.schedule = P.PaesSchedule([0.0, 0.0], [0.0, 0.0], [1.0, 1.0], [R.PUSH, R.PUSH])
+    low.guide_actor = lambda o: np.full(5, 0.25, np.float32)
+    a, _ = behaviour_action(low, obs, learning_starts=10)
+    np.testing.assert_allclose(a, 0.25)
+    # the `other` guide's observation asks for the other stage's goal and flag
+    from vgpa_cli.envs.harvest_env import OBS_LAYOUT as L
+
+    g = P.as_stage(batch(obs), R.desired_goal(R.GRASP, agent.env.base.cfg.task), L["option"],
+                   R.GRASP)
     assert g["desired_goal"][0, R.GRASP] == 1.0 and g["desired_goal"][0, R.PUSH] == 0.0
     assert math.isclose(float(g["observation"][0, -1]), 1.0)
     assert math.isclose(float(g["observation"][0, -2]), 0.0)
 
 
-def test_harmful_failure_is_absorbing_in_real_and_relabelled_samples():
-    from gymnasium import spaces
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from vgpa_cli.agents.low_level import FailureAwareHerBuffer
-
-    base = StrawberryHarvestEnv(scenarios=[make_scenario()])
-    env = OptionEnv(base)
-    vec = DummyVecEnv([lambda: env])
-    buf = FailureAwareHerBuffer(100, env.observation_space, spaces.Box(-1, 1, (5,)), env=vec,
-                                n_sampled_goal=4, failure_value=-50.0)
-    obs = scale_obs(base.reset(seed=0)[0])
-    one = {k: v[None] for k, v in obs.items()}
-    for t in range(3):  # a 3-step option episode whose last step broke something
-        last = t == 2
-        buf.add(one, one, np.zeros((1, 5), np.float32), np.array([-1.0]), np.array([last]),
-                [{"TimeLimit.truncated": last, "failed": last}])
-    s = buf.sample(400)
-    r, d = s.rewards.numpy().ravel(), s.dones.numpy().ravel()
-    absorbed = r == -50.0
-    assert absorbed.any() and (~absorbed).any()
-    assert np.all(d[absorbed] == 1.0) and np.all(d[~absorbed] == 0.0)
-    assert 0.2 < absorbed.mean() < 0.5  # one transition in three
+def test_paes_guides_best_other_and_none():
+    """With one policy per option: `best` guides a stage by its own peak once that peak was
+    mastered (S[g] = the peak), `other` by the highest mastered other stage, `none` never."""
+    kw = dict(c_alpha=0.3, c_sigma=0.3, c_g=0.5, gamma_min=0.0, gamma_max=0.3, mastery=0.8)
+    # push fell from a mastered 0.9 to 0.5; grasp is at 0.6 and never was mastered
+    best = P.paes_schedule([0.5, 0.6], guide="best", best=[0.9, 0.6], **kw)
+    assert best.guide == [R.PUSH, None] and best.best == [0.9, 0.6]
+    assert best.gamma[0] == pytest.approx(0.2)  # 0.5·(0.9 − 0.5), inside [0, 0.3]
+    assert best.gamma[1] == 0.0
+    other = P.paes_schedule([0.5, 0.9], guide="other", **kw)
+    assert other.guide == [R.GRASP, None] and other.gamma[0] == pytest.approx(0.2)
+    none = P.paes_schedule([0.5, 0.9], guide="none", best=[0.95, 0.9], **kw)
+    assert none.guide == [None, None] and none.gamma == [0.0, 0.0]
+    with pytest.raises(ValueError):
+        P.paes_schedule([0.0, 0.0], guide="teacher", **kw)
 
 
 def test_controller_schedules_take_options_from_vision_or_grasp_only():
@@ -258,8 +261,9 @@ def test_controller_schedules_take_options_from_vision_or_grasp_only():
 
     env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
     still = lambda obs: np.zeros((1, 5), np.float32)  # noqa: E731 - a stub actor
+    actors = {R.PUSH: still, R.GRASP: still}
     for schedule, first in (("vision", R.PUSH), ("grasp", R.GRASP)):
-        c = HierarchicalController(high=None, actor=still, caps={R.PUSH: 2, R.GRASP: 2},
+        c = HierarchicalController(high=None, actors=actors, caps={R.PUSH: 2, R.GRASP: 2},
                                    schedule=schedule)
         obs, _ = env.reset(seed=0)
         c.begin_trial(env)
@@ -268,5 +272,5 @@ def test_controller_schedules_take_options_from_vision_or_grasp_only():
         assert [o.option for o in c.options] == [first, first]
         assert all(o.source == schedule for o in c.options)
     with pytest.raises(ValueError, match="schedule"):
-        HierarchicalController(high=None, actor=still, caps={}, schedule="oracle")
+        HierarchicalController(high=None, actors=actors, caps={}, schedule="oracle")
     env.close()

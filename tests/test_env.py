@@ -15,7 +15,7 @@ import vgpa_cli  # noqa: F401
 from tests.conftest import beneath_obstacle, make_scenario
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_DIM, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
 
 TASK = TaskConfig()
 
@@ -70,15 +70,22 @@ def test_compute_reward_from_goal_vectors_batched():
         R.achieved_goal(R.PUSH, 0.030, [0, 0, 0], 0.0),                  # short: −0.7
         R.achieved_goal(R.GRASP, 0.0, [0.005, 0, 0.005], math.radians(12)),  # close, tilted
         R.achieved_goal(R.GRASP, 0.0, [0.02, 0, 0], math.radians(30)),   # both wrong: −1
+        # the target knocked 15 mm off where it hung: a side approach's "capture" is a miss
+        R.achieved_goal(R.GRASP, 0.0, [0.004, 0, 0], 0.0, [0.012, 0.009, 0.0]),  # −0.7
+        R.achieved_goal(R.GRASP, 0.0, [0.004, 0, 0], 0.0, [0.006, 0.0079, 0.0]),  # 9.9 mm: 0
+        R.achieved_goal(R.PUSH, 0.042, [0, 0, 0], 0.0, [0.0, 0.0, 0.011]),  # target lifted
+        R.achieved_goal(R.PUSH, R.NO_OBSTACLE, [0, 0, 0], 0.0),           # nothing pushed
     ])
-    desired = np.stack([push, push, grasp, grasp])
+    desired = np.stack([push, push, grasp, grasp, grasp, grasp, push, push])
     got = R.compute_reward(achieved, desired, TASK)
-    np.testing.assert_allclose(got, [0.0, -0.7, -0.3, -1.0])
+    np.testing.assert_allclose(got, [0.0, -0.7, -0.3, -1.0, -0.7, 0.0, -0.7, -0.7])
     # HER relabelling: a desired goal taken from an achieved one always scores its distance
     relabelled = R.compute_reward(achieved, achieved, TASK)
-    np.testing.assert_allclose(relabelled, [0.0, 0.0, -0.3, -0.3])
+    np.testing.assert_allclose(relabelled, [0.0, 0.0, -0.3, -0.3, 0.0, 0.0, 0.0, 0.0])
+    # unused fields stay 0: a push goal carries no ee offset, a grasp goal no push offset
+    assert achieved[0][R.I_DELTA].tolist() == [0, 0, 0] and achieved[2][R.I_OFFSET] == 0
     env = StrawberryHarvestEnv(scenarios=[make_scenario()])
-    np.testing.assert_allclose(env.compute_reward(achieved, desired, [{}] * 4), got)
+    np.testing.assert_allclose(env.compute_reward(achieved, desired, [{}] * 8), got)
 
 
 def test_single_goal_reward_equals_the_batched_path():
@@ -92,6 +99,7 @@ def test_single_goal_reward_equals_the_batched_path():
     desired[:, 2] = np.where(opts == 0, 0.0425, 0.0)
     achieved[:, 3:6] = rng.normal(0, 0.008, (n, 3))
     achieved[:, 6] = rng.uniform(-0.3, 0.3, n)
+    achieved[:, 7:10] = rng.normal(0, 0.006, (n, 3))
     batched = R.compute_reward(achieved, desired, TASK)
     single = [R.compute_reward(a, d, TASK) for a, d in zip(achieved, desired)]
     np.testing.assert_allclose(single, batched)
@@ -121,7 +129,8 @@ def test_option_switch_keeps_the_world_and_targets_the_roi_obstacle():
     env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
     obs, info = env.reset(seed=0, options={"option": "push"})
     assert env.vision_guided_option() == R.PUSH and not info["separated"]
-    assert obs["desired_goal"][R.PUSH] == 1 and obs["observation"][12] == 1.0  # handled
+    present = OBS_LAYOUT["handled_present"].start
+    assert obs["desired_goal"][R.PUSH] == 1 and obs["observation"][present] == 1.0
     assert obs["achieved_goal"][R.I_OFFSET] == pytest.approx(0.004, abs=1e-4)
     for _ in range(4):
         env.step(np.array([0, 0, 1, 0, 0], dtype=np.float32))
@@ -129,7 +138,51 @@ def test_option_switch_keeps_the_world_and_targets_the_roi_obstacle():
     env.set_option("grasp")
     assert np.array_equal(env.world_state.ee, ee_before)
     obs = env._obs()
-    assert obs["desired_goal"][R.GRASP] == 1 and obs["observation"][12] == 0.0
+    assert obs["desired_goal"][R.GRASP] == 1 and obs["observation"][present] == 0.0
+
+
+def test_a_push_with_nothing_to_push_is_no_push():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario()])  # no obstacle at all
+    obs, _ = env.reset(seed=0, options={"option": "push"})
+    assert obs["achieved_goal"][R.I_OFFSET] == R.NO_OBSTACLE
+    for _ in range(5):
+        obs, r, term, trunc, info = env.step(np.zeros(5, dtype=np.float32))
+        assert r < 0 and not info["is_success"] and not info["perceived_success"]
+    assert env.perceived_achieved()[R.I_OFFSET] == R.NO_OBSTACLE
+
+
+def test_perceived_goal_is_the_true_one_under_ground_truth_and_tracks_the_push():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
+    obs, _ = env.reset(seed=0, options={"option": "push"})
+    for _ in range(6):
+        obs, *_ = env.step(np.array([0.3, 0, 0.5, 0, 0], dtype=np.float32))
+        np.testing.assert_allclose(env.perceived_achieved(), obs["achieved_goal"], atol=1e-6)
+    # the observation's pushed obstacle is where perception tracked it
+    handled = obs["observation"][OBS_LAYOUT["handled_minus_target"]]
+    true = env.world_state.obstacles[0].position - env.world_state.target.position
+    np.testing.assert_allclose(handled, true, atol=1e-6)
+
+
+def test_a_recorded_world_restores_exactly_at_a_later_reset():
+    env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
+    env.reset(seed=3)
+    for _ in range(6):
+        env.step(np.array([0.3, 0.1, 0.5, 0, 0], dtype=np.float32))
+    snap = env.snapshot()
+    actions = [np.random.default_rng(k).uniform(-0.3, 0.3, 5) for k in range(15)]
+    first = [env.step(a)[0]["observation"].copy() for a in actions]
+    env.reset(seed=9)  # another trial in between
+    env.reset(options={"scenario": env.scenarios[0], "snapshot": snap})
+    assert env.world.step_count == 6
+    again = [env.step(a)[0]["observation"].copy() for a in actions]
+    assert all(np.array_equal(x, y) for x, y in zip(first, again))
+    # a second snapshot of another world restores as itself (PyBullet caches restored files
+    # by name: a reused name would bring back the first one)
+    env.reset(seed=4)
+    env.step(np.array([0, 0, 1, 0, 0], dtype=np.float32))
+    other = env.snapshot()
+    env.reset(options={"scenario": env.scenarios[0], "snapshot": other})
+    assert env.world.step_count == 1
 
 
 def test_auto_option_follows_the_ground_truth_roi():

@@ -28,8 +28,12 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
     from vgpa_cli.training.methods import controller_for_run
     ctl = controller_for_run(run)
     assert ctl.name == "flat"
-    obs = {"observation": np.zeros(31, np.float32), "achieved_goal": np.zeros(7, np.float32),
-           "desired_goal": np.zeros(7, np.float32)}
+    from vgpa_cli.envs.harvest_env import OBS_DIM
+    from vgpa_cli.envs.rewards import GOAL_DIM
+
+    obs = {"observation": np.zeros(OBS_DIM, np.float32),
+           "achieved_goal": np.zeros(GOAL_DIM, np.float32),
+           "desired_goal": np.zeros(GOAL_DIM, np.float32)}
     a = ctl.act(type("E", (), {"option": 1})(), obs)
     assert a.shape == (5,) and np.all(np.abs(a) <= 1)
 

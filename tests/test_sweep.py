@@ -61,8 +61,8 @@ def test_every_method_trains_one_smoke_epoch_and_writes_rows(tmp_path):
     assert ep.loc["no-vg", "vg_episodes"] == 0 and ep.loc["vgpa", "vg_episodes"] > 0
     assert pd.isna(ep.loc["no-paes", "alpha_push"]) and pd.isna(ep.loc["hac", "alpha_push"])
     assert not pd.isna(ep.loc["vgpa", "alpha_push"])
-    modes = json.loads(ep.loc["no-paes", "extra"])["paes_modes"]
-    assert modes["uniform"] == 0 and modes["guide"] == 0  # only the policy plus N(0, σ²)
+    for option, modes in json.loads(ep.loc["no-paes", "extra"])["paes_modes"].items():
+        assert modes["uniform"] == 0 and modes["guide"] == 0, option  # policy + N(0, σ²)
     cfgs = {r.method: r.config for r in store.list_runs()}
     assert cfgs["no-vg"]["vision_guidance"] is False and cfgs["no-vg"]["paes"] is True
     assert cfgs["no-paes"]["paes"] is False and cfgs["no-paes"]["vision_guidance"] is True
@@ -155,8 +155,8 @@ def test_a_stored_config_without_a_newer_field_counts_as_its_default(tmp_path):
     [job] = plan_sweep(["vgpa"], [0], "smoke", url, tmp_path / "runs", ONE_EPOCH)
     cfg = job_config(job)
     old = json.loads(json.dumps(cfg.to_dict(), default=str))
-    del old["failure_absorbing"]  # as if stored before the field existed (default False)
+    del old["curriculum_share"]  # as if stored before the field existed (its default)
     store = Store(url)
     rid = store.create_run("old", cfg.method, cfg.preset, old, cfg.seed, str(tmp_path))
     assert find_existing(store, cfg).id == rid
-    assert find_existing(store, cfg.replace(failure_absorbing=True)) is None
+    assert find_existing(store, cfg.replace(curriculum_share=0.5)) is None

@@ -47,11 +47,13 @@ def test_smoke_run_from_the_cli_writes_run_epochs_episodes(tmp_path):
     assert eps["steps"].sum() == run.env_steps
     assert eps["vision_guided"].sum() == ep["vg_episodes"].sum()
     ckpt = Path(run.run_dir) / "checkpoint"
-    for f in ("low_model.zip", "low_buffer.npz", "diol.pt", "diol_buffer.npz", "rng.pkl",
-              "state.json"):
+    for f in ("low_push/low_model.zip", "low_push/low_buffer.npz", "low_grasp/low_model.zip",
+              "low_grasp/low_buffer.npz", "diol.pt", "diol_buffer.npz", "best_actors.pt",
+              "curriculum.pkl", "rng.pkl", "state.json"):
         assert (ckpt / f).is_file(), f
-    # only the filled part of the 5000-slot HER buffer is written
-    assert (ckpt / "low_buffer.npz").stat().st_size < 5000 * 45 * 4
+    # only the filled part of each 5000-slot HER buffer is written
+    for sub in ("low_push", "low_grasp"):
+        assert (ckpt / sub / "low_buffer.npz").stat().st_size < 5000 * 45 * 4
     assert json.loads((ckpt / "state.json").read_text())["epoch"] == 2
 
 
@@ -73,10 +75,12 @@ def test_killed_mid_epoch_then_resumed_continues_without_duplicates(tmp_path):
     from vgpa_cli.training.checkpoint import load_checkpoint
     saved = build_agent(cfg)
     state, _ = load_checkpoint(Path(rec.run_dir), saved.env_rng, saved.load_parts)
-    rb = saved.low.replay_buffer
-    assert state.epoch == 1 and state.episode == 3 and rb.pos == state.env_steps
-    assert rb.ep_length[: rb.pos].min() > 0  # HER knows every stored option episode
-    assert saved.low.num_timesteps == state.env_steps
+    buffers = [m.replay_buffer for m in saved.low.values()]
+    assert state.epoch == 1 and state.episode == 3
+    assert sum(rb.pos for rb in buffers) == state.env_steps  # each step in one option's buffer
+    for rb in buffers:
+        assert rb.pos == 0 or rb.ep_length[: rb.pos].min() > 0  # HER knows every episode
+    assert sum(m.num_timesteps for m in saved.low.values()) == state.env_steps
     resume_run(run_id, store)
     rec = store.get_run(run_id)
     assert rec.status == "FINISHED" and rec.epochs_done == 3 and rec.episodes_done == 9

@@ -141,6 +141,11 @@ class TaskConfig:
     """A gripper contact force on any fruit above this is `damage` (N)."""
     push_band: tuple[float, float] = (0.040, 0.045)
     """Eq. 8: an obstacle is separated when its offset from the target lies in this band (m)."""
+    stay_put: float = 0.010
+    """The target counts as where it hung while within this of its rest position (m): every
+    low-level goal carries the target's displacement, so reaching a sub-goal by knocking the
+    target (a side approach, a push that lifts it) is a miss (`envs.rewards`). Clean
+    captures were measured at ≤ 2.4 mm."""
     push_offset: str = "x"
     """What Eq. 8's band measures: `x` — |x_obstacle − x_target|, the paper's (obs-to-tar)_x
     (default); `lateral` — the handled obstacle's horizontal distance from the target's

@@ -1,10 +1,12 @@
 """The trained VGPA hierarchy as an evaluation `Controller` (and the epoch's validation).
 
-Greedy all the way: the high level asks g^H = (0, 1) (harvest) and takes argmax Q; the low
-level's actor acts deterministically. An option ends when its sub-goal is reached (its
-reward is 0, judged from the observation's goal vectors) or after its step cap, and the high
-level then chooses again. It sees the world only through `obs` and the env's perception
-hooks, never `env.world_state`.
+Greedy all the way: the high level asks g^H = (0, 1) (harvest) and takes argmax Q; the
+option's own low-level actor (π_push or π_grasp) acts deterministically. An option ends when
+its sub-goal is reached *as perceived* (`env.perceived_reached()`: Eqs. 8–10 on the perceived
+achieved goal) or after its step cap, and the high level then chooses again. Every decision
+reads only the perceived observation and the env's perception hooks, never `env.world_state`
+or the true achieved goal; each option's record also notes whether the true world agreed at
+its end (`achieved`) — bookkeeping for validation and diagnosis, never an input.
 
 For diagnosis, `schedule` takes the options from elsewhere with the same low level:
 `vision` (the vision-guided option of Eq. 3's module — push while the perceived ROI holds an
@@ -38,7 +40,10 @@ class OptionRecord:
     option: int
     source: str
     steps: int = 0
+    reached: bool = False
+    """The perceived sub-goal test held (what ended the option)."""
     achieved: bool = False
+    """The sub-goal held in the true world when the option ended (measured, not acted on)."""
 
 
 @dataclass
@@ -46,8 +51,9 @@ class HierarchicalController:
     """`Controller` protocol of `vgpa_cli.evaluation.protocol`: begin_trial / act."""
 
     high: DIOL
-    actor: Callable[[dict[str, np.ndarray]], np.ndarray]
-    """Deterministic low-level action in [−1, 1] for one observation (leading axis 1)."""
+    actors: dict[int, Callable[[dict[str, np.ndarray]], np.ndarray]]
+    """Per option: its deterministic low-level action in [−1, 1] for one observation
+    (leading axis 1)."""
     caps: dict[int, int]
     name: str = "vgpa"
     schedule: str = "policy"
@@ -64,17 +70,18 @@ class HierarchicalController:
 
     def act(self, env, obs: dict[str, np.ndarray]) -> np.ndarray:
         cur = self.options[-1] if self.options else None
-        if cur is not None and not cur.achieved:
-            reached = float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {}))
-            cur.achieved = reached == 0.0
-        if cur is None or cur.achieved or cur.steps >= self.caps[cur.option]:
+        if cur is not None:
+            cur.reached = env.perceived_reached()
+        if cur is None or cur.reached or cur.steps >= self.caps[cur.option]:
+            if cur is not None:
+                cur.achieved = _true_reached(env, obs)
             option = self.choose(env, obs)
             env.set_option(option)
             obs = current_obs(env)
             cur = OptionRecord(option, self.schedule)
             self.options.append(cur)
         cur.steps += 1
-        return self.actor({k: v[None] for k, v in scale_obs(obs).items()})
+        return self.actors[cur.option]({k: v[None] for k, v in scale_obs(obs).items()})
 
     def choose(self, env, obs: dict[str, np.ndarray]) -> int:
         if self.schedule == "vision":
@@ -86,8 +93,14 @@ class HierarchicalController:
     def end_trial(self, info: dict) -> None:
         """Close the last option with the trial's final step (the protocol has no such call;
         validation uses it to count the last option's sub-goal)."""
-        if self.options and not self.options[-1].achieved:
+        if self.options:
+            self.options[-1].reached = bool(info.get("perceived_success"))
             self.options[-1].achieved = bool(info.get("is_success"))
+
+
+def _true_reached(env, obs: dict[str, np.ndarray]) -> bool:
+    """The current option's sub-goal in the true world (measurement only)."""
+    return float(env.compute_reward(obs["achieved_goal"], obs["desired_goal"], {})) == 0.0
 
 
 def run_greedy_trial(env, controller: HierarchicalController, scenario, seed: int) -> dict:
@@ -108,18 +121,30 @@ def run_greedy_trial(env, controller: HierarchicalController, scenario, seed: in
             "pushes": sum(o.option == R.PUSH for o in opts)}
 
 
+LOW_FOLDERS = {R.PUSH: "low_push", R.GRASP: "low_grasp"}
+"""Where a checkpoint keeps each option's low-level policy (`sb3_adapter.save_model` files)."""
+
+
 def load_vgpa_controller(record: Any) -> HierarchicalController:
     """The greedy VGPA hierarchy of a run's last epoch-end checkpoint (also its no-vg /
-    no-paes ablations), for `vgpa eval --run RUN_ID`: the actor and DIOL's nets, no replay
+    no-paes ablations), for `vgpa eval --run RUN_ID`: both actors and DIOL's nets, no replay
     data, no env of its own."""
-    cfg = record.config
-    folder = Path(record.run_dir) / "checkpoint"
-    if not (folder / MODEL_FILE).is_file():
-        raise VgpaError(f"run {record.id} has no checkpoint in {folder} (no epoch finished)")
-    low = load_actor(PaesDDPG, folder / MODEL_FILE)
+    return load_hierarchy(Path(record.run_dir) / "checkpoint", record.config, record.method,
+                          f"run {record.id}")
+
+
+def load_hierarchy(folder: Path, cfg: dict, name: str, what: str) -> HierarchicalController:
+    """The greedy hierarchy saved in `folder` (a checkpoint, or shipped weights) with its
+    config `cfg`."""
+    paths = {o: Path(folder) / sub / MODEL_FILE for o, sub in LOW_FOLDERS.items()}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise VgpaError(f"{what} has no trained policy in {folder} (missing {missing[0]}: no "
+                        "epoch finished, or a run of an older layout)")
+    actors = {o: load_actor(PaesDDPG, p).actor_action  # type: ignore[attr-defined]
+              for o, p in paths.items()}
     high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
                 buffer_size=1)
-    high.load(folder, with_buffer=False)
+    high.load(Path(folder), with_buffer=False)
     caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
-    return HierarchicalController(high=high, actor=low.actor_action,  # type: ignore[attr-defined]
-                                  caps=caps, name=record.method)
+    return HierarchicalController(high=high, actors=actors, caps=caps, name=name)

@@ -2,8 +2,9 @@
 the comparison the paper names as future work.
 
 The policy sees the same observation as VGPA's low level and is asked the grasp goal
-(`p_ee − p_target = 0`, tilt ≤ 10°: Eqs. 9–10) from the first step, so it must learn the push
-inside one goal-conditioned policy. It is the same SB3 class as VGPA's low level with PAES off
+(`p_ee − p_target = 0` with the target in place, tilt ≤ 10°: Eqs. 9–10) from the first step,
+so it must learn the push inside one goal-conditioned policy. Its actor reads only what the
+robot perceives (`agents.asymmetric`), as VGPA's do. It is the same SB3 class as VGPA's low level with PAES off
 (the policy plus N(0, σ²), SB3's uniform warm-up before `learning_starts`), so the two differ
 only in the hierarchy. One trial is one HER episode.
 """
@@ -18,10 +19,11 @@ import numpy as np
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from vgpa_cli.agents.asymmetric import AsymmetricPolicy
 from vgpa_cli.agents.paes import PaesDDPG
 from vgpa_cli.agents.sb3_adapter import batch, load_actor, silence
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 
 
 def build_flat(env: StrawberryHarvestEnv, *, lr: float, buffer_size: int,
@@ -30,16 +32,14 @@ def build_flat(env: StrawberryHarvestEnv, *, lr: float, buffer_size: int,
                ) -> tuple[PaesDDPG, DummyVecEnv]:
     """The flat DDPG+HER model on `env` (plain Gaussian exploration of scale `sigma`)."""
     vec_env = DummyVecEnv([lambda: env])
-    task = env.cfg.task
     model = PaesDDPG(
-        "MultiInputPolicy", vec_env, learning_rate=lr, buffer_size=buffer_size,
+        AsymmetricPolicy, vec_env, learning_rate=lr, buffer_size=buffer_size,
         learning_starts=learning_starts, batch_size=batch_size, tau=tau, gamma=gamma,
         train_freq=1, gradient_steps=1, replay_buffer_class=HerReplayBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=n_sampled_goal,
                                   goal_selection_strategy="future"),
         policy_kwargs=dict(net_arch=list(net)), seed=seed, verbose=0, device="cpu",
-        stage_goals=[R.desired_goal(R.PUSH, task), R.desired_goal(R.GRASP, task)],
-        option_slice=OBS_LAYOUT["option"], paes=False, schedule=None,
+        stage=R.GRASP, paes=False, schedule=None,
         plain_sigma=sigma, explore_seed=seed + 1)
     return silence(model), vec_env  # type: ignore[return-value]
 

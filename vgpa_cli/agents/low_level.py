@@ -1,12 +1,14 @@
-"""The low level's view of the harvest: one option execution is one episode.
+"""The low level's view of the harvest: one option execution is one episode, and one policy
+per option sees it.
 
 `OptionEnv` wraps `StrawberryHarvestEnv`. Its `reset` begins an option on the world as it is
 (a new trial only when asked or when the last one has ended), so HER relabels within one push
 or one grasp and the world persists across the options of a trial. An option episode ends
 
 - `terminated` when the harvest succeeded (the world has nothing left to do), and
-- `truncated` when the option's sub-goal is reached, its step cap runs out, or the trial
-  ended any other way (failure or the 200-step limit).
+- `truncated` when the option's sub-goal is reached *as perceived* (the test the robot can
+  make, and the one evaluation ends an option on), its step cap runs out, or the trial ended
+  any other way (failure or the 200-step limit).
 
 Why a reached sub-goal is a truncation, not a termination: HER keeps the real `done` for its
 relabelled goals, and a push that reached *its* band says nothing about a relabelled band, so
@@ -17,7 +19,10 @@ On its own (`option=None` at reset) an option episode takes the vision-guided op
 SB3 `learn()` runs on it as a flat option-chaining env — the throughput baseline.
 
 Its observations are scaled for the networks (`scale_obs`); `compute_reward` undoes the goal
-scale, so HER's rewards are exactly Eqs. 8–10 of the env.
+scale, so HER's rewards are exactly Eqs. 8–10 of the env. Who sees what: the achieved goal is
+the true world's (rewards, HER and the critic judge what physically happened); the actor and
+the high level read only `observation` — the perceived fruit and the cup's own pose — and the
+desired goal (`agents.asymmetric`, `high_level_obs`).
 """
 
 from __future__ import annotations
@@ -26,8 +31,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch as th
-from stable_baselines3 import HerReplayBuffer
 
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
@@ -35,7 +38,7 @@ from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
 
 def _obs_scale() -> np.ndarray:
     s = np.ones(OBS_DIM, dtype=np.float32)
-    for key in ("ee_minus_target", "handled_minus_target"):
+    for key in ("ee_minus_target", "handled_minus_target", "target_displacement"):
         s[OBS_LAYOUT[key]] = 20.0
     s[OBS_LAYOUT["target_below_gutter"]] = 10.0
     s[OBS_LAYOUT["roll_pitch"]] = 2.0
@@ -50,7 +53,8 @@ def _obs_scale() -> np.ndarray:
 #: centimetres that matter here would reach the networks as ~0.01; ×20 puts 5 cm at 1.
 #: Fixed (not running statistics) so training, resume and evaluation see identical inputs.
 OBS_SCALE = _obs_scale()
-GOAL_SCALE = np.array([1.0, 1.0, 20.0, 20.0, 20.0, 20.0, 2.0], dtype=np.float32)
+GOAL_SCALE = np.array([1.0, 1.0, 20.0, 20.0, 20.0, 20.0, 2.0, 20.0, 20.0, 20.0],
+                      dtype=np.float32)
 
 
 def scale_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -63,9 +67,6 @@ def scale_obs(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 def unscale_goal(goal) -> np.ndarray:
     return np.asarray(goal, dtype=np.float64) / GOAL_SCALE
 
-#: failures the low level itself causes by how it moves (a swallowed obstacle is the high
-#: level's choice of option, a timeout is no harm)
-HARMFUL = ("damage", "dropped_target", "unstable")
 
 #: the high level's state: the observation without the option flag and the handled obstacle
 #: (both belong to the option being run, not to the scene)
@@ -120,9 +121,9 @@ class OptionEnv(gym.Env):
         harvested = bool(info["harvest_success"])
         capped = self.option_steps >= self.caps[self.base.option]
         terminated = harvested
-        truncated = not terminated and bool(info["is_success"] or capped or self.trial_over)
-        failed = self.trial_over and not harvested and info["failure_reason"] in HARMFUL
-        info = dict(info, trial_over=self.trial_over, option_capped=capped, failed=failed)
+        truncated = not terminated and bool(info["perceived_success"] or capped
+                                            or self.trial_over)
+        info = dict(info, trial_over=self.trial_over, option_capped=capped)
         self.last_info = info
         return obs, reward, terminated, truncated, info
 
@@ -134,8 +135,11 @@ class OptionEnv(gym.Env):
         self.base.close()
 
     # ------------------------------------------------------------------ the hierarchy's calls
-    def new_trial(self, seed: int | None = None, scenario: Any = None) -> dict[str, np.ndarray]:
-        opts = {"option": "grasp"}
+    def new_trial(self, seed: int | None = None, scenario: Any = None,
+                  **start: Any) -> dict[str, np.ndarray]:
+        """A fresh trial on `scenario`; `start` (a curriculum's `snapshot`, say) goes to the
+        harvest env's reset options."""
+        opts: dict[str, Any] = {"option": "grasp", **start}
         if scenario is not None:
             opts["scenario"] = scenario
         obs, _ = self.base.reset(seed=seed, options=opts)
@@ -150,42 +154,3 @@ class OptionEnv(gym.Env):
         self.base.set_option(int(option))
         self.option_steps = 0
         return scale_obs(current_obs(self.base))
-
-
-class FailureAwareHerBuffer(HerReplayBuffer):
-    """SB3's HER buffer, with a harmful failure (`info["failed"]`: damage, a dropped target,
-    instability) as an absorbing state worth −1 for ever: its samples, real or relabelled,
-    get the target −1/(1 − γ) and no bootstrap.
-
-    Why: Eqs. 8–10 reward only reaching the sub-goal, and an option episode that ends in a
-    failure would otherwise look no worse than one that merely ran out of time — the push
-    learnt to shove the target off its stem. The per-step reward is untouched; HER still
-    recomputes it from the goal vectors alone (`compute_reward`).
-    """
-
-    def __init__(self, *args, failure_value: float = -50.0, **kwargs) -> None:
-        super().__init__(*args, **kwargs)
-        self.failure_value = float(failure_value)
-        self.failed = np.zeros((self.buffer_size, self.n_envs), dtype=np.float32)
-
-    def add(self, obs, next_obs, action, reward, done, infos) -> None:  # type: ignore[override]
-        self.failed[self.pos] = [float(bool(i.get("failed", False))) for i in infos]
-        super().add(obs, next_obs, action, reward, done, infos)
-
-    def _absorb(self, samples, batch_indices, env_indices):
-        hit = self.failed[batch_indices, env_indices] > 0.5
-        if not hit.any():
-            return samples
-        mask = th.as_tensor(hit, device=samples.rewards.device).view(-1, 1)
-        rewards = th.where(mask, th.full_like(samples.rewards, self.failure_value),
-                           samples.rewards)
-        dones = th.where(mask, th.ones_like(samples.dones), samples.dones)
-        return samples._replace(rewards=rewards, dones=dones)
-
-    def _get_real_samples(self, batch_indices, env_indices, env=None):
-        return self._absorb(super()._get_real_samples(batch_indices, env_indices, env),
-                            batch_indices, env_indices)
-
-    def _get_virtual_samples(self, batch_indices, env_indices, env=None):
-        return self._absorb(super()._get_virtual_samples(batch_indices, env_indices, env),
-                            batch_indices, env_indices)

@@ -7,9 +7,15 @@ N(0, σ_j²) otherwise. After every epoch the schedule follows the smoothed per-
 α_j = c_α(1 − S[j]), σ_j = c_σ(1 − S[j]) (Eq. 5) and γ_j = clip(c_g(S[g] − S[j])₊, γ_min,
 γ_max) (Eq. 6), γ_j = 0 while no other stage is mastered.
 
-The guiding policy is the same universal actor conditioned on stage g's goal (DESIGN §5).
+With one policy per option (DESIGN §5) "a policy learned from a previously mastered stage" has
+to be decided (`guide`, docs/decisions.md): `best` (the default) — the stage's own policy as it
+was when its smoothed success last peaked, once that peak reached mastery, so S[g] is that
+peak and a stage that regresses is pulled back to what it could do; `other` — the literal
+reading, the highest mastered *other* option's policy asked for this stage's goal (the push
+guided by the grasp: measured to make the push rise like a grasp); `none` — γ = 0.
 `PaesDDPG` is SB3's DDPG with `_sample_action` overridden: its warm-up branch is kept, and the
-buffer action is the behaviour action (the action space is already [−1, 1]).
+buffer action is the behaviour action (the action space is already [−1, 1]). One `PaesDDPG`
+serves one stage (`stage`); the loop hands it its guide (`guide_actor`).
 """
 
 from __future__ import annotations
@@ -54,9 +60,12 @@ class PaesSchedule:
     sigma: list[float]
     gamma: list[float]
     guide: list[int | None]
-    """The guiding stage g of each stage j (None: nothing mastered yet)."""
+    """The guiding stage g of each stage j (None: nothing mastered yet; j itself: its own
+    best snapshot)."""
     success: list[float] = field(default_factory=lambda: [0.0, 0.0])
     """S: smoothed success of each stage."""
+    best: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """The highest S each stage has reached (the `best` guide's S[g])."""
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -66,20 +75,33 @@ class PaesSchedule:
         return cls(**d)
 
 
+GUIDES = ("best", "other", "none")
+
+
 def paes_schedule(success: Sequence[float], *, c_alpha: float, c_sigma: float, c_g: float,
-                  gamma_min: float, gamma_max: float, mastery: float) -> PaesSchedule:
-    """Eqs. 5 and 6 for every stage at once, from the smoothed per-stage success S."""
-    alpha, sigma, gamma, guide = [], [], [], []
+                  gamma_min: float, gamma_max: float, mastery: float, guide: str = "other",
+                  best: Sequence[float] | None = None) -> PaesSchedule:
+    """Eqs. 5 and 6 for every stage at once, from the smoothed per-stage success S (and, for
+    the `best` guide, each stage's best S so far; see the module doc)."""
+    if guide not in GUIDES:
+        raise ValueError(f"unknown PAES guide '{guide}' ({', '.join(GUIDES)})")
+    best = [max(float(b), float(s)) for b, s in zip(best or success, success)]
+    alpha, sigma, gamma, guides = [], [], [], []
     for j, s_j in enumerate(success):
         a, sg = update_exploration(s_j, c_alpha, c_sigma)
-        g = highest_mastered_stage(success, j, mastery)
-        gm = guiding_probability(None if g is None else success[g], s_j, c_g, gamma_min,
-                                 gamma_max)
+        if guide == "other":
+            g = highest_mastered_stage(success, j, mastery)
+            s_g = None if g is None else success[g]
+        elif guide == "best" and best[j] >= mastery:
+            g, s_g = j, best[j]
+        else:
+            g, s_g = None, None
+        gm = guiding_probability(s_g, s_j, c_g, gamma_min, gamma_max)
         alpha.append(a)
         sigma.append(sg)
         gamma.append(min(gm, 1.0 - a))  # the three probabilities of Eq. 4 must sum to 1
-        guide.append(g)
-    return PaesSchedule(alpha, sigma, gamma, guide, [float(s) for s in success])
+        guides.append(g)
+    return PaesSchedule(alpha, sigma, gamma, guides, [float(s) for s in success], best)
 
 
 def paes_mode(u: float, alpha: float, gamma: float) -> str:
@@ -115,27 +137,30 @@ def paes_action(rng: np.random.Generator, current: np.ndarray,
 
 # ---------------------------------------------------------------------------- the SB3 algorithm
 class PaesDDPG(DDPG):
-    """DDPG whose behaviour policy is PAES (or, with `paes=False`, the current policy plus a
-    fixed Gaussian noise: the `no-paes` ablation).
+    """DDPG whose behaviour policy is PAES for its `stage` (or, with `paes=False`, the current
+    policy plus a fixed Gaussian noise: the `no-paes` ablation).
 
-    `stage_goals[j]` is stage j's desired goal; the stage of an observation is read from the
-    one-hot at the front of its desired goal, and the guiding action is the actor's on the same
-    observation with stage g's goal and option flag (`option_slice` of the observation).
+    `schedule` holds every stage's α, σ, γ (the loop updates it after each epoch);
+    `guide_actor` is the guiding policy π_g for this stage (a function of one observation,
+    set by the loop; None: no guide, γ falls to the policy).
     """
 
-    def __init__(self, *args: Any, stage_goals: Sequence[np.ndarray] = (),
-                 option_slice: slice = slice(0, 0), paes: bool = True,
+    def __init__(self, *args: Any, stage: int = 0, paes: bool = True,
                  schedule: PaesSchedule | None = None, kappa: float = 0.5,
                  plain_sigma: float = 0.2, explore_seed: int = 0, **kwargs: Any) -> None:
-        self.stage_goals = [np.asarray(g, dtype=np.float32) for g in stage_goals]
-        self.option_slice = option_slice
+        self.stage = int(stage)
         self.paes = paes
         self.schedule = schedule
         self.kappa = kappa
         self.plain_sigma = plain_sigma
         self.explore_rng = np.random.default_rng(explore_seed)
         self.mode_counts = {UNIFORM: 0, GUIDE: 0, POLICY: 0}
+        self.guide_actor: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None
         super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        # the guide is the loop's to set (another model's actor, or a snapshot it saves)
+        return [*super()._excluded_save_params(), "guide_actor"]
 
     def _sample_action(self, learning_starts: int, action_noise: Any = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -167,21 +192,23 @@ class PaesDDPG(DDPG):
             a = current + self.explore_rng.normal(0.0, self.plain_sigma, size=current.shape)
             self.mode_counts[POLICY] += 1
             return np.clip(a, -1.0, 1.0).astype(np.float32)
-        j = int(np.argmax(obs["desired_goal"][0, :2]))
-        sch = self.schedule
-        g = sch.guide[j]
-        guide = (lambda: self.actor_action(self.as_stage(obs, g))) if g is not None else None
+        j, sch = self.stage, self.schedule
+        guide = ((lambda: self.guide_actor(obs))  # noqa: E731
+                 if self.guide_actor is not None and sch.guide[j] is not None else None)
         a, mode = paes_action(self.explore_rng, current, guide, alpha=sch.alpha[j],
                               gamma=sch.gamma[j], sigma=sch.sigma[j], kappa=self.kappa)
         self.mode_counts[mode] += 1
         return a
 
-    def as_stage(self, obs: dict[str, np.ndarray], stage: int) -> dict[str, np.ndarray]:
-        """The same observation asking for stage `stage`'s goal."""
-        out = {k: v.copy() for k, v in obs.items()}
-        out["desired_goal"][0] = self.stage_goals[stage]
-        flags = out["observation"][0, self.option_slice]
-        flags[:] = 0.0
-        flags[stage] = 1.0
-        out["observation"][0, self.option_slice] = flags
-        return out
+
+def as_stage(obs: dict[str, np.ndarray], goal: np.ndarray, option_slice: slice,
+             stage: int) -> dict[str, np.ndarray]:
+    """The same observation (leading axis 1) asking for `stage`'s goal with its option flag:
+    how another option's policy is asked to act here (the `other` guide)."""
+    out = {k: v.copy() for k, v in obs.items()}
+    out["desired_goal"][0] = goal
+    flags = out["observation"][0, option_slice]
+    flags[:] = 0.0
+    flags[stage] = 1.0
+    out["observation"][0, option_slice] = flags
+    return out

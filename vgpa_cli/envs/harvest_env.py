@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -50,12 +51,19 @@ OBS_LAYOUT = {
     "roll_pitch": slice(3, 5),
     "ee_velocity": slice(5, 8),
     "target_below_gutter": slice(8, 9),
-    "handled_minus_target": slice(9, 12),
-    "handled_present": slice(12, 13),
-    "obstacles_minus_target": slice(13, 13 + 4 * MAX_OBSTACLES),  # (dx, dy, dz, present) × 4
-    "option": slice(13 + 4 * MAX_OBSTACLES, 15 + 4 * MAX_OBSTACLES),
+    "target_displacement": slice(9, 12),
+    "handled_minus_target": slice(12, 15),
+    "handled_present": slice(15, 16),
+    "obstacles_minus_target": slice(16, 16 + 4 * MAX_OBSTACLES),  # (dx, dy, dz, present) × 4
+    "option": slice(16 + 4 * MAX_OBSTACLES, 18 + 4 * MAX_OBSTACLES),
 }
-OBS_DIM = 15 + 4 * MAX_OBSTACLES
+"""Everything in the observation is perceived, or the robot's own cup: the perceived target's
+place (`target_displacement`: from where perception first saw it this trial), the perceived
+obstacles, the obstacle being pushed as perception tracks it."""
+OBS_DIM = 18 + 4 * MAX_OBSTACLES
+HANDLED_TRACK = 0.030
+"""The pushed obstacle is followed from frame to frame as the detection nearest its last
+perceived place, within this (m); beyond it the last place is kept (the cup hides it)."""
 SHIFT_RESEEDS = 0x5253  # the stream of shift seeds for unseeded resets
 
 
@@ -110,7 +118,9 @@ class StrawberryHarvestEnv(gym.Env):
         self.world_state: WorldState | None = None
         self.perceived: Perceived | None = None
         self.outcome: Outcome = Outcome.running()
-        self._handled: int | None = None  # index into the world's obstacles
+        self._handled: int | None = None  # index into the world's obstacles (for rewards)
+        self._handled_seen: np.ndarray | None = None  # where perception has it
+        self._target0: np.ndarray | None = None  # the perceived target at the trial's start
         self.compute_time = 0.0
         self.shift = load_shift(shift)
         self.shift_sample: ShiftSample | None = None
@@ -122,7 +132,11 @@ class StrawberryHarvestEnv(gym.Env):
         super().reset(seed=seed)
         options = options or {}
         self.scenario = self._pick_scenario(options.get("scenario"))
-        if self.shift is None:  # `fruit`: a trial's own peduncles (an oracle's replica of it)
+        snap: TrialSnapshot | None = options.get("snapshot")
+        if snap is not None:  # a training curriculum's start: a world recorded mid-trial
+            self.world.load(snap.scenario, fruit=snap.fruit)
+            self.world_state = self.world.restore_bytes(snap.physics, snap.book)
+        elif self.shift is None:  # `fruit`: a trial's own peduncles (an oracle's replica)
             self.world_state = self.world.load(self._jittered(self.scenario),
                                                fruit=options.get("fruit"))
         else:
@@ -134,6 +148,8 @@ class StrawberryHarvestEnv(gym.Env):
         self.outcome = Outcome.running()
         self.compute_time = 0.0
         self._perceive()
+        self._target0 = (np.asarray(snap.target0, dtype=float).copy() if snap is not None
+                         else np.asarray(self.perceived.target, dtype=float).copy())
         opt = options.get("option", "grasp")
         self.auto_option = opt == "auto"
         self.set_option(self._vg_truth() if self.auto_option else _option_index(opt))
@@ -145,6 +161,7 @@ class StrawberryHarvestEnv(gym.Env):
             raise RuntimeError("the trial has ended: call reset()")
         self.world_state = self.world.step(action)
         self._perceive()
+        self._track_handled()
         if self.auto_option:
             vg = self._vg_truth()
             if vg != self.option:
@@ -163,6 +180,12 @@ class StrawberryHarvestEnv(gym.Env):
         """Eqs. 8–10 from the goal vectors alone; batched (HER calls it on whole batches)."""
         return R.compute_reward(achieved_goal, desired_goal, self.cfg.task)
 
+    def perceived_reached(self) -> bool:
+        """The current option's sub-goal as the robot can test it: Eqs. 8–10 on the perceived
+        achieved goal (`perceived_achieved`). An option ends on this at evaluation."""
+        return float(self.compute_reward(self.perceived_achieved(),
+                                         R.desired_goal(self.option, self.cfg.task), {})) == 0.0
+
     def render(self):
         if self.render_mode == "rgb_array":
             return self.world.render_camera().rgb
@@ -177,11 +200,14 @@ class StrawberryHarvestEnv(gym.Env):
         takes the ROI obstacle nearest the target's axis (as perceived) as the one to move."""
         self.option = _option_index(option)
         self._handled = None
+        self._handled_seen = None
         if self.option == R.PUSH and self.perceived is not None:
             inside = obstacles_in_roi(self.perceived.target, self.perceived.obstacles,
                                       self.cfg.task)
             if inside:
-                self._handled = self._true_index(self.perceived.obstacles[inside[0]])
+                seen = np.asarray(self.perceived.obstacles[inside[0]], dtype=float)
+                self._handled_seen = seen.copy()
+                self._handled = self._true_index(seen)
 
     def vision_guided_option(self) -> int:
         """Push if the perceived ROI holds an obstacle, grasp otherwise (paper Sec. III-B)."""
@@ -265,14 +291,16 @@ class StrawberryHarvestEnv(gym.Env):
         d = [float(np.linalg.norm(o.position - np.asarray(point))) for o in s.obstacles]
         return int(np.argmin(d))
 
-    def _handled_perceived(self) -> np.ndarray | None:
-        """The perceived position of the obstacle being pushed (the detection nearest to it)."""
-        if self._handled is None or self.perceived is None or not self.perceived.obstacles:
-            return None
-        assert self.world_state is not None
-        true = self.world_state.obstacles[self._handled].position
-        d = [float(np.linalg.norm(p - true)) for p in self.perceived.obstacles]
-        return self.perceived.obstacles[int(np.argmin(d))]
+    def _track_handled(self) -> None:
+        """Follow the pushed obstacle in perception: the detection nearest its last perceived
+        place, if within `HANDLED_TRACK` (else it stays where it was last seen)."""
+        if self._handled_seen is None or self.perceived is None or not self.perceived.obstacles:
+            return
+        d = [float(np.linalg.norm(np.asarray(p) - self._handled_seen))
+             for p in self.perceived.obstacles]
+        k = int(np.argmin(d))
+        if d[k] <= HANDLED_TRACK:
+            self._handled_seen = np.asarray(self.perceived.obstacles[k], dtype=float).copy()
 
     def _obs(self) -> dict[str, np.ndarray]:
         s, p = self.world_state, self.perceived
@@ -283,9 +311,10 @@ class StrawberryHarvestEnv(gym.Env):
         o[OBS_LAYOUT["roll_pitch"]] = (s.roll, s.pitch)
         o[OBS_LAYOUT["ee_velocity"]] = s.ee_velocity
         o[OBS_LAYOUT["target_below_gutter"]] = self.cfg.gutter.underside_z - t[2]
-        handled = self._handled_perceived()
-        if handled is not None:
-            o[OBS_LAYOUT["handled_minus_target"]] = handled - t
+        assert self._target0 is not None
+        o[OBS_LAYOUT["target_displacement"]] = t - self._target0
+        if self._handled_seen is not None:
+            o[OBS_LAYOUT["handled_minus_target"]] = self._handled_seen - t
             o[OBS_LAYOUT["handled_present"]] = 1.0
         near = sorted(p.obstacles, key=lambda q: float(np.hypot(*(q[:2] - t[:2]))))
         base = OBS_LAYOUT["obstacles_minus_target"].start
@@ -296,23 +325,46 @@ class StrawberryHarvestEnv(gym.Env):
         return {"observation": o, "achieved_goal": self._achieved(),
                 "desired_goal": R.desired_goal(self.option, self.cfg.task)}
 
+    def _offset(self, obstacle, target) -> float:
+        """Eq. 8's measure of an obstacle's offset from the target (`task.push_offset`)."""
+        dx = float(obstacle[0] - target[0])
+        if self.cfg.task.push_offset == "lateral":
+            return math.hypot(dx, float(obstacle[1] - target[1]))
+        return abs(dx)
+
     def _achieved(self) -> np.ndarray:
-        """The achieved goal from the true world: rewards judge what physically happened."""
+        """The achieved goal from the true world: rewards (and HER, and the critic) judge
+        what physically happened."""
         s = self.world_state
         assert s is not None
-        if self._handled is not None:
-            q, t = s.obstacles[self._handled].position, s.target.position
-            dx = float(q[0] - t[0])
-            offset = (math.hypot(dx, float(q[1] - t[1])) if self.cfg.task.push_offset == "lateral"
-                      else abs(dx))
-        else:  # nothing to push: the push sub-goal holds
-            offset = sum(self.cfg.task.push_band) / 2.0
-        return R.achieved_goal(self.option, offset, s.ee - s.target.position, s.tilt)
+        t = s.target.position
+        offset = (R.NO_OBSTACLE if self._handled is None  # a push with nothing to push
+                  else self._offset(s.obstacles[self._handled].position, t))
+        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - s.target.rest)
+
+    def perceived_achieved(self) -> np.ndarray:
+        """The achieved goal as the robot perceives it: the perceived target and pushed
+        obstacle, the cup's own pose."""
+        s, p = self.world_state, self.perceived
+        assert s is not None and p is not None and self._target0 is not None
+        t = np.asarray(p.target, dtype=float)
+        offset = (R.NO_OBSTACLE if self._handled_seen is None
+                  else self._offset(self._handled_seen, t))
+        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - self._target0)
+
+    def snapshot(self) -> TrialSnapshot:
+        """The world as it is now, for a training curriculum to start a later episode here
+        (`reset(options={"snapshot": …})`)."""
+        assert self._target0 is not None
+        physics, book = self.world.save_bytes()
+        return TrialSnapshot(physics=physics, book=book, scenario=self.world.scenario,
+                             fruit=self.world.fruit_cfg, target0=self._target0.copy())
 
     def _info(self, reward: float | None = None) -> dict[str, Any]:
         separated, harvested = self.subgoals()
         return {
             "is_success": bool(reward is not None and reward == 0.0),
+            "perceived_success": self.perceived_reached() if reward is not None else False,
             "harvest_success": harvested,
             "failure_reason": self.outcome.reason,
             "option": self.option,
@@ -320,6 +372,19 @@ class StrawberryHarvestEnv(gym.Env):
             "sim_time": self.world.sim_time,
             "scenario_id": self.scenario.id if self.scenario else None,
         }
+
+
+@dataclass
+class TrialSnapshot:
+    """A world recorded mid-trial (`StrawberryHarvestEnv.snapshot`): the physics (a `.bullet`
+    file's bytes), the world's bookkeeping, the trial's own (jittered, shifted) scenario and
+    peduncles, and where perception first saw the target."""
+
+    physics: bytes
+    book: dict
+    scenario: Scenario
+    fruit: Any
+    target0: np.ndarray
 
 
 def _option_index(option: int | str) -> int:

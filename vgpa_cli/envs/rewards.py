@@ -1,18 +1,24 @@
 """The paper's rewards (Eqs. 7–10) and the goal vectors HER relabels.
 
-Goal vector (`GOAL_DIM` = 7), achieved and desired alike:
+Goal vector (`GOAL_DIM` = 10), achieved and desired alike:
 
-    [o_push, o_grasp, push_offset, ee−target x, y, z, tilt]
+    [o_push, o_grasp, push_offset, ee−target x, y, z, tilt, target displacement x, y, z]
 
 - `o_push, o_grasp`: one-hot of the option the goal belongs to;
-- `push_offset`: the offset of the obstacle being pushed from the target (achieved: its
-  horizontal distance from the target's axis, or |x_obstacle − x_target| with
-  `task.push_offset = "x"`) or the wanted offset (desired: the middle of Eq. 8's band, so a
-  ±half-band tolerance is exactly Eq. 8);
-- `ee−target`: p_ee − p_target (achieved) or its wanted value (desired: 0, Eq. 9);
-- `tilt`: the cup's angle from vertical (achieved; Eq. 10 needs it; desired keeps 0).
+- `push_offset` (push only): the offset Eq. 8 measures of the obstacle being pushed from the
+  target (`task.push_offset`: |x_obstacle − x_target|, or the horizontal distance from the
+  target's axis); `NO_OBSTACLE` when nothing is handled — a push with nothing to push is no
+  push. Desired: the middle of Eq. 8's band, so a ±half-band tolerance is exactly Eq. 8;
+- `ee−target` (grasp only): p_ee − p_target (desired 0: Eq. 9);
+- `tilt`: the cup's angle from vertical (Eq. 10; desired 0);
+- `target displacement`: the target's centre minus where it hung at rest (desired 0). It is
+  what the universal option framework does with the positions that must stay put: a sub-goal
+  reached by knocking the hanging target — a side approach that swings it off, a push that
+  lifts it — is a miss, for real and for HER's relabelled goals alike. The tolerance is
+  `task.stay_put` (10 mm; clean captures measured ≤ 2.4 mm, docs/decisions.md).
 
-`compute_reward` reads nothing but these vectors, batched, as HER needs.
+A field an option does not use is 0 in both its achieved and its desired goal, so relabelling
+never carries it. `compute_reward` reads nothing but these vectors, batched, as HER needs.
 """
 
 from __future__ import annotations
@@ -23,13 +29,16 @@ import numpy as np
 
 from vgpa_cli.config import TaskConfig
 
-GOAL_DIM = 7
+GOAL_DIM = 10
 PUSH, GRASP = 0, 1
 OPTION_NAMES = ("push", "grasp")
 I_OPTION = slice(0, 2)
 I_OFFSET = 2
 I_DELTA = slice(3, 6)
 I_TILT = 6
+I_DISP = slice(7, 10)
+NO_OBSTACLE = -1.0
+"""The push offset when no obstacle is handled: never inside Eq. 8's band."""
 
 
 def push_reward(obstacle_to_target_x, band=(0.040, 0.045)):
@@ -65,9 +74,10 @@ def high_level_reward(desired, achieved):
 def compute_reward(achieved, desired, task: TaskConfig):
     """The low-level reward from goal vectors alone (batched over leading axes).
 
-    Push goals score |achieved offset − desired offset| ≤ half of Eq. 8's band (with the desired
-    offset at the band's middle this is Eq. 8 itself); grasp goals score ‖Δ_achieved −
-    Δ_desired‖ ≤ 10 mm (Eq. 9 when Δ_desired = 0). Both add the pose term of Eq. 10.
+    Push goals score |achieved offset − desired offset| ≤ half of Eq. 8's band (with the
+    desired offset at the band's middle this is Eq. 8 itself); grasp goals score ‖Δ_achieved −
+    Δ_desired‖ ≤ 10 mm (Eq. 9 when Δ_desired = 0). Both need the target where the goal wants
+    it (‖displacement − desired‖ ≤ `task.stay_put`) and add the pose term of Eq. 10.
     """
     a = np.asarray(achieved, dtype=float)
     d = np.asarray(desired, dtype=float)
@@ -75,10 +85,11 @@ def compute_reward(achieved, desired, task: TaskConfig):
         return _reward_one(a.tolist(), d.tolist(), task)
     lo, hi = task.push_band
     is_push = d[..., PUSH] > 0.5
-    r_push = np.where(np.abs(a[..., I_OFFSET] - d[..., I_OFFSET]) <= (hi - lo) / 2 + 1e-12,
-                      0.0, -1.0)
-    r_grasp = grasp_reward(a[..., I_DELTA] - d[..., I_DELTA], task.capture_distance)
-    r_dist = np.where(is_push, r_push, r_grasp)
+    r_push = np.abs(a[..., I_OFFSET] - d[..., I_OFFSET]) <= (hi - lo) / 2 + 1e-12
+    r_grasp = np.linalg.norm(a[..., I_DELTA] - d[..., I_DELTA], axis=-1) <= (
+        task.capture_distance + 1e-12)
+    put = np.linalg.norm(a[..., I_DISP] - d[..., I_DISP], axis=-1) <= task.stay_put + 1e-12
+    r_dist = np.where(np.where(is_push, r_push, r_grasp) & put, 0.0, -1.0)
     r_pose = pose_reward(a[..., I_TILT], task.capture_tilt_deg)
     return low_level_reward(r_dist, r_pose, task.reward_weights)
 
@@ -90,11 +101,16 @@ def _reward_one(a: list[float], d: list[float], task: TaskConfig) -> float:
     if d[PUSH] > 0.5:
         ok = abs(a[I_OFFSET] - d[I_OFFSET]) <= (hi - lo) / 2 + 1e-12
     else:
-        ex, ey, ez = a[3] - d[3], a[4] - d[4], a[5] - d[5]
-        ok = math.sqrt(ex * ex + ey * ey + ez * ez) <= task.capture_distance + 1e-12
+        ok = _norm3(a, d, 3) <= task.capture_distance + 1e-12
+    ok = ok and _norm3(a, d, 7) <= task.stay_put + 1e-12
     upright = abs(a[I_TILT]) <= math.radians(task.capture_tilt_deg) + 1e-12
     w_dist, w_pose = task.reward_weights
     return w_dist * (0.0 if ok else -1.0) + w_pose * (0.0 if upright else -1.0)
+
+
+def _norm3(a: list[float], d: list[float], i: int) -> float:
+    x, y, z = a[i] - d[i], a[i + 1] - d[i + 1], a[i + 2] - d[i + 2]
+    return math.sqrt(x * x + y * y + z * z)
 
 
 def desired_goal(option: int, task: TaskConfig) -> np.ndarray:
@@ -105,12 +121,17 @@ def desired_goal(option: int, task: TaskConfig) -> np.ndarray:
     return g
 
 
-def achieved_goal(option: int, push_offset: float, ee_to_target, tilt: float) -> np.ndarray:
+def achieved_goal(option: int, push_offset: float, ee_to_target, tilt: float,
+                  displacement=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The achieved goal of `option`: the fields it does not use stay 0."""
     g = np.zeros(GOAL_DIM, dtype=np.float32)
     g[option] = 1.0
-    g[I_OFFSET] = push_offset
-    g[I_DELTA] = ee_to_target
+    if option == PUSH:
+        g[I_OFFSET] = push_offset
+    else:
+        g[I_DELTA] = ee_to_target
     g[I_TILT] = tilt
+    g[I_DISP] = displacement
     return g
 
 

@@ -9,6 +9,8 @@ physics step for contact forces and peduncle loads. Fruit move by contact physic
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -90,6 +92,7 @@ class World:
         self.step_count = 0
         self.monitor = _Monitor()
         self._fruit_uids: set[int] = set()
+        self._restores = 0
         self._tilt_limit = math.radians(self.cfg.gripper.max_tilt_deg)
         self._rot_step = math.radians(self.cfg.action.max_rotation_deg)
 
@@ -299,21 +302,54 @@ class World:
     # ------------------------------------------------------------------ saving
     def save(self) -> tuple[int, dict]:
         """Snapshot physics and the trial's bookkeeping, so two policies can start alike."""
+        return self.client.saveState(), self._book()
+
+    def restore(self, snapshot: tuple[int, dict]) -> WorldState:
+        sid, book = snapshot
+        self.client.restoreState(stateId=sid)
+        return self._rebook(book)
+
+    def save_bytes(self) -> tuple[bytes, dict]:
+        """Snapshot physics as the bytes of a `.bullet` file, with the trial's bookkeeping.
+        PyBullet's in-memory states do not survive the `resetSimulation` of the next `load`;
+        a file's content restores into the same scenario loaded again."""
+        fd, path = tempfile.mkstemp(prefix="vgpa-save-", suffix=".bullet")
+        os.close(fd)
+        try:
+            self.client.saveBullet(path)
+            with open(path, "rb") as f:
+                data = f.read()
+        finally:
+            os.unlink(path)
+        return data, self._book()
+
+    def restore_bytes(self, physics: bytes, book: dict) -> WorldState:
+        """Put back a `save_bytes` snapshot into this world, freshly loaded with the same
+        scenario. PyBullet caches a restored file by its name (a second file of the same name
+        restores the first one's content: measured), so every restore reads a file under a
+        name of its own."""
+        self._restores += 1
+        fd, path = tempfile.mkstemp(prefix=f"vgpa-restore-{self._restores}-", suffix=".bullet")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(physics)
+            self.client.restoreState(fileName=path)
+        finally:
+            os.unlink(path)
+        return self._rebook(book)
+
+    def _book(self) -> dict:
         assert self.gripper is not None
-        sid = self.client.saveState()
-        book = {
+        return {
             "step": self.step_count,
             "monitor": _Monitor(dict(self.monitor.max_contact), dict(self.monitor.max_tension),
                                 self.monitor.nan),
             "cmd": (self.gripper.target_position.copy(), self.gripper.target_roll,
                     self.gripper.target_pitch),
         }
-        return sid, book
 
-    def restore(self, snapshot: tuple[int, dict]) -> WorldState:
+    def _rebook(self, book: dict) -> WorldState:
         assert self.gripper is not None
-        sid, book = snapshot
-        self.client.restoreState(stateId=sid)
         self.step_count = book["step"]
         m = book["monitor"]
         self.monitor = _Monitor(dict(m.max_contact), dict(m.max_tension), m.nan)

@@ -21,16 +21,16 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.utils import set_random_seed
 
-from vgpa_cli.agents.paes import paes_schedule
 from vgpa_cli.agents.vision_guidance import ema, pick_guided_episodes, vision_guided_episodes
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.training.build import build_agent
+from vgpa_cli.training.build import build_agent, schedule_for
 from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import (
     Hooks, LoopState, Progress, Sink, epoch_row, record_episode, record_epoch,
 )
+from vgpa_cli.training.curriculum import KINDS
 from vgpa_cli.training.episode import optimise, run_episode, validate
 
 
@@ -53,7 +53,6 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     state = LoopState()
     if resume and has_checkpoint(run_dir):
         state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
-    low = agent.low
     if progress:
         progress.start(cfg, state)
 
@@ -68,28 +67,27 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
         eps = epsilon_at(cfg, epoch)
         tried = {R.PUSH: 0, R.GRASP: 0}
         reached = {R.PUSH: 0, R.GRASP: 0}
-        harvests = 0
+        harvests, starts = 0, {"scenario": 0, **{kind: 0 for kind in KINDS}}
         for k in range(m2):                                                 # line 2
             scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
             result = run_episode(agent, scene, k in guided, eps, rng)       # lines 3–22
-            optimise(agent, result.steps)                                   # lines 24–25
+            optimise(agent, result)                                         # lines 24–25
             for o in result.options:
                 tried[o["option"]] += 1
                 reached[o["option"]] += int(o["achieved"])
             harvests += result.success
+            starts[result.start] += 1
             record_episode(state, epoch, k, m2, result, sink, progress, hooks)
 
         # -- line 27: validation, then the VG and PAES parameters for the next epoch
         val = validate(agent)
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
                           time.perf_counter() - t_epoch)
-        old = low.schedule
+        old = agent.schedule
         stage_rate = [reached[j] / tried[j] if tried[j] else old.success[j] for j in (0, 1)]
         success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
-        low.schedule = paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma,
-                                     c_g=cfg.c_g, gamma_min=cfg.gamma_min,
-                                     gamma_max=cfg.gamma_max, mastery=cfg.mastery)
-        sch = low.schedule
+        agent.set_schedule(schedule_for(cfg, success, best=old.best))       # Eqs. 5–6
+        sch = agent.schedule
         schedule = None if not cfg.paes else dict(  # no schedule for the plain Gaussian
             alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
             sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
@@ -97,8 +95,10 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             s_push=sch.success[0], s_grasp=sch.success[1])
         row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
             "epsilon": eps, "observer": agent.observer_name, "train_stage_rate": stage_rate,
-            "train_success": harvests / m2, "paes_modes": dict(low.mode_counts),
-            "guide": sch.guide})
+            "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
+            "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
+                           for j, m in agent.low.items()},
+            "curriculum_pool": len(agent.curriculum.pool)})
         save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
         record_epoch(state, row, sink, progress)
     return state

@@ -1,26 +1,28 @@
 """Building the pieces a run trains from its `TrainConfig` and its `WorldConfig`: the
 training scenes (never of the held-out split), the harvest env every method trains in, and
-VGPA's agent — the option env, the low level (SB3 DDPG + HER with PAES) and the high level
-(DIOL) — with the parts of it a checkpoint saves."""
+VGPA's agent — the option env, one low-level policy per option (π_push, π_grasp: each an SB3
+DDPG with its own actor, critic, target nets, HER buffer and PAES stage), the high level
+(DIOL), the start-state curriculum — with the parts of it a checkpoint saves."""
 
 from __future__ import annotations
 
+import copy
+import pickle
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+import numpy as np
 import torch as th
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.agents import sb3_adapter
-from vgpa_cli.agents.controller import HierarchicalController
+from vgpa_cli.agents.asymmetric import AsymmetricPolicy
+from vgpa_cli.agents.controller import LOW_FOLDERS, HierarchicalController
 from vgpa_cli.agents.diol import DIOL
-from vgpa_cli.agents.low_level import (
-    GOAL_SCALE, HIGH_OBS_DIM, FailureAwareHerBuffer, OptionEnv,
-)
-from vgpa_cli.agents.paes import PaesDDPG, PaesSchedule, paes_schedule
+from vgpa_cli.agents.low_level import GOAL_SCALE, HIGH_OBS_DIM, OptionEnv
+from vgpa_cli.agents.paes import PaesDDPG, PaesSchedule, as_stage, paes_schedule
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import observers
 from vgpa_cli.envs import rewards as R
@@ -30,6 +32,9 @@ from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS, Scenario
 from vgpa_cli.suites import check_training_suite
 from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.curriculum import StartCurriculum
+
+OPTIONS = (R.PUSH, R.GRASP)
 
 
 @dataclass
@@ -37,10 +42,17 @@ class Agent:
     cfg: TrainConfig
     env: OptionEnv
     vec_env: DummyVecEnv
-    low: PaesDDPG
+    low: dict[int, PaesDDPG]
+    """π_push and π_grasp: one SB3 model per option, each trained on its own samples only."""
     high: DIOL
     train_scenes: list[Scenario]
     val_scenes: list[Scenario]
+    schedule: PaesSchedule
+    """PAES's α, σ, γ and S of both stages (Eqs. 5–6), shared by the two models."""
+    curriculum: StartCurriculum
+    best_actors: dict[int, th.nn.Module | None]
+    """Each option's actor as it was when its smoothed success last peaked (PAES's `best`
+    guide)."""
 
     @property
     def observer_name(self) -> str:
@@ -56,19 +68,68 @@ class Agent:
         """The harvest env's `np_random` (a checkpoint saves and restores it)."""
         return self.env.base.np_random
 
+    def set_schedule(self, schedule: PaesSchedule) -> None:
+        """After an epoch: the new PAES schedule, the `best` snapshots of stages at a new
+        peak, and each model's guide (`PaesSchedule.guide`; see `agents.paes`)."""
+        for j in OPTIONS:
+            if schedule.success[j] >= self.schedule.best[j] and schedule.success[j] > 0:
+                self.best_actors[j] = copy.deepcopy(self.low[j].actor)
+        self.schedule = schedule
+        for j, model in self.low.items():
+            model.schedule = schedule
+            model.guide_actor = self._guide(j, schedule.guide[j])
+
+    def _guide(self, j: int, g: int | None):
+        if g is None:
+            return None
+        if g == j:  # the stage's own best snapshot
+            actor = self.best_actors[j]
+            if actor is None:
+                return None
+            return lambda obs: _forward(actor, obs)
+        other, goal = self.low[g], R.desired_goal(g, self.env.base.cfg.task) * GOAL_SCALE
+        return lambda obs: other.actor_action(as_stage(obs, goal, OBS_LAYOUT["option"], g))
+
     def save_parts(self, folder: Path) -> None:
-        """What a checkpoint holds of VGPA: the low level with its HER buffer, DIOL with
-        its buffer."""
-        sb3_adapter.save_model(self.low, folder)
+        """What a checkpoint holds of VGPA: each option's model with its HER buffer, DIOL
+        with its buffer, the `best` snapshots, the curriculum's pool."""
+        for j, sub in LOW_FOLDERS.items():
+            (folder / sub).mkdir(parents=True, exist_ok=True)
+            sb3_adapter.save_model(self.low[j], folder / sub)
         self.high.save(folder)
+        th.save({j: None if a is None else a.state_dict() for j, a in self.best_actors.items()},
+                folder / "best_actors.pt")
+        with open(folder / "curriculum.pkl", "wb") as f:
+            pickle.dump(self.curriculum.state(), f)
 
     def load_parts(self, folder: Path) -> None:
-        self.low = sb3_adapter.load_model(PaesDDPG, folder, self.vec_env)  # type: ignore[assignment]
+        for j, sub in LOW_FOLDERS.items():
+            self.low[j] = sb3_adapter.load_model(PaesDDPG, folder / sub, self.vec_env)  # type: ignore[assignment]
         self.high.load(folder)
+        saved = th.load(folder / "best_actors.pt", weights_only=False)
+        for j, state in saved.items():
+            self.best_actors[j] = None
+            if state is not None:
+                actor = copy.deepcopy(self.low[j].actor)
+                actor.load_state_dict(state)
+                self.best_actors[j] = actor
+        with open(folder / "curriculum.pkl", "rb") as f:
+            self.curriculum.load_state(pickle.load(f))
+        self.schedule = self.low[R.PUSH].schedule  # type: ignore[assignment]
+        for j, model in self.low.items():
+            model.guide_actor = self._guide(j, self.schedule.guide[j])
 
 
-def controller_from(high: DIOL, low: PaesDDPG, caps: dict[int, int]) -> HierarchicalController:
-    return HierarchicalController(high=high, actor=low.actor_action, caps=dict(caps))
+def _forward(actor: th.nn.Module, obs) -> np.ndarray:
+    with th.no_grad():
+        x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
+        return actor(x).numpy().reshape(-1)
+
+
+def controller_from(high: DIOL, low: dict[int, PaesDDPG],
+                    caps: dict[int, int]) -> HierarchicalController:
+    return HierarchicalController(high=high, actors={j: m.actor_action for j, m in low.items()},
+                                  caps=dict(caps))
 
 
 def make_training_observer(name: str):
@@ -101,18 +162,21 @@ def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
     return mixed[:n]
 
 
-def initial_schedule(cfg: TrainConfig) -> PaesSchedule:
-    return paes_schedule([0.0, 0.0], c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma, c_g=cfg.c_g,
-                         gamma_min=cfg.gamma_min, gamma_max=cfg.gamma_max, mastery=cfg.mastery)
+def schedule_for(cfg: TrainConfig, success, best=None) -> PaesSchedule:
+    """Eqs. 5–6 from the stages' smoothed success with the run's constants and guide."""
+    return paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma, c_g=cfg.c_g,
+                         gamma_min=cfg.gamma_min, gamma_max=cfg.gamma_max, mastery=cfg.mastery,
+                         guide=cfg.paes_guide, best=best)
 
 
 def make_harvest_env(cfg: TrainConfig, scenes: list[Scenario], world: WorldConfig | None,
                      observer=None) -> StrawberryHarvestEnv:
-    """The harvest env a run trains in: its scenes, its world, its training observer and
-    its trial length."""
+    """The harvest env a run trains in: its scenes, its world, its training observer, its
+    trial length, and its domain randomisation (`cfg.randomize`, drawn per trial from the
+    trial's reset seed)."""
     return StrawberryHarvestEnv(scenarios=scenes, world_config=world or WorldConfig(),
                                 observer=observer or make_training_observer(cfg.observer),
-                                max_steps=cfg.max_steps)
+                                max_steps=cfg.max_steps, shift=cfg.randomize or None)
 
 
 def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None,
@@ -121,30 +185,21 @@ def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None,
                      grasp_cap=cfg.grasp_cap)
 
 
-def build_low(cfg: TrainConfig, vec_env: DummyVecEnv) -> PaesDDPG:
-    task = vec_env.envs[0].base.cfg.task
-    policy: Any = "MultiInputPolicy"
-    if cfg.low_actor == "per_option":
-        from vgpa_cli.agents.gated_policy import OptionGatedPolicy
-
-        policy = OptionGatedPolicy
+def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
+              schedule: PaesSchedule) -> PaesDDPG:
+    """The low-level policy of option `stage`: SB3 DDPG + HER (`future`), PAES acting, an
+    asymmetric actor-critic (the actor reads only the perceived observation and the goal)."""
     model = PaesDDPG(
-        policy, vec_env,
+        AsymmetricPolicy, vec_env,
         learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
         learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
         gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
-        replay_buffer_class=FailureAwareHerBuffer if cfg.failure_absorbing else HerReplayBuffer,
+        replay_buffer_class=HerReplayBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
-                                  goal_selection_strategy="future",
-                                  **({"failure_value": cfg.failure_value or
-                                      -1.0 / (1.0 - cfg.low_gamma)}
-                                     if cfg.failure_absorbing else {})),
-        policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed, verbose=0,
-        device="cpu",
-        stage_goals=[R.desired_goal(R.PUSH, task) * GOAL_SCALE,
-                     R.desired_goal(R.GRASP, task) * GOAL_SCALE],
-        option_slice=OBS_LAYOUT["option"], paes=cfg.paes, schedule=initial_schedule(cfg),
-        kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1,
+                                  goal_selection_strategy="future"),
+        policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed + 10 * stage,
+        verbose=0, device="cpu", stage=stage, paes=cfg.paes, schedule=schedule,
+        kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1 + 10 * stage,
     )
     return sb3_adapter.silence(model)  # type: ignore[return-value]
 
@@ -162,7 +217,10 @@ def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
     env = make_option_env(cfg, scenes, world=world)
     env.reset(seed=cfg.seed)
     vec_env = DummyVecEnv([lambda: env])
-    low = build_low(cfg, vec_env)
+    schedule = schedule_for(cfg, [0.0, 0.0])
+    low = {j: build_low(cfg, vec_env, j, schedule) for j in OPTIONS}
     high = build_high(cfg)
     val = scenes[: cfg.validation_scenes]
-    return Agent(cfg, env, vec_env, low, high, scenes, val)
+    curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0)
+    return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
+                 {j: None for j in OPTIONS})

@@ -77,17 +77,6 @@ class TrainConfig:
     """DDPG gradient steps per env step, done after each episode (paper line 24)."""
     n_sampled_goal: int = 4
     """HER: relabelled goals per real one (`future` strategy): 80 % relabelled samples."""
-    failure_absorbing: bool = False
-    """A harmful failure (damage, dropped target, unstable) is an absorbing −1-for-ever state
-    for the low level (`FailureAwareHerBuffer`); False (default): it bootstraps like a
-    time-out. Off by default: in a probe it stopped the push from exploring contact at all."""
-    failure_value: float = 0.0
-    """The absorbing failure's target when `failure_absorbing` (0: the value floor
-    −1/(1 − low_gamma), i.e. −1 for ever; a milder negative number penalises less)."""
-    low_actor: str = "shared"
-    """`shared` (DESIGN §5: one universal actor and critic for both options) or `per_option`
-    (an experiment: one actor and critic per option, gated by the goal's option one-hot;
-    `vgpa_cli.agents.gated_policy`)."""
     push_cap: int = 60
     """Step cap of one push option execution."""
     grasp_cap: int = 120
@@ -147,6 +136,25 @@ class TrainConfig:
     """κ: the guided branch's noise is N(0, (κσ_j)²)."""
     mastery: float = 0.8
     """A stage is mastered when its smoothed success S reaches this."""
+    paes_guide: str = "best"
+    """What guides a stage in Eq. 4's γ branch, with one policy per option (`agents.paes`):
+    `best` — the stage's own policy as it was at its last peak of S, once that peak reached
+    `mastery`; `other` — the highest mastered other option's policy asked for this stage's
+    goal (the paper's words read literally); `none`."""
+
+    # -- start-state curriculum (DESIGN §5, `training.curriculum`)
+    curriculum: bool = True
+    """A share of training episodes begin where the grasp really begins: a world recorded
+    after a push reached its sub-goal, or the cup beneath the target (widening with the
+    grasp's success). Never in validation or evaluation."""
+    curriculum_share: float = 0.4
+    """That share of training episodes (with `curriculum`)."""
+
+    # -- domain randomisation (issue 15)
+    randomize: str = ""
+    """A domain shift (a name of `vgpa_cli/data/shifts/` or a TOML file) sampled per training
+    trial from the trial's seed, as `vgpa eval --shift` samples it per test trial; empty:
+    none."""
     plain_sigma: float = 0.2
     """Noise scale of plain Gaussian exploration (`no-paes`)."""
 
@@ -170,13 +178,17 @@ class TrainConfig:
             (self.observer in ("noisy", "state"), "observer must be 'noisy' or 'state'"),
             (self.push_cap >= 1 and self.grasp_cap >= 1, "option caps must be ≥ 1"),
             (self.torch_threads >= 1, "torch_threads must be ≥ 1"),
-            (self.failure_value <= 0, "failure_value must be ≤ 0"),
-            (self.low_actor in ("shared", "per_option"),
-             "low_actor must be 'shared' or 'per_option'"),
+            (self.paes_guide in ("best", "other", "none"),
+             "paes_guide must be 'best', 'other' or 'none'"),
+            (0 <= self.curriculum_share <= 1, "curriculum_share must lie in [0, 1]"),
         ]
         for ok, message in checks:
             if not ok:
                 raise ConfigError(f"config: {message}")
+        if self.randomize:
+            from vgpa_cli.sim.shift import load_shift
+
+            load_shift(self.randomize)  # a bad name or file: one line now, not mid-run
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

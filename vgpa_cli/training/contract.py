@@ -74,6 +74,9 @@ class EpisodeResult:
     steps: int
     options: list[dict] = field(default_factory=list)
     """Per option: option, source, steps, achieved (empty for methods without options)."""
+    start: str = "scenario"
+    """Where the trial began: the scenario's own start, or a training curriculum's
+    (`after-push`, `pre-grasp`)."""
 
 
 class Sink(Protocol):

@@ -1,12 +1,18 @@
 """One training episode of Algorithm 1 (its lines 3–22) and the epoch's greedy validation.
 
-Per primitive step two transitions are stored: the low level's (s, a, r, s′, g^L) into SB3's
-`HerReplayBuffer` — each option execution is one HER episode, relabelled at sample time
-(lines 18–22) — and the high level's intra-option (s, g^H, o, r^H, s′, β, done) into DIOL's.
+Per primitive step two transitions are stored: the low level's (s, a, r, s′, g^L) into the
+running option's own HER buffer — π_push's or π_grasp's; each option execution is one HER
+episode, relabelled at sample time (lines 18–22) — and the high level's intra-option
+(s, g^H, o, r^H, s′, β, done) into DIOL's. After the episode each option's model trains on its
+own buffer in proportion to the steps it acted (line 24), then DIOL (line 25).
 
 High-level episode ends: g^H reached (r^H = 0, done), the trial failed (done, stored at the
 value floor −1/(1 − γ): g^h can never reach g^H again, which is −1 for ever), or the time limit
 (not done: bootstrapped). With g^H = (1, 0) the episode ends once the obstacles are separated.
+
+A share of training episodes start from a curriculum start (`training.curriculum`); their
+first option is that start's option. A push whose sub-goal held in the true world when it
+ended offers the world to the curriculum's pool (where a grasp really begins).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from vgpa_cli.agents.controller import HARVEST_GOAL, SEPARATE_GOAL, run_greedy_t
 from vgpa_cli.agents.low_level import high_level_obs
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.training.build import Agent
+from vgpa_cli.training.build import OPTIONS, Agent
 from vgpa_cli.training.contract import EpisodeResult, validation_seed
 
 
@@ -36,20 +42,30 @@ def sample_high_goal(agent: Agent, rng: np.random.Generator) -> np.ndarray:
 def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: float,
                 rng: np.random.Generator) -> EpisodeResult:
     """Lines 3–22 of Algorithm 1 for one episode: options chosen by the vision-guided module
-    (VG episodes) or ε-greedy DIOL, low-level actions by PAES, both buffers filled."""
-    env, low, high, cfg = agent.env, agent.low, agent.high, agent.cfg
-    obs = env.new_trial(seed=int(rng.integers(2**31 - 1)), scenario=scenario)
-    goal = sample_high_goal(agent, rng)                                   # line 3
+    (VG episodes) or ε-greedy DIOL, low-level actions by the option's PAES, the buffers
+    filled."""
+    env, high, cfg = agent.env, agent.high, agent.cfg
+    seed = int(rng.integers(2**31 - 1))
+    start = agent.curriculum.draw(scenario, rng, agent.schedule.success, env.base)
+    if start is None:
+        obs = env.new_trial(seed=seed, scenario=scenario)
+    else:
+        scenario = start.scenario
+        obs = env.new_trial(seed=seed, scenario=start.load, snapshot=start.snapshot)
+    goal = HARVEST_GOAL.copy() if start else sample_high_goal(agent, rng)  # line 3
     floor = -1.0 / (1.0 - cfg.high_gamma)
     options: list[dict] = []
     info: dict = {"harvest_success": False, "failure_reason": None}
     steps, goal_met = 0, False
     while not env.trial_over and not goal_met:                           # line 9: steps M3
         s_high = high_level_obs(obs["observation"])
-        if vision_guided:                                                 # lines 4–5
+        if start is not None and not options:                             # the curriculum's
+            option, source = start.option, "curriculum"                   # first option
+        elif vision_guided:                                               # lines 4–5
             option, source = env.base.vision_guided_option(), "vision"
         else:                                                             # lines 6–7, 10–11
             option, source = high.act(s_high, goal, epsilon, rng), "policy"
+        low = agent.low[option]
         obs = env.begin_option(option)
         record = {"option": option, "source": source, "steps": 0, "achieved": False}
         while True:                                                       # line 12
@@ -60,7 +76,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             option_over = bool(term or trunc)
             sb3.store_transition(                                         # line 15 (+ HER)
                 low, obs, next_obs, buffer_action, reward, option_over,
-                {"TimeLimit.truncated": bool(trunc and not term), "failed": info["failed"]})
+                {"TimeLimit.truncated": bool(trunc and not term)})
             # the high level's intra-option transition, at every primitive step
             s_next = high_level_obs(next_obs["observation"])
             r_high = float(R.high_level_reward(goal, env.base.high_level_achieved()))
@@ -76,30 +92,42 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         if goal_met and not option_over:
             # a separation episode stopped mid-option: close the HER episode there
             sb3.close_her_episode(low.replay_buffer)
+        if option == R.PUSH and record["achieved"] and not env.trial_over:
+            agent.curriculum.offer(env.base, scenario, rng)  # where a grasp really begins
         options.append(record)
     return EpisodeResult(scenario, vision_guided, goal, int(bool(info["harvest_success"])),
-                         info["failure_reason"], steps, options)
+                         info["failure_reason"], steps, options,
+                         start=start.kind if start else "scenario")
 
 
-def optimise(agent: Agent, env_steps: int) -> None:
-    """Lines 24–25: DDPG then DIOL gradient steps in proportion to the episode's steps."""
+def optimise(agent: Agent, result: EpisodeResult) -> None:
+    """Lines 24–25: each option's DDPG in proportion to the steps it acted in the episode
+    (on its own buffer only), then DIOL in proportion to all of them."""
     cfg = agent.cfg
-    sb3.train_after_episode(agent.low, env_steps, cfg.update_ratio, cfg.low_batch_size,
-                            cfg.learning_starts)
-    agent.high.train(math.ceil(env_steps * cfg.high_update_ratio))
+    for j in OPTIONS:
+        acted = sum(o["steps"] for o in result.options if o["option"] == j)
+        if acted:
+            sb3.train_after_episode(agent.low[j], acted, cfg.update_ratio, cfg.low_batch_size,
+                                    cfg.learning_starts)
+    agent.high.train(math.ceil(result.steps * cfg.high_update_ratio))
 
 
 def validate(agent: Agent) -> dict[str, float]:
-    """Greedy validation on the fixed scenes: high-level success (harvests) and low-level
-    success (options that reached their sub-goal)."""
+    """Greedy validation on the fixed scenes, from their own starts in the run's nominal
+    world (no curriculum, no domain randomisation): high-level success (harvests) and
+    low-level success (options whose sub-goal held in the true world when they ended)."""
     controller = agent.controller()
     base = agent.env.base
+    shift, base.shift = base.shift, None
     wins, options, achieved = 0, 0, 0
-    for s in agent.val_scenes:
-        r = run_greedy_trial(base, controller, s, validation_seed(s))
-        wins += r["success"]
-        options += r["n_options"]
-        achieved += r["options_achieved"]
+    try:
+        for s in agent.val_scenes:
+            r = run_greedy_trial(base, controller, s, validation_seed(s))
+            wins += r["success"]
+            options += r["n_options"]
+            achieved += r["options_achieved"]
+    finally:
+        base.shift = shift
     agent.env.trial_over = True  # the option env must start a fresh trial next
     return {"high_success": wins / len(agent.val_scenes),
             "low_success": achieved / options if options else 0.0}

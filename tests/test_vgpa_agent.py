@@ -1,0 +1,137 @@
+"""The VGPA agent of issue 13: one low-level policy per option, actors that see only
+perception, the start-state curriculum kept out of validation and evaluation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+
+import vgpa_cli  # noqa: F401
+from tests.conftest import beneath_obstacle, make_scenario
+from vgpa_cli.agents.low_level import scale_obs
+from vgpa_cli.agents.sb3_adapter import batch
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.envs.observers import CameraObserver
+from vgpa_cli.sim.fruit import FRUIT_LINK
+from vgpa_cli.training.build import OPTIONS, build_agent
+from vgpa_cli.training.config import preset_config
+from vgpa_cli.training.contract import EpisodeResult
+from vgpa_cli.training.episode import optimise, run_episode
+
+th.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def agent():
+    return build_agent(preset_config("smoke", learning_starts=0))
+
+
+def test_with_the_camera_an_unseen_change_of_the_true_world_leaves_the_actors_unchanged(agent):
+    """The camera renders once (at the reset) and keeps its estimate; the true world then
+    moves (the target's stem swung 8 mm by hand). The true achieved goal changes, the
+    perceived observation does not — and neither does any actor's action. The critic, which
+    may use the true world, does see it."""
+    scene = make_scenario([beneath_obstacle(offset_x=0.004)])
+    env = StrawberryHarvestEnv(scenarios=[scene], observer=CameraObserver("color", every=1000))
+    obs, _ = env.reset(seed=0, options={"option": "grasp"})
+    before = scale_obs(env._obs())
+    w = env.world
+    target = w.fruits[0]
+    for joint in range(w.client.getNumJoints(target.uid)):
+        if w.client.getJointInfo(target.uid, joint)[2] == w.client.JOINT_REVOLUTE:
+            w.client.resetJointState(target.uid, joint, 0.1)  # ~8 mm on an 8 cm stem
+            break
+    env.world_state = w.state()
+    env._perceive()  # the camera's cached estimate: it does not render again
+    after = scale_obs(env._obs())
+    moved = np.linalg.norm(env.world_state.target.position - env.world_state.target.rest)
+    assert moved > 0.005
+    assert np.array_equal(before["observation"], after["observation"])
+    assert not np.array_equal(before["achieved_goal"], after["achieved_goal"])
+    for option in OPTIONS:
+        model = agent.low[option]
+        a0, a1 = model.actor_action(batch(before)), model.actor_action(batch(after))
+        assert np.array_equal(a0, a1), option
+        with th.no_grad():
+            x0 = {k: th.as_tensor(v) for k, v in batch(before).items()}
+            x1 = {k: th.as_tensor(v) for k, v in batch(after).items()}
+            act = th.as_tensor(a0)[None]
+            q0, q1 = model.critic(x0, act)[0], model.critic(x1, act)[0]
+        assert not th.equal(q0, q1), option
+    env.close()
+
+
+def test_each_option_trains_only_on_its_own_samples(agent):
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
+        run_episode(agent, scene, True, 0.5, rng)
+    for option, model in agent.low.items():
+        rb = model.replay_buffer
+        n = rb.pos
+        assert n > 0
+        goals = rb.observations["desired_goal"][:n, 0, :2]
+        assert np.all(np.argmax(goals, axis=1) == option), option  # only its own option
+    push_before = [p.detach().clone() for p in agent.low[R.PUSH].policy.parameters()]
+    grasp_before = [p.detach().clone() for p in agent.low[R.GRASP].policy.parameters()]
+    grasp_only = EpisodeResult(agent.train_scenes[0], False, np.zeros(2), 0, None, 40,
+                               [{"option": R.GRASP, "source": "policy", "steps": 40,
+                                 "achieved": False}])
+    optimise(agent, grasp_only)
+    assert all(th.equal(a, b) for a, b in zip(push_before,
+                                             agent.low[R.PUSH].policy.parameters()))
+    assert not all(th.equal(a, b) for a, b in zip(grasp_before,
+                                                 agent.low[R.GRASP].policy.parameters()))
+
+
+def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, monkeypatch):
+    """Every training episode may start from the curriculum (share 1): a recorded world or a
+    moved cup. Validation and evaluation reset only to the scenario's own start (its cup
+    pose within the env's start jitter), with no recorded world."""
+    import vgpa_cli.training.algorithm1 as alg
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.evaluation.protocol import evaluate
+    from vgpa_cli.training.methods import controller_for_run
+    from vgpa_cli.training.runner import start_run
+
+    phase = {"now": "train"}
+    resets: list[tuple[str, bool, float]] = []
+    real_reset = StrawberryHarvestEnv.reset
+
+    def reset(self, *, seed=None, options=None):
+        out = real_reset(self, seed=seed, options=options)
+        o = options or {}
+        own = self._by_id[self.scenario.id]  # the scene as the suite has it
+        moved = float(np.max(np.abs(np.subtract(self.world.scenario.gripper_start.position,
+                                                own.gripper_start.position))))
+        resets.append((phase["now"], "snapshot" in o and o["snapshot"] is not None, moved))
+        return out
+
+    real_validate = alg.validate
+
+    def validate(agent):
+        phase["now"] = "validation"
+        try:
+            return real_validate(agent)
+        finally:
+            phase["now"] = "train"
+
+    monkeypatch.setattr(StrawberryHarvestEnv, "reset", reset)
+    monkeypatch.setattr(alg, "validate", validate)
+    store = Store(f"sqlite:///{tmp_path / 'c.db'}")
+    cfg = preset_config("smoke", epochs=2, episodes_per_epoch=6, curriculum_share=1.0)
+    rid = start_run(cfg, store, tmp_path / "runs")
+    jitter = 0.005 + 1e-9
+    train = [r for r in resets if r[0] == "train"]
+    assert any(snap or moved > jitter for _, snap, moved in train)  # the curriculum ran
+    val = [r for r in resets if r[0] == "validation"]
+    assert val and all(not snap and moved <= jitter for _, snap, moved in val)
+    phase["now"] = "evaluation"
+    controller = controller_for_run(store.get_run(rid))
+    scenes = [make_scenario([beneath_obstacle(offset_x=0.004)], sid="e0"),
+              make_scenario(sid="e1")]
+    evaluate(controller, scenes, 1, "state", store, "vgpa", run_id=rid, progress=False)
+    ev = [r for r in resets if r[0] == "evaluation"]
+    assert len(ev) == 2 and all(not snap and moved <= jitter for _, snap, moved in ev)
