@@ -135,3 +135,58 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
     evaluate(controller, scenes, 1, "state", store, "vgpa", run_id=rid, progress=False)
     ev = [r for r in resets if r[0] == "evaluation"]
     assert len(ev) == 2 and all(not snap and moved <= jitter for _, snap, moved in ev)
+
+
+# ---------------------------------------------------------------------------- vgpa-demo
+def test_demo_actor_loss_against_hand_worked_numbers():
+    from vgpa_cli.agents.demo import AUX_LOSS_WEIGHT, PRM_LOSS_WEIGHT, demo_actor_loss
+
+    q_pi = th.tensor([[-2.0], [-4.0], [-6.0]])            # mean −Q = 4
+    pi = th.tensor([[0.5, 0.0], [0.0, 0.0]])              # the policy on two demo states
+    a = th.tensor([[0.0, 0.0], [1.0, 1.0]])               # the demonstrated actions
+    keep = th.tensor([[1.0], [0.0]])                      # the Q-filter keeps the first only
+    got = demo_actor_loss(q_pi, pi, a, keep)
+    assert float(got) == pytest.approx(PRM_LOSS_WEIGHT * 4.0 + AUX_LOSS_WEIGHT * 0.25)
+
+
+def test_vgpa_demo_is_its_own_method_and_learns_from_its_options_demonstrations(tmp_path):
+    import json
+
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.errors import VgpaError
+    from vgpa_cli.training.methods import controller_for_run, method_config
+    from vgpa_cli.training.runner import start_run
+
+    with pytest.raises(VgpaError, match="vgpa-demo"):  # a vgpa run that learns from demos
+        method_config("vgpa", "smoke", demo=True)
+    store = Store(f"sqlite:///{tmp_path / 'd.db'}")
+    cfg = method_config("vgpa-demo", "smoke", epochs=1)
+    rid = start_run(cfg, store, tmp_path / "runs")
+    run = store.get_run(rid)
+    assert run.method == "vgpa-demo" and run.config["demo"] is True
+    demos = np.load(f"{run.run_dir}/demos.npz")
+    assert set(np.unique(demos["trial_controller"])) == {"oracle", "scripted-push"}
+    extra = json.loads(store.epochs_frame([rid]).iloc[0]["extra"])
+    assert {"bc_kept_push", "bc_kept_grasp"} <= set(extra)  # the Q-filter ran, per option
+    assert controller_for_run(run).name == "vgpa-demo"  # evaluation: the policy alone
+
+
+def test_demo_buffers_hold_only_their_options_harvested_steps(tmp_path):
+    from vgpa_cli.agents.demo import load_demo_buffers
+    from vgpa_cli.envs.harvest_env import OBS_LAYOUT
+    from vgpa_cli.evaluation.demos import record_demos, write_demos
+
+    from vgpa_cli.scenarios.io import load_suite
+
+    scenes = [s for s in load_suite("scenarios/train")  # trial 0 needs a push (certified)
+              if s.certificate["trials"][0]["plan"]["pushes"] > 0][:1]
+    env = StrawberryHarvestEnv(scenarios=scenes)
+    arrays = record_demos(scenes, ["oracle"], 1, env)
+    env.close()
+    path = write_demos(arrays, tmp_path / "d.npz", {"suite": "x"})
+    buffers = load_demo_buffers(path, OPTIONS, env.compute_reward, scale_obs, OBS_LAYOUT)
+    for option, buf in buffers.items():
+        assert len(buf) == int((arrays["option"] == option).sum())
+        assert np.all(np.argmax(buf.obs["desired_goal"][:, :2], axis=1) == option)
+    # the oracle harvested: its last grasp transition reaches the sub-goal (reward 0)
+    assert buffers[R.GRASP].rewards[-1] == 0.0

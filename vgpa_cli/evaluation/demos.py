@@ -9,8 +9,9 @@ protocol (`run_trial`, the protocol's trial seeds), so a demonstration is the sa
 counts. Only training scenes are recorded: demonstrations feed learning.
 
 The file is one `.npz`: per-step arrays `observation`, `achieved_goal`, `desired_goal`,
-`action`, `option`, `step_reached`, `option_reached`, `trial` (an index into the per-trial
-arrays `trial_controller`, `trial_scenario`, `trial_k`, `trial_success`, `trial_failure`), and
+`action`, `next_observation`, `next_achieved_goal` (after the step, for the step's option: a
+transition a learner can replay), `option`, `step_reached`, `option_reached`, `trial` (an
+index into the per-trial arrays `trial_controller`, `trial_scenario`, `trial_k`, `trial_success`, `trial_failure`), and
 `meta` (JSON text: suite, perception, trials, the observation layout).
 """
 
@@ -29,6 +30,8 @@ from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.model import Scenario
 
 DEMO_CONTROLLERS = ("oracle", "scripted-push", "direct")
+ARRAYS = ("observation", "achieved_goal", "desired_goal", "action", "next_observation",
+          "next_achieved_goal")
 
 
 class _Recorder:
@@ -64,6 +67,8 @@ class _Recorder:
             return
         now = self.env._obs()  # noqa: SLF001
         step = self.steps[-1]
+        step["next_observation"] = now["observation"]
+        step["next_achieved_goal"] = now["achieved_goal"]
         if self.env.option == step["option"]:
             r = float(self.env.compute_reward(now["achieved_goal"], now["desired_goal"], {}))
             step["reached"] = r == 0.0
@@ -93,8 +98,7 @@ def record_demos(scenarios: Sequence[Scenario], controllers: Sequence[str], tria
     for name in controllers:
         if name not in DEMO_CONTROLLERS:
             raise VgpaError(f"unknown demonstrator '{name}' ({', '.join(DEMO_CONTROLLERS)})")
-    steps: dict[str, list] = {k: [] for k in ("observation", "achieved_goal", "desired_goal",
-                                              "action", "option", "step_reached",
+    steps: dict[str, list] = {k: [] for k in (*ARRAYS, "option", "step_reached",
                                               "option_reached", "trial")}
     per_trial: dict[str, list] = {k: [] for k in ("controller", "scenario", "k", "success",
                                                   "failure")}
@@ -107,7 +111,7 @@ def record_demos(scenarios: Sequence[Scenario], controllers: Sequence[str], tria
                 options = [st["option"] for st in rec.steps]
                 reached = [st["reached"] for st in rec.steps]
                 for st, seg in zip(rec.steps, _segments_reached(options, reached)):
-                    for key in ("observation", "achieved_goal", "desired_goal", "action"):
+                    for key in ARRAYS:
                         steps[key].append(st[key])
                     steps["option"].append(st["option"])
                     steps["step_reached"].append(st["reached"])
@@ -123,8 +127,7 @@ def record_demos(scenarios: Sequence[Scenario], controllers: Sequence[str], tria
         close = getattr(rec.inner, "close", None)
         if close is not None:
             close()
-    out = {k: np.asarray(v, dtype=np.float32) for k, v in steps.items()
-           if k in ("observation", "achieved_goal", "desired_goal", "action")}
+    out = {k: np.asarray(steps[k], dtype=np.float32) for k in ARRAYS}
     out["option"] = np.asarray(steps["option"], dtype=np.int8)
     out["step_reached"] = np.asarray(steps["step_reached"], dtype=bool)
     out["option_reached"] = np.asarray(steps["option_reached"], dtype=bool)

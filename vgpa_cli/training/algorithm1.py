@@ -24,7 +24,7 @@ from stable_baselines3.common.utils import set_random_seed
 from vgpa_cli.agents.vision_guidance import ema, pick_guided_episodes, vision_guided_episodes
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.training.build import build_agent, schedule_for
+from vgpa_cli.training.build import attach_demos, build_agent, schedule_for
 from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import (
@@ -41,6 +41,18 @@ def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
     return start + (end - start) * frac
 
 
+def demo_stats(agent) -> dict:
+    """`vgpa-demo`: per option, the share of demonstration samples the Q-filter kept for
+    behaviour cloning since the last epoch."""
+    out = {}
+    for j, m in agent.low.items():
+        stats = getattr(m, "bc_stats", None)
+        if stats and stats[1]:
+            out[f"bc_kept_{R.OPTION_NAMES[j]}"] = stats[0] / stats[1]
+            m.bc_stats = [0.0, 0]
+    return out
+
+
 def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
                resume: bool = False, hooks: Hooks | None = None,
                world: WorldConfig | None = None) -> LoopState:
@@ -53,6 +65,7 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     state = LoopState()
     if resume and has_checkpoint(run_dir):
         state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
+    attach_demos(agent, run_dir)  # vgpa-demo only
     if progress:
         progress.start(cfg, state)
 
@@ -98,7 +111,7 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
             "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
                            for j, m in agent.low.items()},
-            "curriculum_pool": len(agent.curriculum.pool)})
+            "curriculum_pool": len(agent.curriculum.pool), **demo_stats(agent)})
         save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
         record_epoch(state, row, sink, progress)
     return state

@@ -189,7 +189,13 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
               schedule: PaesSchedule) -> PaesDDPG:
     """The low-level policy of option `stage`: SB3 DDPG + HER (`future`), PAES acting, an
     asymmetric actor-critic (the actor reads only the perceived observation and the goal)."""
-    model = PaesDDPG(
+    cls: type[PaesDDPG] = PaesDDPG
+    extra: dict = {}
+    if cfg.demo:
+        from vgpa_cli.agents.demo import DemoDDPG
+
+        cls, extra = DemoDDPG, {"demo_batch": cfg.demo_batch}
+    model = cls(
         AsymmetricPolicy, vec_env,
         learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
         learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
@@ -200,8 +206,39 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
         policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed + 10 * stage,
         verbose=0, device="cpu", stage=stage, paes=cfg.paes, schedule=schedule,
         kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1 + 10 * stage,
+        **extra,
     )
     return sb3_adapter.silence(model)  # type: ignore[return-value]
+
+
+def attach_demos(agent: Agent, run_dir: Path) -> None:
+    """`vgpa-demo`: each option's model gets its demonstration buffer — from the config's
+    `demo_file`, or recorded once into the run's folder from the oracle and the scripted push
+    on the run's own training scenes (1 trial each; successful trials only are used)."""
+    cfg = agent.cfg
+    if not cfg.demo:
+        return
+    from vgpa_cli.agents.demo import load_demo_buffers
+    from vgpa_cli.agents.low_level import scale_obs
+
+    path = Path(cfg.demo_file) if cfg.demo_file else Path(run_dir) / "demos.npz"
+    if not cfg.demo_file and not path.is_file():
+        from vgpa_cli.evaluation.demos import record_demos, write_demos
+
+        # whole trials (the world's own length), through the run's training observer
+        env = StrawberryHarvestEnv(scenarios=agent.train_scenes, world_config=agent.env.base.cfg,
+                                   observer=make_training_observer(cfg.observer))
+        try:
+            arrays = record_demos(agent.train_scenes, ["oracle", "scripted-push"], 1, env)
+        finally:
+            env.close()
+        write_demos(arrays, path, {"suite": cfg.scenarios, "perception": cfg.observer,
+                                   "trials": 1, "controllers": ["oracle", "scripted-push"]})
+    buffers = load_demo_buffers(path, OPTIONS, agent.env.base.compute_reward, scale_obs,
+                                OBS_LAYOUT)
+    for j, model in agent.low.items():
+        model.demos = buffers[j]  # type: ignore[attr-defined]
+        model.demo_rng = np.random.default_rng(cfg.seed + 100 + j)  # type: ignore[attr-defined]
 
 
 def build_high(cfg: TrainConfig) -> DIOL:

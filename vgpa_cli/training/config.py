@@ -150,6 +150,17 @@ class TrainConfig:
     curriculum_share: float = 0.4
     """That share of training episodes (with `curriculum`)."""
 
+    # -- demonstrations: the `vgpa-demo` extension (`agents.demo`; never `vgpa`)
+    demo: bool = False
+    """Learn the low level also from demonstrations (a demo buffer in every batch, a
+    Q-filtered behaviour-cloning loss): the method `vgpa-demo`."""
+    demo_file: str = ""
+    """A `vgpa demos` file; empty: recorded at the run's start from the oracle and the
+    scripted push on the run's own training scenes (1 trial each, successful trials only)
+    into the run's folder."""
+    demo_batch: int = 64
+    """Demonstration transitions in each mini-batch of `low_batch_size`."""
+
     # -- domain randomisation (issue 15)
     randomize: str = ""
     """A domain shift (a name of `vgpa_cli/data/shifts/` or a TOML file) sampled per training
@@ -181,6 +192,8 @@ class TrainConfig:
             (self.paes_guide in ("best", "other", "none"),
              "paes_guide must be 'best', 'other' or 'none'"),
             (0 <= self.curriculum_share <= 1, "curriculum_share must lie in [0, 1]"),
+            (1 <= self.demo_batch < self.low_batch_size,
+             "demo_batch must lie in [1, low_batch_size)"),
         ]
         for ok, message in checks:
             if not ok:
@@ -204,7 +217,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                   validation_scenes=2, low_batch_size=32, low_buffer_size=5_000,
                   low_net=(32, 32), learning_starts=40, push_cap=15, grasp_cap=20,
                   high_batch_size=16, high_buffer_size=5_000, high_net=(16, 16),
-                  vg_tau0=1.0),
+                  vg_tau0=1.0, demo_batch=8),
     # what the benchmark runs on this 2-core machine (≤ 45 min)
     "default": {},
     # the paper's Sec. IV-A numbers
