@@ -22,6 +22,8 @@ COLUMN`; `MIGRATIONS` lists what each version added):
 - 2 (issue 14): `runs.world_config`; `evaluations.suite_hash`, `suite_split`, `weights`,
   `shift`, `shift_params`, `world_config`; `trials.search_time_s`. Rows migrated from
   version 1 have NULL there (unknown), and `shift` ''.
+- 3 (issue 15): `trials.shift_sample`, the trial's draw of its evaluation's domain shift
+  (NULL: no shift, or a trial written before version 3).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Bump when a table or column changes (and add the change to `MIGRATIONS`); a database of
 a version that cannot be migrated is refused with one line."""
 
@@ -200,6 +202,11 @@ class Trial(Base):
     search_time_s: Mapped[float | None] = mapped_column(Float, nullable=True)
     """A privileged planner's search time (the oracle's), apart from harvest time; NULL for
     every other method."""
+    shift_sample: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """The trial's draw of the evaluation's domain shift (`ShiftSample` as JSON text: the
+    factors and offsets this trial's world had); NULL without a shift. Reproducible from the
+    trial seed and `evaluations.shift_params`, stored so a report can bin trials by it
+    without the suite's files or this build's sampling code."""
 
 
 MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
@@ -211,6 +218,7 @@ MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
         ("evaluations", "shift_params", "TEXT"),
         ("evaluations", "world_config", "TEXT"),
         ("trials", "search_time_s", "FLOAT")],
+    3: [("trials", "shift_sample", "TEXT")],
 }
 """What each schema version added: (table, column, portable SQL type) for `ALTER TABLE ADD
 COLUMN`, from the previous version."""

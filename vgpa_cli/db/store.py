@@ -250,6 +250,8 @@ class Store:
             if s.get(Evaluation, int(evaluation_id)) is None:
                 raise NotFoundError(f"unknown evaluation id {evaluation_id}")
             row.pop("evaluation_id", None)
+            if isinstance(row.get("shift_sample"), dict):
+                row["shift_sample"] = _json(row["shift_sample"])
             s.add(Trial(evaluation_id=int(evaluation_id), **row))
 
     def finish_evaluation(self, evaluation_id: int) -> None:

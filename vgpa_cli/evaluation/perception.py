@@ -37,12 +37,15 @@ def make_observer_for(perception: str, detector: str | None = "color", weights=N
 
 
 def make_env(scenarios: Sequence[Scenario], perception: str, detector: str | None = "color",
-             weights=None, world: WorldConfig | None = None):
-    """The harvest env on `scenarios` in `world` (default: the default world)."""
+             weights=None, world: WorldConfig | None = None, shift=None):
+    """The harvest env on `scenarios` in `world` (default: the default world), drawing each
+    trial's world from `shift` (a `Shift`, a built-in name or a file; None for none)."""
     from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+    from vgpa_cli.evaluation.shifts import resolve_shift
 
     return StrawberryHarvestEnv(scenarios=list(scenarios), world_config=world or WorldConfig(),
-                                observer=make_observer_for(perception, detector, weights))
+                                observer=make_observer_for(perception, detector, weights),
+                                shift=resolve_shift(shift).shift)
 
 
 def weights_hash(weights: str | Path | None) -> str | None:

@@ -12,7 +12,10 @@ the world only through what the env perceives (`obs`, `env.perceived`,
   that time is not compute time;
 - each trial is written in its own short transaction, so a killed eval keeps what it wrote;
 - an evaluation records what its rows are keyed by in Table I: the suite's content hash
-  and split, perception, detector and weights, domain shift, and the world it ran in.
+  and split, perception, detector and weights, domain shift, and the world it ran in;
+- under a domain shift (`evaluation.shifts`) trial k of scene s draws its world from the same
+  seed, so a (scene, trial, shift) triple is one world for every method; each trial stores
+  its draw (`shift_sample`), the evaluation the shift's name and resolved distribution.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ import numpy as np
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.shifts import ShiftSpec, resolve_shift, shift_digest
 from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.sim.shift import Shift
 from vgpa_cli.suites import suite_hash, suite_split
 
 
@@ -62,6 +67,8 @@ class TrialResult:
     search_time_s: float | None = None
     """A planner's search time (the controller's `search_time`); None for a controller
     without one."""
+    shift_sample: dict[str, Any] | None = None
+    """The trial's draw of the domain shift (`ShiftSample.to_dict()`); None without one."""
 
     @property
     def harvest_time_s(self) -> float:
@@ -72,7 +79,7 @@ class TrialResult:
                 "success": self.success, "failure_reason": self.failure_reason,
                 "harvest_time_s": self.harvest_time_s, "sim_time_s": self.sim_time_s,
                 "compute_time_s": self.compute_time_s, "steps": self.steps,
-                "search_time_s": self.search_time_s}
+                "search_time_s": self.search_time_s, "shift_sample": self.shift_sample}
 
 
 def trial_seed(scenario: Scenario, trial: int) -> int:
@@ -108,13 +115,15 @@ def run_trial(env, controller: Controller, scenario: Scenario, trial: int,
     success = bool(info["harvest_success"])
     search = getattr(controller, "search_time", None)
     search_s = None if search is None else float(search)
+    drawn = getattr(base, "shift_sample", None) if getattr(base, "shift", None) else None
     return TrialResult(scenario_id=scenario.id, level=scenario.level, trial=trial,
                        success=int(success),
                        failure_reason=None if success else (info["failure_reason"] or "timeout"),
                        sim_time_s=float(info["sim_time"]),
                        compute_time_s=float(base.compute_time) + max(0.0,
                                                                      act_time - (search_s or 0.0)),
-                       steps=steps, search_time_s=search_s)
+                       steps=steps, search_time_s=search_s,
+                       shift_sample=None if drawn is None else drawn.to_dict())
 
 
 def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
@@ -122,22 +131,25 @@ def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
              suite: str = "", detector: str | None = None, progress: bool = True,
              env=None, on_trial: Callable[[TrialResult], None] | None = None, *,
              weights: str | Path | None = None, world: WorldConfig | None = None,
-             shift: str = "", shift_params: dict[str, Any] | None = None) -> int:
+             shift: ShiftSpec | Shift | str | Path | None = None) -> int:
     """Run `controller` on every scene × `trials`, write one evaluation and its trials, and
     return the evaluation id. `env` defaults to a harvest env on `scenarios` in `world` with
-    the observer of `perception` (and `detector`, `weights` for the camera); the evaluation
-    records the world of the env it ran in. `shift` names a domain shift the env samples
-    (its parameters in `shift_params`); '' is none."""
+    the observer of `perception` (and `detector`, `weights` for the camera) and the domain
+    `shift` (a built-in name, a TOML file, a `Shift`; None or '' for none); a given `env`
+    must draw from that same shift. The evaluation records the world of the env it ran in
+    and the shift's name and resolved distribution."""
     from vgpa_cli.evaluation.perception import make_env, weights_hash
 
+    spec = resolve_shift(shift)
     own = env is None
-    env = env or make_env(scenarios, perception, detector, weights, world)
+    env = env or make_env(scenarios, perception, detector, weights, world, spec.shift)
+    _check_env_shift(env, spec)
     camera = perception == "camera"
     eval_id = store.create_evaluation(
         method=method, suite=suite, perception=perception, trials_per_scene=trials,
         run_id=run_id, detector=detector if camera else None,
         weights=weights_hash(weights) if camera else None, suite_hash=suite_hash(scenarios),
-        suite_split=suite_split(scenarios), shift=shift, shift_params=shift_params,
+        suite_split=suite_split(scenarios), shift=spec.name, shift_params=spec.params,
         world_config=env.unwrapped.cfg.to_dict())
     jobs = [(s, k) for s in scenarios for k in range(trials)]
     try:
@@ -153,6 +165,15 @@ def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
             env.close()
     store.finish_evaluation(eval_id)
     return eval_id
+
+
+def _check_env_shift(env, spec: ShiftSpec) -> None:
+    """An evaluation must record the shift its env really draws from."""
+    drawn = getattr(env.unwrapped, "shift", None)
+    if (drawn is None) != (spec.shift is None) or (
+            drawn is not None and resolve_shift(drawn).digest != spec.digest):
+        raise VgpaError(f"the env draws from shift '{resolve_shift(drawn).name or 'none'}' "
+                        f"but the evaluation is of '{spec.name or 'none'}'")
 
 
 class _progress:
@@ -190,20 +211,24 @@ class _progress:
 def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, trials: int,
                      perception: str, run_ids: Sequence[int] = (),
                      baselines: Sequence[str] = (), detector: str | None = "color",
-                     progress: bool = True) -> list[int]:
+                     progress: bool = True,
+                     shift: ShiftSpec | Shift | str | Path | None = None) -> list[int]:
     """Evaluate every finished run of `run_ids` and every baseline of `baselines` that has no
     finished evaluation of its own on this suite yet — the same content (`suite_hash`),
-    perception, detector, trials per scene, no shift, and its own world (a run's: the one it
-    trained in; a baseline's: the default) — and return the new evaluation ids. What is
-    already evaluated is left alone, so a sweep's Table I step resumes like its training
-    does; an evaluation killed half-way stays unfinished and is done again."""
+    perception, detector, trials per scene, domain `shift` (by name and distribution; None
+    for none), and its own world (a run's: the one it trained in; a baseline's: the
+    default) — and return the new evaluation ids. What is already evaluated is left alone,
+    so a sweep's Table I step (and the robustness benchmark) resumes like training does; an
+    evaluation killed half-way stays unfinished and is done again."""
     from vgpa_cli.evaluation.perception import make_env
     from vgpa_cli.training.methods import BASELINE, method
 
+    spec = resolve_shift(shift)
     digest = suite_hash(scenarios)
     have = {(e.method, e.run_id, _world_of(e.world_config)) for e in store.list_evaluations()
             if e.finished and e.suite_hash == digest and e.perception == perception
-            and e.trials_per_scene == int(trials) and not e.shift
+            and e.trials_per_scene == int(trials) and e.shift == spec.name
+            and shift_digest(e.shift_params) == spec.digest
             and (perception != "camera" or e.detector == detector)}
     todo: list[tuple[str, Any, WorldConfig]] = []
     for b in baselines:
@@ -217,7 +242,7 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
             todo.append((record.method, record, world))
     new: list[int] = []
     for world in dict.fromkeys(w for _, _, w in todo):  # one env per world, in order
-        env = make_env(scenarios, perception, detector, world=world)
+        env = make_env(scenarios, perception, detector, world=world, shift=spec.shift)
         try:
             for name, record, w in todo:
                 if w != world:
@@ -226,7 +251,7 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
                 new.append(evaluate(controller, scenarios, trials, perception, store, name,
                                     run_id=None if record is None else record.id,
                                     suite=str(suite), detector=detector, progress=progress,
-                                    env=env))
+                                    env=env, shift=spec))
         finally:
             env.close()
     return new
