@@ -58,6 +58,11 @@ WorldOption = Annotated[str | None, typer.Option(
     "--world", help="The world to run in: a JSON/TOML file whose [world] table overrides "
     "WorldConfig fields, or 'default'. Default: a run's own world (the one it trained in); "
     "the default world for a baseline.")]
+ShiftOption = Annotated[str | None, typer.Option(
+    "--shift", help="A domain shift every trial's world is drawn from: a built-in name "
+    "(fruit-size, fruit-mass, stem, camera-pose, depth-noise, lighting, all; `vgpa shifts "
+    "list`) or a TOML file of the same keys; none by default. Trial k of scene s draws the "
+    "same world for every method.")]
 
 
 def is_tty() -> bool:

@@ -5,6 +5,8 @@ Examples:
     vgpa eval --baseline scripted-push --perception state --db sqlite:///runs/vgpa.db
     vgpa eval --run 3 --suite scenarios/test --perception camera --detector color
     vgpa eval --run 3 --world default          # not the run's own world: the default one
+    vgpa eval --baseline direct --perception camera --shift camera-pose
+    vgpa eval --run 3 --perception camera --shift my-shift.toml   # a shift file of your own
 """
 
 from __future__ import annotations
@@ -16,8 +18,8 @@ import typer
 from rich.table import Table
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption, WorldOption,
-    console, fail, is_tty,
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, ShiftOption, WeightsOption,
+    WorldOption, console, fail, is_tty,
 )
 from vgpa_cli.training.methods import BASELINE, BASELINE_NAMES, controller_for_run, method
 
@@ -72,6 +74,7 @@ def eval_command(
     detector: DetectorOption = "color",
     weights: WeightsOption = None,
     world: WorldOption = None,
+    shift: ShiftOption = None,
     db: DbOption = None,
 ) -> None:
     """Evaluate a baseline (or a trained run) on a suite: every scene × trial, one row each.
@@ -80,27 +83,34 @@ def eval_command(
     evaluated in the world it trained in unless --world says otherwise. Harvest time is
     simulated time plus measured compute (perception + decision) time. The evaluation is
     recorded with the suite's content hash, so Table I never mixes it with another suite's.
+    Under --shift every trial draws its world from the shift (the same draw for every
+    method); the evaluation records the shift's name (a built-in's, or a file's stem @ the
+    digest of its ranges) and its resolved ranges, each trial its draw, and Table I gives it
+    a row of its own.
 
-    Example: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+    Examples: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera;
+    vgpa eval --baseline scripted-push --perception camera --shift lighting
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate
+    from vgpa_cli.evaluation.shifts import resolve_shift
     from vgpa_cli.reports.table1 import level_summary
     from vgpa_cli.scenarios.io import load_suite
 
     check_choices(baseline, run, perception, detector)
+    spec = resolve_shift(shift)  # a bad name or file: one line, before any work
     scenarios = load_suite(suite)
     store = Store(db)
     controller, name, run_world = make_controller(store, baseline, run, world)
     from vgpa_cli.evaluation.perception import make_env
 
-    env = make_env(scenarios, perception, detector, weights, run_world)
+    env = make_env(scenarios, perception, detector, weights, run_world, spec.shift)
     done: list[int] = []
     try:
         eval_id = evaluate(controller, scenarios, trials, perception, store, name,
                            run_id=run, suite=str(suite), detector=detector, progress=is_tty(),
                            env=env, on_trial=lambda r: done.append(r.success),
-                           weights=weights)
+                           weights=weights, shift=spec)
     except KeyboardInterrupt:
         console.print(f"interrupted: the {len(done)} trials written so far are kept "
                       "(the evaluation stays unfinished and out of Table I)")
@@ -108,7 +118,8 @@ def eval_command(
     finally:
         env.close()
     summary = level_summary(store.trials_frame([eval_id]))
-    table = Table(title=f"evaluation {eval_id}: {name} on {suite} ({perception}, "
+    shifted = f", shift {spec.name}" if spec.name else ""
+    table = Table(title=f"evaluation {eval_id}: {name} on {suite} ({perception}{shifted}, "
                         f"{trials} trials/scene)")
     for col in ("level", "trials", "success %", "95 % CI", "mean harvest time (s)"):
         table.add_column(col, justify="left" if col == "level" else "right")

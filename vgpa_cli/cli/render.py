@@ -5,6 +5,7 @@ Examples:
     vgpa render --baseline scripted-push --scenario scenarios/test/test-moderate-003.json --trial 1
     vgpa render --run 2 --scenario scenarios/test/test-slight-000.json --perception camera --every 1
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --schedule vision
+    vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json --shift camera-pose --perception camera
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from typing import Annotated
 import typer
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, WeightsOption, WorldOption,
-    console, fail,
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, ShiftOption, WeightsOption,
+    WorldOption, console, fail,
 )
 from vgpa_cli.cli.eval import check_choices, make_controller
 
@@ -33,6 +34,7 @@ def render_command(
     detector: DetectorOption = "color",
     weights: WeightsOption = None,
     world: WorldOption = None,
+    shift: ShiftOption = None,
     schedule: Annotated[str, typer.Option(
         "--schedule", help="Where a VGPA run's options come from: policy (π^H), vision "
         "(the vision-guided module) or grasp (grasp only) — a diagnosis.")] = "policy",
@@ -50,12 +52,14 @@ def render_command(
     The trial is the evaluation's own (scene s, trial k: the identical world and noise), so
     the GIF shows what a Table I row counted. Left: the robot camera; right: a side view
     from +x; the caption gives the step, the option running and, at the end, the outcome.
-    Nothing is written to the results database.
+    Nothing is written to the results database. With --shift the trial is the shifted
+    evaluation's own trial k (the same draw).
 
     Example: vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --out dense.gif
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.perception import make_env
+    from vgpa_cli.evaluation.shifts import resolve_shift
     from vgpa_cli.reports.episode_gif import record_episode_gif
     from vgpa_cli.scenarios.io import load_scenario
 
@@ -64,6 +68,7 @@ def render_command(
     check_choices(baseline, run, perception, detector)
     if schedule not in SCHEDULES:
         fail(f"unknown schedule '{schedule}' ({', '.join(SCHEDULES)})")
+    spec = resolve_shift(shift)
     scen = load_scenario(scenario)
     controller, method, run_world = make_controller(Store(db) if run is not None else None,
                                                     baseline, run, world)
@@ -74,8 +79,11 @@ def render_command(
         method = f"{method} ({schedule} options)"
     stem = f"run{run}-{controller.name}" if run is not None else str(baseline)
     stem += "" if schedule == "policy" else f"-{schedule}"
+    stem += f"-{spec.name.replace('@', '-')}" if spec.name else ""
+    if spec.name:
+        method = f"{method} [shift {spec.name}]"
     target = out or Path("reports/episodes") / f"{stem}-{scen.id}-t{trial}.gif"
-    env = make_env([scen], perception, detector, weights, run_world)
+    env = make_env([scen], perception, detector, weights, run_world, spec.shift)
     try:
         with console.status(f"rendering {method} on {scen.id}, trial {trial} …"):
             gif = record_episode_gif(env, controller, scen, trial, target, method,
