@@ -43,8 +43,9 @@ from vgpa_cli.suites import HELD_OUT, short
 from vgpa_cli.training.methods import is_privileged
 
 Z95 = 1.959963984540054
-KEY = ["suite_key", "method", "perception", "detector", "weights", "shift", "world"]
-"""What one row of Table I is (with the level); rows of different keys are never pooled."""
+KEY = ["suite_key", "method", "perception", "detector", "weights", "shift_key", "world"]
+"""What one row of Table I is (with the level); rows of different keys are never pooled.
+`shift_key` is the shift's name and the digest of its ranges (`evaluation.shifts`)."""
 COLUMNS = ["suite", "split", "suite_path", "method", "privileged", "perception", "detector",
            "weights", "shift", "world", "level", "trials", "successes", "success_rate",
            "ci_low", "ci_high", "runs", "seed_ci_low", "seed_ci_high", "mean_harvest_time_s",
@@ -108,12 +109,27 @@ def keyed(trials: pd.DataFrame) -> pd.DataFrame:
     t["split"] = col("suite_split", "")
     t["detector"] = col("detector", "")
     t["weights"] = col("weights", "")
-    t["shift"] = col("shift", "")
+    t["shift"], t["shift_key"] = shift_columns(col("shift", ""), col("shift_params", None))
     worlds = col("world_config", "")
     labels = {w: world_label(w or None) for w in set(worlds)}
     t["world"] = [labels[w] for w in worlds]
     t["privileged"] = [is_privileged(m) for m in t["method"]]
     return t
+
+
+def shift_columns(names: pd.Series, params: pd.Series) -> tuple[list[str], list[str]]:
+    """(shown name, key) of each trial's shift: the key is the name and the digest of the
+    ranges it recorded, so one name with other ranges (a built-in changed by a later
+    commit) is another row; such a name is shown with its digest (`stem@1a2b3c4d`)."""
+    from vgpa_cli.evaluation.shifts import shift_digest
+
+    digests = {p: shift_digest(p) for p in set(params) if p is not None}
+    pairs = [(str(n), digests.get(p, "") if n else "") for n, p in zip(names, params)]
+    seen: dict[str, set[str]] = {}
+    for n, d in pairs:
+        seen.setdefault(n, set()).add(d)
+    shown = [f"{n}@{d}" if len(seen[n]) > 1 and d and "@" not in n else n for n, d in pairs]
+    return shown, [f"{n}#{d}" if n else "" for n, d in pairs]
 
 
 def select_trials(trials: pd.DataFrame) -> pd.DataFrame:
@@ -200,23 +216,23 @@ def table1(trials: pd.DataFrame) -> pd.DataFrame:
 
 
 # ---------------------------------------------------------------------------- rendering
-def _pct(x: float) -> str:
+def pct(x: float) -> str:
     return "" if math.isnan(x) else f"{100 * x:.1f}"
 
 
-def _ci(lo: float, hi: float) -> str:
-    return "–" if math.isnan(lo) else f"[{_pct(lo)}, {_pct(hi)}]"
+def interval_text(lo: float, hi: float) -> str:
+    return "–" if math.isnan(lo) else f"[{pct(lo)}, {pct(hi)}]"
 
 
-def _sec(x: float) -> str:
+def seconds_text(x: float) -> str:
     return "–" if math.isnan(x) else f"{x:.2f}"
 
 
-def _method(r) -> str:
+def method_label(r) -> str:
     return f"{r.method} (privileged)" if r.privileged else str(r.method)
 
 
-def _detector(r) -> str:
+def detector_label(r) -> str:
     if not r.detector:
         return "–"
     return f"{r.detector} ({r.weights[:8]})" if r.weights else str(r.detector)
@@ -254,11 +270,11 @@ def to_markdown(t: pd.DataFrame) -> str:
                                                 "mean harvest time (s)") else "---"
                                 for c in head) + "|"]
         for r in g.itertuples():
-            cells = [_method(r), r.perception, _detector(r)]
+            cells = [method_label(r), r.perception, detector_label(r)]
             cells += [getattr(r, c) or "–" for c in extra]
-            cells += [r.level, str(r.runs or "–"), str(r.trials), _pct(r.success_rate),
-                      _ci(r.ci_low, r.ci_high), _ci(r.seed_ci_low, r.seed_ci_high),
-                      _sec(r.mean_harvest_time_s)]
+            cells += [r.level, str(r.runs or "–"), str(r.trials), pct(r.success_rate),
+                      interval_text(r.ci_low, r.ci_high), interval_text(r.seed_ci_low, r.seed_ci_high),
+                      seconds_text(r.mean_harvest_time_s)]
             lines.append("| " + " | ".join(cells) + " |")
         parts.append("\n".join(lines) + "\n")
     return "\n".join(parts)
@@ -275,13 +291,13 @@ def to_latex(t: pd.DataFrame) -> str:
                  r"\textbf{95\,\% CI (seeds)} & \textbf{Harvest time (s)} \\", r"\hline"]
         for _, rows in g.groupby(KEY[1:], sort=False):
             for i, r in enumerate(rows.itertuples()):
-                name = _tex(_method(r)) if i == 0 else ""
+                name = _tex(method_label(r)) if i == 0 else ""
                 per = r.perception if i == 0 else ""
-                det = _tex(_detector(r)) if i == 0 else ""
-                lines.append(f"{name} & {per} & {det} & {r.level} & {_pct(r.success_rate)} & "
-                             f"{_ci(r.ci_low, r.ci_high)} & "
-                             f"{_ci(r.seed_ci_low, r.seed_ci_high)} & "
-                             f"{_sec(r.mean_harvest_time_s)} \\\\")
+                det = _tex(detector_label(r)) if i == 0 else ""
+                lines.append(f"{name} & {per} & {det} & {r.level} & {pct(r.success_rate)} & "
+                             f"{interval_text(r.ci_low, r.ci_high)} & "
+                             f"{interval_text(r.seed_ci_low, r.seed_ci_high)} & "
+                             f"{seconds_text(r.mean_harvest_time_s)} \\\\")
             lines.append(r"\hline")
         lines.append(r"\end{tabular}")
         parts.append("\n".join(lines) + "\n")
