@@ -1,0 +1,126 @@
+"""The issue-15 benchmark: every method under every named domain shift, then the robustness table.
+
+    python benchmarks/robustness.py                                       # everything in the DB
+    python benchmarks/robustness.py --db sqlite:///runs/robustness.db --methods direct,oracle
+    python benchmarks/robustness.py --shifts camera-pose,lighting --trials 1
+
+What it evaluates: every baseline (`direct`, `scripted-push`, the privileged `oracle`) and
+every FINISHED trained run in the database (`--methods` keeps some: a baseline's name, or a
+trained method's name for all its finished runs), on the held-out suite (60 scenes) ×
+`--trials` trials, unshifted and under each shift of `--shifts` (default: every named one),
+with `--perception` (default camera) and the colour detector. Only what is missing is run
+(`evaluate_missing`: a finished evaluation of the same suite content, perception, detector,
+trials, shift and world is kept), so a killed benchmark run again continues where it
+stopped, and a trained run added later is evaluated alone.
+
+It then writes `reports/robustness.{md,csv,png}` (as `vgpa report` does: success per method
+× shift, the drop from the method's unshifted row, seed intervals for trained methods) and
+`reports/robustness.json` (the table, what ran, wall time per evaluation). Timings on a
+shared 2-core machine are noisy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.protocol import evaluate_missing
+from vgpa_cli.evaluation.shifts import resolve_shift
+from vgpa_cli.reports.robustness import to_markdown, write_robustness
+from vgpa_cli.scenarios.io import load_suite
+from vgpa_cli.sim.shift import BUILT_IN
+from vgpa_cli.suites import short, suite_hash
+from vgpa_cli.training.methods import BASELINE_NAMES, METHODS, TRAINED
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--db", default="sqlite:///runs/vgpa.db")
+    ap.add_argument("--suite", default="scenarios/test", help="the held-out suite")
+    ap.add_argument("--shifts", default=",".join(BUILT_IN),
+                    help="comma-separated shift names or TOML files (default: every named "
+                    "one); the unshifted evaluation always runs too")
+    ap.add_argument("--methods", default="",
+                    help="comma-separated baselines and/or trained methods (default: every "
+                    "baseline and every finished run's method)")
+    ap.add_argument("--trials", type=int, default=3, help="trials per scene")
+    ap.add_argument("--perception", default="camera", choices=["camera", "state"])
+    ap.add_argument("--detector", default="color")
+    ap.add_argument("--out", default="reports")
+    args = ap.parse_args(argv)
+    try:
+        return run(args)
+    except VgpaError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+def run(args) -> int:
+    # everything is validated before the first trial runs
+    shifts = [resolve_shift(s.strip()) for s in args.shifts.split(",") if s.strip()]
+    wanted = [m.strip() for m in args.methods.split(",") if m.strip()]
+    for m in wanted:
+        if m not in METHODS:
+            raise VgpaError(f"unknown method '{m}' (known: {', '.join(METHODS)})")
+    store = Store(args.db)
+    finished = [r for r in store.list_runs() if r.status == "FINISHED"
+                and METHODS.get(r.method) is not None and METHODS[r.method].kind == TRAINED]
+    baselines = [b for b in BASELINE_NAMES if not wanted or b in wanted]
+    runs = [r for r in finished if not wanted or r.method in wanted]
+    scenarios = load_suite(args.suite)
+    digest = suite_hash(scenarios)
+    print(f"suite {args.suite} (content {short(digest)}, {len(scenarios)} scenes) × "
+          f"{args.trials} trials, {args.perception} perception; baselines: "
+          f"{', '.join(baselines) or '–'}; runs: "
+          f"{', '.join(f'{r.id} ({r.method} s{r.seed})' for r in runs) or '–'}; shifts: none, "
+          f"{', '.join(s.name for s in shifts)}", flush=True)
+
+    t0 = time.perf_counter()
+    timings = []
+    for spec in [resolve_shift(None), *shifts]:
+        label = spec.name or "none"
+        jobs = [(b, [], [b]) for b in baselines] + [(f"run {r.id} ({r.method})", [r.id], [])
+                                                    for r in runs]
+        for what, run_ids, base in jobs:
+            t = time.perf_counter()
+            new = evaluate_missing(store, scenarios, args.suite, args.trials, args.perception,
+                                   run_ids=run_ids, baselines=base, detector=args.detector,
+                                   progress=False, shift=spec)
+            wall = time.perf_counter() - t
+            for eid in new:
+                ok = store.trials_frame([eid])["success"]
+                print(f"[{time.perf_counter() - t0:7.0f} s] {label:12s} {what:24s} "
+                      f"evaluation {eid}: {int(ok.sum())}/{len(ok)} = {100 * ok.mean():.1f} % "
+                      f"({wall:.0f} s)", flush=True)
+                timings.append({"shift": label, "method": what, "evaluation": eid,
+                                "wall_s": round(wall, 1), "trials": int(len(ok)),
+                                "success_rate": float(ok.mean())})
+            if not new:
+                print(f"[{time.perf_counter() - t0:7.0f} s] {label:12s} {what:24s} "
+                      "already evaluated", flush=True)
+
+    out = Path(args.out)
+    table, paths = write_robustness(store.trials_frame(), out, suite_hash=digest,
+                                    perception=args.perception)
+    print(to_markdown(table))
+    report = {"machine": platform.processor() or platform.machine(), "suite": args.suite,
+              "suite_hash": digest, "perception": args.perception, "detector": args.detector,
+              "trials_per_scene": args.trials, "shifts": [s.name for s in shifts],
+              "baselines": baselines, "runs": [r.id for r in runs],
+              "wall_s": round(time.perf_counter() - t0, 1), "evaluations": timings,
+              "table": table.to_dict("records"),
+              "files": [str(p) for p in paths]}
+    (out / "robustness.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    print("wrote " + ", ".join(str(p) for p in [*paths, out / "robustness.json"]))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

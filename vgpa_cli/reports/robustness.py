@@ -1,0 +1,226 @@
+"""The robustness table (issue 15): each method's success under each domain shift, and the drop
+from its own unshifted row — the sim-to-sim gap (DESIGN §6).
+
+What a row is: Table I's row (`table1.level_summary`: method × perception × suite ×
+detector × shift × world, the latest finished evaluation per key and run, several runs of a
+method pooled) at level `all`, on one suite (by content: the held-out one by default) and
+one perception (camera by default: the sensor shifts act on rendered frames only).
+
+- success % over all 60 × 3 trials, with Table I's Wilson interval over trials and, for a
+  trained method with several runs, the 95 % percentile bootstrap over the runs' own success
+  rates (`aggregate.mean_ci`, as Table I);
+- drop (points) = unshifted success − shifted success of the *same* method, detector,
+  weights and world on the same suite: positive is a loss; "–" when the method has no
+  unshifted row there. For trained methods also the bootstrap interval over seeds of each
+  run's own drop (runs with both evaluations);
+- the oracle is labelled privileged: its drop measures the world (a shifted scene is
+  harder or easier to solve at all), not perception.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pandas as pd
+
+from vgpa_cli.reports.aggregate import mean_ci
+from vgpa_cli.reports.table1 import (
+    HELD_OUT, interval_text, keyed, level_summary, method_label, pct, select_trials,
+    suite_order,
+)
+from vgpa_cli.sim.shift import BUILT_IN
+
+COLUMNS = ["suite", "suite_path", "method", "privileged", "perception", "detector", "weights",
+           "world", "shift", "runs", "trials", "successes", "success_rate", "ci_low", "ci_high",
+           "seed_ci_low", "seed_ci_high", "unshifted_rate", "drop_points", "drop_runs",
+           "drop_seed_ci_low", "drop_seed_ci_high"]
+ROW = ["method", "detector", "weights", "world"]
+"""What a shifted row is compared by with its unshifted row (the suite and perception are
+fixed for the table)."""
+NONE = "none"
+
+NOTE = ("Success over every trial of the suite (all levels). Drop = the method's unshifted "
+        "success − its success under the shift, in percentage points (positive: worse under "
+        "the shift; – : no unshifted row of the same method, detector and world). 95 % CI "
+        "(trials): Wilson. 95 % CI (seeds): percentile bootstrap over the runs' own rates "
+        "(trained methods with several runs). The privileged oracle sees the true state: its "
+        "drop is what the shift does to the scene itself, not to perception.")
+
+
+def choose_suite(trials: pd.DataFrame, perception: str = "camera") -> str | None:
+    """The suite (content hash) the table is about when none is given: the first in Table
+    I's order (the held-out split first) that has shifted trials of `perception`."""
+    t = keyed(trials)
+    shifted = t[(t["perception"] == perception) & (t["shift"] != "")
+                & ~t["suite_key"].str.startswith("path:")]
+    if shifted.empty:
+        return None
+    order = suite_order(shifted.drop_duplicates("suite_key"))
+    held = [k for k in order if (shifted.loc[shifted.suite_key == k, "split"] == HELD_OUT).any()]
+    return (held or order)[0]
+
+
+def robustness_table(trials: pd.DataFrame, suite_hash: str | None = None,
+                     perception: str = "camera") -> pd.DataFrame:
+    """The table from a `Store.trials_frame()` (see the module docstring): one row per method
+    × detector × weights × world × shift (`none` first, then the built-in shifts in their
+    order, then others), on the suite of content `suite_hash` (default `choose_suite`)."""
+    picked = select_trials(trials)
+    if picked.empty:
+        return pd.DataFrame(columns=COLUMNS)
+    digest = suite_hash or choose_suite(picked, perception)
+    t = picked[(picked["perception"] == perception) & (picked["suite_key"] == digest)]
+    if t.empty:
+        return pd.DataFrame(columns=COLUMNS)
+    rows = level_summary(t)
+    rows = rows[rows["level"] == "all"].copy()
+    rows["shift"] = rows["shift"].replace("", NONE)
+    base = rows[rows["shift"] == NONE].set_index(ROW)["success_rate"]
+    out = []
+    for r in rows.to_dict("records"):
+        key = tuple(r[c] for c in ROW)
+        unshifted = float(base.get(key, math.nan)) if r["shift"] != NONE else math.nan
+        drop_runs, lo, hi = _seed_drop(t, r) if r["shift"] != NONE else (0, math.nan, math.nan)
+        out.append({**{c: r[c] for c in COLUMNS if c in r},
+                    "unshifted_rate": unshifted,
+                    "drop_points": 100 * (unshifted - r["success_rate"]),
+                    "drop_runs": drop_runs, "drop_seed_ci_low": lo, "drop_seed_ci_high": hi})
+    table = pd.DataFrame(out, columns=COLUMNS)
+    rank = {s: i for i, s in enumerate((NONE, *BUILT_IN))}
+    table = table.assign(_s=[rank.get(s, len(rank)) for s in table["shift"]])
+    return (table.sort_values(["privileged", "method", "detector", "world", "_s", "shift"],
+                              kind="stable")
+            .drop(columns=["_s"]).reset_index(drop=True))
+
+
+def _seed_drop(t: pd.DataFrame, row: dict) -> tuple[int, float, float]:
+    """(runs, low, high): the bootstrap interval over the runs of a trained method of each
+    run's own drop in points (its unshifted rate − its shifted rate); NaN for a baseline
+    (no runs) or fewer than two runs with both evaluations."""
+    mine = t[(t["method"] == row["method"]) & (t["world"] == row["world"])
+             & (t["detector"] == row["detector"]) & (t["weights"] == row["weights"])]
+    if mine["run_id"].isna().all():
+        return 0, math.nan, math.nan
+    rate = mine.groupby(["shift", "run_id"])["success"].mean()
+    shifted, plain = rate.get(row["shift"]), rate.get("")
+    if shifted is None or plain is None:
+        return 0, math.nan, math.nan
+    both = shifted.index.intersection(plain.index)
+    drops = [100 * (plain[i] - shifted[i]) for i in both]
+    if len(drops) < 2:
+        return len(drops), math.nan, math.nan
+    _, lo, hi = mean_ci(drops)
+    return len(drops), lo, hi
+
+
+# ---------------------------------------------------------------------------- rendering
+def _points(x: float) -> str:
+    return "–" if math.isnan(x) else f"{x:+.1f}".replace("-", "−")
+
+
+def _points_ci(lo: float, hi: float) -> str:
+    return "–" if math.isnan(lo) else f"[{_points(lo)}, {_points(hi)}]"
+
+
+def _label(r) -> str:
+    """The method as Table I shows it, with its detector and world where not the default."""
+    extra = [x for x in ((f"world {r.world}" if r.world != "default" else ""),
+                         (f"weights {r.weights[:8]}" if r.weights else "")) if x]
+    return method_label(r) + (f" ({', '.join(extra)})" if extra else "")
+
+
+def heading(table: pd.DataFrame) -> str:
+    r = table.iloc[0]
+    det = r.detector or "–"
+    return (f"Suite {r.suite_path or '?'} · content {r.suite} · {r.perception} perception "
+            f"({det} detector)")
+
+
+def to_markdown(table: pd.DataFrame) -> str:
+    """A matrix (method × shift: success %, the drop in brackets) and the long table."""
+    if table.empty:
+        return "no shifted evaluations of this suite and perception in the database\n"
+    shifts = list(dict.fromkeys(table["shift"]))
+    lines = [f"## {heading(table)}", "", "Success % (drop from the unshifted row, points):", "",
+             "| method | " + " | ".join(shifts) + " |",
+             "|---|" + "|".join("---:" for _ in shifts) + "|"]
+    for _, g in table.groupby(ROW, sort=False):
+        by = {r.shift: r for r in g.itertuples()}
+        cells = []
+        for s in shifts:
+            r = by.get(s)
+            cells.append("" if r is None else pct(r.success_rate) if s == NONE else
+                         f"{pct(r.success_rate)} ({_points(r.drop_points)})")
+        lines.append(f"| {_label(next(g.itertuples()))} | "
+                     + " | ".join(cells) + " |")
+    head = ["method", "shift", "runs", "trials", "success %", "95 % CI (trials)",
+            "95 % CI (seeds)", "drop (points)", "drop 95 % CI (seeds)"]
+    lines += ["", "| " + " | ".join(head) + " |",
+              "|---|---|" + "|".join("---:" for _ in head[2:]) + "|"]
+    for r in table.itertuples():
+        lines.append("| " + " | ".join([
+            _label(r), r.shift, str(r.runs or "–"), str(r.trials), pct(r.success_rate),
+            interval_text(r.ci_low, r.ci_high), interval_text(r.seed_ci_low, r.seed_ci_high),
+            _points(r.drop_points), _points_ci(r.drop_seed_ci_low, r.drop_seed_ci_high)])
+            + " |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(table: pd.DataFrame, path: str | Path) -> Path:
+    """Grouped bars: success % per shift (groups) and method (bars), with the seed interval
+    for trained methods with several runs and the Wilson interval otherwise."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    shifts = list(dict.fromkeys(table["shift"]))
+    groups = list(table.groupby(ROW, sort=False))
+    width = 0.8 / max(1, len(groups))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(shifts) * max(1, len(groups)) / 2 + 2),
+                                    4.0))
+    x = np.arange(len(shifts))
+    for i, (_, g) in enumerate(groups):
+        by = {r.shift: r for r in g.itertuples()}
+        ys, lo, hi = [], [], []
+        for s in shifts:
+            r = by.get(s)
+            if r is None:
+                ys.append(np.nan), lo.append(0.0), hi.append(0.0)
+                continue
+            seeds = not math.isnan(r.seed_ci_low)
+            a, b = (r.seed_ci_low, r.seed_ci_high) if seeds else (r.ci_low, r.ci_high)
+            ys.append(100 * r.success_rate)
+            lo.append(100 * (r.success_rate - a)), hi.append(100 * (b - r.success_rate))
+        ax.bar(x + (i - (len(groups) - 1) / 2) * width, ys, width, yerr=[lo, hi], capsize=2,
+               label=_label(next(g.itertuples())))
+    ax.set_xticks(x, shifts, rotation=20)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("harvest success (%)")
+    ax.set_title(heading(table), fontsize=9)
+    ax.legend(fontsize=8, loc="lower left")
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    p = Path(path)
+    fig.savefig(p, dpi=120)
+    plt.close(fig)
+    return p
+
+
+def write_robustness(trials: pd.DataFrame, out: str | Path, suite_hash: str | None = None,
+                     perception: str = "camera") -> tuple[pd.DataFrame, list[Path]]:
+    """Write robustness.md, robustness.csv and robustness.png into `out` when there are
+    shifted evaluations of the suite and perception; returns the table and the paths."""
+    table = robustness_table(trials, suite_hash, perception)
+    if table.empty or (table["shift"] == NONE).all():
+        return table, []
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    paths = [d / "robustness.md", d / "robustness.csv", d / "robustness.png"]
+    paths[0].write_text("# Robustness — harvest success under domain shifts\n\n" + NOTE
+                        + "\n\n" + to_markdown(table), encoding="utf-8")
+    table.to_csv(paths[1], index=False, float_format="%.6g")
+    figure(table, paths[2])
+    return table, paths
