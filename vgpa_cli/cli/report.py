@@ -4,6 +4,7 @@ Examples:
     vgpa report
     vgpa report --suite scenarios/test --out reports/
     vgpa report --db sqlite:///runs/vgpa.db --out reports/
+    vgpa report --suite scenarios/test --robustness-perception state
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from vgpa_cli.cli._common import DbOption, console
+from vgpa_cli.cli._common import DbOption, console, fail
 
 
 def report_command(
@@ -22,25 +23,37 @@ def report_command(
     suite: Annotated[Path | None, typer.Option(
         "--suite", help="Only this suite's Table I (the folder's scenarios, by content; "
         "default: every suite, each under its own heading, the held-out one first).")] = None,
+    robustness_perception: Annotated[str, typer.Option(
+        "--robustness-perception", help="Perception of the robustness table: camera (the "
+        "sensor shifts act on rendered frames only) or state.")] = "camera",
     db: DbOption = None,
 ) -> None:
-    """Write table1.md, table1.csv, table1.tex and one training-curve PNG per run.
+    """Write table1.md, table1.csv, table1.tex, robustness.md/.csv/.png and one
+    training-curve PNG per run.
 
     A Table I row is one method × perception × suite × detector (and weights) × shift ×
     world, per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
     harvest time of the successful trials, from the latest finished evaluation of each key
     and run. Suites are known by their content: a regenerated suite is a new suite, and rows
     of different suites, detectors or shifts are never pooled. Fig. 2, Fig. 3 and the
-    comparison tables count finished runs only.
+    comparison tables count finished runs only. The robustness table (written when the
+    database holds shifted evaluations) gives, on one suite (--suite, else the held-out one)
+    and one perception, each method's success under each domain shift and its drop from
+    the method's own unshifted row, with seed intervals for trained methods.
 
     Example: vgpa report --suite scenarios/test --out reports/
     """
     from vgpa_cli.db.store import Store
+    from vgpa_cli.evaluation.perception import PERCEPTIONS
     from vgpa_cli.reports.curves import write_run_curves
+    from vgpa_cli.reports.robustness import write_robustness
     from vgpa_cli.reports.table1 import select_suite, to_markdown, write_table1
 
+    if robustness_perception not in PERCEPTIONS:
+        fail(f"unknown perception '{robustness_perception}' (state or camera)")
     store = Store(db)
     trials = store.trials_frame()
+    digest = None
     if suite is not None:
         from vgpa_cli.scenarios.io import load_suite
         from vgpa_cli.suites import short, suite_hash
@@ -51,6 +64,9 @@ def report_command(
             console.print(f"no evaluations of the suite in {suite} (content {short(digest)}) "
                           "in the database", markup=False, highlight=False)
     table, paths = write_table1(trials, out)
+    robust, rpaths = write_robustness(trials, out, suite_hash=digest,
+                                      perception=robustness_perception)
+    paths += rpaths
     curves = write_run_curves(store.epochs_frame(), out)
     # Fig. 2, Fig. 3, epochs to 90 % and final success over seeds (issue 6)
     from vgpa_cli.reports.figures import write_comparison
@@ -62,5 +78,9 @@ def report_command(
                       "(run `vgpa eval --baseline direct` first)")
     else:
         typer.echo(to_markdown(table))
+    if rpaths:
+        from vgpa_cli.reports.robustness import to_markdown as robustness_markdown
+
+        typer.echo(robustness_markdown(robust))
     for p in paths + curves:
         console.print(f"wrote {p}", markup=False, highlight=False)

@@ -46,6 +46,9 @@ Z95 = 1.959963984540054
 KEY = ["suite_key", "method", "perception", "detector", "weights", "shift_key", "world"]
 """What one row of Table I is (with the level); rows of different keys are never pooled.
 `shift_key` is the shift's name and the digest of its ranges (`evaluation.shifts`)."""
+SHOWN_KEY = ["method", "perception", "detector", "weights", "shift", "world"]
+"""The same within one suite, in the table's own columns (a shown shift name is unique per
+`shift_key`)."""
 COLUMNS = ["suite", "split", "suite_path", "method", "privileged", "perception", "detector",
            "weights", "shift", "world", "level", "trials", "successes", "success_rate",
            "ci_low", "ci_high", "runs", "seed_ci_low", "seed_ci_high", "mean_harvest_time_s",
@@ -289,7 +292,7 @@ def to_latex(t: pd.DataFrame) -> str:
                  r"\textbf{Method} & \textbf{Perception} & \textbf{Detector} & \textbf{Scene} & "
                  r"\textbf{Success (\%)} & \textbf{95\,\% CI (trials)} & "
                  r"\textbf{95\,\% CI (seeds)} & \textbf{Harvest time (s)} \\", r"\hline"]
-        for _, rows in g.groupby(KEY[1:], sort=False):
+        for _, rows in g.groupby(SHOWN_KEY, sort=False):
             for i, r in enumerate(rows.itertuples()):
                 name = _tex(method_label(r)) if i == 0 else ""
                 per = r.perception if i == 0 else ""
