@@ -69,6 +69,9 @@ bench: setup
 	$(PY) benchmarks/tune_scripted_push.py --suite scenarios/train
 	$(PY) benchmarks/perception.py --suite scenarios
 	$(PY) benchmarks/train_vgpa.py --preset default --seed 0
+	# issue 15: every baseline and every finished run of that database (the run just trained)
+	# on the 60 test scenes × 3 trials under every named shift, camera perception; resumable
+	$(PY) benchmarks/robustness.py --db sqlite:///runs/bench.db
 
 # the YOLO11 detector end to end: dataset, ≤ 18 min of training, the perception benchmark on
 # the held-out test suite for it and for the colour detector (same frames, same process kind)

@@ -3,14 +3,17 @@
     python benchmarks/sweep.py                                   # 5 methods × 3 seeds, default
     python benchmarks/sweep.py --preset smoke --epochs 4 --episodes 6 --workers 2
     python benchmarks/sweep.py --backend ray
+    python benchmarks/sweep.py --eval-perception camera --eval-shifts camera-pose,all
 
 It runs `vgpa sweep`'s machinery (finished runs are skipped, so a re-run resumes), writes the
 comparison of `vgpa report` into `--out` (fig2_vgpa_vs_hac.png, fig3_ablation.png,
 comparison.md, epochs_to_90.csv, final_success.csv), evaluates every finished run and the two
 scripted baselines on the held-out suite that are not evaluated yet (Table I with every
-method: table1.md/.csv/.tex), and writes `sweep.json`: per run its wall time and env steps/s,
-and each must-hold claim with whether it held on these runs. Timings on a shared 2-core
-machine are noisy: compare ratios within one run of this script.
+method: table1.md/.csv/.tex; with `--eval-shifts` also under each domain shift, and the
+robustness table robustness.md/.csv/.png, camera perception if evaluated), and writes
+`sweep.json`: per run its wall time and env steps/s, and each must-hold claim with whether
+it held on these runs. Timings on a shared 2-core machine are noisy: compare ratios within
+one run of this script.
 """
 
 from __future__ import annotations
@@ -23,10 +26,13 @@ from pathlib import Path
 
 from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.protocol import evaluate_missing
+from vgpa_cli.evaluation.shifts import resolve_shift
 from vgpa_cli.reports.aggregate import curve_area, epochs_to_threshold, final_success
 from vgpa_cli.reports.figures import FINAL_EPOCHS, claims, write_comparison
+from vgpa_cli.reports.robustness import write_robustness
 from vgpa_cli.reports.table1 import to_markdown, write_table1
 from vgpa_cli.scenarios.io import load_suite
+from vgpa_cli.suites import suite_hash
 from vgpa_cli.training.sweep import parse_methods, parse_seeds, plan_sweep, run_sweep
 
 
@@ -50,9 +56,13 @@ def main() -> None:
     ap.add_argument("--eval-trials", type=int, default=3,
                     help="trials per test scene (DESIGN §6: 60 scenes × 3 trials)")
     ap.add_argument("--eval-perception", default="state", help="state, camera or state,camera")
+    ap.add_argument("--eval-shifts", default="",
+                    help="also evaluate under these domain shifts (comma-separated names or "
+                    "TOML files; the robustness table of benchmarks/robustness.py)")
     ap.add_argument("--no-eval", action="store_true", help="skip the Table I evaluations")
     args = ap.parse_args()
 
+    shifts = [resolve_shift(s.strip()) for s in args.eval_shifts.split(",") if s.strip()]
     overrides = {k: v for k, v in (("epochs", args.epochs), ("episodes_per_epoch", args.episodes),
                                     ("validation_scenes", args.validation_scenes),
                                     ("observer", args.observer)) if v is not None}
@@ -78,12 +88,20 @@ def main() -> None:
     area = curve_area(epochs)
     if not args.no_eval:  # Table I with every method: only what is not evaluated yet
         scen = load_suite(args.eval_suite)
-        for perception in [p.strip() for p in args.eval_perception.split(",") if p.strip()]:
-            new = evaluate_missing(store, scen, args.eval_suite, args.eval_trials, perception,
-                                   run_ids=ids, baselines=["direct", "scripted-push"])
-            print(f"Table I, {perception}: {len(new)} new evaluations", flush=True)
+        perceptions = [p.strip() for p in args.eval_perception.split(",") if p.strip()]
+        for perception in perceptions:
+            for spec in [resolve_shift(None), *shifts]:
+                new = evaluate_missing(store, scen, args.eval_suite, args.eval_trials,
+                                       perception, run_ids=ids,
+                                       baselines=["direct", "scripted-push"], shift=spec)
+                print(f"Table I, {perception}, shift {spec.name or 'none'}: {len(new)} new "
+                      "evaluations", flush=True)
         table, tpaths = write_table1(store.trials_frame(), out)
         paths += tpaths
+        if shifts:
+            paths += write_robustness(
+                store.trials_frame(), out, suite_hash=suite_hash(scen),
+                perception="camera" if "camera" in perceptions else perceptions[-1])[1]
         print(to_markdown(table))
     per_run = []
     for r in results:
