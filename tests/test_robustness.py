@@ -352,3 +352,9 @@ def test_a_schema_2_database_is_migrated_to_take_shift_samples(tmp_path):
     store.add_trial(eid, scenario_id="a", level="slight", trial=0, success=1, harvest_time_s=1,
                     sim_time_s=1, compute_time_s=0, steps=1, shift_sample={"seed": 5})
     assert json.loads(store.trials_frame()["shift_sample"].item()) == {"seed": 5}
+
+
+def test_a_sensor_shift_under_state_perception_says_it_reaches_no_policy(suite3, tmp_path):
+    url = f"sqlite:///{tmp_path / 'n.db'}"
+    assert "no policy sees it" in _eval(url, suite3, "--shift", "lighting").output
+    assert "no policy sees it" not in _eval(url, suite3, "--shift", "all").output

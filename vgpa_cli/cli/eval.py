@@ -99,6 +99,10 @@ def eval_command(
 
     check_choices(baseline, run, perception, detector)
     spec = resolve_shift(shift)  # a bad name or file: one line, before any work
+    if spec.sensor_only and perception == "state":
+        console.print(f"note: '{spec.name}' shifts only the camera, depth or light, which act "
+                      "on rendered frames: under --perception state no policy sees it",
+                      markup=False, highlight=False)
     scenarios = load_suite(suite)
     store = Store(db)
     controller, name, run_world = make_controller(store, baseline, run, world)

@@ -27,6 +27,8 @@ from vgpa_cli.sim.shift import BUILT_IN, NO_SHIFT, Shift, load_shift
 
 NAME_LENGTH = 64
 """The width of `evaluations.shift`."""
+SENSOR_SECTIONS = ("camera", "depth", "light")
+"""Sections that act on rendered frames only: under `state` perception they reach no policy."""
 
 
 @dataclass(frozen=True)
@@ -40,6 +42,12 @@ class ShiftSpec:
     @property
     def digest(self) -> str:
         return shift_digest(self.params)
+
+    @property
+    def sensor_only(self) -> bool:
+        """True for a shift of the camera, depth and light only (nothing physical)."""
+        return self.shift is not None and all(
+            k.split(".")[0] in SENSOR_SECTIONS for k in self.shift.ranges)
 
 
 NONE = ShiftSpec(None, "", None)
