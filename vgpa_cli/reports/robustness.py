@@ -179,7 +179,7 @@ def figure(table: pd.DataFrame, path: str | Path) -> Path:
     shifts = list(dict.fromkeys(table["shift"]))
     groups = list(table.groupby(ROW, sort=False))
     width = 0.8 / max(1, len(groups))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(shifts) * max(1, len(groups)) / 2 + 2),
+    fig, ax = plt.subplots(figsize=(max(7.0, 0.45 * len(shifts) * max(1, len(groups)) + 3),
                                     4.0))
     x = np.arange(len(shifts))
     for i, (_, g) in enumerate(groups):
@@ -199,8 +199,9 @@ def figure(table: pd.DataFrame, path: str | Path) -> Path:
     ax.set_xticks(x, shifts, rotation=20)
     ax.set_ylim(0, 105)
     ax.set_ylabel("harvest success (%)")
-    ax.set_title(heading(table), fontsize=9)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title(heading(table) + "\nerror bars: 95 % CI over seeds (trained methods with "
+                 "several runs), else over trials (Wilson)", fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     p = Path(path)
