@@ -132,9 +132,8 @@ def _label(r) -> str:
 
 def heading(table: pd.DataFrame) -> str:
     r = table.iloc[0]
-    det = r.detector or "–"
-    return (f"Suite {r.suite_path or '?'} · content {r.suite} · {r.perception} perception "
-            f"({det} detector)")
+    det = f" ({r.detector} detector)" if r.detector else ""
+    return f"Suite {r.suite_path or '?'} · content {r.suite} · {r.perception} perception{det}"
 
 
 def to_markdown(table: pd.DataFrame) -> str:
