@@ -178,9 +178,10 @@ def test_a_bad_shift_is_one_line_and_exit_2_before_any_work(tmp_path, suite3, ca
 
 
 def test_help_has_a_shift_example():
-    for command in ("eval", "render"):
+    for command, example in (("eval", "--shift lighting"), ("render", "--shift all")):
         r = runner.invoke(app, [command, "--help"])
-        assert r.exit_code == 0 and "--shift" in r.output and "Example" in r.output
+        text = " ".join(r.output.split())
+        assert r.exit_code == 0 and "Example" in text and example in text
     import vgpa_cli.cli.eval as ev
     import vgpa_cli.cli.render as rd
     assert "--shift camera-pose" in ev.__doc__ and "--shift camera-pose" in rd.__doc__

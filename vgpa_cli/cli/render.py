@@ -5,7 +5,8 @@ Examples:
     vgpa render --baseline scripted-push --scenario scenarios/test/test-moderate-003.json --trial 1
     vgpa render --run 2 --scenario scenarios/test/test-slight-000.json --perception camera --every 1
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --schedule vision
-    vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json --shift camera-pose --perception camera
+    vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json \
+        --perception camera --shift camera-pose
 """
 
 from __future__ import annotations
@@ -55,7 +56,8 @@ def render_command(
     Nothing is written to the results database. With --shift the trial is the shifted
     evaluation's own trial k (the same draw).
 
-    Example: vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --out dense.gif
+    Examples: vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --out dense.gif;
+    vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json --shift all
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.perception import make_env

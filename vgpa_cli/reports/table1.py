@@ -276,7 +276,8 @@ def to_markdown(t: pd.DataFrame) -> str:
             cells = [method_label(r), r.perception, detector_label(r)]
             cells += [getattr(r, c) or "–" for c in extra]
             cells += [r.level, str(r.runs or "–"), str(r.trials), pct(r.success_rate),
-                      interval_text(r.ci_low, r.ci_high), interval_text(r.seed_ci_low, r.seed_ci_high),
+                      interval_text(r.ci_low, r.ci_high),
+                      interval_text(r.seed_ci_low, r.seed_ci_high),
                       seconds_text(r.mean_harvest_time_s)]
             lines.append("| " + " | ".join(cells) + " |")
         parts.append("\n".join(lines) + "\n")
