@@ -97,7 +97,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
         state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
                           time.perf_counter() - t_epoch)
         old = agent.schedule
-        stage_rate = [reached[j] / tried[j] if tried[j] else old.success[j] for j in (0, 1)]
+        stage_rate = [old.success[j] if v is None else v                    # S: greedy,
+                      for j, v in enumerate(val["stage_success"])]          # vision-guided
         success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
         agent.set_schedule(schedule_for(cfg, success, best=old.best))       # Eqs. 5–6
         sch = agent.schedule
@@ -107,7 +108,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
             s_push=sch.success[0], s_grasp=sch.success[1])
         row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
-            "epsilon": eps, "observer": agent.observer_name, "train_stage_rate": stage_rate,
+            "epsilon": eps, "observer": agent.observer_name, "val_stage_rate": stage_rate,
+            "train_stage_rate": [reached[j] / tried[j] if tried[j] else None for j in (0, 1)],
             "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
             "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
                            for j, m in agent.low.items()},

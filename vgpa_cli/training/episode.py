@@ -112,22 +112,39 @@ def optimise(agent: Agent, result: EpisodeResult) -> None:
     agent.high.train(math.ceil(result.steps * cfg.high_update_ratio))
 
 
-def validate(agent: Agent) -> dict[str, float]:
+def validate(agent: Agent) -> dict:
     """Greedy validation on the fixed scenes, from their own starts in the run's nominal
-    world (no curriculum, no domain randomisation): high-level success (harvests) and
-    low-level success (options whose sub-goal held in the true world when they ended)."""
+    world (no curriculum, no domain randomisation):
+
+    - `high_success` (harvests) and `low_success` (options whose sub-goal held in the true
+      world when they ended) with options from π^H — Fig. 2/3's curves;
+    - `stage_success`: per option, the share of its executions that reached their sub-goal
+      with the options taken from the vision-guided module instead — every scene with an
+      obstacle in its ROI exercises the push, every clear one the grasp — so each stage's
+      skill is measured whatever π^H prefers. PAES's S (Eqs. 5–6) smooths this greedy
+      measure, not the exploring behaviour's own success: measured on the behaviour, a
+      stage explored at α ≈ 0.3 could never show what its policy has learnt, and its
+      exploration would never shrink."""
     controller = agent.controller()
     base = agent.env.base
     shift, base.shift = base.shift, None
     wins, options, achieved = 0, 0, 0
+    tried = {j: 0 for j in OPTIONS}
+    reached = {j: 0 for j in OPTIONS}
     try:
         for s in agent.val_scenes:
             r = run_greedy_trial(base, controller, s, validation_seed(s))
             wins += r["success"]
             options += r["n_options"]
             achieved += r["options_achieved"]
+        controller.schedule = "vision"
+        for s in agent.val_scenes:
+            for o in run_greedy_trial(base, controller, s, validation_seed(s))["options"]:
+                tried[o.option] += 1
+                reached[o.option] += int(o.achieved)
     finally:
         base.shift = shift
     agent.env.trial_over = True  # the option env must start a fresh trial next
     return {"high_success": wins / len(agent.val_scenes),
-            "low_success": achieved / options if options else 0.0}
+            "low_success": achieved / options if options else 0.0,
+            "stage_success": [reached[j] / tried[j] if tried[j] else None for j in OPTIONS]}
