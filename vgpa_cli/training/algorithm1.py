@@ -113,7 +113,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
             "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
                            for j, m in agent.low.items()},
-            "curriculum_pool": len(agent.curriculum.pool), **demo_stats(agent)})
+            "curriculum_pool": len(agent.curriculum.pool),
+            "curriculum_widen": dict(agent.curriculum.widen), **demo_stats(agent)})
         save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
         record_epoch(state, row, sink, progress)
     return state

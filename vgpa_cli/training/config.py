@@ -158,7 +158,7 @@ class TrainConfig:
     """A `vgpa demos` file; empty: recorded at the run's start from the oracle and the
     scripted push on the run's own training scenes (1 trial each, successful trials only)
     into the run's folder."""
-    demo_batch: int = 64
+    demo_batch: int = 128
     """Demonstration transitions in each mini-batch of `low_batch_size`."""
 
     # -- domain randomisation (issue 15)

@@ -10,14 +10,22 @@ work is, and their first option is that option. Half of them are the grasp's, ha
   snapshots (physics as `.bullet` bytes, the world's bookkeeping, the trial's own scenario),
   replaced at random when full. Half the grasp's starts when the pool has any;
 - grasp, `pre-grasp`: the scene with the cup beneath the target, below every fruit in its
-  column, at a depth and lateral offset that widen with the grasp's smoothed success S_grasp
-  (close under the target at first; up to 50 mm further down and 18 mm aside at S = 1);
+  column, at a depth and lateral offset that widen with the success w of the grasps begun
+  there (close under the target at first; up to 50 mm further down and 18 mm aside at
+  w = 1);
 - push, `pre-push`: the reverse curriculum of the push. The cup starts beside the obstacle
   the push will handle (the ROI obstacle nearest the target's axis), on the target's side of
   it, its rim at the obstacle's centre height — where a push's contact begins — or, for an
   obstacle too far off the axis for a lateral push (a side fruit the rising wall deflects),
-  beneath the target. As S_push rises the start slides back towards the scenario's own start
-  (a uniform fraction up to S_push of the way), so the push learns its approach last.
+  beneath the target. As the pushes begun there succeed (w), the start slides back towards
+  the scenario's own start (a uniform fraction up to w of the way), so the push learns its
+  approach last.
+
+The widening w of a kind is the smoothed success of that kind's own curriculum options
+(`report`, an EMA over episodes), not the stage's greedy success from the scenario's start:
+Florensa's rule — starts move away from the goal as the nearer ones are mastered. Driven by
+the success from the scenario's start, a push that has not yet learnt its approach would
+never see a start farther than where it began, and never learn it.
 
 A start never places the cup in or on a fruit (it is lowered below any fruit in its column).
 Only at an episode's start, never during a trial, and never in validation or evaluation,
@@ -50,6 +58,8 @@ LATERAL_PUSH = 0.024
 further out is deflected by the rising wall, so its push starts beneath the target (the
 tuned scripted push's own split, `TUNED_PUSH_PLAN.push_within`)."""
 KINDS = ("after-push", "pre-grasp", "pre-push")
+WIDEN_BETA = 0.95
+"""Smoothing of a kind's widening per curriculum episode (≈ its last 20 episodes)."""
 
 
 @dataclass
@@ -79,6 +89,8 @@ class StartCurriculum:
         self.capacity = int(capacity)
         self.pool: list[_Entry] = []
         self.counts = {k: 0 for k in (*KINDS, "offered")}
+        self.widen = {"pre-grasp": 0.0, "pre-push": 0.0}
+        """w per kind: the EMA of its curriculum options' success (see the module doc)."""
 
     # ------------------------------------------------------------------ recording
     def offer(self, env: StrawberryHarvestEnv, source: Scenario,
@@ -93,32 +105,39 @@ class StartCurriculum:
         else:
             self.pool[int(rng.integers(len(self.pool)))] = entry
 
+    def report(self, start: Start, achieved: bool) -> None:
+        """The first option of an episode begun at `start` ended, reaching its sub-goal or
+        not: the kind's widening follows."""
+        if start.kind in self.widen:
+            self.widen[start.kind] = WIDEN_BETA * self.widen[start.kind] + (
+                1.0 - WIDEN_BETA) * float(achieved)
+
     # ------------------------------------------------------------------ drawing
-    def draw(self, scene: Scenario, rng: np.random.Generator, success: list[float],
+    def draw(self, scene: Scenario, rng: np.random.Generator,
              env: StrawberryHarvestEnv) -> Start | None:
-        """None (the scenario's own start) with probability 1 − share, else a start;
-        `success` is S per option (the starts widen with it)."""
+        """None (the scenario's own start) with probability 1 − share, else a start."""
         if self.share <= 0 or rng.random() >= self.share:
             return None
         if rng.random() < 0.5:
             self.counts["pre-push"] += 1
             return Start("pre-push", R.PUSH, scene,
-                         pre_push_scene(scene, env, rng, success[R.PUSH]))
+                         pre_push_scene(scene, env, rng, self.widen["pre-push"]))
         if self.pool and rng.random() < 0.5:
             e = self.pool[int(rng.integers(len(self.pool)))]
             self.counts["after-push"] += 1
             return Start("after-push", R.GRASP, e.source, e.source, e.snapshot)
         self.counts["pre-grasp"] += 1
         return Start("pre-grasp", R.GRASP, scene,
-                     pre_grasp_scene(scene, env, rng, success[R.GRASP]))
+                     pre_grasp_scene(scene, env, rng, self.widen["pre-grasp"]))
 
     # ------------------------------------------------------------------ checkpoint
     def state(self) -> dict[str, Any]:
-        return {"pool": self.pool, "counts": dict(self.counts)}
+        return {"pool": self.pool, "counts": dict(self.counts), "widen": dict(self.widen)}
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.pool = list(state["pool"])
         self.counts = dict(state["counts"])
+        self.widen = dict(state["widen"])
 
 
 def pre_grasp_scene(scene: Scenario, env: StrawberryHarvestEnv, rng: np.random.Generator,

@@ -46,7 +46,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
     filled."""
     env, high, cfg = agent.env, agent.high, agent.cfg
     seed = int(rng.integers(2**31 - 1))
-    start = agent.curriculum.draw(scenario, rng, agent.schedule.success, env.base)
+    start = agent.curriculum.draw(scenario, rng, env.base)
     if start is None:
         obs = env.new_trial(seed=seed, scenario=scenario)
     else:
@@ -94,6 +94,8 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             sb3.close_her_episode(low.replay_buffer)
         if option == R.PUSH and record["achieved"] and not env.trial_over:
             agent.curriculum.offer(env.base, scenario, rng)  # where a grasp really begins
+        if start is not None and not options:
+            agent.curriculum.report(start, record["achieved"])
         options.append(record)
     return EpisodeResult(scenario, vision_guided, goal, int(bool(info["harvest_success"])),
                          info["failure_reason"], steps, options,
@@ -118,10 +120,10 @@ def validate(agent: Agent) -> dict:
 
     - `high_success` (harvests) and `low_success` (options whose sub-goal held in the true
       world when they ended) with options from π^H — Fig. 2/3's curves;
-    - `stage_success`: per option, the share of its executions that reached their sub-goal
-      with the options taken from the vision-guided module instead — every scene with an
-      obstacle in its ROI exercises the push, every clear one the grasp — so each stage's
-      skill is measured whatever π^H prefers. PAES's S (Eqs. 5–6) smooths this greedy
+    - `stage_success`: per option, the share of its executions that reached their sub-goal,
+      over that pass and a second one with the options taken from the vision-guided module —
+      every scene with an obstacle in its ROI exercises the push — so each stage's skill is
+      measured whatever π^H prefers. PAES's S (Eqs. 5–6) smooths this greedy
       measure, not the exploring behaviour's own success: measured on the behaviour, a
       stage explored at α ≈ 0.3 could never show what its policy has learnt, and its
       exploration would never shrink."""
@@ -137,6 +139,9 @@ def validate(agent: Agent) -> dict:
             wins += r["success"]
             options += r["n_options"]
             achieved += r["options_achieved"]
+            for o in r["options"]:
+                tried[o.option] += 1
+                reached[o.option] += int(o.achieved)
         controller.schedule = "vision"
         for s in agent.val_scenes:
             for o in run_greedy_trial(base, controller, s, validation_seed(s))["options"]:
