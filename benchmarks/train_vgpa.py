@@ -117,7 +117,8 @@ def evaluate_all(store: Store, run_id: int, suite: Path, trials: int) -> dict:
     for perception in ("state", "camera"):
         for method, controller, rid, world in (
                 (rec.method, controller_for_run(rec), run_id, run_world(rec)),
-                ("direct", make_baseline("direct"), None, WorldConfig())):
+                ("direct", make_baseline("direct"), None, WorldConfig()),
+                ("scripted-push", make_baseline("scripted-push"), None, WorldConfig())):
             env = make_env(scenes, perception, "color", world=world)
             t0 = time.perf_counter()
             eid = evaluate(controller, scenes, trials, perception, store, method, run_id=rid,
@@ -127,7 +128,7 @@ def evaluate_all(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             out[f"{method}/{perception}"] = {
                 "evaluation_id": eid, "eval_wall_s": round(time.perf_counter() - t0, 1),
                 **{r.level: round(float(r.success_rate), 4) for r in summ.itertuples()}}
-            print(f"{method:7s} {perception:6s} " + "  ".join(
+            print(f"{method:13s} {perception:6s} " + "  ".join(
                 f"{lvl} {out[f'{method}/{perception}'].get(lvl, math.nan):.1%}"
                 for lvl in LEVELS), flush=True)
     return out
@@ -149,12 +150,25 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
     env = make_env(scenes, "state", None, world=run_world(rec))
     for schedule in ("policy", "vision", "grasp"):
         controller = dataclasses.replace(base, schedule=schedule)
-        pushes = reached = 0
+        pushes = reached = grasps_clear = captured_clear = 0
+        clear_at: list[bool] = []  # per option of the trial: the true ROI clear when it began
+        choose = controller.choose
+
+        def choosing(env, obs, choose=choose):  # measurement only: the choice is untouched
+            clear_at.append(bool(env.subgoals()[0]))
+            return choose(env, obs)
+
+        controller.choose = choosing  # type: ignore[method-assign]
 
         def count(_result, c=controller) -> None:
-            nonlocal pushes, reached
+            nonlocal pushes, reached, grasps_clear, captured_clear
             pushes += sum(o.option == 0 for o in c.options)
             reached += sum(o.option == 0 and o.achieved for o in c.options)
+            for o, clear in zip(c.options, clear_at):
+                if o.option == 1 and clear:
+                    grasps_clear += 1
+                    captured_clear += int(o.achieved)
+            clear_at.clear()
 
         eid = evaluate(controller, scenes, trials, "state", scratch, f"vgpa[{schedule}]",
                        suite=str(suite), progress=False, env=env, on_trial=count)
@@ -164,10 +178,12 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             **{r.level: round(float(r.success_rate), 4) for r in summ.itertuples()},
             "failures": {str(k): int(v) for k, v in
                          trials_df["failure_reason"].dropna().value_counts().items()},
-            "pushes": pushes, "pushes_reaching_band": reached}
+            "pushes": pushes, "pushes_reaching_band": reached,
+            "grasps_on_clear_roi": grasps_clear, "clear_grasps_capturing": captured_clear}
         print(f"schedule {schedule:6s} " + "  ".join(
             f"{lvl} {out[schedule].get(lvl, math.nan):.1%}" for lvl in LEVELS)
-            + f"  pushes {pushes} (band reached {reached})  failures {out[schedule]['failures']}",
+            + f"  pushes {pushes} (sub-goal reached {reached})  grasps on a clear ROI "
+            f"{grasps_clear} (captured {captured_clear})  failures {out[schedule]['failures']}",
             flush=True)
     env.close()
     return out
@@ -202,13 +218,15 @@ def write_markdown(path: Path, result: dict) -> None:
         lines += ["", "What limits it — the same low level with its options from π^H (the "
                   "method), the vision-guided module, or grasp only (state perception, test "
                   "trials):", "",
-                  "| schedule | " + " | ".join(LEVELS) + " | pushes (reached Eq. 8) | failures |",
-                  "|---|" + "---|" * (len(LEVELS) + 2)]
+                  "| schedule | " + " | ".join(LEVELS) + " | pushes (sub-goal reached) | "
+                  "grasps begun on a clear ROI (captured) | failures |",
+                  "|---|" + "---|" * (len(LEVELS) + 3)]
         for key, v in result["schedules"].items():
             fails = ", ".join(f"{k} {n}" for k, n in v["failures"].items()) or "–"
             lines.append(f"| {key} | " + " | ".join(
                 f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS)
-                + f" | {v['pushes']} ({v['pushes_reaching_band']}) | {fails} |")
+                + f" | {v['pushes']} ({v['pushes_reaching_band']}) | "
+                f"{v['grasps_on_clear_roi']} ({v['clear_grasps_capturing']}) | {fails} |")
     lines += ["", "| epoch | episodes | env steps | high | low | D | wall s |",
               "|---|---|---|---|---|---|---|"]
     for r in result["curve"]:
@@ -227,7 +245,7 @@ def main() -> None:
                                                    "[world] table), or inline JSON")
     ap.add_argument("--db", default="sqlite:///runs/bench.db")
     ap.add_argument("--suite", default="scenarios/test")
-    ap.add_argument("--trials", type=int, default=1)
+    ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--run", type=int, default=None, help="evaluate this run (with its own config), do not train")
     ap.add_argument("--diagnose-only", action="store_true",
                     help="with --run: only the option-schedule diagnosis (writes nothing to "
