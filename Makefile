@@ -24,8 +24,9 @@ $(STAMP): pyproject.toml Makefile
 	# the exact CPU torch from this machine's disk; an unpinned one pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
 	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py);
-	# postgres: psycopg 3, tested against a throwaway local server (test_postgres.py)
-	$(PY) -m pip install --quiet -e '.[test,ray,postgres]'
+	# postgres: psycopg 3, tested against a throwaway local server (test_postgres.py);
+	# export: onnx + onnxruntime, the ONNX export checked against torch (test_export.py)
+	$(PY) -m pip install --quiet -e '.[test,ray,postgres,export]'
 	touch $(STAMP)
 
 setup: $(STAMP)
