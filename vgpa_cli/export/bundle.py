@@ -1,0 +1,169 @@
+"""`vgpa export`: a trained VGPA hierarchy as a folder a robot controller can use.
+
+    pi_high.onnx, pi_push.onnx, pi_grasp.onnx   the networks (`export.networks`)
+    interface.json                              inputs, action, rate, caps, termination tests
+                                                (`export.interface`, schema-validated)
+    README.md                                   how a controller calls them, step by step
+
+The source is a run's checkpoint (`policy_of_run`) or the shipped policy
+(`agents.pretrained.load_pretrained`). The export checks itself before it writes the
+interface: onnxruntime against the torch controller on `CHECK_INPUTS` random inputs, every
+network within `networks.TOLERANCE`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from vgpa_cli.agents.controller import load_vgpa_controller
+from vgpa_cli.agents.pretrained import TrainedPolicy
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.export import interface as I
+from vgpa_cli.export import networks as N
+from vgpa_cli.export.runtime import INTERFACE_FILE
+from vgpa_cli.training.methods import METHODS
+
+CHECK_INPUTS = 1000
+README_FILE = "README.md"
+_HIERARCHY_LOADER = f"{load_vgpa_controller.__module__}:{load_vgpa_controller.__name__}"
+EXPORTABLE = tuple(n for n, m in METHODS.items() if m.loader == _HIERARCHY_LOADER)
+"""The methods whose runs are the VGPA hierarchy (π^H over π_push, π_grasp)."""
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    folder: Path
+    files: dict[str, Path]
+    """Every file written, by network name, plus `interface` and `readme`."""
+    errors: dict[str, float]
+    """max |onnxruntime − torch| per network on the check inputs."""
+
+
+def policy_of_run(record: Any) -> TrainedPolicy:
+    """The trained hierarchy of a run (a `RunRecord`): its last epoch-end checkpoint, its
+    config and world. One-line errors for a method that is not VGPA's hierarchy and for a
+    run without a finished epoch."""
+    if record.method not in EXPORTABLE:
+        raise VgpaError(f"run {record.id} is method '{record.method}': only VGPA's "
+                        f"hierarchy is exportable "
+                        f"({', '.join(EXPORTABLE)}); hac's sub-goal levels and flat's single "
+                        "policy have no option interface")
+    policy = TrainedPolicy(
+        folder=Path(record.run_dir) / "checkpoint", config=record.config,
+        world=WorldConfig.from_dict(record.world_config), meta=run_meta(record),
+        what=f"run {record.id}")
+    missing = policy.missing()
+    if missing:
+        raise VgpaError(f"run {record.id} has no trained policy to export (missing "
+                        f"{policy.folder / missing[0]}: no epoch finished yet)")
+    return policy
+
+
+def run_meta(record: Any) -> dict[str, Any]:
+    """Where a run's policy came from (`meta.json` of a shipped one, `policy` of the
+    interface)."""
+    return {"run": record.name, "run_id": record.id, "method": record.method,
+            "preset": record.preset, "seed": record.seed, "code_version": record.code_version,
+            "epochs_done": record.epochs_done, "env_steps": record.env_steps}
+
+
+def export_policy(policy: TrainedPolicy, out: Path, check_inputs: int = CHECK_INPUTS
+                  ) -> ExportResult:
+    """Write the export folder of `policy` into `out` (created; its own files replaced)."""
+    controller = policy.controller()
+    out = Path(out)
+    paths = N.export_networks(controller, out)
+    errors = N.max_errors(controller, paths, n=check_inputs)
+    bad = {k: v for k, v in errors.items() if not v <= N.TOLERANCE}
+    if bad:
+        raise RuntimeError(f"the ONNX export disagrees with torch beyond {N.TOLERANCE:g}: "
+                           f"{bad}")
+    doc = I.build_interface(policy, errors, check_inputs, _versions())
+    I.validate_interface(doc)
+    (out / INTERFACE_FILE).write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
+    (out / README_FILE).write_text(readme(doc))
+    files = {**paths, "interface": out / INTERFACE_FILE, "readme": out / README_FILE}
+    return ExportResult(folder=out, files=files, errors=errors)
+
+
+def _versions() -> dict[str, str]:
+    out = {}
+    for dist in ("vgpa", "torch", "onnx", "onnxruntime"):
+        try:
+            out[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def readme(doc: dict[str, Any]) -> str:
+    """The export folder's README: the control loop in the interface's own numbers."""
+    ctl, act, net = doc["control"], doc["action"]["limits"], doc["networks"]
+    push, grasp = (o for o in sorted(doc["options"], key=lambda o: o["index"]))
+    src = doc["policy"]
+    err = doc["verification"]["max_abs_error"]
+    slots = "\n".join(f"| {s['start']}–{s['stop'] - 1} | `{s['name']}` | {s['unit']} | "
+                      f"{s['frame']} |" for s in doc["observation"]["slots"])
+    return f"""# VGPA policy — exported networks
+
+From {src['method']} run `{src['run']}` (code {src['code_version']}). Three ONNX files and
+`interface.json`, which says exactly what every input and output is; this page is the loop.
+
+| file | inputs | outputs |
+|---|---|---|
+| `{net['high']['file']}` (π^H) | `observation` [N, {doc['observation']['dim']}], `goal` [N, 2] | `option_values` [N, 2], `option` [N] (argmax: 0 push, 1 grasp) |
+| `{net['push']['file']}` (π_push) | `observation` [N, {doc['observation']['dim']}], `desired_goal` [N, {doc['goal']['dim']}] | `action` [N, 5] in [−1, 1] |
+| `{net['grasp']['file']}` (π_grasp) | same | same |
+
+All inputs are float32 in **env units** (metres, radians, m/s, 0/1 flags): the fixed input
+scales are inside the graphs. One observation vector feeds all three networks.
+
+## The observation (`interface.json` → `observation.slots`)
+
+| index | slot | unit | frame |
+|---|---|---|---|
+{slots}
+
+{doc['frames']['world']}. {doc['frames']['angles']}.
+
+## The control loop ({ctl['rate_hz']:g} Hz: one action every {ctl['period_s']:.6g} s)
+
+At the trial's start, remember where perception sees the target (for
+`target_displacement`). Then, every control step:
+
+1. Perceive: the target's and obstacles' centres, the cup's pose and velocity; build the
+   observation vector (slot by slot, `observation.slots`).
+2. If no option is running, or the running one has ended — its termination test
+   (`options[i].termination.all`) holds on this observation, or it has already taken
+   `cap_steps` actions (push {push['cap_steps']}, grasp {grasp['cap_steps']}) — call
+   `{net['high']['file']}` with the observation and `goal` = {doc['high_level']['ask']}
+   (harvest) and run the option in its `option` output. A new push picks the perceived
+   obstacle in the ROI nearest the target's axis as the one it handles
+   (`perception.handled_obstacle`); rebuild the observation for the new option (its
+   `handled_*` slots and the one-hot `option` slot).
+3. Call the running option's network (`options[i].network`) with the observation and
+   `desired_goal` = `options[i].desired_goal`.
+4. Send the action, clipped to [−1, 1]: the commanded end-effector position moves by
+   a·{act['per_step_translation_m'] * 1000:g} mm per axis (world x, y, z), roll and pitch
+   by a·{act['per_step_rotation_deg']:g}°; the commanded pose stays within the workspace in
+   `action.limits`.
+
+Termination tests (inclusive bounds, on the observation):
+
+- push: {'; '.join(c['text'] for c in push['termination']['all'])}.
+- grasp: {'; '.join(c['text'] for c in grasp['termination']['all'])}.
+
+The harvest is done when the grasp's test holds with no unripe fruit inside the cup.
+
+## Checked
+
+onnxruntime against the torch policy on {doc['verification']['inputs']} random inputs:
+max |error| π^H {err['high']:.2g}, π_push {err['push']:.2g}, π_grasp {err['grasp']:.2g}
+(tolerance {doc['verification']['tolerance']:g}). In Python, `vgpa_cli.export.runtime.OnnxController`
+is this loop on this folder.
+"""

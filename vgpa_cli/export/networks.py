@@ -1,0 +1,218 @@
+"""The three networks of the greedy hierarchy as ONNX graphs that take what a robot has.
+
+- `pi_high.onnx`: (observation [N, OBS_DIM], goal [N, 2]) → option_values [N, 2] (the mean
+  of DIOL's two Q nets, Q(s, g^H, ·)) and option [N] (their argmax: 0 push, 1 grasp);
+- `pi_push.onnx`, `pi_grasp.onnx`: (observation [N, OBS_DIM], desired_goal [N, GOAL_DIM]) →
+  action [N, 5] in [−1, 1] (the deterministic actor: its tanh output is the env action).
+
+Every input is in env units (metres, radians, m/s, as `OBS_LAYOUT` and the goal vector say):
+the fixed input scales `OBS_SCALE`/`GOAL_SCALE` and the high level's choice of observation
+slots (`HIGH_LEVEL_SLICES`) are inside the graphs, so one observation vector feeds all three
+(docs/decisions.md, "Export"). The modules exported are the very ones the torch controller
+acts with (`load_hierarchy`'s), wrapped to take plain tensors; `max_errors` runs both on the
+same random inputs through the torch controller's own path (`scale_obs`, `actor_action`,
+`DIOL.values`).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import torch as th
+from torch import nn
+
+from vgpa_cli.agents.controller import HierarchicalController
+from vgpa_cli.agents.low_level import (
+    GOAL_SCALE, HIGH_LEVEL_SLICES, OBS_SCALE, high_level_obs, scale_obs,
+)
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT
+from vgpa_cli.errors import VgpaError
+
+HIGH = "high"
+NETWORKS = {HIGH: "pi_high.onnx", **{name: f"pi_{name}.onnx" for name in R.OPTION_NAMES}}
+"""The file of each network: π^H, then π_push and π_grasp by option name."""
+OBSERVATION, DESIRED_GOAL, GOAL = "observation", "desired_goal", "goal"
+ACTION, OPTION_VALUES, OPTION = "action", "option_values", "option"
+HIGH_GOAL_DIM = 2
+ACTION_DIM = 5
+TOLERANCE = 1e-5
+"""The largest |onnxruntime − torch| an export may show on its check inputs."""
+HIGH_STATE_INDEX = np.concatenate([np.arange(s.start, s.stop) for s in HIGH_LEVEL_SLICES])
+"""The observation's indices that make the high level's state (`high_level_obs`)."""
+
+
+class LowLevelPolicy(nn.Module):
+    """π_o on unscaled inputs: the actor of `AsymmetricPolicy` fed the scaled observation and
+    goal, as `scale_obs` would scale them."""
+
+    def __init__(self, actor: nn.Module) -> None:
+        super().__init__()
+        self.actor = copy.deepcopy(actor).eval()
+        self.register_buffer("obs_scale", th.as_tensor(OBS_SCALE, dtype=th.float32))
+        self.register_buffer("goal_scale", th.as_tensor(GOAL_SCALE, dtype=th.float32))
+
+    def forward(self, observation: th.Tensor, desired_goal: th.Tensor) -> th.Tensor:
+        return self.actor({OBSERVATION: observation * self.obs_scale,
+                           DESIRED_GOAL: desired_goal * self.goal_scale})
+
+
+class OptionValues(nn.Module):
+    """π^H on the unscaled observation: Q(s, g^H, ·) as the mean of DIOL's two online nets
+    over (the high level's slots of the scaled observation, g^H), and its argmax."""
+
+    def __init__(self, q1: nn.Module, q2: nn.Module) -> None:
+        super().__init__()
+        self.q1 = copy.deepcopy(q1).eval()
+        self.q2 = copy.deepcopy(q2).eval()
+        self.register_buffer("obs_scale", th.as_tensor(OBS_SCALE, dtype=th.float32))
+        self.register_buffer("state_index", th.as_tensor(HIGH_STATE_INDEX, dtype=th.long))
+
+    def forward(self, observation: th.Tensor, goal: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        state = (observation * self.obs_scale).index_select(1, self.state_index)
+        x = th.cat([state, goal], dim=1)
+        values = (self.q1(x) + self.q2(x)) / 2.0
+        return values, th.argmax(values, dim=1)
+
+
+def modules(controller: HierarchicalController) -> dict[str, nn.Module]:
+    """The exportable module of each network of `controller` (by `NETWORKS` key)."""
+    out: dict[str, nn.Module] = {HIGH: OptionValues(controller.high.q1, controller.high.q2)}
+    for option, name in enumerate(R.OPTION_NAMES):
+        model = getattr(controller.actors[option], "__self__", None)  # a bound actor_action
+        if model is None or not isinstance(getattr(model, "actor", None), nn.Module):
+            raise TypeError(f"option {name}: the controller's actor is not an SB3 model's")
+        out[name] = LowLevelPolicy(model.actor)
+    return out
+
+
+def signature(name: str) -> tuple[list[str], list[str], tuple[int, ...]]:
+    """(input names, output names, input widths) of network `name`."""
+    if name == HIGH:
+        return [OBSERVATION, GOAL], [OPTION_VALUES, OPTION], (OBS_DIM, HIGH_GOAL_DIM)
+    return [OBSERVATION, DESIRED_GOAL], [ACTION], (OBS_DIM, R.GOAL_DIM)
+
+
+def export_networks(controller: HierarchicalController, out: Path) -> dict[str, Path]:
+    """Write the three ONNX files into `out` (checked by `onnx.checker`); returns their
+    paths by network."""
+    onnx = _require("onnx")
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for name, module in modules(controller).items():
+        inputs, outputs, widths = signature(name)
+        example = tuple(th.zeros(1, w) for w in widths)
+        batch = th.export.Dim("batch")
+        path = out / NETWORKS[name]
+        with _quiet():
+            th.onnx.export(module, example, str(path), dynamo=True, input_names=inputs,
+                           output_names=outputs, dynamic_shapes=tuple({0: batch} for _ in inputs),
+                           external_data=False, verbose=False)
+        model = onnx.load(str(path))
+        model.doc_string = (f"vgpa {name} network; inputs in env units (metres, radians), "
+                            "input scales inside the graph: see interface.json")
+        onnx.helper.set_model_props(model, {"vgpa.network": name,
+                                            "vgpa.interface": "interface.json"})
+        onnx.checker.check_model(model)
+        onnx.save(model, str(path))
+        paths[name] = path
+    return paths
+
+
+def random_inputs(n: int, seed: int = 0) -> dict[str, np.ndarray]:
+    """`n` random inputs in env units: the network sees each slot uniform in ±2 of its scaled
+    range, the presence and option flags 0 or 1, goals one-hot over the options."""
+    rng = np.random.default_rng(seed)
+    obs = (rng.uniform(-2.0, 2.0, (n, OBS_DIM)) / OBS_SCALE).astype(np.float32)
+    flags = [OBS_LAYOUT["handled_present"].start,
+             *range(OBS_LAYOUT["obstacles_minus_target"].start + 3,
+                    OBS_LAYOUT["obstacles_minus_target"].stop, 4)]
+    obs[:, flags] = rng.integers(0, 2, (n, len(flags)))
+    opt = OBS_LAYOUT["option"]
+    obs[:, opt] = np.eye(opt.stop - opt.start, dtype=np.float32)[rng.integers(0, 2, n)]
+    goal = (rng.uniform(-2.0, 2.0, (n, R.GOAL_DIM)) / GOAL_SCALE).astype(np.float32)
+    goal[:, R.I_OPTION] = np.eye(2, dtype=np.float32)[rng.integers(0, 2, n)]
+    high_goal = np.eye(HIGH_GOAL_DIM, dtype=np.float32)[rng.integers(0, 2, n)]
+    return {OBSERVATION: obs, DESIRED_GOAL: goal, GOAL: high_goal}
+
+
+def torch_outputs(controller: HierarchicalController, inputs: dict[str, np.ndarray]
+                  ) -> dict[str, np.ndarray]:
+    """What the torch controller computes for each input, one at a time as it acts:
+    option values by `DIOL.values` on `high_level_obs(scale_obs(...))`, actions by each
+    option's `actor_action` on `scale_obs(...)`."""
+    obs, goal, high_goal = inputs[OBSERVATION], inputs[DESIRED_GOAL], inputs[GOAL]
+    scaled = scale_obs({"observation": obs, "desired_goal": goal,
+                        "achieved_goal": np.zeros_like(goal)})
+    state = high_level_obs(scaled["observation"])
+    out = {HIGH: np.stack([controller.high.values(s, g) for s, g in zip(state, high_goal)])}
+    for option, name in enumerate(R.OPTION_NAMES):
+        act = controller.actors[option]
+        out[name] = np.stack([act({k: v[i:i + 1] for k, v in scaled.items()})
+                              for i in range(len(obs))])
+    return out
+
+
+def onnx_outputs(paths: dict[str, Path], inputs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The ONNX graphs on the same inputs through onnxruntime, as one batch each; π^H's
+    entry is its option values (its `option` output is checked to be their argmax)."""
+    sessions = {name: session(path) for name, path in paths.items()}
+    out = {}
+    for name, sess in sessions.items():
+        inames, _, _ = signature(name)
+        feed = {k: inputs[k] for k in inames}
+        result = sess.run(None, feed)
+        if name == HIGH:
+            values, option = result
+            if not np.array_equal(option, np.argmax(values, axis=1)):
+                raise RuntimeError("pi_high.onnx: its option output is not the argmax of its "
+                                   "option values")
+            out[name] = values
+        else:
+            out[name] = result[0]
+    return out
+
+
+def max_errors(controller: HierarchicalController, paths: dict[str, Path], n: int = 1000,
+               seed: int = 0) -> dict[str, float]:
+    """max |onnxruntime − torch| per network over `n` random inputs (`random_inputs`)."""
+    inputs = random_inputs(n, seed)
+    ref, got = torch_outputs(controller, inputs), onnx_outputs(paths, inputs)
+    return {name: float(np.max(np.abs(got[name] - ref[name]))) for name in paths}
+
+
+def session(path: Path):
+    """An onnxruntime CPU session on one of the files."""
+    ort = _require("onnxruntime")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1  # the machine's two cores are shared
+    options.log_severity_level = 3
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def _require(module: str):
+    try:
+        return __import__(module)
+    except ImportError:
+        raise VgpaError(f"vgpa export needs {module}: pip install -e '.[export]'") from None
+
+
+@contextmanager
+def _quiet() -> Iterator[None]:
+    """The exporter logs and warns about what does not concern an MLP (torchvision's ops,
+    pytree deprecations); keep the command's output to its own lines."""
+    logger = logging.getLogger("torch.onnx")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        logger.setLevel(level)

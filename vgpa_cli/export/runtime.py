@@ -1,0 +1,126 @@
+"""The exported hierarchy run from its folder alone, as a robot controller would run it.
+
+`OnnxPolicy` reads `interface.json` and the ONNX files of an export folder and nothing of
+vgpa's constants: the observation's slots, the goal vectors, the option caps and the
+termination tests all come from the document. `OnnxController` is the same greedy loop as
+`HierarchicalController` (the evaluation protocol's `begin_trial`/`act`) on top of it, so
+`run_trial` can drive it through the env: the round trip of the export's tests. The one
+thing it takes from the env is what a robot's own perception would give it: the observation
+vector (rebuilt after an option starts, when the pushed obstacle is chosen).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vgpa_cli.agents.controller import OptionRecord
+from vgpa_cli.agents.low_level import current_obs
+from vgpa_cli.export import networks as N
+
+INTERFACE_FILE = "interface.json"
+EPS = 1e-12
+"""Slack on every bound, as the env's own tests have (floating-point equality at a bound)."""
+
+
+class OnnxPolicy:
+    """π^H, π_push and π_grasp in onnxruntime, with the interface's tests."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        self.interface: dict[str, Any] = json.loads((self.folder / INTERFACE_FILE).read_text())
+        doc = self.interface
+        self.sessions = {name: N.session(self.folder / net["file"])
+                         for name, net in doc["networks"].items()}
+        self.slots = {s["name"]: slice(s["start"], s["stop"]) for s in doc["observation"]["slots"]}
+        self.options = {int(o["index"]): o for o in doc["options"]}
+        self.ask = np.asarray(doc["high_level"]["ask"], dtype=np.float32)
+
+    def choose(self, observation: np.ndarray) -> int:
+        """π^H's option for the harvest goal (`high_level.ask`)."""
+        _, option = self.sessions[N.HIGH].run(None, {
+            N.OBSERVATION: _row(observation), N.GOAL: self.ask[None]})
+        return int(option[0])
+
+    def with_option(self, observation: np.ndarray, option: int) -> np.ndarray:
+        """The observation with its `option` slot set to `option`'s one-hot."""
+        out = np.array(observation, dtype=np.float32)
+        flags = np.zeros(self.slots["option"].stop - self.slots["option"].start, np.float32)
+        flags[option] = 1.0
+        out[self.slots["option"]] = flags
+        return out
+
+    def action(self, option: int, observation: np.ndarray) -> np.ndarray:
+        """π_option's action in [−1, 1] for one observation."""
+        o = self.options[option]
+        (action,) = self.sessions[o["name"]].run(None, {
+            N.OBSERVATION: _row(self.with_option(observation, option)),
+            N.DESIRED_GOAL: np.asarray(o["desired_goal"], dtype=np.float32)[None]})
+        return action[0]
+
+    def reached(self, option: int, observation: np.ndarray) -> bool:
+        """The option's termination test on the observation: every condition holds."""
+        return all(self.holds(c, observation)
+                   for c in self.options[option]["termination"]["all"])
+
+    def holds(self, cond: dict[str, Any], observation: np.ndarray) -> bool:
+        obs = np.asarray(observation, dtype=np.float64)
+        if "requires" in cond and obs[self.slots[cond["requires"]]][0] != 1.0:
+            return False
+        v = obs[self.slots[cond["slot"]]]
+        measure = cond["measure"]
+        if measure == "abs_x":
+            q = abs(v[0])
+        elif measure == "horizontal_norm":
+            q = math.hypot(v[0], v[1])
+        elif measure == "norm":
+            q = float(np.sqrt(np.sum(v * v)))
+        elif measure == "tilt":
+            q = math.acos(max(-1.0, min(1.0, math.cos(v[0]) * math.cos(v[1]))))
+        else:
+            raise ValueError(f"unknown measure '{measure}' in {INTERFACE_FILE}")
+        return q <= cond["max"] + EPS and ("min" not in cond or q >= cond["min"] - EPS)
+
+    def cap(self, option: int) -> int:
+        return int(self.options[option]["cap_steps"])
+
+
+@dataclass
+class OnnxController:
+    """`Controller` of `vgpa_cli.evaluation.protocol` on an export folder: the greedy
+    hierarchy of `HierarchicalController`, every decision made by the ONNX files and the
+    interface's tests."""
+
+    policy: OnnxPolicy
+    name: str = "vgpa-onnx"
+    options: list[OptionRecord] = field(default_factory=list)
+
+    @classmethod
+    def from_folder(cls, folder: Path, name: str = "vgpa-onnx") -> OnnxController:
+        return cls(OnnxPolicy(folder), name)
+
+    def begin_trial(self, env) -> None:
+        self.options = []
+
+    def act(self, env, obs: dict[str, np.ndarray]) -> np.ndarray:
+        p = self.policy
+        cur = self.options[-1] if self.options else None
+        if cur is not None:
+            cur.reached = p.reached(cur.option, obs["observation"])
+        if cur is None or cur.reached or cur.steps >= p.cap(cur.option):
+            option = p.choose(obs["observation"])
+            env.set_option(option)  # the robot's perception picks the obstacle to push
+            obs = current_obs(env)
+            cur = OptionRecord(option, "onnx")
+            self.options.append(cur)
+        cur.steps += 1
+        return p.action(cur.option, obs["observation"])
+
+
+def _row(x: np.ndarray) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32).reshape(1, -1)
