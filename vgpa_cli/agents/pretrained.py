@@ -81,10 +81,10 @@ def load_pretrained(folder: Path | None = None) -> TrainedPolicy:
     folder = Path(folder) if folder is not None else pretrained_dir()
     missing = [f for f in SHIPPED_FILES if not (folder / f).is_file()]
     if missing:
-        where = "this installation ships no pretrained policy" if not folder.is_dir() else (
-            f"the pretrained policy in {folder} is incomplete")
-        raise VgpaError(f"{where} (missing {folder / missing[0]}; `vgpa export --run ID "
-                        f"--ship --out {folder}` makes one from a trained run)")
+        where = ("this installation ships no pretrained policy" if not folder.is_dir()
+                 else "the shipped pretrained policy is incomplete")
+        raise VgpaError(f"{where} ({folder / missing[0]} is missing; `vgpa export --run ID "
+                        "--ship --out DIR` makes one from a trained run)")
     config = _read_json(folder / CONFIG_FILE)
     meta = _read_json(folder / META_FILE)
     return TrainedPolicy(folder=folder, config=config,

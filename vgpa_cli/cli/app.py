@@ -10,6 +10,7 @@ Examples:
     vgpa demos --suite scenarios/train --out runs/demos/train.npz
     vgpa runs list
     vgpa shifts show camera-pose --seed 7
+    vgpa export --run 3 --out exports/run3
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from vgpa_cli import __version__
 from vgpa_cli.cli import demos as demos_cli
 from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli
+from vgpa_cli.cli import export as export_cli
 from vgpa_cli.cli import render as render_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import runs as runs_cli
@@ -43,6 +45,7 @@ app.command("sweep")(sweep_cli.sweep_command)
 app.add_typer(detector.app, name="detector")
 app.command("demos")(demos_cli.demos_command)
 app.add_typer(shifts_cli.app, name="shifts")
+app.command("export")(export_cli.export_command)
 
 
 def _version(value: bool) -> None:

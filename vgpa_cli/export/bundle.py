@@ -104,66 +104,84 @@ def _versions() -> dict[str, str]:
 def readme(doc: dict[str, Any]) -> str:
     """The export folder's README: the control loop in the interface's own numbers."""
     ctl, act, net = doc["control"], doc["action"]["limits"], doc["networks"]
-    push, grasp = (o for o in sorted(doc["options"], key=lambda o: o["index"]))
-    src = doc["policy"]
-    err = doc["verification"]["max_abs_error"]
-    slots = "\n".join(f"| {s['start']}–{s['stop'] - 1} | `{s['name']}` | {s['unit']} | "
-                      f"{s['frame']} |" for s in doc["observation"]["slots"])
-    return f"""# VGPA policy — exported networks
+    push, grasp = sorted(doc["options"], key=lambda o: o["index"])
+    src, err = doc["policy"], doc["verification"]["max_abs_error"]
+    obs_dim, goal_dim = doc["observation"]["dim"], doc["goal"]["dim"]
+    slots = "\n".join(
+        f"| {_span(s['start'], s['stop'])} | `{s['name']}` | {s['unit']} | {s['frame']} |"
+        for s in doc["observation"]["slots"])
+    tests = "\n".join(f"- {o['name']} (cap {o['cap_steps']} actions): "
+                      + "; ".join(c["text"] for c in o["termination"]["all"]) + "."
+                      for o in (push, grasp))
+    return f"""# VGPA policy: exported networks
 
-From {src['method']} run `{src['run']}` (code {src['code_version']}). Three ONNX files and
-`interface.json`, which says exactly what every input and output is; this page is the loop.
+From {src['method']} run `{src['run']}` (code {src['code_version']}). Three ONNX files
+and `interface.json`, which says exactly what every input and output is; this page is the
+control loop.
 
 | file | inputs | outputs |
 |---|---|---|
-| `{net['high']['file']}` (π^H) | `observation` [N, {doc['observation']['dim']}], `goal` [N, 2] | `option_values` [N, 2], `option` [N] (argmax: 0 push, 1 grasp) |
-| `{net['push']['file']}` (π_push) | `observation` [N, {doc['observation']['dim']}], `desired_goal` [N, {doc['goal']['dim']}] | `action` [N, 5] in [−1, 1] |
-| `{net['grasp']['file']}` (π_grasp) | same | same |
+| `{net['high']['file']}` (π^H) | `observation` [N, {obs_dim}], `goal` [N, 2] | `option_values` [N, 2], `option` [N] (their argmax: 0 push, 1 grasp) |
+| `{net['push']['file']}` (π_push) | `observation` [N, {obs_dim}], `desired_goal` [N, {goal_dim}] | `action` [N, 5] in [−1, 1] |
+| `{net['grasp']['file']}` (π_grasp) | the same | the same |
 
-All inputs are float32 in **env units** (metres, radians, m/s, 0/1 flags): the fixed input
+Every input is float32 in **env units** (metres, radians, m/s, 0/1 flags): the fixed input
 scales are inside the graphs. One observation vector feeds all three networks.
 
-## The observation (`interface.json` → `observation.slots`)
+## The observation (`observation.slots` in interface.json)
 
 | index | slot | unit | frame |
 |---|---|---|---|
 {slots}
 
-{doc['frames']['world']}. {doc['frames']['angles']}.
+{doc['frames']['world'][0].upper() + doc['frames']['world'][1:]}.
+{doc['frames']['angles'][0].upper() + doc['frames']['angles'][1:]}.
 
-## The control loop ({ctl['rate_hz']:g} Hz: one action every {ctl['period_s']:.6g} s)
+## The control loop: {ctl['rate_hz']:g} Hz, one action every {ctl['period_s']:.6g} s
 
-At the trial's start, remember where perception sees the target (for
-`target_displacement`). Then, every control step:
+At the trial's start, keep the perceived target centre (`target_displacement` is measured
+from it). Then at every control step:
 
-1. Perceive: the target's and obstacles' centres, the cup's pose and velocity; build the
-   observation vector (slot by slot, `observation.slots`).
-2. If no option is running, or the running one has ended — its termination test
-   (`options[i].termination.all`) holds on this observation, or it has already taken
-   `cap_steps` actions (push {push['cap_steps']}, grasp {grasp['cap_steps']}) — call
+1. Perceive the target's and the obstacles' centres; read the cup's pose and velocity;
+   build the observation vector slot by slot.
+2. If no option is running, or the running one has ended (its termination test below
+   holds on this observation, or it has taken its cap of actions), call
    `{net['high']['file']}` with the observation and `goal` = {doc['high_level']['ask']}
-   (harvest) and run the option in its `option` output. A new push picks the perceived
+   (harvest), and run the option in its `option` output. A new push takes the perceived
    obstacle in the ROI nearest the target's axis as the one it handles
-   (`perception.handled_obstacle`); rebuild the observation for the new option (its
+   (`perception.handled_obstacle`): rebuild the observation for the new option (its
    `handled_*` slots and the one-hot `option` slot).
 3. Call the running option's network (`options[i].network`) with the observation and
    `desired_goal` = `options[i].desired_goal`.
 4. Send the action, clipped to [−1, 1]: the commanded end-effector position moves by
-   a·{act['per_step_translation_m'] * 1000:g} mm per axis (world x, y, z), roll and pitch
-   by a·{act['per_step_rotation_deg']:g}°; the commanded pose stays within the workspace in
-   `action.limits`.
+   a·{act['per_step_translation_m'] * 1000:g} mm along each world axis, roll and pitch by
+   a·{act['per_step_rotation_deg']:g}°; the commanded pose stays within `action.limits`.
 
-Termination tests (inclusive bounds, on the observation):
+Termination tests, on the observation, bounds inclusive (`options[i].termination.all`):
 
-- push: {'; '.join(c['text'] for c in push['termination']['all'])}.
-- grasp: {'; '.join(c['text'] for c in grasp['termination']['all'])}.
+{tests}
 
-The harvest is done when the grasp's test holds with no unripe fruit inside the cup.
+```python
+import json, numpy as np, onnxruntime as ort
+spec = json.load(open("interface.json"))
+high = ort.InferenceSession("{net['high']['file']}")
+low = {{o["index"]: ort.InferenceSession(o["network"]) for o in spec["options"]}}
+obs = np.zeros({obs_dim}, np.float32)          # your observation, env units, slot by slot
+_, option = high.run(None, {{"observation": obs[None],
+                             "goal": np.float32([spec["high_level"]["ask"]])}})
+o = spec["options"][int(option[0])]
+(action,) = low[o["index"]].run(None, {{"observation": obs[None],
+                                       "desired_goal": np.float32([o["desired_goal"]])}})
+```
 
 ## Checked
 
 onnxruntime against the torch policy on {doc['verification']['inputs']} random inputs:
 max |error| π^H {err['high']:.2g}, π_push {err['push']:.2g}, π_grasp {err['grasp']:.2g}
-(tolerance {doc['verification']['tolerance']:g}). In Python, `vgpa_cli.export.runtime.OnnxController`
-is this loop on this folder.
+(tolerance {doc['verification']['tolerance']:g}). In Python,
+`vgpa_cli.export.runtime.OnnxController` runs this loop on this folder.
 """
+
+
+def _span(start: int, stop: int) -> str:
+    return str(start) if stop - start == 1 else f"{start}–{stop - 1}"

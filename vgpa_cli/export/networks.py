@@ -85,11 +85,16 @@ def modules(controller: HierarchicalController) -> dict[str, nn.Module]:
     """The exportable module of each network of `controller` (by `NETWORKS` key)."""
     out: dict[str, nn.Module] = {HIGH: OptionValues(controller.high.q1, controller.high.q2)}
     for option, name in enumerate(R.OPTION_NAMES):
-        model = getattr(controller.actors[option], "__self__", None)  # a bound actor_action
-        if model is None or not isinstance(getattr(model, "actor", None), nn.Module):
-            raise TypeError(f"option {name}: the controller's actor is not an SB3 model's")
-        out[name] = LowLevelPolicy(model.actor)
+        out[name] = LowLevelPolicy(_sb3_model(controller, option).actor)
     return out
+
+
+def _sb3_model(controller: HierarchicalController, option: int):
+    """The SB3 model behind the controller's actor of `option` (a bound `actor_action`)."""
+    model = getattr(controller.actors[option], "__self__", None)
+    if model is None or not isinstance(getattr(model, "actor", None), nn.Module):
+        raise TypeError(f"option {option}: the controller's actor is not an SB3 model's")
+    return model
 
 
 def signature(name: str) -> tuple[list[str], list[str], tuple[int, ...]]:
@@ -103,6 +108,7 @@ def export_networks(controller: HierarchicalController, out: Path) -> dict[str, 
     """Write the three ONNX files into `out` (checked by `onnx.checker`); returns their
     paths by network."""
     onnx = _require("onnx")
+    _require("onnxscript")  # what torch.onnx's exporter builds the graph with
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for name, module in modules(controller).items():
@@ -144,18 +150,23 @@ def random_inputs(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 def torch_outputs(controller: HierarchicalController, inputs: dict[str, np.ndarray]
                   ) -> dict[str, np.ndarray]:
-    """What the torch controller computes for each input, one at a time as it acts:
-    option values by `DIOL.values` on `high_level_obs(scale_obs(...))`, actions by each
-    option's `actor_action` on `scale_obs(...)`."""
+    """What the torch controller's networks give for the inputs, as one batch each, scaled
+    and sliced by the controller's own functions (`scale_obs`, `high_level_obs`): option
+    values as `DIOL.values` forms them, actions as `actor_action` does.
+
+    One batch on both sides, because torch itself differs between a batch of one and a batch
+    of many by float32 rounding (GEMV against GEMM: measured 2 ulps, 7.6e-6 at |Q| ≈ 34),
+    which is no property of the export; the one-at-a-time path is the round trip's."""
     obs, goal, high_goal = inputs[OBSERVATION], inputs[DESIRED_GOAL], inputs[GOAL]
     scaled = scale_obs({"observation": obs, "desired_goal": goal,
                         "achieved_goal": np.zeros_like(goal)})
-    state = high_level_obs(scaled["observation"])
-    out = {HIGH: np.stack([controller.high.values(s, g) for s, g in zip(state, high_goal)])}
-    for option, name in enumerate(R.OPTION_NAMES):
-        act = controller.actors[option]
-        out[name] = np.stack([act({k: v[i:i + 1] for k, v in scaled.items()})
-                              for i in range(len(obs))])
+    x = th.as_tensor(np.concatenate([high_level_obs(scaled["observation"]), high_goal], axis=1))
+    high = controller.high
+    with th.no_grad():
+        out = {HIGH: ((high.q1(x) + high.q2(x)) / 2.0).numpy()}
+        feed = {k: th.as_tensor(v) for k, v in scaled.items()}
+        for option, name in enumerate(R.OPTION_NAMES):
+            out[name] = _sb3_model(controller, option).actor(feed).numpy()
     return out
 
 

@@ -64,27 +64,8 @@ class OnnxPolicy:
         return action[0]
 
     def reached(self, option: int, observation: np.ndarray) -> bool:
-        """The option's termination test on the observation: every condition holds."""
-        return all(self.holds(c, observation)
-                   for c in self.options[option]["termination"]["all"])
-
-    def holds(self, cond: dict[str, Any], observation: np.ndarray) -> bool:
-        obs = np.asarray(observation, dtype=np.float64)
-        if "requires" in cond and obs[self.slots[cond["requires"]]][0] != 1.0:
-            return False
-        v = obs[self.slots[cond["slot"]]]
-        measure = cond["measure"]
-        if measure == "abs_x":
-            q = abs(v[0])
-        elif measure == "horizontal_norm":
-            q = math.hypot(v[0], v[1])
-        elif measure == "norm":
-            q = float(np.sqrt(np.sum(v * v)))
-        elif measure == "tilt":
-            q = math.acos(max(-1.0, min(1.0, math.cos(v[0]) * math.cos(v[1]))))
-        else:
-            raise ValueError(f"unknown measure '{measure}' in {INTERFACE_FILE}")
-        return q <= cond["max"] + EPS and ("min" not in cond or q >= cond["min"] - EPS)
+        """The option's termination test on the observation (`option_reached`)."""
+        return option_reached(self.interface, option, observation, self.slots)
 
     def cap(self, option: int) -> int:
         return int(self.options[option]["cap_steps"])
@@ -120,6 +101,36 @@ class OnnxController:
             self.options.append(cur)
         cur.steps += 1
         return p.action(cur.option, obs["observation"])
+
+
+def option_reached(interface: dict[str, Any], option: int, observation: np.ndarray,
+                   slots: dict[str, slice] | None = None) -> bool:
+    """`interface`'s termination test of `option` on one observation vector: every
+    condition of `options[option].termination.all` holds."""
+    if slots is None:
+        slots = {s["name"]: slice(s["start"], s["stop"])
+                 for s in interface["observation"]["slots"]}
+    (spec,) = [o for o in interface["options"] if int(o["index"]) == int(option)]
+    obs = np.asarray(observation, dtype=np.float64)
+    return all(_holds(c, obs, slots) for c in spec["termination"]["all"])
+
+
+def _holds(cond: dict[str, Any], obs: np.ndarray, slots: dict[str, slice]) -> bool:
+    if "requires" in cond and obs[slots[cond["requires"]]][0] != 1.0:
+        return False
+    v = obs[slots[cond["slot"]]]
+    measure = cond["measure"]
+    if measure == "abs_x":
+        q = abs(v[0])
+    elif measure == "horizontal_norm":
+        q = math.hypot(v[0], v[1])
+    elif measure == "norm":
+        q = float(np.sqrt(np.sum(v * v)))
+    elif measure == "tilt":
+        q = math.acos(max(-1.0, min(1.0, math.cos(v[0]) * math.cos(v[1]))))
+    else:
+        raise ValueError(f"unknown measure '{measure}' in {INTERFACE_FILE}")
+    return q <= cond["max"] + EPS and ("min" not in cond or q >= cond["min"] - EPS)
 
 
 def _row(x: np.ndarray) -> np.ndarray:

@@ -1,0 +1,362 @@
+"""`vgpa export`: the hierarchy as ONNX (equal to torch), interface.json (schema-valid, derived
+from the code, its termination tests equal to the env's), the round trip through the env (the
+ONNX policy harvests where the torch one does), the CLI's errors, the shipped policy."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import jsonschema
+import numpy as np
+import pytest
+
+ort = pytest.importorskip(
+    "onnxruntime", reason="the export extra is not installed (pip install -e '.[export]'): "
+    "no onnxruntime to check the ONNX files with")
+
+from typer.testing import CliRunner  # noqa: E402
+
+from tests.conftest import beneath_obstacle, make_scenario  # noqa: E402
+from vgpa_cli.agents.baselines import make_baseline  # noqa: E402
+from vgpa_cli.agents.low_level import (  # noqa: E402
+    GOAL_SCALE, OBS_SCALE, high_level_obs, scale_obs,
+)
+from vgpa_cli.agents.pretrained import (  # noqa: E402
+    SHIPPED_FILES, load_pretrained, load_pretrained_controller,
+)
+from vgpa_cli.cli.app import app  # noqa: E402
+from vgpa_cli.config import WorldConfig  # noqa: E402
+from vgpa_cli.db.store import Store  # noqa: E402
+from vgpa_cli.envs import rewards as R  # noqa: E402
+from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv  # noqa: E402
+from vgpa_cli.evaluation.protocol import run_trial, trial_seed  # noqa: E402
+from vgpa_cli.export import interface as I  # noqa: E402
+from vgpa_cli.export import networks as N  # noqa: E402
+from vgpa_cli.export.bundle import export_policy, policy_of_run  # noqa: E402
+from vgpa_cli.export.runtime import OnnxController, option_reached  # noqa: E402
+from vgpa_cli.export.ship import ship_run  # noqa: E402
+from vgpa_cli.scenarios.io import write_scenario  # noqa: E402
+from vgpa_cli.training.methods import method_config  # noqa: E402
+from vgpa_cli.training.runner import start_run  # noqa: E402
+
+RISE_START_Z = 0.86
+"""The cup starts 4.5 cm beneath the target's centre (at z ≈ 0.905), centred under it: the
+policy must rise straight, stay upright and stop with the target in the cup."""
+RISE_TRAINING = dict(epochs=20, episodes_per_epoch=10, max_steps=30, grasp_cap=30,
+                     update_ratio=2.0, high_update_ratio=0.5, low_net=[64, 64],
+                     observer="state", curriculum_share=0.8, n_scenarios=1,
+                     validation_scenes=1)
+"""A smoke run trained on that one scene for ~30 s: enough for a greedy harvest there
+(measured 6 of 6 trials), so the round trip is a real harvest, not a fixed-point check."""
+
+
+@pytest.fixture(scope="module")
+def rise(tmp_path_factory):
+    """(store, run record, scene): a VGPA run that learnt to harvest the hand-built scene."""
+    root = tmp_path_factory.mktemp("export")
+    scene = dataclasses.replace(make_scenario(start=(0.0, 0.0, RISE_START_Z), sid="hand-rise"),
+                                suite="train")
+    write_scenario(scene, root / "suite")
+    store = Store(f"sqlite:///{root / 'runs.db'}")
+    cfg = method_config("vgpa", "smoke", scenarios=str(root / "suite"), **RISE_TRAINING)
+    run_id = start_run(cfg, store, root / "runs")
+    return store, store.get_run(run_id), scene
+
+
+@pytest.fixture(scope="module")
+def exported(rise, tmp_path_factory):
+    _, record, _ = rise
+    out = tmp_path_factory.mktemp("onnx")
+    return export_policy(policy_of_run(record), out)
+
+
+def test_onnx_equals_torch_on_1000_random_inputs(rise, exported):
+    _, record, _ = rise
+    controller = policy_of_run(record).controller()
+    errors = N.max_errors(controller, {k: exported.files[k] for k in N.NETWORKS}, n=1000,
+                          seed=1)
+    print("max |onnxruntime − torch|:", errors)
+    assert set(errors) == {"high", "push", "grasp"}
+    assert all(e <= 1e-5 for e in errors.values()), errors
+    # one input at a time, as the controller acts (DIOL.values, actor_action): torch's own
+    # batch-of-one rounding differs by ulps, so values agree to 1e-6 relative, actions
+    # (bounded by tanh) to 1e-5, and the chosen option is the same
+    inputs = N.random_inputs(1000, seed=2)
+    sessions = {k: N.session(exported.files[k]) for k in N.NETWORKS}
+    scaled = scale_obs({"observation": inputs["observation"],
+                        "desired_goal": inputs["desired_goal"],
+                        "achieved_goal": inputs["desired_goal"]})
+    state = high_level_obs(scaled["observation"])
+    for i in range(len(state)):
+        obs, goal = inputs["observation"][i:i + 1], inputs["goal"][i:i + 1]
+        values, option = sessions["high"].run(None, {"observation": obs, "goal": goal})
+        ref = controller.high.values(state[i], inputs["goal"][i])
+        np.testing.assert_allclose(values[0], ref, rtol=1e-6, atol=1e-6)
+        assert option[0] == controller.high.greedy(state[i], inputs["goal"][i])
+        for o, name in enumerate(R.OPTION_NAMES):
+            (action,) = sessions[name].run(None, {
+                "observation": obs, "desired_goal": inputs["desired_goal"][i:i + 1]})
+            ref = controller.actors[o]({k: v[i:i + 1] for k, v in scaled.items()})
+            assert np.max(np.abs(action[0] - ref)) <= 1e-5
+    # the export measured itself the same way and wrote it down
+    doc = json.loads(exported.files["interface"].read_text())
+    assert doc["verification"]["inputs"] == 1000
+    assert all(v <= 1e-5 for v in doc["verification"]["max_abs_error"].values())
+
+
+def test_graph_inputs_are_unscaled_and_as_the_interface_says(rise, exported):
+    """The graphs' input and output names and widths are interface.json's; the scales are
+    inside: the graph on raw env units equals the actor on `scale_obs`-scaled inputs."""
+    doc = json.loads(exported.files["interface"].read_text())
+    for name, spec in doc["networks"].items():
+        sess = ort.InferenceSession(str(exported.folder / spec["file"]))
+        got = [(i.name, i.shape[1:] if len(i.shape) > 1 else []) for i in sess.get_inputs()]
+        assert got == [(i["name"], i["shape"][1:]) for i in spec["inputs"]]
+        assert [o.name for o in sess.get_outputs()] == [o["name"] for o in spec["outputs"]]
+    _, record, _ = rise
+    model = policy_of_run(record).controller().actors[R.GRASP].__self__
+    obs = N.random_inputs(5, seed=3)
+    sess = N.session(exported.files["grasp"])
+    (onnx_action,) = sess.run(None, {"observation": obs["observation"],
+                                     "desired_goal": obs["desired_goal"]})
+    import torch as th
+    with th.no_grad():
+        torch_action = model.actor({
+            "observation": th.as_tensor(obs["observation"] * OBS_SCALE),
+            "desired_goal": th.as_tensor(obs["desired_goal"] * GOAL_SCALE)}).numpy()
+    np.testing.assert_allclose(onnx_action, torch_action, atol=1e-5)
+    # and the high level's `option` output is the argmax of its values
+    sess = N.session(exported.files["high"])
+    values, option = sess.run(None, {"observation": obs["observation"], "goal": obs["goal"]})
+    assert (option == values.argmax(axis=1)).all()
+
+
+def test_interface_is_schema_valid_and_derived_from_the_code(rise, exported):
+    _, record, _ = rise
+    doc = json.loads(exported.files["interface"].read_text())
+    I.validate_interface(doc)
+    world = WorldConfig.from_dict(record.world_config)
+    slots = {s["name"]: s for s in doc["observation"]["slots"]}
+    assert set(slots) == set(OBS_LAYOUT) and doc["observation"]["dim"] == OBS_DIM
+    for name, sl in OBS_LAYOUT.items():
+        s = slots[name]
+        assert (s["start"], s["stop"]) == (sl.start, sl.stop)
+        assert s["unit"] and s["frame"] and len(s["components"]) == sl.stop - sl.start
+        assert s["scale"] == [float(v) for v in OBS_SCALE[sl]]
+    assert "relative to the perceived target centre" in slots["ee_minus_target"]["frame"]
+    assert doc["goal"]["desired"] == {
+        n: [float(v) for v in R.desired_goal(o, world.task)] for o, n in enumerate(R.OPTION_NAMES)}
+    lim = doc["action"]["limits"]
+    assert (lim["per_step_translation_m"], lim["per_step_rotation_deg"]) == (0.010, 3.0)
+    assert [c["name"] for c in doc["action"]["components"]] == ["dx", "dy", "dz", "droll",
+                                                                "dpitch"]
+    assert doc["action"]["range"] == [-1.0, 1.0]
+    assert doc["control"]["rate_hz"] == pytest.approx(24.0)
+    assert doc["control"]["substeps"] == 10
+    assert doc["control"]["physics_time_step_s"] == pytest.approx(1 / 240)
+    push, grasp = doc["options"]
+    assert (push["name"], push["cap_steps"]) == ("push", record.config["push_cap"])
+    assert (grasp["name"], grasp["cap_steps"]) == ("grasp", record.config["grasp_cap"])
+    eq8 = push["termination"]["all"][0]
+    assert (eq8["measure"], eq8["min"], eq8["max"]) == ("abs_x", 0.040, 0.045)
+    assert eq8["requires"] == "handled_present"
+    assert grasp["termination"]["all"][0]["max"] == 0.010
+    tilt = grasp["termination"]["all"][2]
+    assert tilt["measure"] == "tilt" and tilt["max"] == pytest.approx(math.radians(10))
+    stay = grasp["termination"]["all"][1]
+    assert (stay["slot"], stay["max"]) == ("target_displacement", 0.010)
+    hl = doc["high_level"]
+    assert hl["ask"] == [0.0, 1.0] and "option" in hl["ignored_slots"]
+    assert doc["policy"]["run"] == record.name
+    # a broken document is refused
+    bad = json.loads(json.dumps(doc))
+    del bad["observation"]["slots"][0]["unit"]
+    with pytest.raises(jsonschema.ValidationError):
+        I.validate_interface(bad)
+    bad = json.loads(json.dumps(doc))
+    bad["options"][0]["termination"]["all"][0]["measure"] = "guess"
+    with pytest.raises(jsonschema.ValidationError):
+        I.validate_interface(bad)
+
+
+def test_interface_follows_the_world_it_is_given(rise):
+    """Nothing is typed twice: another world's limits, band and offset measure show up."""
+    _, record, _ = rise
+    policy = dataclasses.replace(policy_of_run(record), world=WorldConfig.from_dict({
+        "action": {"max_translation": 0.02, "max_rotation_deg": 5.0},
+        "physics": {"substeps": 5},
+        "task": {"push_band": [0.05, 0.06], "push_offset": "lateral", "stay_put": 0.02}}))
+    doc = I.build_interface(policy, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    I.validate_interface(doc)
+    assert doc["action"]["limits"]["per_step_translation_m"] == 0.02
+    assert doc["action"]["components"][3]["per_step_at_1"] == pytest.approx(math.radians(5))
+    assert doc["control"]["rate_hz"] == pytest.approx(48.0)
+    eq8 = doc["options"][0]["termination"]["all"][0]
+    assert (eq8["measure"], eq8["min"], eq8["max"]) == ("horizontal_norm", 0.05, 0.06)
+    assert doc["options"][0]["termination"]["all"][1]["max"] == 0.02
+    assert doc["goal"]["desired"]["push"][R.I_OFFSET] == pytest.approx(0.055)
+
+
+@pytest.mark.parametrize("push_offset", ["x", "lateral"])
+def test_termination_tests_equal_the_envs_along_scripted_trials(rise, push_offset):
+    """interface.json's tests, on the observation vector alone, give the env's own
+    `perceived_reached()` at every step of scripted push-then-grasp trials, reached pushes
+    and the final capture included."""
+    _, record, _ = rise
+    world = WorldConfig.from_dict({"task": {"push_offset": push_offset}})
+    doc = I.build_interface(dataclasses.replace(policy_of_run(record), world=world),
+                            {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    seen = {(o, r) for o in (R.PUSH, R.GRASP) for r in (True, False)}
+    met = set()
+    for offset in (0.0, 0.004):
+        scene = make_scenario(obstacles=(beneath_obstacle(offset_x=offset),), sid=f"b{offset}")
+        env = StrawberryHarvestEnv([scene], world_config=world)
+        ctl = make_baseline("scripted-push")
+        obs, _ = env.reset(seed=trial_seed(scene, 0), options={"scenario": scene})
+        ctl.begin_trial(env)
+        while True:
+            obs, _, term, trunc, info = env.step(ctl.act(env, obs))
+            want = env.perceived_reached()
+            assert option_reached(doc, env.option, obs["observation"]) == want, env.world.step_count
+            met.add((env.option, want))
+            if term or trunc:
+                break
+        assert info["harvest_success"]
+        env.close()
+    assert met == seen  # both options' tests were seen to hold and to fail
+
+
+def test_round_trip_the_onnx_policy_harvests_where_torch_does(rise, exported):
+    """Export, then run the ONNX files through the env with `OnnxController` (interface.json
+    and onnxruntime only): on the trials where the torch controller harvests, the ONNX one
+    harvests too, with the same actions step by step and the same options."""
+    _, record, scene = rise
+    torch_ctl = policy_of_run(record).controller()
+    onnx_ctl = OnnxController.from_folder(exported.folder)
+    env = StrawberryHarvestEnv([scene], world_config=record.world_config)
+    harvested = 0
+    for k in range(3):
+        torch_actions, onnx_actions = Recorder(torch_ctl), Recorder(onnx_ctl)
+        a = run_trial(env, torch_actions, scene, k)
+        b = run_trial(env, onnx_actions, scene, k)
+        assert (a.success, a.failure_reason, a.steps) == (b.success, b.failure_reason, b.steps)
+        assert [(o.option, o.steps) for o in torch_ctl.options] == \
+            [(o.option, o.steps) for o in onnx_ctl.options]
+        np.testing.assert_allclose(np.array(onnx_actions.actions),
+                                   np.array(torch_actions.actions), atol=1e-5)
+        assert torch_actions.start_gap > 0.03  # the cup started well below the target
+        harvested += a.success
+    env.close()
+    assert harvested >= 1, "the torch policy harvested no trial: the round trip shows nothing"
+
+
+@dataclasses.dataclass
+class Recorder:
+    """A controller that remembers its actions (and how far the cup started from the
+    target)."""
+
+    inner: object
+    actions: list = dataclasses.field(default_factory=list)
+    start_gap: float = 0.0
+
+    @property
+    def name(self) -> str:
+        return self.inner.name
+
+    def begin_trial(self, env) -> None:
+        self.actions = []
+        self.start_gap = float(np.linalg.norm(env.world_state.ee - env.world_state.target.position))
+        self.inner.begin_trial(env)
+
+    def act(self, env, obs):
+        action = self.inner.act(env, obs)
+        self.actions.append(np.asarray(action, dtype=np.float64).copy())
+        return action
+
+
+def test_cli_export_writes_the_folder(rise, tmp_path):
+    store, record, _ = rise
+    out = tmp_path / "exp"
+    res = CliRunner().invoke(app, ["export", "--run", str(record.id), "--out", str(out),
+                                   "--db", store.url])
+    assert res.exit_code == 0, res.output
+    assert {p.name for p in out.iterdir()} == {"pi_high.onnx", "pi_push.onnx", "pi_grasp.onnx",
+                                               "interface.json", "README.md"}
+    readme = (out / "README.md").read_text()
+    assert "24 Hz" in readme and "10 mm" in readme and "pi_high.onnx" in readme
+    I.validate_interface(json.loads((out / "interface.json").read_text()))
+
+
+def test_cli_export_errors_are_one_line(rise, tmp_path):
+    store, record, _ = rise
+    runner = CliRunner()
+    hac = store.create_run("hac-fake", "hac", "smoke", {"method": "hac"}, 0, str(tmp_path / "h"))
+    flat = store.create_run("flat-fake", "flat", "smoke", {"method": "flat"}, 0,
+                            str(tmp_path / "f"))
+    empty = store.create_run("vgpa-empty", "vgpa", "smoke", record.config, 0,
+                             str(tmp_path / "v"))
+    cases = [
+        (["--run", "999"], "unknown run id 999"),
+        (["--run", str(hac)], "only VGPA's hierarchy is exportable"),
+        (["--run", str(flat)], "only VGPA's hierarchy is exportable"),
+        (["--run", str(empty)], "no trained policy to export"),
+        ([], "give exactly one of --run RUN_ID or --pretrained"),
+        (["--run", str(record.id), "--pretrained"], "give exactly one of"),
+        (["--pretrained", "--ship"], "--ship makes the shipped policy from a run"),
+    ]
+    for args, message in cases:
+        res = runner.invoke(app, ["export", *args, "--out", str(tmp_path / "o"),
+                                  "--db", store.url])
+        assert res.exit_code == 2, (args, res.output)
+        lines = [ln for ln in res.output.strip().splitlines() if ln]
+        assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], \
+            (args, res.output)
+
+
+def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
+    """A run shipped as package data holds only the policy files, config, world and meta;
+    it loads back as the same controller, `--pretrained` exports it, and an absent one is a
+    one-line error."""
+    import vgpa_cli.agents.pretrained as P
+
+    store, record, scene = rise
+    dest = tmp_path / "pretrained"
+    written = ship_run(record, dest, store=store)
+    files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
+    assert files == sorted(SHIPPED_FILES) == sorted(str(p.relative_to(dest)) for p in written)
+    assert not list(dest.rglob("*buffer*"))
+    meta = json.loads((dest / "meta.json").read_text())
+    assert (meta["run"], meta["method"], meta["seed"]) == (record.name, "vgpa", record.seed)
+    assert meta["code_version"] == record.code_version
+    assert meta["figures"]["validation"]["epochs"] == 10
+    shipped = load_pretrained(dest)
+    assert shipped.world == WorldConfig.from_dict(record.world_config)
+    assert shipped.config == record.config
+    # the shipped controller acts as the run's
+    ours, theirs = load_pretrained_controller(dest), policy_of_run(record).controller()
+    env = StrawberryHarvestEnv([scene], world_config=record.world_config)
+    a, b = run_trial(env, ours, scene, 0), run_trial(env, theirs, scene, 0)
+    assert (a.success, a.steps) == (b.success, b.steps)
+    env.close()
+    # shipping twice needs --force
+    runner = CliRunner()
+    res = runner.invoke(app, ["export", "--run", str(record.id), "--ship", "--out", str(dest),
+                              "--db", store.url])
+    assert res.exit_code == 2 and "--force" in res.output
+    res = runner.invoke(app, ["export", "--run", str(record.id), "--ship", "--force",
+                              "--out", str(dest), "--db", store.url])
+    assert res.exit_code == 0, res.output
+    # --pretrained exports what is shipped
+    monkeypatch.setattr(P, "pretrained_dir", lambda: dest)
+    res = runner.invoke(app, ["export", "--pretrained", "--out", str(tmp_path / "onnx")])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "onnx" / "interface.json").read_text())
+    assert doc["policy"]["run"] == record.name
+    # and with nothing shipped it says so in one line
+    monkeypatch.setattr(P, "pretrained_dir", lambda: tmp_path / "nothing")
+    res = runner.invoke(app, ["export", "--pretrained", "--out", str(tmp_path / "onnx2")])
+    assert res.exit_code == 2
+    assert res.output.startswith("error: this installation ships no pretrained policy")
+    assert len(res.output.strip().splitlines()) == 1
