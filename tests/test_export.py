@@ -249,6 +249,7 @@ def test_round_trip_the_onnx_policy_harvests_where_torch_does(rise, exported):
         assert torch_actions.start_gap > 0.03  # the cup started well below the target
         harvested += a.success
     env.close()
+    print(f"round trip: {harvested} of 3 trials harvested by both")
     assert harvested >= 1, "the torch policy harvested no trial: the round trip shows nothing"
 
 

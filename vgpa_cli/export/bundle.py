@@ -19,6 +19,8 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+import jsonschema
+
 from vgpa_cli.agents.controller import load_vgpa_controller
 from vgpa_cli.agents.pretrained import TrainedPolicy
 from vgpa_cli.config import WorldConfig
@@ -84,7 +86,12 @@ def export_policy(policy: TrainedPolicy, out: Path, check_inputs: int = CHECK_IN
         raise RuntimeError(f"the ONNX export disagrees with torch beyond {N.TOLERANCE:g}: "
                            f"{bad}")
     doc = I.build_interface(policy, errors, check_inputs, _versions())
-    I.validate_interface(doc)
+    try:
+        I.validate_interface(doc)
+    except jsonschema.ValidationError as e:  # e.g. a hand-made meta.json without a run name
+        where = "/".join(str(p) for p in e.absolute_path) or "the document"
+        raise VgpaError(f"{policy.what}: its interface.json would break the schema at "
+                        f"{where}: {e.message}") from None
     (out / INTERFACE_FILE).write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
     (out / README_FILE).write_text(readme(doc))
     files = {**paths, "interface": out / INTERFACE_FILE, "readme": out / README_FILE}
