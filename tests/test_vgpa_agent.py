@@ -141,12 +141,36 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
 def test_demo_actor_loss_against_hand_worked_numbers():
     from vgpa_cli.agents.demo import AUX_LOSS_WEIGHT, PRM_LOSS_WEIGHT, demo_actor_loss
 
-    q_pi = th.tensor([[-2.0], [-4.0], [-6.0]])            # mean −Q = 4
+    rl = th.tensor(4.0)                                   # the RL part (−Q, action penalty)
     pi = th.tensor([[0.5, 0.0], [0.0, 0.0]])              # the policy on two demo states
     a = th.tensor([[0.0, 0.0], [1.0, 1.0]])               # the demonstrated actions
     keep = th.tensor([[1.0], [0.0]])                      # the Q-filter keeps the first only
-    got = demo_actor_loss(q_pi, pi, a, keep)
+    got = demo_actor_loss(rl, pi, a, keep)
     assert float(got) == pytest.approx(PRM_LOSS_WEIGHT * 4.0 + AUX_LOSS_WEIGHT * 0.25)
+
+
+def test_ddpg_update_clips_its_target_to_the_value_range_and_penalises_actions():
+    """HER's DDPG recipe: targets clipped to [−1/(1 − γ), 0] (0/−1 rewards), an L2 penalty
+    on the actions in the actor's loss. A batch whose every reward is −1 and whose critic
+    target says +5 trains the critic towards 0 (the clip), never towards +5 − 1."""
+    agent = build_agent(preset_config("smoke", learning_starts=0))
+    model = agent.low[R.PUSH]
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        run_episode(agent, agent.train_scenes[0], True, 0.5, rng)
+    for p in model.critic_target.parameters():  # a critic target that says +5 everywhere
+        th.nn.init.zeros_(p)
+    last = list(model.critic_target.parameters())[-1]
+    th.nn.init.constant_(last, 5.0)
+    b = model.training_batch(16)
+    b = b._replace(rewards=th.full_like(b.rewards, -1.0), dones=th.zeros_like(b.dones))
+    model.training_batch = lambda n: b  # type: ignore[method-assign]
+    model.tau = 0.0  # keep the target as it is
+    for _ in range(200):
+        model.train(1, 16)
+    after = model.critic(b.observations, b.actions)[0].detach()
+    assert float(after.mean()) == pytest.approx(0.0, abs=0.1)  # the clipped target, not 4.9
+
 
 
 def test_vgpa_demo_is_its_own_method_and_learns_from_its_options_demonstrations(tmp_path):

@@ -7,9 +7,10 @@ the policy sees them). Every gradient step samples `demo_batch` of them into the
 
 - the critic learns from replay and demonstration transitions alike (the same TD target);
 - the actor's loss is openai/baselines' HER-with-demonstrations loss,
-  `prm · mean(−Q(s, π(s)))` over the batch `+ aux · Σ_demo 1[Q(s, a_demo) > Q(s, π(s))] ·
-  ‖π(s) − a_demo‖²` — behaviour cloning kept only where the critic rates the demonstrated
-  action above the policy's own (the Q-filter), so the policy may outgrow its teacher.
+  `prm · (mean(−Q(s, π(s))) + action penalty)` over the batch `+ aux · Σ_demo 1[Q(s, a_demo)
+  > Q(s, π(s))] · ‖π(s) − a_demo‖²` — behaviour cloning kept only where the critic rates the
+  demonstrated action above the policy's own (the Q-filter), so the policy may outgrow its
+  teacher. Everything else is `PaesDDPG.train`'s (the clipped target).
 
 Demonstration rewards are the env's Eqs. 8–10 on the recorded goals (`compute_reward`); a
 demonstration step is never terminal (the option's segment ends by truncation, as an option
@@ -26,8 +27,6 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
-from stable_baselines3.common.utils import polyak_update
-from torch.nn import functional as F
 
 from vgpa_cli.agents.paes import PaesDDPG
 from vgpa_cli.errors import VgpaError
@@ -94,13 +93,14 @@ def load_demo_buffers(path: str | Path, options: tuple[int, ...], compute_reward
     return out
 
 
-def demo_actor_loss(q_pi: th.Tensor, pi_demo: th.Tensor, a_demo: th.Tensor,
+def demo_actor_loss(rl: th.Tensor, pi_demo: th.Tensor, a_demo: th.Tensor,
                     keep: th.Tensor) -> th.Tensor:
     """The actor's loss with demonstrations (Nair et al.; baselines' weights):
-    `PRM · mean(−Q(s, π(s)))` over the whole batch `+ AUX · Σ_demo keep · ‖π(s) − a_demo‖²`,
-    `keep` the Q-filter's 0/1 per demonstration sample (shape (n_demo, 1))."""
+    `PRM · rl + AUX · Σ_demo keep · ‖π(s) − a_demo‖²`, `rl` the RL part over the whole batch
+    (mean −Q(s, π(s)) plus the action penalty), `keep` the Q-filter's 0/1 per demonstration
+    sample (shape (n_demo, 1))."""
     bc = (keep * (pi_demo - a_demo).pow(2).sum(dim=1, keepdim=True)).sum()
-    return PRM_LOSS_WEIGHT * (-q_pi).mean() + AUX_LOSS_WEIGHT * bc
+    return PRM_LOSS_WEIGHT * rl + AUX_LOSS_WEIGHT * bc
 
 
 class DemoDDPG(PaesDDPG):
@@ -118,44 +118,31 @@ class DemoDDPG(PaesDDPG):
         # the demonstrations are the run's file, loaded again on resume
         return [*super()._excluded_save_params(), "demos"]
 
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+    def training_batch(self, batch_size: int):
+        """`demo_batch` demonstration transitions after the replay ones, in one batch."""
         if self.demos is None:
-            return super().train(gradient_steps, batch_size)
-        self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+            return super().training_batch(batch_size)
         n_demo = min(self.demo_batch, batch_size - 1)
-        for _ in range(gradient_steps):
-            self._n_updates += 1
-            rb = self.replay_buffer.sample(batch_size - n_demo,  # type: ignore[union-attr]
-                                           env=self._vec_normalize_env)
-            demo = self.demos.sample(n_demo, self.demo_rng)
-            obs = {k: th.cat([rb.observations[k], demo.observations[k]]) for k in KEYS}
-            nxt = {k: th.cat([rb.next_observations[k], demo.next_observations[k]])
-                   for k in KEYS}
-            actions = th.cat([rb.actions, demo.actions])
-            rewards = th.cat([rb.rewards, demo.rewards])
-            dones = th.cat([rb.dones, demo.dones])
-            with th.no_grad():
-                next_q = th.cat(self.critic_target(nxt, self.actor_target(nxt)), dim=1)
-                next_q, _ = th.min(next_q, dim=1, keepdim=True)
-                target = rewards + (1 - dones) * self.gamma * next_q
-            critic_loss = sum(F.mse_loss(q, target) for q in self.critic(obs, actions))
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()  # type: ignore[union-attr]
-            self.critic.optimizer.step()
+        rb = super().training_batch(batch_size - n_demo)
+        demo = self.demos.sample(n_demo, self.demo_rng)
+        cat = lambda a, b: {k: th.cat([a[k], b[k]]) for k in KEYS}  # noqa: E731
+        return DictReplayBufferSamples(
+            observations=cat(rb.observations, demo.observations),
+            actions=th.cat([rb.actions, demo.actions]),
+            next_observations=cat(rb.next_observations, demo.next_observations),
+            dones=th.cat([rb.dones, demo.dones]), rewards=th.cat([rb.rewards, demo.rewards]))
 
-            pi = self.actor(obs)
-            q_pi = self.critic.q1_forward(obs, pi)
-            d = slice(len(actions) - n_demo, len(actions))
-            with th.no_grad():  # the Q-filter: clone only where the demo beats the policy
-                keep = (self.critic.q1_forward({k: v[d] for k, v in obs.items()}, actions[d])
-                        > q_pi[d]).float()
-            actor_loss = demo_actor_loss(q_pi, pi[d], actions[d], keep)
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-            self.bc_stats[0] += float(keep.mean())
-            self.bc_stats[1] += 1
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-        return None
+    def actor_loss(self, rl: th.Tensor, batch, pi: th.Tensor, q_pi: th.Tensor) -> th.Tensor:
+        """Baselines' loss with demonstrations: PRM · (the RL part) + AUX · the Q-filtered
+        behaviour cloning on the batch's demonstration rows (its last `demo_batch`)."""
+        if self.demos is None:
+            return rl
+        n = len(batch.actions)
+        d = slice(n - min(self.demo_batch, n - 1), n)
+        a_demo = batch.actions[d]
+        with th.no_grad():  # the Q-filter: clone only where the demo beats the policy
+            obs_d = {k: v[d] for k, v in batch.observations.items()}
+            keep = (self.critic.q1_forward(obs_d, a_demo) > q_pi[d]).float()
+        self.bc_stats[0] += float(keep.mean())
+        self.bc_stats[1] += 1
+        return demo_actor_loss(rl, pi[d], a_demo, keep)

@@ -27,8 +27,12 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3 import DDPG
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
 
 UNIFORM, GUIDE, POLICY = "uniform", "guide", "policy"
+ACTION_L2 = 1.0
+"""The actor's L2 penalty on its actions in [−1, 1] (openai/baselines HER's `action_l2`)."""
 
 
 # ---------------------------------------------------------------------------- Eqs. 4–6
@@ -161,6 +165,49 @@ class PaesDDPG(DDPG):
     def _excluded_save_params(self) -> list[str]:
         # the guide is the loop's to set (another model's actor, or a snapshot it saves)
         return [*super()._excluded_save_params(), "guide_actor"]
+
+    # ------------------------------------------------------------------ learning
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """DDPG's update as the HER paper's DDPG does it (openai/baselines `her`): the
+        critic's target clipped to the value range of 0/−1 rewards, [−1/(1 − γ), 0], and an
+        L2 penalty on the actor's pre-scaled actions (`action_l2`) beside −Q — without it the
+        probe's push actor went bang-bang (every action at ±1) on a critic that was still
+        flat. `extra_batch` / `extra_actor_loss` are the hooks `vgpa-demo` fills."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        floor = -1.0 / (1.0 - self.gamma)
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            b = self.training_batch(batch_size)
+            with th.no_grad():
+                nxt = b.next_observations
+                next_q = th.cat(self.critic_target(nxt, self.actor_target(nxt)), dim=1)
+                next_q, _ = th.min(next_q, dim=1, keepdim=True)
+                target = (b.rewards + (1 - b.dones) * self.gamma * next_q).clamp(floor, 0.0)
+            critic_loss = sum(F.mse_loss(q, target) for q in self.critic(b.observations,
+                                                                          b.actions))
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()  # type: ignore[union-attr]
+            self.critic.optimizer.step()
+
+            pi = self.actor(b.observations)
+            q_pi = self.critic.q1_forward(b.observations, pi)
+            rl = (-q_pi).mean() + ACTION_L2 * pi.pow(2).mean()
+            actor_loss = self.actor_loss(rl, b, pi, q_pi)
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+
+    def training_batch(self, batch_size: int):
+        """One mini-batch (HER's: real and relabelled transitions)."""
+        return self.replay_buffer.sample(batch_size,  # type: ignore[union-attr]
+                                         env=self._vec_normalize_env)
+
+    def actor_loss(self, rl: th.Tensor, batch, pi: th.Tensor, q_pi: th.Tensor) -> th.Tensor:
+        """The actor's loss from its RL part (−Q plus the action penalty)."""
+        return rl
 
     def _sample_action(self, learning_starts: int, action_noise: Any = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
