@@ -33,6 +33,7 @@ from vgpa_cli.reports.robustness import write_robustness
 from vgpa_cli.reports.table1 import to_markdown, write_table1
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.suites import suite_hash
+from vgpa_cli.training.methods import BASELINE_NAMES
 from vgpa_cli.training.sweep import parse_methods, parse_seeds, plan_sweep, run_sweep
 
 
@@ -93,7 +94,7 @@ def main() -> None:
             for spec in [resolve_shift(None), *shifts]:
                 new = evaluate_missing(store, scen, args.eval_suite, args.eval_trials,
                                        perception, run_ids=ids,
-                                       baselines=["direct", "scripted-push"], shift=spec)
+                                       baselines=list(BASELINE_NAMES), shift=spec)
                 print(f"Table I, {perception}, shift {spec.name or 'none'}: {len(new)} new "
                       "evaluations", flush=True)
         table, tpaths = write_table1(store.trials_frame(), out)

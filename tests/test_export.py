@@ -361,3 +361,47 @@ def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
     assert res.exit_code == 2
     assert res.output.startswith("error: this installation ships no pretrained policy")
     assert len(res.output.strip().splitlines()) == 1
+
+
+def test_eval_and_render_pretrained(rise, tmp_path, monkeypatch):
+    """`vgpa eval --pretrained` evaluates the shipped policy like a run, in the world it
+    trained in, as its own Table I row `vgpa[pretrained]`; `vgpa render --pretrained` too."""
+    import vgpa_cli.agents.pretrained as P
+
+    store, record, scene = rise
+    dest = tmp_path / "pretrained"
+    ship_run(record, dest, store=store)
+    monkeypatch.setattr(P, "pretrained_dir", lambda: dest)
+    suite = tmp_path / "suite"
+    write_scenario(dataclasses.replace(scene, suite="test"), suite)
+    url = f"sqlite:///{tmp_path / 'p.db'}"
+    runner = CliRunner()
+    res = runner.invoke(app, ["eval", "--pretrained", "--suite", str(suite), "--trials", "2",
+                              "--db", url])
+    assert res.exit_code == 0, res.output
+    (ev,) = Store(url).list_evaluations()
+    assert (ev.method, ev.run_id, ev.n_trials) == ("vgpa[pretrained]", None, 2)
+    gif = tmp_path / "p.gif"
+    res = runner.invoke(app, ["render", "--pretrained", "--scenario",
+                              str(suite / f"{scene.id}.json"), "--out", str(gif)])
+    assert res.exit_code == 0, res.output
+    assert gif.read_bytes()[:6] == b"GIF89a"
+    res = runner.invoke(app, ["eval", "--pretrained", "--baseline", "direct", "--db", url])
+    assert res.exit_code == 2 and "exactly one of" in res.output
+
+
+def test_the_shipped_policy_loads_and_acts():
+    """The policy this package ships (vgpa_cli/data/pretrained): it loads, names its run and
+    code version, and acts — a finite action in [−1, 1] for a real observation."""
+    shipped = load_pretrained()
+    assert shipped.meta["method"] == "vgpa" and shipped.meta["code_version"]
+    controller = shipped.controller()
+    env = StrawberryHarvestEnv([make_scenario([beneath_obstacle()])],
+                               world_config=shipped.world)
+    obs, _ = env.reset(seed=0)
+    controller.begin_trial(env)
+    for _ in range(5):
+        a = np.asarray(controller.act(env, obs))
+        assert a.shape == (5,) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1)
+        obs, *_ = env.step(a)
+    env.close()

@@ -18,21 +18,26 @@ import typer
 from rich.table import Table
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, ShiftOption, WeightsOption,
-    WorldOption, console, fail, is_tty,
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
+    WeightsOption, WorldOption, console, fail, is_tty,
 )
 from vgpa_cli.training.methods import BASELINE, BASELINE_NAMES, controller_for_run, method
 
 __all__ = ["BASELINE_NAMES", "check_choices", "eval_command", "make_controller"]
 
 
+PRETRAINED = "pretrained"
+"""How a shipped policy's evaluations are named: `<method>[pretrained]`, its own Table I row
+(the privilege label and method record follow the part before the bracket)."""
+
+
 def check_choices(baseline: str | None, run: int | None, perception: str,
-                  detector: str) -> None:
+                  detector: str, pretrained: bool = False) -> None:
     """One-line errors for a bad method choice, perception or detector."""
     from vgpa_cli.evaluation.perception import DETECTORS, PERCEPTIONS
 
-    if (baseline is None) == (run is None):
-        fail("give exactly one of --baseline NAME or --run RUN_ID")
+    if sum((baseline is not None, run is not None, pretrained)) != 1:
+        fail("give exactly one of --baseline NAME, --run RUN_ID or --pretrained")
     if baseline is not None:
         method(baseline, BASELINE)
     if perception not in PERCEPTIONS:
@@ -41,9 +46,11 @@ def check_choices(baseline: str | None, run: int | None, perception: str,
         fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
 
 
-def make_controller(store, baseline: str | None, run: int | None, world: str | None = None):
-    """(controller, method name, world) of a baseline or of a trained run's agent. The world
-    is `--world`'s if given, else the run's own (the one it trained in), else the default."""
+def make_controller(store, baseline: str | None, run: int | None, world: str | None = None,
+                    pretrained: bool = False):
+    """(controller, method name, world) of a baseline, a trained run's agent or the shipped
+    policy. The world is `--world`'s if given, else the run's own (the one it trained in),
+    else the default."""
     from vgpa_cli.config import WorldConfig
     from vgpa_cli.training.config import read_config, resolve_world
 
@@ -60,6 +67,13 @@ def make_controller(store, baseline: str | None, run: int | None, world: str | N
         record = store.get_run(run)
         return (controller_for_run(record), record.method,
                 chosen or WorldConfig.from_dict(record.world_config))
+    if pretrained:
+        from vgpa_cli.agents.pretrained import load_pretrained
+
+        shipped = load_pretrained()
+        controller = shipped.controller()
+        controller.name = f"{shipped.method}[{PRETRAINED}]"
+        return controller, controller.name, chosen or shipped.world
     return method(baseline, BASELINE).controller(), baseline, chosen or WorldConfig()
 
 
@@ -67,6 +81,7 @@ def eval_command(
     baseline: BaselineOption = None,
     run: Annotated[int | None, typer.Option(
         "--run", help="Evaluate the trained agent of this run id instead.")] = None,
+    pretrained: PretrainedOption = False,
     suite: Annotated[Path, typer.Option("--suite", help="Folder of scenario .json files.")]
     = Path("scenarios/test"),
     trials: Annotated[int, typer.Option("--trials", min=1, help="Trials per scene.")] = 3,
@@ -88,8 +103,12 @@ def eval_command(
     digest of its ranges) and its resolved ranges, each trial its draw, and Table I gives it
     a row of its own.
 
+    --pretrained evaluates the policy shipped with the package (the `default` preset's seed-0
+    run) exactly like a run, in the world it trained in, as `vgpa[pretrained]`.
+
     Examples: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera;
-    vgpa eval --baseline scripted-push --perception camera --shift lighting
+    vgpa eval --baseline scripted-push --perception camera --shift lighting;
+    vgpa eval --pretrained --perception camera
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate
@@ -97,7 +116,7 @@ def eval_command(
     from vgpa_cli.reports.table1 import level_summary
     from vgpa_cli.scenarios.io import load_suite
 
-    check_choices(baseline, run, perception, detector)
+    check_choices(baseline, run, perception, detector, pretrained)
     spec = resolve_shift(shift)  # a bad name or file: one line, before any work
     if spec.sensor_only and perception == "state":
         console.print(f"note: '{spec.name}' shifts only the camera, depth or light, which act "
@@ -105,7 +124,7 @@ def eval_command(
                       markup=False, highlight=False)
     scenarios = load_suite(suite)
     store = Store(db)
-    controller, name, run_world = make_controller(store, baseline, run, world)
+    controller, name, run_world = make_controller(store, baseline, run, world, pretrained)
     from vgpa_cli.evaluation.perception import make_env
 
     env = make_env(scenarios, perception, detector, weights, run_world, spec.shift)

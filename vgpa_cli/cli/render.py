@@ -5,6 +5,7 @@ Examples:
     vgpa render --baseline scripted-push --scenario scenarios/test/test-moderate-003.json --trial 1
     vgpa render --run 2 --scenario scenarios/test/test-slight-000.json --perception camera --every 1
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --schedule vision
+    vgpa render --pretrained --scenario scenarios/test/test-dense-000.json
     vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json \
         --perception camera --shift camera-pose
 """
@@ -17,8 +18,8 @@ from typing import Annotated
 import typer
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, ShiftOption, WeightsOption,
-    WorldOption, console, fail,
+    BaselineOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
+    WeightsOption, WorldOption, console, fail,
 )
 from vgpa_cli.cli.eval import check_choices, make_controller
 
@@ -28,6 +29,7 @@ def render_command(
     baseline: BaselineOption = None,
     run: Annotated[int | None, typer.Option(
         "--run", help="Render the trained agent of this run id instead.")] = None,
+    pretrained: PretrainedOption = False,
     trial: Annotated[int, typer.Option(
         "--trial", min=0, help="Trial index k: the same world and noise as Table I's trial k.")]
     = 0,
@@ -67,19 +69,20 @@ def render_command(
 
     from vgpa_cli.agents.controller import SCHEDULES
 
-    check_choices(baseline, run, perception, detector)
+    check_choices(baseline, run, perception, detector, pretrained)
     if schedule not in SCHEDULES:
         fail(f"unknown schedule '{schedule}' ({', '.join(SCHEDULES)})")
     spec = resolve_shift(shift)
     scen = load_scenario(scenario)
     controller, method, run_world = make_controller(Store(db) if run is not None else None,
-                                                    baseline, run, world)
+                                                    baseline, run, world, pretrained)
     if schedule != "policy":
         if not hasattr(controller, "schedule"):
             fail(f"--schedule applies to the option hierarchy's runs, not to '{method}'")
         controller.schedule = schedule
         method = f"{method} ({schedule} options)"
-    stem = f"run{run}-{controller.name}" if run is not None else str(baseline)
+    stem = (f"run{run}-{controller.name}" if run is not None else "pretrained" if pretrained
+            else str(baseline))
     stem += "" if schedule == "policy" else f"-{schedule}"
     stem += f"-{spec.name.replace('@', '-')}" if spec.name else ""
     if spec.name:

@@ -35,6 +35,9 @@ from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.curriculum import StartCurriculum
 
 OPTIONS = (R.PUSH, R.GRASP)
+DEMO_TRIALS = 3
+"""Trials per training scene that `vgpa-demo` records demonstrations of (3: the certified
+trial starts)."""
 
 
 @dataclass
@@ -214,7 +217,8 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
 def attach_demos(agent: Agent, run_dir: Path) -> None:
     """`vgpa-demo`: each option's model gets its demonstration buffer — from the config's
     `demo_file`, or recorded once into the run's folder from the oracle and the scripted push
-    on the run's own training scenes (1 trial each; successful trials only are used)."""
+    on the run's own training scenes (`DEMO_TRIALS` trials each, the protocol's trial starts;
+    successful trials only are used)."""
     cfg = agent.cfg
     if not cfg.demo:
         return
@@ -229,11 +233,13 @@ def attach_demos(agent: Agent, run_dir: Path) -> None:
         env = StrawberryHarvestEnv(scenarios=agent.train_scenes, world_config=agent.env.base.cfg,
                                    observer=make_training_observer(cfg.observer))
         try:
-            arrays = record_demos(agent.train_scenes, ["oracle", "scripted-push"], 1, env)
+            arrays = record_demos(agent.train_scenes, ["oracle", "scripted-push"],
+                                  DEMO_TRIALS, env)
         finally:
             env.close()
         write_demos(arrays, path, {"suite": cfg.scenarios, "perception": cfg.observer,
-                                   "trials": 1, "controllers": ["oracle", "scripted-push"]})
+                                   "trials": DEMO_TRIALS,
+                                   "controllers": ["oracle", "scripted-push"]})
     buffers = load_demo_buffers(path, OPTIONS, agent.env.base.compute_reward, scale_obs,
                                 OBS_LAYOUT)
     for j, model in agent.low.items():

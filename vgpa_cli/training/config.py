@@ -73,7 +73,7 @@ class TrainConfig:
     """Soft target update rate of the low level."""
     learning_starts: int = 1000
     """Env steps of uniform warm-up before the first update (above the longest option)."""
-    update_ratio: float = 0.25
+    update_ratio: float = 0.5
     """DDPG gradient steps per env step, done after each episode (paper line 24)."""
     n_sampled_goal: int = 4
     """HER: relabelled goals per real one (`future` strategy): 80 % relabelled samples."""
@@ -156,7 +156,7 @@ class TrainConfig:
     Q-filtered behaviour-cloning loss): the method `vgpa-demo`."""
     demo_file: str = ""
     """A `vgpa demos` file; empty: recorded at the run's start from the oracle and the
-    scripted push on the run's own training scenes (1 trial each, successful trials only)
+    scripted push on the run's own training scenes (3 trials each, successful trials only)
     into the run's folder."""
     demo_batch: int = 128
     """Demonstration transitions in each mini-batch of `low_batch_size`."""
