@@ -214,3 +214,37 @@ def test_demo_buffers_hold_only_their_options_harvested_steps(tmp_path):
         assert np.all(np.argmax(buf.obs["desired_goal"][:, :2], axis=1) == option)
     # the oracle harvested: its last grasp transition reaches the sub-goal (reward 0)
     assert buffers[R.GRASP].rewards[-1] == 0.0
+
+
+def test_domain_randomised_training_draws_each_trial_from_the_shift(monkeypatch):
+    """`randomize = "fruit-size"`: every training trial's world is drawn from the shift (from
+    the trial's seed), validation keeps the run's nominal world, and a bad name is one line."""
+    from vgpa_cli.errors import ConfigError
+    from vgpa_cli.training.episode import validate
+
+    cfg = preset_config("smoke", randomize="fruit-size")
+    assert cfg.to_dict()["randomize"] == "fruit-size"  # the stored config says so
+    agent = build_agent(cfg)
+    rng = np.random.default_rng(0)
+    scene = agent.train_scenes[0]
+    radii = set()
+    for _ in range(3):
+        run_episode(agent, scene, False, 0.5, rng)
+        assert agent.env.base.shift_sample is not None
+        radii.add(round(agent.env.base.world.fruits[0].radius, 6))
+    assert len(radii) == 3 and scene.target.radius not in radii  # a new draw every trial
+    seen = []
+    real = StrawberryHarvestEnv.reset
+
+    def reset(self, *, seed=None, options=None):
+        out = real(self, seed=seed, options=options)
+        seen.append((self.shift, round(self.world.fruits[0].radius, 6),
+                     self._by_id[self.scenario.id].target.radius))
+        return out
+
+    monkeypatch.setattr(StrawberryHarvestEnv, "reset", reset)
+    validate(agent)
+    assert seen and all(shift is None and r == round(nominal, 6) for shift, r, nominal in seen)
+    assert agent.env.base.shift is not None  # back on for training
+    with pytest.raises(ConfigError):
+        preset_config("smoke", randomize="no-such-shift")
