@@ -35,3 +35,28 @@ def beneath_obstacle(offset_x=0.004, gap=0.004, target_length=0.08):
     return FruitSpec(attach=(offset_x, 0.0, 1.0),
                      peduncle_length=target_length + r_t + r_o + gap, diameter=2 * r_o,
                      mass=0.007, color=(0.5, 0.8, 0.3), placement="beneath")
+
+
+COMMITTED = Path(__file__).resolve().parents[1] / "scenarios"
+"""The committed, certified suites (`scenarios/train`, `scenarios/test`)."""
+THREE = ["test-slight-000", "test-moderate-000", "test-dense-000"]
+
+
+def copy_scenes(dst: Path, ids, split: str = "test", certified: bool = True) -> Path:
+    """A small suite in `dst`: the committed scenes `ids` of `split` (without their
+    certificates with `certified=False`, as a user's own scenes)."""
+    import json
+
+    dst.mkdir(parents=True, exist_ok=True)
+    for sid in ids:
+        doc = json.loads((COMMITTED / split / f"{sid}.json").read_text())
+        if not certified:
+            doc.pop("certificate", None)
+        (dst / f"{sid}.json").write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    return dst
+
+
+@pytest.fixture()
+def suite3(tmp_path):
+    """Three committed test scenes, one per level."""
+    return copy_scenes(tmp_path / "s3", THREE)

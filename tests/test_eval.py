@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -13,6 +12,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from tests.conftest import THREE
+
 from vgpa_cli.cli.app import app
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db import Store
@@ -20,16 +21,7 @@ from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.scenarios.io import load_suite
 
 SUITE = Path("scenarios/test")
-THREE = ["test-slight-000", "test-moderate-000", "test-dense-000"]
 
-
-@pytest.fixture()
-def suite3(tmp_path):
-    d = tmp_path / "s3"
-    d.mkdir()
-    for sid in THREE:
-        shutil.copy(SUITE / f"{sid}.json", d / f"{sid}.json")
-    return d
 
 
 def test_eval_writes_exactly_the_expected_rows(suite3, tmp_path):

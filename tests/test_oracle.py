@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 import vgpa_cli.sim.world as world_module
 from vgpa_cli.agents.oracle import Oracle, plan_family
+from tests.conftest import copy_scenes
 from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
 from vgpa_cli.cli.app import app
@@ -32,13 +33,7 @@ THREE = ["test-slight-001", "test-moderate-002", "test-dense-003"]
 
 @pytest.fixture()
 def suite3(tmp_path):
-    d = tmp_path / "s3"
-    d.mkdir()
-    for sid in THREE:
-        doc = json.loads((ROOT / "test" / f"{sid}.json").read_text())
-        doc.pop("certificate", None)  # as a user's uncertified scene
-        (d / f"{sid}.json").write_text(json.dumps(doc))
-    return d
+    return copy_scenes(tmp_path / "s3", THREE, certified=False)  # as a user's own scenes
 
 
 def test_certify_three_scenes_end_to_end(suite3):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import shutil
 import sqlite3
 from pathlib import Path
 
@@ -14,6 +13,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
+
+from tests.conftest import THREE
 
 from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.cli.app import app
@@ -29,17 +30,8 @@ from vgpa_cli.suites import suite_hash, suite_split
 
 ROOT = Path(__file__).resolve().parents[1]
 SUITE = ROOT / "scenarios" / "test"
-THREE = ["test-slight-000", "test-moderate-000", "test-dense-000"]
 runner = CliRunner()
 
-
-@pytest.fixture()
-def suite3(tmp_path):
-    d = tmp_path / "s3"
-    d.mkdir()
-    for sid in THREE:
-        shutil.copy(SUITE / f"{sid}.json", d / f"{sid}.json")
-    return d
 
 
 def _eval(url, suite, *extra, baseline="direct"):
