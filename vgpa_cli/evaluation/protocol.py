@@ -42,7 +42,9 @@ class Controller(Protocol):
 
     A controller that searches plans may have a `search_time` attribute: the seconds its
     search took in the current trial (reset by `begin_trial`). It is recorded as the trial's
-    `search_time_s` and taken out of its compute time."""
+    `search_time_s` and taken out of its compute time. A controller that keeps records of
+    its options may have `end_trial(info)`: called with the last step's info, so its last
+    option's record is closed (the option hierarchy's diagnosis reads it)."""
 
     name: str
 
@@ -112,6 +114,9 @@ def run_trial(env, controller: Controller, scenario: Scenario, trial: int,
             on_step(steps)
         if terminated or truncated:
             break
+    end = getattr(controller, "end_trial", None)
+    if end is not None:  # a controller that keeps records closes its last one (not timed)
+        end(info)
     success = bool(info["harvest_success"])
     search = getattr(controller, "search_time", None)
     search_s = None if search is None else float(search)
