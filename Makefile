@@ -57,11 +57,14 @@ demo: setup
 	$(VGPA) eval --baseline scripted-push --suite scenarios/test --trials 3 --perception camera
 	# the suite's ceiling: the privileged oracle (true world, plan search in a copy of it)
 	$(VGPA) eval --baseline oracle --suite scenarios/test --trials 3 --perception camera
+	# the trained policy shipped with the package (the default preset's seed-0 run)
+	$(VGPA) eval --pretrained --suite scenarios/test --trials 3 --perception camera
 	# a short VGPA run (smoke preset), evaluated beside the baselines, then Table I
 	$(VGPA) train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
-	$(VGPA) eval --run $(LAST_RUN) --suite scenarios/test --trials 3 --perception camera
-	# episode GIFs of one dense scene: the scripted push, and the short run's own trial
+	$(VGPA) eval --run $(LAST_RUN) --suite scenarios/test --trials 1 --perception camera
+	# episode GIFs of one dense scene: the scripted push, the shipped policy, the short run
 	$(VGPA) render --baseline scripted-push --scenario scenarios/test/test-dense-000.json
+	$(VGPA) render --pretrained --scenario scenarios/test/test-dense-000.json
 	$(VGPA) render --run $(LAST_RUN) --scenario scenarios/test/test-dense-000.json
 	$(VGPA) report --out reports
 

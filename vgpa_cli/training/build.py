@@ -264,6 +264,7 @@ def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
     low = {j: build_low(cfg, vec_env, j, schedule) for j in OPTIONS}
     high = build_high(cfg)
     val = scenes[: cfg.validation_scenes]
-    curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0)
+    curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0,
+                                 push=cfg.curriculum_push)
     return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
                  {j: None for j in OPTIONS})

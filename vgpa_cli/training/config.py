@@ -149,6 +149,9 @@ class TrainConfig:
     grasp's success). Never in validation or evaluation."""
     curriculum_share: float = 0.4
     """That share of training episodes (with `curriculum`)."""
+    curriculum_push: float = 0.5
+    """Of the curriculum's starts, this share is the push's (`pre-push`), the rest the
+    grasp's."""
 
     # -- demonstrations: the `vgpa-demo` extension (`agents.demo`; never `vgpa`)
     demo: bool = False
@@ -192,6 +195,7 @@ class TrainConfig:
             (self.paes_guide in ("best", "other", "none"),
              "paes_guide must be 'best', 'other' or 'none'"),
             (0 <= self.curriculum_share <= 1, "curriculum_share must lie in [0, 1]"),
+            (0 <= self.curriculum_push <= 1, "curriculum_push must lie in [0, 1]"),
             (1 <= self.demo_batch < self.low_batch_size,
              "demo_batch must lie in [1, low_batch_size)"),
         ]

@@ -2,7 +2,8 @@
 paper and Florensa et al.'s reverse curriculum).
 
 A share of *training* episodes (`TrainConfig.curriculum_share`) begin nearer where an option's
-work is, and their first option is that option. Half of them are the grasp's, half the push's:
+work is, and their first option is that option; `curriculum_push` of them (half by default)
+are the push's, the rest the grasp's:
 
 - grasp, `after-push`: a world recorded in an earlier training trial at the moment a push
   reached its sub-goal in the true world (the obstacle in Eq. 8's band, the target in place)
@@ -84,8 +85,9 @@ class Start:
 
 
 class StartCurriculum:
-    def __init__(self, share: float, capacity: int = 200) -> None:
+    def __init__(self, share: float, capacity: int = 200, push: float = 0.5) -> None:
         self.share = float(share)
+        self.push = float(push)
         self.capacity = int(capacity)
         self.pool: list[_Entry] = []
         self.counts = {k: 0 for k in (*KINDS, "offered")}
@@ -118,7 +120,7 @@ class StartCurriculum:
         """None (the scenario's own start) with probability 1 − share, else a start."""
         if self.share <= 0 or rng.random() >= self.share:
             return None
-        if rng.random() < 0.5:
+        if rng.random() < self.push:
             self.counts["pre-push"] += 1
             return Start("pre-push", R.PUSH, scene,
                          pre_push_scene(scene, env, rng, self.widen["pre-push"]))
