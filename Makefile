@@ -70,6 +70,7 @@ demo: setup
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
+	$(PY) benchmarks/calibration.py
 	$(PY) benchmarks/tune_scripted_push.py --suite scenarios/train
 	$(PY) benchmarks/perception.py --suite scenarios
 	$(PY) benchmarks/train_vgpa.py --preset default --seed 0
