@@ -265,6 +265,6 @@ def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
     high = build_high(cfg)
     val = scenes[: cfg.validation_scenes]
     curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0,
-                                 push=cfg.curriculum_push)
+                                 push=cfg.curriculum_push, midpush=cfg.curriculum_midpush)
     return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
                  {j: None for j in OPTIONS})

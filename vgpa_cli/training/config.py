@@ -152,6 +152,9 @@ class TrainConfig:
     curriculum_push: float = 0.5
     """Of the curriculum's starts, this share is the push's (`pre-push`), the rest the
     grasp's."""
+    curriculum_midpush: float = 0.0
+    """Of the push's curriculum starts, this share begins where an earlier push had got its
+    obstacle furthest (`mid-push`, once any is recorded); 0: none."""
 
     # -- demonstrations: the `vgpa-demo` extension (`agents.demo`; never `vgpa`)
     demo: bool = False
@@ -196,6 +199,7 @@ class TrainConfig:
              "paes_guide must be 'best', 'other' or 'none'"),
             (0 <= self.curriculum_share <= 1, "curriculum_share must lie in [0, 1]"),
             (0 <= self.curriculum_push <= 1, "curriculum_push must lie in [0, 1]"),
+            (0 <= self.curriculum_midpush <= 1, "curriculum_midpush must lie in [0, 1]"),
             (1 <= self.demo_batch < self.low_batch_size,
              "demo_batch must lie in [1, low_batch_size)"),
         ]

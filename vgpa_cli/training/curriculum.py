@@ -20,7 +20,12 @@ are the push's, the rest the grasp's:
   obstacle too far off the axis for a lateral push (a side fruit the rising wall deflects),
   beneath the target. As the pushes begun there succeed (w), the start slides back towards
   the scenario's own start (a uniform fraction up to w of the way), so the push learns its
-  approach last.
+  approach last;
+- push, `mid-push` (with `curriculum_midpush` > 0; a share of the push's starts once any is
+  recorded): a world recorded in an earlier training push at the furthest its obstacle got
+  (≥ 10 mm off, short of Eq. 8's band, the target in place) — progress kept, so the next
+  push goes on from there (go-explore's return to promising states): HER's relabelled goals
+  otherwise only span the offsets random pushes reach, and the band lies beyond them.
 
 The widening w of a kind is the smoothed success of that kind's own curriculum options
 (`report`, an EMA over episodes), not the stage's greedy success from the scenario's start:
@@ -58,7 +63,7 @@ LATERAL_PUSH = 0.024
 """An obstacle nearer the target's axis than this is pushed sideways from beside it; one
 further out is deflected by the rising wall, so its push starts beneath the target (the
 tuned scripted push's own split, `TUNED_PUSH_PLAN.push_within`)."""
-KINDS = ("after-push", "pre-grasp", "pre-push")
+KINDS = ("after-push", "pre-grasp", "pre-push", "mid-push")
 WIDEN_BETA = 0.95
 """Smoothing of a kind's widening per curriculum episode (≈ its last 20 episodes)."""
 
@@ -85,9 +90,13 @@ class Start:
 
 
 class StartCurriculum:
-    def __init__(self, share: float, capacity: int = 200, push: float = 0.5) -> None:
+    def __init__(self, share: float, capacity: int = 200, push: float = 0.5,
+                 midpush: float = 0.0) -> None:
         self.share = float(share)
         self.push = float(push)
+        self.midpush = float(midpush)
+        self.progress: list[_Entry] = []
+        """`mid-push` starts: worlds where a push had got its obstacle furthest."""
         self.capacity = int(capacity)
         self.pool: list[_Entry] = []
         self.counts = {k: 0 for k in (*KINDS, "offered")}
@@ -100,12 +109,20 @@ class StartCurriculum:
         """Record the world as it is now (a push just reached its sub-goal)."""
         if self.share <= 0:
             return
-        entry = _Entry(env.snapshot(), source)
         self.counts["offered"] += 1
-        if len(self.pool) < self.capacity:
-            self.pool.append(entry)
+        self._keep(self.pool, _Entry(env.snapshot(), source), rng)
+
+    def offer_progress(self, snapshot: TrialSnapshot, source: Scenario,
+                       rng: np.random.Generator) -> None:
+        """Record a world where a push had got its obstacle furthest (see `mid-push`)."""
+        if self.share > 0 and self.midpush > 0:
+            self._keep(self.progress, _Entry(snapshot, source), rng)
+
+    def _keep(self, pool: list[_Entry], entry: _Entry, rng: np.random.Generator) -> None:
+        if len(pool) < self.capacity:
+            pool.append(entry)
         else:
-            self.pool[int(rng.integers(len(self.pool)))] = entry
+            pool[int(rng.integers(len(pool)))] = entry
 
     def report(self, start: Start, achieved: bool) -> None:
         """The first option of an episode begun at `start` ended, reaching its sub-goal or
@@ -121,6 +138,10 @@ class StartCurriculum:
         if self.share <= 0 or rng.random() >= self.share:
             return None
         if rng.random() < self.push:
+            if self.progress and rng.random() < self.midpush:
+                e = self.progress[int(rng.integers(len(self.progress)))]
+                self.counts["mid-push"] += 1
+                return Start("mid-push", R.PUSH, e.source, e.source, e.snapshot)
             self.counts["pre-push"] += 1
             return Start("pre-push", R.PUSH, scene,
                          pre_push_scene(scene, env, rng, self.widen["pre-push"]))
@@ -134,11 +155,13 @@ class StartCurriculum:
 
     # ------------------------------------------------------------------ checkpoint
     def state(self) -> dict[str, Any]:
-        return {"pool": self.pool, "counts": dict(self.counts), "widen": dict(self.widen)}
+        return {"pool": self.pool, "counts": dict(self.counts), "widen": dict(self.widen),
+                "progress": self.progress}
 
     def load_state(self, state: dict[str, Any]) -> None:
         self.pool = list(state["pool"])
-        self.counts = dict(state["counts"])
+        self.progress = list(state.get("progress", []))
+        self.counts = {**{k: 0 for k in (*KINDS, "offered")}, **state["counts"]}
         self.widen = dict(state["widen"])
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from vgpa_cli.agents import sb3_adapter as sb3
 from vgpa_cli.agents.controller import HARVEST_GOAL, SEPARATE_GOAL, run_greedy_trial
-from vgpa_cli.agents.low_level import high_level_obs
+from vgpa_cli.agents.low_level import high_level_obs, unscale_goal
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import OPTIONS, Agent
@@ -68,6 +68,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         low = agent.low[option]
         obs = env.begin_option(option)
         record = {"option": option, "source": source, "steps": 0, "achieved": False}
+        furthest: tuple[float, object] = (MID_PUSH_FROM, None)  # (offset, world) of a push
         while True:                                                       # line 12
             action, buffer_action = sb3.behaviour_action(low, obs, cfg.learning_starts)  # 13
             next_obs, reward, term, trunc, info = env.step(action)        # line 14
@@ -86,6 +87,8 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             high.store(s_high, goal, option, floor if failed else r_high, s_next,
                        ended=option_over, done=goal_met or failed)
             s_high, obs = s_next, next_obs
+            if option == R.PUSH and agent.curriculum.midpush > 0 and not option_over:
+                furthest = _further(env, obs, furthest)
             if option_over or goal_met:
                 record["achieved"] = bool(info["is_success"])
                 break
@@ -94,12 +97,33 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             sb3.close_her_episode(low.replay_buffer)
         if option == R.PUSH and record["achieved"] and not env.trial_over:
             agent.curriculum.offer(env.base, scenario, rng)  # where a grasp really begins
+        elif option == R.PUSH and furthest[1] is not None:
+            agent.curriculum.offer_progress(furthest[1], scenario, rng)  # progress kept
         if start is not None and not options:
             agent.curriculum.report(start, record["achieved"])
         options.append(record)
     return EpisodeResult(scenario, vision_guided, goal, int(bool(info["harvest_success"])),
                          info["failure_reason"], steps, options,
                          start=start.kind if start else "scenario")
+
+
+MID_PUSH_FROM = 0.010
+"""A push's progress is recorded once its obstacle is this far off the target (m) and a
+further `MID_PUSH_STEP` on at each new record, short of Eq. 8's band."""
+MID_PUSH_STEP = 0.003
+
+
+def _further(env, obs, furthest: tuple[float, object]) -> tuple[float, object]:
+    """(offset, snapshot) of the furthest the running push has got its obstacle, short of the
+    band and with the target in place (the true world's achieved goal: training only)."""
+    goal = unscale_goal(obs["achieved_goal"])
+    offset = float(goal[R.I_OFFSET])
+    task = env.base.cfg.task
+    if offset >= furthest[0] + (MID_PUSH_STEP if furthest[1] is not None else 0.0) and \
+            offset < task.push_band[0] and \
+            float(np.linalg.norm(goal[R.I_DISP])) <= task.stay_put:
+        return offset, env.base.snapshot()
+    return furthest
 
 
 def optimise(agent: Agent, result: EpisodeResult) -> None:
