@@ -248,3 +248,18 @@ def test_domain_randomised_training_draws_each_trial_from_the_shift(monkeypatch)
     assert agent.env.base.shift is not None  # back on for training
     with pytest.raises(ConfigError):
         preset_config("smoke", randomize="no-such-shift")
+
+
+def test_a_randomised_run_is_its_own_row():
+    """Evaluations of a run trained under domain randomisation are named for it, so Table I
+    and the robustness table never pool it with the method's plain seeds."""
+    from types import SimpleNamespace
+
+    from vgpa_cli.training.methods import is_privileged, run_label
+
+    plain = SimpleNamespace(method="vgpa", config={"randomize": ""})
+    shifted = SimpleNamespace(method="vgpa", config={"randomize": "all"})
+    own = SimpleNamespace(method="vgpa-demo", config={"randomize": "/x/my-shift.toml"})
+    assert run_label(plain) == "vgpa" and run_label(shifted) == "vgpa[randomize all]"
+    assert run_label(own) == "vgpa-demo[randomize my-shift]"
+    assert not is_privileged(run_label(shifted))

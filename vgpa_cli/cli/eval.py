@@ -21,7 +21,9 @@ from vgpa_cli.cli._common import (
     BaselineOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
     WeightsOption, WorldOption, console, fail, is_tty,
 )
-from vgpa_cli.training.methods import BASELINE, BASELINE_NAMES, controller_for_run, method
+from vgpa_cli.training.methods import (
+    BASELINE, BASELINE_NAMES, controller_for_run, method, run_label,
+)
 
 __all__ = ["BASELINE_NAMES", "check_choices", "eval_command", "make_controller"]
 
@@ -65,7 +67,7 @@ def make_controller(store, baseline: str | None, run: int | None, world: str | N
         chosen = resolve_world(file.world)
     if run is not None:
         record = store.get_run(run)
-        return (controller_for_run(record), record.method,
+        return (controller_for_run(record), run_label(record),
                 chosen or WorldConfig.from_dict(record.world_config))
     if pretrained:
         from vgpa_cli.agents.pretrained import load_pretrained

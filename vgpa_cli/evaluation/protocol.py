@@ -226,7 +226,7 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     so a sweep's Table I step (and the robustness benchmark) resumes like training does; an
     evaluation killed half-way stays unfinished and is done again."""
     from vgpa_cli.evaluation.perception import make_env
-    from vgpa_cli.training.methods import BASELINE, method
+    from vgpa_cli.training.methods import BASELINE, method, run_label
 
     spec = resolve_shift(shift)
     digest = suite_hash(scenarios)
@@ -243,8 +243,8 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     for run_id in run_ids:
         record = store.get_run(run_id)
         world = WorldConfig.from_dict(record.world_config)
-        if record.status == "FINISHED" and (record.method, run_id, world) not in have:
-            todo.append((record.method, record, world))
+        if record.status == "FINISHED" and (run_label(record), run_id, world) not in have:
+            todo.append((run_label(record), record, world))
     new: list[int] = []
     for world in dict.fromkeys(w for _, _, w in todo):  # one env per world, in order
         env = make_env(scenarios, perception, detector, world=world, shift=spec.shift)
@@ -252,7 +252,7 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
             for name, record, w in todo:
                 if w != world:
                     continue
-                controller = method(name).controller(record)
+                controller = method(name if record is None else record.method).controller(record)
                 new.append(evaluate(controller, scenarios, trials, perception, store, name,
                                     run_id=None if record is None else record.id,
                                     suite=str(suite), detector=detector, progress=progress,

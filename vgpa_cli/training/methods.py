@@ -163,6 +163,15 @@ def check_consistent(name: str, explicit: dict[str, Any]) -> None:
                         f"{said}{hint}")
 
 
+def run_label(record: Any) -> str:
+    """How a trained run's evaluations are named: its method, with `[randomize NAME]` when it
+    trained under domain randomisation — another training regime, never pooled with the
+    method's plain seeds (Table I and the robustness table key rows by this name; the
+    method's record and privilege follow the part before the bracket)."""
+    shift = (record.config or {}).get("randomize") or ""
+    return f"{record.method}[randomize {Path(shift).stem}]" if shift else record.method
+
+
 def controller_for_run(record: Any):
     """The evaluation controller of a trained run (a `RunRecord`), by its method's loader."""
     m = METHODS.get(record.method)
