@@ -1,7 +1,7 @@
 # make demo  — set everything up and run the main job end to end (SQLite under runs/)
 # make test  — set everything up and run the test suite
 # make bench — the benchmarks (numbers into reports/)
-# make bench-sweep — the 5-method × 3-seed sweep and Fig. 2 / Fig. 3 (hours)
+# make bench-sweep — issue 16's sweep (6 methods, 3–5 seeds), Table I, Fig. 2 / Fig. 3 (hours)
 # make yolo-setup — the optional YOLO11 detector in its own .venv-yolo (torch 2.14.1)
 # make bench-yolo — dataset, ≤ 18 min YOLO11n training, perception benchmark (yolo vs colour)
 PYTHON ?= python3
@@ -87,10 +87,12 @@ bench-yolo: setup yolo-setup
 	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-split test --noise-out reports/noise_model-yolo.json
 	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-split test --noise-out reports/noise_model-color-test.json
 
-# issue 6: 5 methods × 3 seeds on the default preset, then Fig. 2, Fig. 3 and the claims
-# (hours on 2 cores; a re-run resumes: finished runs are skipped)
+# issue 16: VGPA, NO-VG, NO-PAES and vgpa-demo at seeds 0-4, HAC and flat at 0-2, on the
+# default preset, then Table I, Fig. 2, Fig. 3 and the claims (about 9 hours on 2 cores at
+# ~20 min per run with 2 at once; a re-run resumes: finished runs are skipped)
 bench-sweep: setup
-	$(PY) benchmarks/sweep.py --preset default --seeds 0-2 --workers 2 --eval-perception state,camera
+	$(PY) benchmarks/sweep.py --methods vgpa,no-vg,no-paes,vgpa-demo --preset default --seeds 0-4 --workers 2 --eval-perception state,camera --db sqlite:///runs/sweep.db
+	$(PY) benchmarks/sweep.py --methods hac,flat --preset default --seeds 0-2 --workers 2 --eval-perception state,camera --db sqlite:///runs/sweep.db
 
 clean:
 	rm -rf $(VENV) $(YVENV) runs reports

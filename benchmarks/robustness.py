@@ -3,6 +3,7 @@
     python benchmarks/robustness.py                                       # everything in the DB
     python benchmarks/robustness.py --db sqlite:///runs/robustness.db --methods direct,oracle
     python benchmarks/robustness.py --shifts camera-pose,lighting --trials 1
+    python benchmarks/robustness.py --db sqlite:///runs/sweep.db --seeds 0   # seed-0 runs only
 
 What it evaluates: every baseline (`direct`, `scripted-push`, the privileged `oracle`) and
 every FINISHED trained run in the database (`--methods` keeps some: a baseline's name, or a
@@ -37,6 +38,7 @@ from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.sim.shift import BUILT_IN
 from vgpa_cli.suites import short, suite_hash
 from vgpa_cli.training.methods import BASELINE_NAMES, METHODS, TRAINED
+from vgpa_cli.training.sweep import parse_seeds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default="",
                     help="comma-separated baselines and/or trained methods (default: every "
                     "baseline and every finished run's method)")
+    ap.add_argument("--seeds", default="",
+                    help="keep only trained runs of these seeds (e.g. 0 or 0-2; default: all): "
+                    "on 2 cores every named shift × every seed takes hours")
     ap.add_argument("--trials", type=int, default=3, help="trials per scene")
     ap.add_argument("--perception", default="camera", choices=["camera", "state"])
     ap.add_argument("--detector", default="color")
@@ -73,7 +78,9 @@ def run(args) -> int:
     finished = [r for r in store.list_runs() if r.status == "FINISHED"
                 and METHODS.get(r.method) is not None and METHODS[r.method].kind == TRAINED]
     baselines = [b for b in BASELINE_NAMES if not wanted or b in wanted]
-    runs = [r for r in finished if not wanted or r.method in wanted]
+    seeds = set(parse_seeds(args.seeds)) if args.seeds.strip() else None
+    runs = [r for r in finished if (not wanted or r.method in wanted)
+            and (seeds is None or r.seed in seeds)]
     scenarios = load_suite(args.suite)
     digest = suite_hash(scenarios)
     print(f"suite {args.suite} (content {short(digest)}, {len(scenarios)} scenes) × "
