@@ -58,6 +58,18 @@ def test_add_epoch_replaces_a_rewritten_epoch(store):
         store.add_epoch(rid, epoch=3, high_success=0, low_success=0, bogus=1)
 
 
+def test_a_randomised_run_is_its_own_row_in_the_training_comparison(store):
+    """Fig. 2/3 and the final-success tables group epochs by `method`: a run trained under
+    domain randomisation must not be pooled with the method's plain seeds there either."""
+    plain = _run(store)
+    rand = store.create_run("vgpa-r", "vgpa", "smoke", {"randomize": "all"}, 0, "runs/y")
+    for rid in (plain, rand):
+        store.add_epoch(rid, epoch=1, high_success=0.5, low_success=0.5)
+    df = store.epochs_frame().set_index("run_id")
+    assert df.loc[plain, "method"] == "vgpa"
+    assert df.loc[rand, "method"] == "vgpa[randomize all]"
+
+
 def test_episodes_skip_existing_and_delete_after_drops_the_tail(store):
     rid = _run(store)
 
