@@ -381,6 +381,7 @@ def test_eval_and_render_pretrained(rise, tmp_path, monkeypatch):
     assert res.exit_code == 0, res.output
     (ev,) = Store(url).list_evaluations()
     assert (ev.method, ev.run_id, ev.n_trials) == ("vgpa[pretrained]", None, 2)
+    assert "vgpa[pretrained]" in res.output  # the printed title too (not eaten as markup)
     gif = tmp_path / "p.gif"
     res = runner.invoke(app, ["render", "--pretrained", "--scenario",
                               str(suite / f"{scene.id}.json"), "--out", str(gif)])

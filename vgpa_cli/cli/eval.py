@@ -16,6 +16,7 @@ from typing import Annotated
 
 import typer
 from rich.table import Table
+from rich.markup import escape
 
 from vgpa_cli.cli._common import (
     BaselineOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
@@ -144,7 +145,8 @@ def eval_command(
         env.close()
     summary = level_summary(store.trials_frame([eval_id]))
     shifted = f", shift {spec.name}" if spec.name else ""
-    table = Table(title=f"evaluation {eval_id}: {name} on {suite} ({perception}{shifted}, "
+    table = Table(title=f"evaluation {eval_id}: {escape(name)} on {escape(str(suite))} "
+                        f"({perception}{shifted}, "
                         f"{trials} trials/scene)")
     for col in ("level", "trials", "success %", "95 % CI", "mean harvest time (s)"):
         table.add_column(col, justify="left" if col == "level" else "right")
