@@ -288,6 +288,23 @@ def test_robustness_report_drops_worked_by_hand(tmp_path):
                    "drop_points"].item() == pytest.approx(50)
 
 
+def test_a_shift_on_some_seeds_is_compared_with_those_seeds_unshifted(tmp_path):
+    """Seeds 0 and 1 unshifted (4/4 and 0/4: the pooled row 50 %), only seed 0 under
+    `all` (2/4): the drop is seed 0's own 100 − 50 = 50 points, not the pool's 50 − 50 = 0."""
+    store = Store(f"sqlite:///{tmp_path / 'r.db'}")
+    scen = load_suite(SUITE)[:4]
+    for seed, plain in enumerate([(1, 1, 1, 1), (0, 0, 0, 0)]):
+        rid = store.create_run(f"vgpa-s{seed}", "vgpa", "default", {}, seed, "runs/x")
+        store.set_status(rid, "FINISHED")
+        _hand_eval(store, "vgpa", scen, None, plain, run_id=rid)
+        if seed == 0:
+            _hand_eval(store, "vgpa", scen, "all", (1, 1, 0, 0), run_id=rid)
+    by = {r.shift: r for r in robustness_table(store.trials_frame()).itertuples()}
+    assert (by["none"].runs, by["none"].success_rate) == (2, 0.5)  # Table I's own row
+    assert (by["all"].runs, by["all"].unshifted_rate) == (1, 1.0)
+    assert by["all"].drop_points == pytest.approx(50)
+
+
 def test_report_without_shifted_evaluations_writes_no_robustness_table(tmp_path):
     url = f"sqlite:///{tmp_path / 'r.db'}"
     _hand_eval(Store(url), "direct", load_suite(SUITE)[:2], None, (1, 0))

@@ -10,8 +10,9 @@ one perception (camera by default: the sensor shifts act on rendered frames only
   trained method with several runs, the 95 % percentile bootstrap over the runs' own success
   rates (`aggregate.mean_ci`, as Table I);
 - drop (points) = unshifted success − shifted success of the *same* method, detector,
-  weights and world on the same suite: positive is a loss; "–" when the method has no
-  unshifted row there. For trained methods also the bootstrap interval over seeds of each
+  weights and world on the same suite, and for a trained method of the same runs (a shift
+  evaluated on some seeds only is compared with those seeds' unshifted success): positive
+  is a loss; "–" when the method has no unshifted row there. For trained methods also the bootstrap interval over seeds of each
   run's own drop (runs with both evaluations);
 - the oracle is labelled privileged: its drop measures the world (a shifted scene is
   harder or easier to solve at all), not perception.
@@ -42,7 +43,9 @@ NONE = "none"
 
 NOTE = ("Success over every trial of the suite (all levels). Drop = the method's unshifted "
         "success − its success under the shift, in percentage points (positive: worse under "
-        "the shift; – : no unshifted row of the same method, detector and world). 95 % CI "
+        "the shift; – : no unshifted row of the same method, detector and world); for a "
+        "trained method both over the runs evaluated under that shift (the `none` column "
+        "pools every run, as Table I does). 95 % CI "
         "(trials): Wilson. 95 % CI (seeds): percentile bootstrap over the runs' own rates "
         "(trained methods with several runs). The privileged oracle sees the true state: its "
         "drop is what the shift does to the scene itself, not to perception.")
@@ -80,7 +83,8 @@ def robustness_table(trials: pd.DataFrame, suite_hash: str | None = None,
     out = []
     for r in rows.to_dict("records"):
         key = tuple(r[c] for c in ROW)
-        unshifted = float(base.get(key, math.nan)) if r["shift"] != NONE else math.nan
+        unshifted = (_paired_unshifted(t, r, float(base.get(key, math.nan)))
+                     if r["shift"] != NONE else math.nan)
         drop_runs, lo, hi = _seed_drop(t, r) if r["shift"] != NONE else (0, math.nan, math.nan)
         out.append({**{c: r[c] for c in COLUMNS if c in r},
                     "unshifted_rate": unshifted,
@@ -94,12 +98,35 @@ def robustness_table(trials: pd.DataFrame, suite_hash: str | None = None,
             .drop(columns=["_s"]).reset_index(drop=True))
 
 
+def _mine(t: pd.DataFrame, row: dict) -> pd.DataFrame:
+    """The trials of `row`'s method, world, detector and weights (every shift)."""
+    return t[(t["method"] == row["method"]) & (t["world"] == row["world"])
+             & (t["detector"] == row["detector"]) & (t["weights"] == row["weights"])]
+
+
+def _paired_unshifted(t: pd.DataFrame, row: dict, pooled: float) -> float:
+    """The unshifted success a shifted row's drop is taken from: for a trained method, over
+    the same runs as the shifted row (a shift evaluated on seed 0 only is compared with seed
+    0's unshifted success, not with every seed's pool); for a baseline, its unshifted row."""
+    mine = _mine(t, row)
+    runs = mine.loc[mine["shift"] == _raw(row["shift"]), "run_id"].dropna().unique()
+    if len(runs) == 0:
+        return pooled
+    plain = mine[(mine["shift"] == "") & mine["run_id"].isin(runs)]
+    if plain.empty or set(plain["run_id"].unique()) != set(runs):
+        return math.nan  # some run of the shifted row has no unshifted evaluation
+    return float(plain["success"].mean())
+
+
+def _raw(shift: str) -> str:
+    return "" if shift == NONE else shift
+
+
 def _seed_drop(t: pd.DataFrame, row: dict) -> tuple[int, float, float]:
     """(runs, low, high): the bootstrap interval over the runs of a trained method of each
     run's own drop in points (its unshifted rate − its shifted rate); NaN for a baseline
     (no runs) or fewer than two runs with both evaluations."""
-    mine = t[(t["method"] == row["method"]) & (t["world"] == row["world"])
-             & (t["detector"] == row["detector"]) & (t["weights"] == row["weights"])]
+    mine = _mine(t, row)
     if mine["run_id"].isna().all():
         return 0, math.nan, math.nan
     rate = mine.groupby(["shift", "run_id"])["success"].mean()
