@@ -78,8 +78,34 @@ def test_final_success_and_claims(store):
     assert v["mean"] == pytest.approx((1.0 + 0.9 + 1.0) / 3)
     assert (v.ci_low, v.ci_high) == pytest.approx((0.9, 1.0))
     text = claims(f, epochs_to_threshold(epochs))
-    assert "holds" in text[0] and "NOT" not in text[0]  # vgpa [0.9, 1] vs hac [0, 0.2]
-    assert "NO-VG" in text[1] and "holds" in text[1] and "NOT" not in text[1]
+    assert ": holds" in text[0]  # vgpa [0.9, 1] vs hac [0, 0.2]: apart
+    # no-vg [3, 4] epochs vs vgpa [2, 3]: they touch at 3, so nothing is decided
+    assert "NO-VG" in text[1] and "undecided — the 95 % intervals overlap" in text[1]
+    assert "[3.0, 4.0]" in text[1] and "[2.0, 3.0]" in text[1]
+
+
+def test_claims_are_decided_by_the_seed_intervals_only():
+    """Hand-made tables: apart above → holds, apart below → contradicted, overlap →
+    undecided; for the ablations more epochs to 90 % is the claim."""
+    def fin(rows):
+        return pd.DataFrame([dict(method=m, metric="high_success", mean=mu, ci_low=lo,
+                                  ci_high=hi) for m, mu, lo, hi in rows],
+                            columns=["method", "metric", "mean", "ci_low", "ci_high"])
+
+    def t90(rows):
+        return pd.DataFrame([dict(method=m, seeds=3, reached=r, mean=mu, ci_low=lo, ci_high=hi,
+                                  budget=100) for m, r, mu, lo, hi in rows])
+
+    none = t90([])
+    assert ": holds" in claims(fin([("vgpa", .6, .5, .7), ("hac", 0, 0, 0)]), none)[0]
+    assert ": contradicted" in claims(fin([("vgpa", .1, 0, .2), ("hac", .5, .4, .6)]), none)[0]
+    assert ": undecided" in claims(fin([("vgpa", .5, .4, .6), ("hac", .45, .3, .5)]), none)[0]
+    to90 = t90([("vgpa", 3, 20, 15, 25), ("no-vg", 3, 40, 30, 50), ("no-paes", 3, 10, 5, 14)])
+    text = claims(fin([]), to90)
+    assert "NO-VG" in text[0] and ": holds" in text[0]
+    assert "NO-PAES" in text[1] and ": contradicted" in text[1]
+    both_censored = t90([("vgpa", 0, 101, 101, 101), ("no-vg", 0, 101, 101, 101)])
+    assert "neither reached 90 %" in claims(fin([]), both_censored)[0]
 
 
 def test_a_rerun_seed_counts_once(store, tmp_path):

@@ -115,22 +115,37 @@ def area_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _verdict(better: tuple[float, float], worse: tuple[float, float]) -> str:
+    """'holds' when the interval the claim says is better lies wholly above the other,
+    'contradicted' when wholly below, 'undecided' when the 95 % intervals overlap."""
+    if better[0] > worse[1]:
+        return "holds"
+    if better[1] < worse[0]:
+        return "contradicted"
+    return "undecided — the 95 % intervals overlap"
+
+
+def _ci(row) -> str:
+    return f"[{row['ci_low']:.1f}, {row['ci_high']:.1f}]"
+
+
 def claims(final: pd.DataFrame, to90: pd.DataFrame,
            area: pd.DataFrame | None = None) -> list[str]:
-    """The issue's must-hold comparisons, each as one sentence saying whether it held here.
-    With `area` (`curve_area`), an ablation comparison that 90 % cannot decide (nobody got
-    there) also says how the two curves compare over the whole training."""
+    """The paper's comparisons, each as one sentence marked holds, contradicted or
+    undecided by the 95 % seed intervals (non-overlapping intervals decide; overlapping
+    ones do not). With `area` (`curve_area`), an ablation comparison also says how the two
+    curves compare over the whole training."""
     out = []
     ar = (area[area["metric"] == "high_success"].set_index("method")
           if area is not None and not area.empty else None)
     hi = final[final["metric"] == "high_success"].set_index("method")
     if {"vgpa", "hac"} <= set(hi.index):
         v, h = hi.loc["vgpa"], hi.loc["hac"]
-        above = v["mean"] > h["mean"] and not intervals_overlap(
-            (v["ci_low"], v["ci_high"]), (h["ci_low"], h["ci_high"]))
-        out.append(f"VGPA final high-level success {100 * v['mean']:.1f} % vs HAC "
-                   f"{100 * h['mean']:.1f} %: {'holds' if above else 'does NOT hold'} "
-                   "(VGPA above with non-overlapping 95 % intervals; paper: 96.7 % vs 7.77 %).")
+        verdict = _verdict((v["ci_low"], v["ci_high"]), (h["ci_low"], h["ci_high"]))
+        out.append(f"VGPA final high-level success {100 * v['mean']:.1f} % "
+                   f"[{100 * v['ci_low']:.1f}, {100 * v['ci_high']:.1f}] vs HAC "
+                   f"{100 * h['mean']:.1f} % [{100 * h['ci_low']:.1f}, {100 * h['ci_high']:.1f}]"
+                   f": {verdict} (claim: VGPA above; paper: 96.7 % vs 7.77 %).")
     t = to90.set_index("method") if not to90.empty else to90
     if "vgpa" in getattr(t, "index", []):
         v = t.loc["vgpa"]
@@ -138,24 +153,23 @@ def claims(final: pd.DataFrame, to90: pd.DataFrame,
             if abl not in t.index:
                 continue
             a = t.loc[abl]
-            head = (f"{LABELS[abl]} needs {a['mean']:.1f} epochs to 90 % "
+            head = (f"{LABELS[abl]} needs {a['mean']:.1f} epochs {_ci(a)} to 90 % "
                     f"({int(a['reached'])}/{int(a['seeds'])} seeds) vs VGPA {v['mean']:.1f} "
-                    f"({int(v['reached'])}/{int(v['seeds'])}): ")
+                    f"{_ci(v)} ({int(v['reached'])}/{int(v['seeds'])}): ")
             if v["reached"] == 0 and a["reached"] == 0:  # both censored: nothing to compare
                 verdict = f"undecided — neither reached 90 % within {int(v['budget'])} epochs"
-                if ar is not None and {"vgpa", abl} <= set(ar.index):
-                    va, aa = ar.loc["vgpa"], ar.loc[abl]
-                    apart = not intervals_overlap((va["ci_low"], va["ci_high"]),
-                                                  (aa["ci_low"], aa["ci_high"]))
-                    word = ("below VGPA" if aa["mean"] < va["mean"] else "above VGPA") \
-                        if apart else "not distinguishable from VGPA"
-                    verdict += (f"; over the whole training its mean validation success is "
-                                f"{100 * aa['mean']:.1f} % vs VGPA {100 * va['mean']:.1f} %, "
-                                f"{word} at 95 %")
-            else:
-                slower = (a["reached"] == 0 and v["reached"] > 0) or a["mean"] > v["mean"]
-                verdict = "holds" if slower else "does NOT hold"
-            out.append(head + verdict + " (paper: ablations slower).")
+            else:  # more epochs is slower: the ablation's interval is the 'better' one
+                verdict = _verdict((a["ci_low"], a["ci_high"]), (v["ci_low"], v["ci_high"]))
+            if ar is not None and {"vgpa", abl} <= set(ar.index):
+                va, aa = ar.loc["vgpa"], ar.loc[abl]
+                apart = not intervals_overlap((va["ci_low"], va["ci_high"]),
+                                              (aa["ci_low"], aa["ci_high"]))
+                word = ("below VGPA" if aa["mean"] < va["mean"] else "above VGPA") \
+                    if apart else "not distinguishable from VGPA"
+                verdict += (f"; over the whole training its mean validation success is "
+                            f"{100 * aa['mean']:.1f} % vs VGPA {100 * va['mean']:.1f} %, "
+                            f"{word} at 95 %")
+            out.append(head + verdict + " (claim: ablations slower).")
     return out
 
 
