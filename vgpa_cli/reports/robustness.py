@@ -205,7 +205,8 @@ def figure(table: pd.DataFrame, path: str | Path) -> Path:
     shifts = list(dict.fromkeys(table["shift"]))
     groups = list(table.groupby(ROW, sort=False))
     width = 0.8 / max(1, len(groups))
-    fig, ax = plt.subplots(figsize=(max(7.0, 0.45 * len(shifts) * max(1, len(groups)) + 3),
+    # wide enough for the bars, but capped: 8 shifts × 10 methods was 39 inches wide
+    fig, ax = plt.subplots(figsize=(min(14.0, max(7.0, 0.45 * len(shifts) * max(1, len(groups)) + 3)),
                                     4.0))
     x = np.arange(len(shifts))
     for i, (_, g) in enumerate(groups):
