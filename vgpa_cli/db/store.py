@@ -43,13 +43,6 @@ EVAL_COLUMNS = ["method", "run_id", "suite", "suite_hash", "suite_split", "perce
 
 
 @dataclass(frozen=True)
-class _Labelled:
-    """What `run_label` reads of a run: its method and its stored config."""
-    method: str
-    config: dict[str, Any] | None
-
-
-@dataclass(frozen=True)
 class RunRecord:
     id: int
     name: str
@@ -206,10 +199,10 @@ class Store:
 
     def epochs_frame(self, run_ids: Iterable[int] | None = None) -> pd.DataFrame:
         """Every epoch row with its run's name, method, preset and seed. `method` is the
-        run's label (`run_label`): a run trained under domain randomisation is
-        `vgpa[randomize all]`, so Fig. 2, Fig. 3 and the final-success tables never pool it
-        with the method's plain seeds, as Table I does not."""
-        from vgpa_cli.training.methods import run_label
+        run's label (`regime_label`, as `run_label`): a run trained under domain
+        randomisation is `vgpa[randomize all]`, so Fig. 2, Fig. 3 and the final-success
+        tables never pool it with the method's plain seeds, as Table I does not."""
+        from vgpa_cli.training.methods import regime_label
         stmt = (select(Epoch, Run.name, Run.method, Run.config, Run.preset, Run.seed)
                 .join(Run, Run.id == Epoch.run_id).order_by(Epoch.run_id, Epoch.epoch))
         if run_ids is not None:
@@ -217,7 +210,7 @@ class Store:
         cols = EPOCH_COLUMNS + ["name", "method", "preset", "seed"]
         with self._sessions() as s:
             data = [{**{c: getattr(e, c) for c in EPOCH_COLUMNS}, "name": n,
-                     "method": run_label(_Labelled(m, json.loads(cfg or "{}"))), "preset": p,
+                     "method": regime_label(m, json.loads(cfg or "{}")), "preset": p,
                      "seed": sd}
                     for e, n, m, cfg, p, sd in s.execute(stmt)]
         return pd.DataFrame(data, columns=cols)

@@ -168,8 +168,13 @@ def run_label(record: Any) -> str:
     trained under domain randomisation — another training regime, never pooled with the
     method's plain seeds (Table I and the robustness table key rows by this name; the
     method's record and privilege follow the part before the bracket)."""
-    shift = (record.config or {}).get("randomize") or ""
-    return f"{record.method}[randomize {Path(shift).stem}]" if shift else record.method
+    return regime_label(record.method, record.config)
+
+
+def regime_label(method_name: str, config: dict[str, Any] | None) -> str:
+    """`run_label` from a run's method and stored config (for rows read without a record)."""
+    shift = (config or {}).get("randomize") or ""
+    return f"{method_name}[randomize {Path(shift).stem}]" if shift else method_name
 
 
 def controller_for_run(record: Any):
