@@ -5,12 +5,16 @@ ONNX policy harvests where the torch one does), the CLI's errors, the shipped po
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import math
+import zipfile
+from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
+import torch as th
 
 ort = pytest.importorskip(
     "onnxruntime", reason="the export extra is not installed (pip install -e '.[export]'): "
@@ -36,7 +40,7 @@ from vgpa_cli.export import interface as I  # noqa: E402
 from vgpa_cli.export import networks as N  # noqa: E402
 from vgpa_cli.export.bundle import export_policy, policy_of_run  # noqa: E402
 from vgpa_cli.export.runtime import OnnxController, option_reached  # noqa: E402
-from vgpa_cli.export.ship import ship_run  # noqa: E402
+from vgpa_cli.export.ship import portable_path, ship_run  # noqa: E402
 from vgpa_cli.scenarios.io import write_scenario  # noqa: E402
 from vgpa_cli.training.methods import method_config  # noqa: E402
 from vgpa_cli.training.runner import start_run  # noqa: E402
@@ -328,6 +332,15 @@ def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
     files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
     assert files == sorted(SHIPPED_FILES) == sorted(str(p.relative_to(dest)) for p in written)
     assert not list(dest.rglob("*buffer*"))
+    # what acting reads only: the actors without critics or optimisers, DIOL's two nets
+    for sub in ("low_push", "low_grasp"):
+        with zipfile.ZipFile(dest / sub / "low_model.zip") as z:
+            assert not [n for n in z.namelist() if "optimizer" in n]
+            keys = th.load(io.BytesIO(z.read("policy.pth")), weights_only=True)
+        assert keys and all(k.startswith("actor.") for k in keys)
+        full = Path(record.run_dir) / "checkpoint" / sub / "low_model.zip"
+        assert (dest / sub / "low_model.zip").stat().st_size < full.stat().st_size / 2
+    assert set(th.load(dest / "diol.pt", weights_only=False)) == {"q1", "q2"}
     meta = json.loads((dest / "meta.json").read_text())
     assert (meta["run"], meta["method"], meta["seed"]) == (record.name, "vgpa", record.seed)
     assert meta["code_version"] == record.code_version
@@ -361,6 +374,14 @@ def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
     assert res.exit_code == 2
     assert res.output.startswith("error: this installation ships no pretrained policy")
     assert len(res.output.strip().splitlines()) == 1
+
+
+def test_a_shipped_config_carries_no_absolute_path_of_the_training_machine(tmp_path):
+    root = tmp_path / "project"
+    assert portable_path(str(root / "scenarios" / "train"), root) == "scenarios/train"
+    assert portable_path("scenarios/train", root) == "scenarios/train"
+    assert portable_path("/elsewhere/suite", root) == "/elsewhere/suite"  # not below: kept
+    assert portable_path("", root) == ""
 
 
 def test_eval_and_render_pretrained(rise, tmp_path, monkeypatch):

@@ -175,9 +175,25 @@ class DIOL:
                  "rng": self.rng.bit_generator.state}, folder / "diol.pt")
         self.buffer.save(folder / "diol_buffer.npz")
 
+    def save_policy(self, path: Path) -> None:
+        """The two online option-value nets only (what `values` and `greedy` read): a
+        shipped policy's `diol.pt`, without target nets, optimiser or sampling state."""
+        th.save({"q1": self.q1.state_dict(), "q2": self.q2.state_dict()}, path)
+
     def load(self, folder: Path, with_buffer: bool = True) -> None:
+        """`save`'s files, or `save_policy`'s nets alone (then the targets copy the nets and
+        the optimiser starts fresh: enough to act, not to resume training)."""
         d = th.load(folder / "diol.pt", weights_only=False)
-        for name in ("q1", "q2", "q1_target", "q2_target", "optimizer"):
+        for name in ("q1", "q2"):
+            getattr(self, name).load_state_dict(d[name])
+        if "optimizer" not in d:  # a policy-only file (`save_policy`)
+            if with_buffer:
+                raise ValueError(f"{folder / 'diol.pt'} holds DIOL's nets only: it cannot "
+                                 "resume training")
+            self.q1_target.load_state_dict(d["q1"])
+            self.q2_target.load_state_dict(d["q2"])
+            return
+        for name in ("q1_target", "q2_target", "optimizer"):
             getattr(self, name).load_state_dict(d[name])
         self.n_updates = int(d["n_updates"])
         self.rng.bit_generator.state = d["rng"]

@@ -4,7 +4,9 @@ package (`vgpa_cli/data/pretrained/`), and the greedy controller either one make
 The shipped folder holds a checkpoint's policy files — nothing a robot does not need to act
 (no replay buffers, no PAES snapshots, no curriculum pool) — and what a run record knows:
 
-    low_push/low_model.zip, low_grasp/low_model.zip   π_push, π_grasp (SB3 models)
+    low_push/low_model.zip, low_grasp/low_model.zip   π_push, π_grasp (SB3's zip format,
+                                                      the actor only: no critics, target
+                                                      nets or optimisers)
     diol.pt                                           π^H: DIOL's two option-value nets
     config.json                                       the run's resolved TrainConfig
     world.json                                        the WorldConfig it trained in

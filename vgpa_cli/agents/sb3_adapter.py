@@ -11,19 +11,24 @@ what changes. (Subclasses override SB3's extension points in their own modules:
 Also here, once for every method that trains an SB3 model: persisting the model with the
 filled part of its HER buffer (SB3 does not save the buffer with the model, and its
 `save_replay_buffer` pickles the whole preallocated arrays: 392 MB at every epoch end for
-1e6 slots), and loading only the actor for evaluation.
+1e6 slots), loading only the actor for evaluation, and the actor-only file a shipped
+policy keeps (`save_actor_only`).
 """
 
 from __future__ import annotations
 
+import io
 import math
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch as th
 from stable_baselines3.common.buffers import DictReplayBuffer
 from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.save_util import load_from_zip_file
 
 
 def batch(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -95,11 +100,57 @@ def load_model(cls: type[OffPolicyAlgorithm], folder: Path, vec_env) -> OffPolic
     return silence(model)
 
 
+_ACTING = {"buffer_size": 1, "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}}
+"""What a model loaded for acting replaces: a one-slot plain buffer instead of HER's."""
+_ACTOR_PREFIX = "actor."
+"""The policy's state-dict keys of the actor (not `actor_target.`, not the critics)."""
+
+
+def save_actor_only(src: Path, dst: Path) -> None:
+    """Copy `save_model`'s `low_model.zip` without what acting does not read: the critics,
+    both target nets and the optimisers go, the actor's weights and SB3's `data` (spaces,
+    policy class and kwargs) stay. `load_actor` reads the result."""
+    with zipfile.ZipFile(src) as z:
+        params = th.load(io.BytesIO(z.read("policy.pth")), map_location="cpu",
+                         weights_only=True)
+        actor = {k: v for k, v in params.items() if k.startswith(_ACTOR_PREFIX)}
+        if not actor:
+            raise ValueError(f"{src}: no actor weights in policy.pth")
+        buf = io.BytesIO()
+        th.save(actor, buf)
+        with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as out:
+            for name in ("data", "_stable_baselines3_version", "system_info.txt"):
+                if name in z.namelist():
+                    out.writestr(name, z.read(name))
+            out.writestr("policy.pth", buf.getvalue())
+
+
+def is_actor_only(path: Path) -> bool:
+    """Whether `path` is `save_actor_only`'s file (no optimiser state in it)."""
+    with zipfile.ZipFile(path) as z:
+        return not any(n.endswith(".optimizer.pth") for n in z.namelist())
+
+
 def load_actor(cls: type[OffPolicyAlgorithm], path: Path) -> OffPolicyAlgorithm:
     """A saved model for acting only: no env, and a one-slot plain buffer instead of HER's
-    million slots (evaluation needs the actor, not the replay data)."""
-    return cls.load(path, device="cpu", custom_objects={
-        "buffer_size": 1, "replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}})
+    million slots (evaluation needs the actor, not the replay data). Reads `save_model`'s
+    full file and `save_actor_only`'s stripped one; of the latter only the actor is set (the
+    critics keep their initial weights: such a model acts, it does not train)."""
+    if not is_actor_only(path):
+        return cls.load(path, device="cpu", custom_objects=_ACTING)
+    # SB3's own `load` insists on every state dict; this is its recipe with the actor only.
+    data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=_ACTING)
+    data.get("policy_kwargs", {}).pop("device", None)
+    model = cls(policy=data["policy_class"], env=None, device="cpu",
+                _init_setup_model=False)  # type: ignore[call-arg]
+    model.__dict__.update(data)
+    model._setup_model()  # noqa: SLF001 - SB3's load does the same
+    result = model.policy.load_state_dict(params["policy"], strict=False)
+    wrong = result.unexpected_keys + [k for k in result.missing_keys
+                                      if k.startswith(_ACTOR_PREFIX)]
+    if wrong:
+        raise ValueError(f"{path}: not an actor of this policy (keys {wrong[:3]})")
+    return model
 
 
 _HER_FIELDS = ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length", "failed")

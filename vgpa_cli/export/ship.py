@@ -1,21 +1,24 @@
 """Making the package's shipped policy from a trained run (`vgpa export --run ID --ship`).
 
-Writes the layout `agents.pretrained` reads: the checkpoint's policy files only (the two SB3
-models and DIOL's nets — no replay buffers, PAES snapshots or curriculum pool), the run's
-resolved config and world, and `meta.json` (where it came from and what it measured: the
+Writes the layout `agents.pretrained` reads: what acting reads of the checkpoint only (the
+two actors in SB3's zip format without critics, target nets or optimisers, and DIOL's two
+option-value nets — no replay buffers, PAES snapshots or curriculum pool), the run's
+resolved config (its suite path made relative) and world, and `meta.json` (where it came from and what it measured: the
 last epochs' validation success and every finished evaluation of the run).
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
+from vgpa_cli.agents.low_level import HIGH_OBS_DIM
+from vgpa_cli.agents.diol import DIOL
 from vgpa_cli.agents.pretrained import (
-    CONFIG_FILE, META_FILE, POLICY_FILES, WORLD_FILE, TrainedPolicy, load_pretrained,
+    CONFIG_FILE, DIOL_FILE, META_FILE, POLICY_FILES, WORLD_FILE, TrainedPolicy, load_pretrained,
 )
+from vgpa_cli.agents.sb3_adapter import save_actor_only
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.export.bundle import policy_of_run
@@ -68,15 +71,39 @@ def ship_policy(policy: TrainedPolicy, dest: Path, figures: dict[str, Any] | Non
     for rel in POLICY_FILES:
         target = dest / rel
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(policy.folder / rel, target)
+        if rel == DIOL_FILE:  # the two option-value nets, no targets or optimiser
+            _diol(policy).save_policy(target)
+        else:  # the actor, no critics, targets or optimisers
+            save_actor_only(policy.folder / rel, target)
         written.append(target)
     meta = {**policy.meta, "method": policy.method, "figures": figures or {}}
-    for name, doc in ((CONFIG_FILE, policy.config), (WORLD_FILE, policy.world.to_dict()),
+    config = {**policy.config, "scenarios": portable_path(policy.config.get("scenarios", ""))}
+    for name, doc in ((CONFIG_FILE, config), (WORLD_FILE, policy.world.to_dict()),
                       (META_FILE, meta)):
         (dest / name).write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
         written.append(dest / name)
     load_pretrained(dest)  # it must read back as the layout says
     return written
+
+
+def _diol(policy: TrainedPolicy) -> DIOL:
+    high = DIOL(HIGH_OBS_DIM, hidden=tuple(policy.config["high_net"]),
+                gamma=policy.config["high_gamma"], buffer_size=1)
+    high.load(policy.folder, with_buffer=False)
+    return high
+
+
+def portable_path(path: str, root: Path | None = None) -> str:
+    """A config's suite path as another machine can read it: relative to `root` (default
+    the working directory, the project's root when `vgpa` runs there) when it lies below it,
+    otherwise as it was. A shipped config must not carry the training machine's folders."""
+    p = Path(path)
+    if not path or not p.is_absolute():
+        return path
+    try:
+        return str(p.relative_to((root or Path.cwd()).resolve()))
+    except ValueError:
+        return path
 
 
 def ship_run(record: Any, dest: Path, store: Store | None = None, force: bool = False
