@@ -133,6 +133,15 @@ def load_vgpa_controller(record: Any) -> HierarchicalController:
                           f"run {record.id}")
 
 
+def load_greedy_diol(folder: Path, cfg: dict) -> DIOL:
+    """π^H's option-value nets saved in `folder` (`diol.pt`, full or policy-only), without
+    its replay buffer: for acting, exporting or shipping."""
+    high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
+                buffer_size=1)
+    high.load(Path(folder), with_buffer=False)
+    return high
+
+
 def load_hierarchy(folder: Path, cfg: dict, name: str, what: str) -> HierarchicalController:
     """The greedy hierarchy saved in `folder` (a checkpoint, or shipped weights) with its
     config `cfg`."""
@@ -143,8 +152,6 @@ def load_hierarchy(folder: Path, cfg: dict, name: str, what: str) -> Hierarchica
                         "epoch finished, or a run of an older layout)")
     actors = {o: load_actor(PaesDDPG, p).actor_action  # type: ignore[attr-defined]
               for o, p in paths.items()}
-    high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
-                buffer_size=1)
-    high.load(Path(folder), with_buffer=False)
+    high = load_greedy_diol(folder, cfg)
     caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
     return HierarchicalController(high=high, actors=actors, caps=caps, name=name)

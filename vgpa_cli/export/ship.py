@@ -3,8 +3,9 @@
 Writes the layout `agents.pretrained` reads: what acting reads of the checkpoint only (the
 two actors in SB3's zip format without critics, target nets or optimisers, and DIOL's two
 option-value nets — no replay buffers, PAES snapshots or curriculum pool), the run's
-resolved config (its suite path made relative) and world, and `meta.json` (where it came from and what it measured: the
-last epochs' validation success and every finished evaluation of the run).
+resolved config (its suite path made relative) and world, and `meta.json` (where it came
+from and what it measured: the last epochs' validation success and every finished
+evaluation of the run).
 """
 
 from __future__ import annotations
@@ -13,8 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from vgpa_cli.agents.low_level import HIGH_OBS_DIM
-from vgpa_cli.agents.diol import DIOL
+from vgpa_cli.agents.controller import load_greedy_diol
 from vgpa_cli.agents.pretrained import (
     CONFIG_FILE, DIOL_FILE, META_FILE, POLICY_FILES, WORLD_FILE, TrainedPolicy, load_pretrained,
 )
@@ -72,7 +72,7 @@ def ship_policy(policy: TrainedPolicy, dest: Path, figures: dict[str, Any] | Non
         target = dest / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         if rel == DIOL_FILE:  # the two option-value nets, no targets or optimiser
-            _diol(policy).save_policy(target)
+            load_greedy_diol(policy.folder, policy.config).save_policy(target)
         else:  # the actor, no critics, targets or optimisers
             save_actor_only(policy.folder / rel, target)
         written.append(target)
@@ -84,13 +84,6 @@ def ship_policy(policy: TrainedPolicy, dest: Path, figures: dict[str, Any] | Non
         written.append(dest / name)
     load_pretrained(dest)  # it must read back as the layout says
     return written
-
-
-def _diol(policy: TrainedPolicy) -> DIOL:
-    high = DIOL(HIGH_OBS_DIM, hidden=tuple(policy.config["high_net"]),
-                gamma=policy.config["high_gamma"], buffer_size=1)
-    high.load(policy.folder, with_buffer=False)
-    return high
 
 
 def portable_path(path: str, root: Path | None = None) -> str:

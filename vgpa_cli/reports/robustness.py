@@ -12,8 +12,8 @@ one perception (camera by default: the sensor shifts act on rendered frames only
 - drop (points) = unshifted success − shifted success of the *same* method, detector,
   weights and world on the same suite, and for a trained method of the same runs (a shift
   evaluated on some seeds only is compared with those seeds' unshifted success): positive
-  is a loss; "–" when the method has no unshifted row there. For trained methods also the bootstrap interval over seeds of each
-  run's own drop (runs with both evaluations);
+  is a loss; "–" when the method has no unshifted row there. For trained methods also the
+  bootstrap interval over seeds of each run's own drop (runs with both evaluations);
 - the oracle is labelled privileged: its drop measures the world (a shifted scene is
   harder or easier to solve at all), not perception.
 """
