@@ -12,6 +12,7 @@ from rich.console import Console
 from typer.core import TyperGroup
 
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.paths import PATH_FAULTS, check_in_file, os_error_line
 from vgpa_cli.training.methods import BASELINE_NAMES
 
 console = Console()
@@ -22,15 +23,18 @@ USER_ERROR = 2
 
 class VgpaGroup(TyperGroup):
     """The root group: a known user error becomes one line and exit code 2, no traceback
-    (the traceback only with VGPA_DEBUG=1)."""
+    (the traceback only with VGPA_DEBUG=1). So does a path fault no command checked first
+    (`paths.PATH_FAULTS`: a file where a folder is needed, a folder where a file is needed,
+    no permission): it is the user's file system, not a bug."""
 
     def invoke(self, ctx: typer.Context):
         try:
             return super().invoke(ctx)
-        except VgpaError as e:
+        except (VgpaError, *PATH_FAULTS) as e:
             if os.environ.get("VGPA_DEBUG") == "1":
                 raise
-            typer.echo(f"error: {e}", err=True)
+            line = os_error_line(e) if isinstance(e, OSError) else str(e)
+            typer.echo(f"error: {line}", err=True)
             raise typer.Exit(USER_ERROR) from None
 
 
@@ -66,6 +70,12 @@ ShiftOption = Annotated[str | None, typer.Option(
     "(fruit-size, fruit-mass, stem, camera-pose, depth-noise, lighting, all; `vgpa shifts "
     "list`) or a TOML file of the same keys; none by default. Trial k of scene s draws the "
     "same world for every method.")]
+
+
+def check_config(source: str | None, what: str = "--config") -> None:
+    """A config given as a file (not inline JSON) must be a readable file."""
+    if source is not None and not source.lstrip().startswith("{"):
+        check_in_file(source, what)
 
 
 def is_tty() -> bool:

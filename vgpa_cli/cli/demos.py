@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from vgpa_cli.cli._common import console, is_tty
+from vgpa_cli.paths import check_out_file
 
 
 def demos_command(
@@ -44,6 +45,7 @@ def demos_command(
     if perception not in ("noisy", "state", "camera"):
         raise VgpaError(f"unknown perception '{perception}' (noisy, state or camera)")
     names = [c.strip() for c in controllers.split(",") if c.strip()]
+    check_out_file(out)
     scenarios = load_suite(suite)
     env = StrawberryHarvestEnv(scenarios=scenarios, observer=make_observer(perception))
     try:

@@ -22,6 +22,7 @@ from vgpa_cli.cli._common import (
     BaselineOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
     WeightsOption, WorldOption, console, fail, is_tty,
 )
+from vgpa_cli.paths import check_in_file
 from vgpa_cli.training.methods import (
     BASELINE, BASELINE_NAMES, controller_for_run, method, run_label,
 )
@@ -61,7 +62,7 @@ def make_controller(store, baseline: str | None, run: int | None, world: str | N
     if world == "default":
         chosen = WorldConfig()
     elif world is not None:
-        file = read_config(Path(world))
+        file = read_config(check_in_file(world, "--world"))
         if file.train:
             fail(f"--world {world}: only its [world] table is read, but it sets "
                  f"{', '.join(sorted(file.train))}")
@@ -120,6 +121,8 @@ def eval_command(
     from vgpa_cli.scenarios.io import load_suite
 
     check_choices(baseline, run, perception, detector, pretrained)
+    if weights is not None:
+        check_in_file(weights, "--weights")
     spec = resolve_shift(shift)  # a bad name or file: one line, before any work
     if spec.sensor_only and perception == "state":
         console.print(f"note: '{spec.name}' shifts only the camera, depth or light, which act "

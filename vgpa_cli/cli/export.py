@@ -14,6 +14,7 @@ from typing import Annotated
 import typer
 
 from vgpa_cli.cli._common import DbOption, console, fail
+from vgpa_cli.paths import check_out_dir
 
 
 def export_command(
@@ -55,11 +56,12 @@ def export_command(
         fail("--ship makes the shipped policy from a run: give --run RUN_ID")
     if force and not ship:
         fail("--force only applies to --ship")
+    check_out_dir(out)
     if ship:
         from vgpa_cli.db.store import Store
         from vgpa_cli.export.ship import ship_run
 
-        store = Store(db)
+        store = Store(db, create=False)
         written = ship_run(store.get_run(run), out, store=store, force=force)
         console.print(f"shipped run {run} into {out}: "
                       + ", ".join(str(p.relative_to(out)) for p in written))
@@ -71,7 +73,7 @@ def export_command(
     else:
         from vgpa_cli.db.store import Store
 
-        policy = policy_of_run(Store(db).get_run(run))
+        policy = policy_of_run(Store(db, create=False).get_run(run))
     result = export_policy(policy, out)
     for name, path in result.files.items():
         console.print(f"{name:>9}  {path}")

@@ -22,6 +22,7 @@ from vgpa_cli.cli._common import (
     WeightsOption, WorldOption, console, fail,
 )
 from vgpa_cli.cli.eval import check_choices, make_controller
+from vgpa_cli.paths import check_out_file
 
 
 def render_command(
@@ -74,7 +75,8 @@ def render_command(
         fail(f"unknown schedule '{schedule}' ({', '.join(SCHEDULES)})")
     spec = resolve_shift(shift)
     scen = load_scenario(scenario)
-    controller, method, run_world = make_controller(Store(db) if run is not None else None,
+    controller, method, run_world = make_controller(Store(db, create=False) if run is not None
+                                                    else None,
                                                     baseline, run, world, pretrained)
     if schedule != "policy":
         if not hasattr(controller, "schedule"):
@@ -87,7 +89,7 @@ def render_command(
     stem += f"-{spec.name.replace('@', '-')}" if spec.name else ""
     if spec.name:
         method = f"{method} [shift {spec.name}]"
-    target = out or Path("reports/episodes") / f"{stem}-{scen.id}-t{trial}.gif"
+    target = check_out_file(out or Path("reports/episodes") / f"{stem}-{scen.id}-t{trial}.gif")
     env = make_env([scen], perception, detector, weights, run_world, spec.shift)
     try:
         with console.status(f"rendering {method} on {scen.id}, trial {trial} …"):

@@ -15,6 +15,7 @@ from typing import Annotated
 import typer
 
 from vgpa_cli.cli._common import DbOption, console, fail
+from vgpa_cli.paths import check_out_dir
 
 
 def report_command(
@@ -51,8 +52,12 @@ def report_command(
 
     if robustness_perception not in PERCEPTIONS:
         fail(f"unknown perception '{robustness_perception}' (state or camera)")
-    store = Store(db)
+    check_out_dir(out)
+    store = Store(db, create=False)
     trials = store.trials_frame()
+    if trials.empty and not store.list_runs():
+        fail(f"the database '{store.url}' holds no runs and no evaluations: nothing to report "
+             "(run `vgpa eval --baseline direct` or `vgpa train` first)")
     digest = None
     if suite is not None:
         from vgpa_cli.scenarios.io import load_suite

@@ -30,7 +30,7 @@ def list_(db: DbOption = None) -> None:
     """
     from vgpa_cli.db.store import Store
 
-    runs = Store(db).list_runs()
+    runs = Store(db, create=False).list_runs()
     table = Table(title=f"{len(runs)} runs")
     for col in ("id", "name", "method", "preset", "seed", "status", "epochs", "episodes",
                 "env steps", "started (UTC)", "heartbeat (UTC)"):
@@ -54,7 +54,7 @@ def show(
     """
     from vgpa_cli.db.store import Store
 
-    store = Store(db)
+    store = Store(db, create=False)
     r = store.get_run(run_id)
     info = Table(show_header=False, title=f"run {r.id}: {r.name}")
     info.add_column("field")

@@ -23,6 +23,7 @@ from rich.table import Table
 
 from vgpa_cli.cli._common import console, is_tty
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.paths import check_out_dir, check_out_file
 from vgpa_cli.scenarios.generator import GeneratorConfig, generate_suites
 from vgpa_cli.scenarios.io import (
     load_scenario, load_suite, suite_files, write_scenario, write_scenario_file,
@@ -71,6 +72,10 @@ def gen(
     """
     from vgpa_cli.evaluation.certify import Certifier
 
+    for folder in (out, out / "train", out / "test"):  # before a minute of certifying
+        check_out_dir(folder)
+    if certify:
+        check_out_file(out / "manifest.json")
     cfg = GeneratorConfig()
     certifier = Certifier(trials) if certify else None
     manifest: dict = {}
@@ -129,6 +134,8 @@ def certify_command(
 
     files = suite_files(suite)
     scenarios = [load_scenario(f) for f in files]
+    for f in files:  # each file gets its certificate written into it
+        check_out_file(f, "scenario file")
     certifier = Certifier(trials)
     done: list[Scenario] = []
     try:
@@ -206,6 +213,7 @@ def show(
 
     if detector not in DETECTORS:
         raise VgpaError(f"unknown detector '{detector}' (choose from {', '.join(DETECTORS)})")
+    check_out_file(png, "--png")
     scenario = load_scenario(file)
     draw = perception_overlay(detector, weights) if overlay else None
     out = render_scenario_png(scenario, png, overlay=draw)

@@ -16,7 +16,8 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from vgpa_cli.cli._common import DbOption, console
+from vgpa_cli.cli._common import DbOption, check_config, console
+from vgpa_cli.paths import check_in_dir, check_out_dir
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.training.methods import TRAINED_NAMES
 
@@ -60,6 +61,10 @@ def sweep_command(
         run_sweep,
     )
 
+    check_config(config)
+    check_out_dir(runs_dir, "--runs-dir")
+    if scenarios is not None:
+        check_in_dir(scenarios, "--scenarios")
     file = read_config(config)
     overrides: dict[str, Any] = dict(file.train)
     if scenarios is not None:

@@ -19,7 +19,8 @@ from rich.progress import (
     BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
 )
 
-from vgpa_cli.cli._common import DbOption, console, err_console
+from vgpa_cli.cli._common import DbOption, check_config, console, err_console
+from vgpa_cli.paths import check_in_dir, check_out_dir
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.training.methods import TRAINED_NAMES
 
@@ -96,6 +97,10 @@ def train(
     from vgpa_cli.training.methods import run_settings
     from vgpa_cli.training.runner import create_run, resume_run, train_run
 
+    check_config(config)
+    check_out_dir(runs_dir, "--runs-dir")
+    if scenarios is not None:
+        check_in_dir(scenarios, "--scenarios")
     store = Store(db)
     progress = RichProgress()
     run_id: int | None = resume

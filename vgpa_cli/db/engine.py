@@ -5,6 +5,10 @@
   processes (a training run, an eval, a report) can use one file at once.
 - `postgresql://…` uses psycopg 3 (the `postgres` extra: `pip install 'vgpa[postgres]'`)
   unless the URL names another driver; a unix socket is `postgresql://user@/db?host=/dir`.
+- A SQLite file's folder is made when missing; a path that cannot hold it (a file where the
+  folder should be, a folder where the file should be, no permission) is one line. A command
+  that only reads (`vgpa report`, `vgpa runs`) opens with `create=False`: a database that is
+  not there, or holds no vgpa tables, is one line too, never made empty.
 - One engine per (process, URL): a forked worker makes its own instead of sharing the
   parent's connection pool, as SQLAlchemy requires.
 - The `meta` table records the schema version. An older database is migrated in place (the
@@ -27,6 +31,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from vgpa_cli.db.models import MIGRATIONS, SCHEMA_VERSION, Base, Meta
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.paths import file_fault, os_error_line
 
 DEFAULT_URL = "sqlite:///runs/vgpa.db"
 BUSY_TIMEOUT_MS = 30_000
@@ -68,8 +73,8 @@ def get_engine(url: str | None = None) -> Engine:
     u = parse_url(url)
     kwargs: dict = {}
     if u.get_backend_name() == "sqlite":
-        if u.database and u.database != ":memory:":
-            Path(u.database).parent.mkdir(parents=True, exist_ok=True)
+        if (path := _sqlite_file(u)) is not None:
+            _make_sqlite_folder(path, url)
         kwargs["connect_args"] = {"timeout": BUSY_TIMEOUT_MS / 1000}
     if u.drivername == "postgresql":  # SQLAlchemy's default is psycopg2; ours is psycopg 3
         if importlib.util.find_spec("psycopg") is not None or \
@@ -88,14 +93,46 @@ def get_engine(url: str | None = None) -> Engine:
     return engine
 
 
-def open_database(url: str | None = None) -> Engine:
+def _sqlite_file(u: URL) -> Path | None:
+    """The file of a SQLite URL (None: in memory)."""
+    return Path(u.database) if u.database and u.database != ":memory:" else None
+
+
+def _make_sqlite_folder(path: Path, url: str) -> None:
+    """Make the folder of a SQLite file, or say in one line why it cannot be (a file where
+    a folder is needed, a folder where the file is needed, no permission)."""
+    fault = file_fault(path)
+    if fault is None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            fault = os_error_line(e)
+    if fault is not None:
+        raise DatabaseError(f"cannot open database '{url}': {fault}")
+
+
+def _check_exists(url: str) -> None:
+    """A reader's database must be there: a mistyped SQLite path would otherwise be made,
+    empty, and read as 'no results'."""
+    u = parse_url(url)
+    path = _sqlite_file(u) if u.get_backend_name() == "sqlite" else None
+    if path is not None and not path.is_file():
+        why = "it is a folder, not a database file" if path.is_dir() else "no such file"
+        raise DatabaseError(f"no database at '{url}': {why} (give --db the URL of an existing "
+                            "results database; `vgpa eval` or `vgpa train` makes one)")
+
+
+def open_database(url: str | None = None, create: bool = True) -> Engine:
     """The engine for `url`, its schema version checked (every time: another process may
-    have replaced the file) and its tables created if new."""
+    have replaced the file) and its tables created if new. With `create=False` (a command
+    that only reads) the database must exist and hold vgpa's tables: nothing is made."""
     url = resolve_url(url)
+    if not create:
+        _check_exists(url)
     engine = get_engine(url)
     for attempt in range(_CREATE_ATTEMPTS):
         try:
-            _prepare(engine, url)
+            _prepare(engine, url, create)
             return engine
         except SQLAlchemyError as e:
             # Several workers opening a new database at once (a sweep's first runs) race to
@@ -123,9 +160,15 @@ def _already_there(e: SQLAlchemyError) -> bool:
     return "already exists" in msg or "duplicate column" in msg
 
 
-def _prepare(engine: Engine, url: str) -> None:
+def _prepare(engine: Engine, url: str, create: bool = True) -> None:
     """Check the schema version of an existing database (migrating an older one), or
-    create the tables."""
+    create the tables (with `create=False`, refuse a database without them)."""
+    if not create and not inspect(engine).has_table("meta"):
+        tables = sorted(inspect(engine).get_table_names())
+        raise DatabaseError(f"'{url}' is not a vgpa results database: " +
+                            (f"its tables are {', '.join(tables)}" if tables else "it is empty")
+                            + " (give --db the URL of one that `vgpa eval` or `vgpa train` "
+                            "wrote)")
     if inspect(engine).has_table("meta"):
         with Session(engine) as s:
             row = s.execute(select(Meta.value).where(Meta.key == "schema_version")).scalar()
@@ -166,8 +209,8 @@ def migrate(engine: Engine, version: int) -> None:
                      .values(value=str(SCHEMA_VERSION)))
 
 
-def sessionmaker_for(url: str | None = None) -> sessionmaker[Session]:
-    return sessionmaker(open_database(url), expire_on_commit=False)
+def sessionmaker_for(url: str | None = None, create: bool = True) -> sessionmaker[Session]:
+    return sessionmaker(open_database(url, create), expire_on_commit=False)
 
 
 def _first_line(e: BaseException) -> str:

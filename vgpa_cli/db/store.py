@@ -106,11 +106,12 @@ def _git(cwd: Path, *args: str) -> str:
 
 
 class Store:
-    """The results database at `url` (None → `VGPA_DB` or `sqlite:///runs/vgpa.db`)."""
+    """The results database at `url` (None → `VGPA_DB` or `sqlite:///runs/vgpa.db`).
+    `create=False` for a command that only reads: the database must already be there."""
 
-    def __init__(self, url: str | None = None) -> None:
+    def __init__(self, url: str | None = None, create: bool = True) -> None:
         self.url = resolve_url(url)
-        self._sessions = sessionmaker_for(self.url)  # opens and checks the schema now
+        self._sessions = sessionmaker_for(self.url, create)  # opens and checks the schema now
 
     # ------------------------------------------------------------------ runs
     def create_run(self, name: str, method: str, preset: str, config: dict[str, Any],
