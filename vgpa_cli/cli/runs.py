@@ -2,18 +2,24 @@
 
 Examples:
     vgpa runs list
+    vgpa runs list --wide
+    vgpa runs list --json | jq -r 'select(.status == "FINISHED") | .id'
     vgpa runs show 3 --db sqlite:///runs/vgpa.db
 """
 
 from __future__ import annotations
 
 import json
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from rich import box
+from rich.cells import cell_len
+from rich.console import Console
 from rich.table import Table
 
 from vgpa_cli.cli._common import DbOption, console
+from vgpa_cli.reports.runs import percent, run_rows, world_summary
 
 app = typer.Typer(help="List and inspect training runs.", no_args_is_help=True)
 
@@ -22,25 +28,97 @@ def _when(t) -> str:
     return t.strftime("%Y-%m-%d %H:%M:%S") if t is not None else "–"
 
 
+def _iso(text: str | None) -> str:
+    return text.replace("T", " ")[:19] if text else "–"
+
+
+COLUMNS: dict[str, tuple[str, Any]] = {
+    # key: (header, the cell of a `run_rows` row), in the order they are shown
+    "id": ("id", lambda r: str(r["id"])),
+    "name": ("name", lambda r: r["name"]),
+    "method": ("method", lambda r: r["method"]),
+    "preset": ("preset", lambda r: r["preset"]),
+    "seed": ("seed", lambda r: str(r["seed"])),
+    "status": ("status", lambda r: r["status"]),
+    "epochs": ("epochs", lambda r: str(r["epochs_done"])),
+    "val": ("val %", lambda r: percent(r["last_high_success"])),
+    "episodes": ("episodes", lambda r: str(r["episodes_done"])),
+    "env_steps": ("env steps", lambda r: str(r["env_steps"])),
+    "started": ("started (UTC)", lambda r: _iso(r["started_at"])),
+    "heartbeat": ("heartbeat (UTC)", lambda r: _iso(r["heartbeat_at"])),
+}
+CORE = ("id", "name", "method", "seed", "status", "epochs", "val")
+"""Always shown, uncut at 80 columns (the names `vgpa train` gives included)."""
+EXTRA = ("preset", "heartbeat", "started", "episodes", "env_steps")
+"""Added, in this order, while the terminal is wide enough; `--wide` shows all."""
+NUMERIC = {"id", "seed", "epochs", "val", "episodes", "env_steps"}
+
+
+def runs_table(rows: list[dict], keys: list[str], gap: int = 2,
+               name_width: int | None = None) -> Table:
+    """The runs as a borderless table of the columns `keys` (in `COLUMNS` order), `gap`
+    (1 or 2) characters apart, no cell wrapped; names cut to `name_width` if given."""
+    table = Table(title=f"{len(rows)} runs", box=box.SIMPLE_HEAD, show_edge=False,
+                  pad_edge=False, padding=(0, gap - 1, 0, 0))
+    chosen = [k for k in COLUMNS if k in keys]
+    for k in chosen:
+        table.add_column(COLUMNS[k][0], justify="right" if k in NUMERIC else "left",
+                         no_wrap=True, max_width=name_width if k == "name" else None)
+    for r in rows:
+        table.add_row(*(COLUMNS[k][1](r) for k in chosen))
+    return table
+
+
+def _widths(rows: list[dict]) -> dict[str, int]:
+    """Each column's width uncut: its header's or its longest cell's."""
+    return {k: max([cell_len(head)] + [cell_len(cell(r)) for r in rows])
+            for k, (head, cell) in COLUMNS.items()}
+
+
+def _span(widths: dict[str, int], keys: list[str], gap: int) -> int:
+    return sum(widths[k] for k in keys) + gap * (len(keys) - 1)
+
+
+def fitting_table(rows: list[dict], width: int) -> Table:
+    """The core columns (two characters apart, one if two do not fit), then every extra
+    column that still fits in `width`. Below the core's own width only the names are cut."""
+    w = _widths(rows)
+    keys = list(CORE)
+    gap = 2 if _span(w, keys, 2) <= width else 1
+    for extra in EXTRA:
+        if _span(w, keys + [extra], gap) <= width:
+            keys.append(extra)
+    over = _span(w, keys, gap) - width
+    return runs_table(rows, keys, gap, max(8, w["name"] - over) if over > 0 else None)
+
+
 @app.command("list")
-def list_(db: DbOption = None) -> None:
-    """A table of every run: id, name, method, status, progress, heartbeat.
+def list_(
+    wide: Annotated[bool, typer.Option("--wide", help="Every column, however wide the "
+                                       "terminal.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="One JSON object per run and line "
+                                          "(every field, config and world included), for "
+                                          "scripts.")] = False,
+    db: DbOption = None,
+) -> None:
+    """The runs: id, name, method, seed, status, epochs and `val %` (the last epoch's
+    validation harvest success), then as many of preset, heartbeat, start time, episodes and
+    env steps as the terminal fits; `vgpa runs show ID` has the rest.
 
     Example: vgpa runs list --db sqlite:///runs/vgpa.db
     """
     from vgpa_cli.db.store import Store
 
-    runs = Store(db, create=False).list_runs()
-    table = Table(title=f"{len(runs)} runs")
-    for col in ("id", "name", "method", "preset", "seed", "status", "epochs", "episodes",
-                "env steps", "started (UTC)", "heartbeat (UTC)"):
-        table.add_column(col, justify="right" if col in ("id", "seed", "epochs", "episodes",
-                                                         "env steps") else "left")
-    for r in runs:
-        table.add_row(str(r.id), r.name, r.method, r.preset, str(r.seed), r.status,
-                      str(r.epochs_done), str(r.episodes_done), str(r.env_steps),
-                      _when(r.started_at), _when(r.heartbeat_at))
-    console.print(table)
+    rows = run_rows(Store(db, create=False))
+    if as_json:
+        for r in rows:
+            typer.echo(json.dumps(r, sort_keys=True, default=str))
+        return
+    if wide:  # as wide as the columns need: a narrower terminal folds the lines itself
+        needed = _span(_widths(rows), list(COLUMNS), 2)
+        Console(width=max(console.width, needed)).print(runs_table(rows, list(COLUMNS)))
+    else:
+        console.print(fitting_table(rows, console.width))
 
 
 @app.command("show")
@@ -93,21 +171,3 @@ def show(
                       e.perception, e.detector or "–", e.shift or "–", str(e.n_trials),
                       str(e.finished), _when(e.created_at))
         console.print(t)
-
-
-def world_summary(world: dict | None) -> str:
-    """The fields of a run's world that differ from the default world ('default' if none;
-    a run stored before schema 2 trained in the default world)."""
-    from vgpa_cli.config import WorldConfig
-
-    def flat(d: dict, prefix: str = "") -> dict:
-        out: dict = {}
-        for k, v in d.items():
-            out |= flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v}
-        return out
-
-    if world is None:
-        return "default (not recorded: a run from before schema 2)"
-    base, mine = flat(json.loads(json.dumps(WorldConfig().to_dict()))), flat(world)
-    changed = {k: v for k, v in mine.items() if base.get(k) != v}
-    return ", ".join(f"{k} = {v!r}" for k, v in sorted(changed.items())) or "default"

@@ -216,6 +216,16 @@ class Store:
                     for e, n, m, cfg, p, sd in s.execute(stmt)]
         return pd.DataFrame(data, columns=cols)
 
+    def last_epochs(self) -> dict[int, tuple[int, float, float]]:
+        """Per run with epochs: (epoch, high_success, low_success) of its last epoch — the
+        validation success it stands at (`vgpa runs list`)."""
+        last = (select(Epoch.run_id, func.max(Epoch.epoch).label("epoch"))
+                .group_by(Epoch.run_id).subquery())
+        stmt = select(Epoch.run_id, Epoch.epoch, Epoch.high_success, Epoch.low_success).join(
+            last, (last.c.run_id == Epoch.run_id) & (last.c.epoch == Epoch.epoch))
+        with self._sessions() as s:
+            return {int(r): (int(e), float(h), float(lo)) for r, e, h, lo in s.execute(stmt)}
+
     def episodes_frame(self, run_id: int) -> pd.DataFrame:
         cols = [c.name for c in Episode.__table__.columns if c.name != "id"]
         with self._sessions() as s:
