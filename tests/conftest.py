@@ -60,3 +60,23 @@ def copy_scenes(dst: Path, ids, split: str = "test", certified: bool = True) -> 
 def suite3(tmp_path):
     """Three committed test scenes, one per level."""
     return copy_scenes(tmp_path / "s3", THREE)
+
+
+def hand_eval(store, method, scen, shift, oks, perception="camera", run_id=None,
+              suite="scenarios/test"):
+    """A finished evaluation of the scenes `scen` (recorded as the suite in folder `suite`)
+    whose trial 0 of each scene succeeds as `oks` says."""
+    from vgpa_cli.evaluation.shifts import resolve_shift
+    from vgpa_cli.suites import suite_hash, suite_split
+
+    spec = resolve_shift(shift)
+    eid = store.create_evaluation(method, str(suite), perception, 1, run_id=run_id,
+                                  detector="color" if perception == "camera" else None,
+                                  suite_hash=suite_hash(scen), suite_split=suite_split(scen),
+                                  shift=spec.name, shift_params=spec.params)
+    for s, ok in zip(scen, oks):
+        store.add_trial(eid, scenario_id=s.id, level=s.level, trial=0, success=ok,
+                        failure_reason=None if ok else "timeout", harvest_time_s=3.0,
+                        sim_time_s=2.5, compute_time_s=0.5, steps=60)
+    store.finish_evaluation(eid)
+    return eid

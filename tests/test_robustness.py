@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from tests.conftest import THREE
+from tests.conftest import THREE, hand_eval
 
 from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.cli.app import app
@@ -218,41 +218,26 @@ def test_an_env_of_another_shift_is_refused(suite3, tmp_path):
 
 
 # ---------------------------------------------------------------------------- the report
-def _hand_eval(store, method, scen, shift, oks, perception="camera", run_id=None):
-    """A finished evaluation whose trials succeed as `oks` says (one per scene, trial 0)."""
-    spec = resolve_shift(shift)
-    eid = store.create_evaluation(method, "scenarios/test", perception, 1, run_id=run_id,
-                                  detector="color" if perception == "camera" else None,
-                                  suite_hash=suite_hash(scen), suite_split=suite_split(scen),
-                                  shift=spec.name, shift_params=spec.params)
-    for s, ok in zip(scen, oks):
-        store.add_trial(eid, scenario_id=s.id, level=s.level, trial=0, success=ok,
-                        failure_reason=None if ok else "timeout", harvest_time_s=3.0,
-                        sim_time_s=2.5, compute_time_s=0.5, steps=60)
-    store.finish_evaluation(eid)
-    return eid
-
-
 def test_robustness_report_drops_worked_by_hand(tmp_path):
     url = f"sqlite:///{tmp_path / 'r.db'}"
     store = Store(url)
     scen = load_suite(SUITE)[:4]
     # direct: 3/4 unshifted, 1/4 under camera-pose → a drop of 50 points
-    _hand_eval(store, "direct", scen, None, (1, 1, 1, 0))
-    _hand_eval(store, "direct", scen, "camera-pose", (1, 0, 0, 0))
-    _hand_eval(store, "direct", scen, "camera-pose", (0, 0, 0, 0), perception="state")  # apart
+    hand_eval(store, "direct", scen, None, (1, 1, 1, 0))
+    hand_eval(store, "direct", scen, "camera-pose", (1, 0, 0, 0))
+    hand_eval(store, "direct", scen, "camera-pose", (0, 0, 0, 0), perception="state")  # apart
     # scripted-push: only shifted — its drop is "–"
-    _hand_eval(store, "scripted-push", scen, "lighting", (1, 1, 0, 0))
+    hand_eval(store, "scripted-push", scen, "lighting", (1, 1, 0, 0))
     # the oracle: 4/4 both — privileged, a drop of 0
-    _hand_eval(store, "oracle", scen, None, (1, 1, 1, 1))
-    _hand_eval(store, "oracle", scen, "camera-pose", (1, 1, 1, 1))
+    hand_eval(store, "oracle", scen, None, (1, 1, 1, 1))
+    hand_eval(store, "oracle", scen, "camera-pose", (1, 1, 1, 1))
     # vgpa, two seeds: unshifted 4/4 and 2/4, under camera-pose 2/4 and 2/4
     for seed, (plain, shifted) in enumerate([((1, 1, 1, 1), (1, 1, 0, 0)),
                                              ((1, 1, 0, 0), (0, 0, 1, 1))]):
         rid = store.create_run(f"vgpa-s{seed}", "vgpa", "default", {}, seed, "runs/x")
         store.set_status(rid, "FINISHED")
-        _hand_eval(store, "vgpa", scen, None, plain, run_id=rid)
-        _hand_eval(store, "vgpa", scen, "camera-pose", shifted, run_id=rid)
+        hand_eval(store, "vgpa", scen, None, plain, run_id=rid)
+        hand_eval(store, "vgpa", scen, "camera-pose", shifted, run_id=rid)
     t = robustness_table(store.trials_frame())
     by = {(r.method, r.shift): r for r in t.itertuples()}
     assert set(t.perception) == {"camera"} and set(t.suite) == {suite_hash(scen)[:12]}
@@ -296,9 +281,9 @@ def test_a_shift_on_some_seeds_is_compared_with_those_seeds_unshifted(tmp_path):
     for seed, plain in enumerate([(1, 1, 1, 1), (0, 0, 0, 0)]):
         rid = store.create_run(f"vgpa-s{seed}", "vgpa", "default", {}, seed, "runs/x")
         store.set_status(rid, "FINISHED")
-        _hand_eval(store, "vgpa", scen, None, plain, run_id=rid)
+        hand_eval(store, "vgpa", scen, None, plain, run_id=rid)
         if seed == 0:
-            _hand_eval(store, "vgpa", scen, "all", (1, 1, 0, 0), run_id=rid)
+            hand_eval(store, "vgpa", scen, "all", (1, 1, 0, 0), run_id=rid)
     by = {r.shift: r for r in robustness_table(store.trials_frame()).itertuples()}
     assert (by["none"].runs, by["none"].success_rate) == (2, 0.5)  # Table I's own row
     assert (by["all"].runs, by["all"].unshifted_rate) == (1, 1.0)
@@ -307,7 +292,7 @@ def test_a_shift_on_some_seeds_is_compared_with_those_seeds_unshifted(tmp_path):
 
 def test_report_without_shifted_evaluations_writes_no_robustness_table(tmp_path):
     url = f"sqlite:///{tmp_path / 'r.db'}"
-    _hand_eval(Store(url), "direct", load_suite(SUITE)[:2], None, (1, 0))
+    hand_eval(Store(url), "direct", load_suite(SUITE)[:2], None, (1, 0))
     out = tmp_path / "rep"
     r = runner.invoke(app, ["report", "--db", url, "--out", str(out)])
     assert r.exit_code == 0, r.output

@@ -27,10 +27,13 @@ def report_command(
     robustness_perception: Annotated[str, typer.Option(
         "--robustness-perception", help="Perception of the robustness table: camera (the "
         "sensor shifts act on rendered frames only) or state.")] = "camera",
+    html: Annotated[bool, typer.Option(
+        "--html", help="Also write OUT/index.html: every table, figure, run and suite on "
+        "pages to open in a browser (static: no server, no network).")] = False,
     db: DbOption = None,
 ) -> None:
     """Write table1.md, table1.csv, table1.tex, robustness.md/.csv/.png and one
-    training-curve PNG per run.
+    training-curve PNG per run (and with --html the results page, OUT/index.html).
 
     A Table I row is one method × perception × suite × detector (and weights) × shift ×
     world, per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
@@ -42,7 +45,12 @@ def report_command(
     and one perception, each method's success under each domain shift and its drop from
     the method's own unshifted row, with seed intervals for trained methods.
 
-    Example: vgpa report --suite scenarios/test --out reports/
+    --html ties them together: index.html holds Table I per suite (sortable), the training
+    comparison and the paper's claims, Fig. 2, Fig. 3 and the robustness table; a page per
+    run (config, world, curve, evaluations, episode GIFs from reports/episodes/) and per suite
+    (manifest, certificates, scene renders from reports/scenes/) hang from it.
+
+    Example: vgpa report --suite scenarios/test --out reports/ --html
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.perception import PERCEPTIONS
@@ -54,7 +62,7 @@ def report_command(
         fail(f"unknown perception '{robustness_perception}' (state or camera)")
     check_out_dir(out)
     store = Store(db, create=False)
-    trials = store.trials_frame()
+    trials = every_trial = store.trials_frame()
     if trials.empty and not store.list_runs():
         fail(f"the database '{store.url}' holds no runs and no evaluations: nothing to report "
              "(run `vgpa eval --baseline direct` or `vgpa train` first)")
@@ -72,7 +80,8 @@ def report_command(
     robust, rpaths = write_robustness(trials, out, suite_hash=digest,
                                       perception=robustness_perception)
     paths += rpaths
-    curves = write_run_curves(store.epochs_frame(), out)
+    epochs = store.epochs_frame()
+    curves = write_run_curves(epochs, out)
     # Fig. 2, Fig. 3, epochs to 90 % and final success over seeds (issue 6)
     from vgpa_cli.reports.figures import write_comparison
     # (finished runs only: a run still training would end its curve, and its seed, early)
@@ -89,3 +98,9 @@ def report_command(
         typer.echo(robustness_markdown(robust))
     for p in paths + curves:
         console.print(f"wrote {p}", markup=False, highlight=False)
+    if html:
+        from vgpa_cli.reports.site import write_site
+
+        index = write_site(store, out, every_trial, epochs, table, bool(rpaths))
+        console.print(f"results page: {index.resolve()}", markup=False, highlight=False,
+                      soft_wrap=True)

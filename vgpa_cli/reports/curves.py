@@ -20,6 +20,11 @@ def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-") or "run"
 
 
+def curve_path(out: str | Path, run_id: int, name: str) -> Path:
+    """Where a run's training curve is written: `out/curves/run-<id>-<name>.png`."""
+    return Path(out) / "curves" / f"run-{int(run_id)}-{_slug(name)}.png"
+
+
 def write_run_curves(epochs: pd.DataFrame, out: str | Path) -> list[Path]:
     """Write `out/curves/run-<id>-<name>.png` for every run with epochs; returns the paths."""
     if epochs.empty:
@@ -40,7 +45,7 @@ def write_run_curves(epochs: pd.DataFrame, out: str | Path) -> list[Path]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
         fig.tight_layout()
-        path = d / f"run-{int(run_id)}-{_slug(name)}.png"
+        path = curve_path(out, run_id, name)
         fig.savefig(path)
         plt.close(fig)
         paths.append(path)

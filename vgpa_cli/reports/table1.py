@@ -251,20 +251,25 @@ def suite_heading(g: pd.DataFrame) -> str:
     return f"Suite {r.suite_path or '?'} — {split} · {content}"
 
 
-def _by_suite(t: pd.DataFrame):
+def by_suite(t: pd.DataFrame):
     """The table's rows one suite at a time, in the table's own (report) order."""
     keys = (t["suite"].astype(str) + "\0" + t["suite_path"].astype(str))
     for key in dict.fromkeys(keys):
         yield t[keys == key]
 
 
+def extra_columns(g: pd.DataFrame) -> list[str]:
+    """The key columns a suite's table shows besides method, perception and detector:
+    shift and world, each only where the suite has rows of more than the unshifted,
+    default world."""
+    return [c for c, plain in (("shift", ""), ("world", "default")) if (g[c] != plain).any()]
+
+
 def to_markdown(t: pd.DataFrame) -> str:
-    """One heading and table per suite; shift and world columns only where a suite has
-    rows of more than the unshifted, default world."""
+    """One heading and table per suite (shift and world columns: `extra_columns`)."""
     parts = []
-    for g in _by_suite(t):
-        extra = [c for c, plain in (("shift", ""), ("world", "default"))
-                 if (g[c] != plain).any()]
+    for g in by_suite(t):
+        extra = extra_columns(g)
         head = (["method", "perception", "detector"] + extra +
                 ["level", "runs", "trials", "success %", "95 % CI (trials)", "95 % CI (seeds)",
                  "mean harvest time (s)"])
@@ -287,7 +292,7 @@ def to_markdown(t: pd.DataFrame) -> str:
 def to_latex(t: pd.DataFrame) -> str:
     """One tabular per suite, headed by the suite."""
     parts = []
-    for g in _by_suite(t):
+    for g in by_suite(t):
         lines = [f"% {suite_heading(g)}", r"\begin{tabular}{l|l|l|l|r r r r}", r"\hline",
                  r"\multicolumn{8}{l}{" + _tex(suite_heading(g)) + r"} \\", r"\hline",
                  r"\textbf{Method} & \textbf{Perception} & \textbf{Detector} & \textbf{Scene} & "
