@@ -17,9 +17,11 @@ SCENE = str(COMMITTED / "test" / "test-slight-000.json")
 
 
 @pytest.fixture()
-def paths(tmp_path):
+def paths(tmp_path, monkeypatch):
     """A file, a folder, a small test suite, a small training suite and databases: one
-    new with nothing in it, one a zero-byte file."""
+    new with nothing in it, one a zero-byte file. The commands run in `tmp_path`, so a
+    default path (runs/, reports/) is never one of the checkout's."""
+    monkeypatch.chdir(tmp_path)
     (tmp_path / "file").write_text("not a folder\n")
     (tmp_path / "folder").mkdir()
     empty = f"sqlite:///{tmp_path / 'empty.db'}"
@@ -55,8 +57,8 @@ CASES = [
      "not valid JSON"),
     (["eval", "--baseline", "direct", "--suite", "{folder}", "--db", "{db_empty}"],
      "no scenario files"),
-    (["eval", "--baseline", "direct", "--suite", "{suite}", "--world", "{folder}"],
-     "--world"),
+    (["eval", "--baseline", "direct", "--suite", "{suite}", "--world", "{folder}", "--db",
+      "{db_missing}"], "--world"),
     (["train", "--preset", "smoke", "--runs-dir", "{out}", "--db", "{db_under_file}"],
      "is a file, not a folder"),
     (["train", "--preset", "smoke", "--config", "{folder}"], "it is a folder, not a file"),
@@ -72,6 +74,9 @@ CASES = [
     (["report", "--out", "{out}", "--db", "{db_folder}"], "it is a folder"),
     (["report", "--out", "{out}", "--db", "{db_empty}"], "holds no runs and no evaluations"),
     (["report", "--out", "{out}", "--db", "{db_zero}"], "not a vgpa results database"),
+    (["report", "--out", "{out}", "--db", "{db_missing}", "--html"], "no database at"),
+    (["report", "--out", "{out}", "--db", "{db_empty}", "--html"], "holds no runs"),
+    (["report", "--out", "{file}", "--db", "{db_empty}", "--html"], "it is a file"),
     (["runs", "list", "--db", "{db_missing}"], "no database at"),
     (["runs", "list", "--db", "nosuchdialect://x/y"], "cannot use database URL"),
     (["runs", "show", "1", "--db", "{db_folder}"], "it is a folder"),
@@ -102,7 +107,10 @@ def test_nothing_is_made_by_a_command_that_fails_on_its_paths(paths):
     tmp = paths["tmp"]
     _one_line_error(["report", "--out", paths["out"], "--db", paths["db_missing"]],
                     "no database at")
+    _one_line_error(["eval", "--baseline", "direct", "--suite", paths["suite"], "--world",
+                     paths["folder"], "--db", paths["db_missing"]], "--world")
     assert not (tmp / "missing.db").exists() and not (tmp / "out").exists()
+    assert not (tmp / "runs").exists() and not (tmp / "reports").exists()
 
 
 def test_a_path_fault_no_command_checked_is_one_line_too(paths, monkeypatch):

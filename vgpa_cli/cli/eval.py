@@ -62,7 +62,7 @@ def make_controller(store, baseline: str | None, run: int | None, world: str | N
     if world == "default":
         chosen = WorldConfig()
     elif world is not None:
-        file = read_config(check_in_file(world, "--world"))
+        file = read_config(check_in_file(world, "--world"))  # (render: checked only here)
         if file.train:
             fail(f"--world {world}: only its [world] table is read, but it sets "
                  f"{', '.join(sorted(file.train))}")
@@ -123,6 +123,8 @@ def eval_command(
     check_choices(baseline, run, perception, detector, pretrained)
     if weights is not None:
         check_in_file(weights, "--weights")
+    if world not in (None, "default"):
+        check_in_file(world, "--world")
     spec = resolve_shift(shift)  # a bad name or file: one line, before any work
     if spec.sensor_only and perception == "state":
         console.print(f"note: '{spec.name}' shifts only the camera, depth or light, which act "
