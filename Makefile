@@ -66,7 +66,8 @@ demo: setup
 	$(VGPA) render --baseline scripted-push --scenario scenarios/test/test-dense-000.json
 	$(VGPA) render --pretrained --scenario scenarios/test/test-dense-000.json
 	$(VGPA) render --run $(LAST_RUN) --scenario scenarios/test/test-dense-000.json
-	$(VGPA) report --out reports
+	# Table I, the figures and the results page; its path is the last line printed
+	$(VGPA) report --out reports --html
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py
