@@ -92,7 +92,7 @@ CASES = [
     (["export", "--run", "1", "--out", "{out}", "--db", "{db_missing}"], "no database at"),
     (["detector", "dataset", "--suite", "{train}", "--out", "{file}", "--images", "2"],
      "it is a file, not a folder"),
-    (["detector", "train", "--data", "{folder}"], "it is a folder, not a file"),
+    (["detector", "train", "--data", "{folder}"], "no such dataset YAML"),
     (["detector", "train", "--data", "{file}", "--out", "{file}"], "it is a file, not a folder"),
 ]
 

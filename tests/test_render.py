@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 
 from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.cli.app import app
+from vgpa_cli.db import Store
 from vgpa_cli.evaluation.perception import make_env
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.reports.episode_gif import CAPTION_PX, HOLD_LAST_S, record_episode_gif
@@ -64,7 +65,9 @@ def test_render_cli_writes_a_gif(tmp_path):
     (["--run", "41", "--scenario", str(SCENE), "--schedule", "random"], "unknown schedule"),
 ])
 def test_render_bad_input_is_one_line_exit_2(args, message, tmp_path):
-    r = CliRunner().invoke(app, ["render", *args, "--db", f"sqlite:///{tmp_path / 'x.db'}",
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    Store(url)  # an existing, empty database: render --run only reads one
+    r = CliRunner().invoke(app, ["render", *args, "--db", url,
                                  "--out", str(tmp_path / "x.gif")])
     assert r.exit_code == 2
     assert message in r.output

@@ -18,7 +18,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from vgpa_cli.cli._common import console
-from vgpa_cli.paths import check_in_file, check_out_dir
+from vgpa_cli.paths import check_out_dir
 
 app = typer.Typer(help="The YOLO11 fruit detector: render a dataset, train offline.",
                   no_args_is_help=True)
@@ -88,8 +88,7 @@ def train(
 
     Example: vgpa detector train --data runs/datasets/fruit/data.yaml --epochs 30 --imgsz 320
     """
-    check_in_file(data, "--data")
-    check_out_dir(out)
+    check_out_dir(out)  # (--data: train_detector says what a missing dataset YAML is)
     from vgpa_cli.perception.yolo import train_detector
 
     r = train_detector(data, epochs, imgsz, out=out, name=name, batch=batch, seed=seed,
