@@ -152,6 +152,26 @@ class TaskConfig:
     vertical axis (the ROI's own measure: the band begins at its edge). In this world x runs
     along the gutter, where the side neighbours hang, and the learned push moves obstacles
     along y, which only `lateral` rewards (docs/decisions.md, issue 5)."""
+    push_goal: str = "band"
+    """The push's sub-goal, reward and termination: `band` — Eq. 8 as the paper writes it
+    (the offset in `push_band`, measured by `push_offset`); `chain` — skill chaining: the
+    grasp's initiation set, fitted to the hand-over states from which the tuned scripted
+    swallow harvests (`envs.chaining`, `benchmarks/initiation_set.py`): the handled obstacle's
+    lateral offset in `chain_offset`, the cup in the push's frame within `chain_along` and
+    `chain_across`, and only obstacles nearer the axis than `chain_clear` count as in the
+    way."""
+    chain_offset: tuple[float, float] = (0.042, 0.062)
+    """`chain`: the handled obstacle's horizontal distance from the target's axis at the
+    hand-over (m)."""
+    chain_along: tuple[float, float] = (0.008, 0.016)
+    """`chain`: the cup's offset from the target's axis towards the handled obstacle (m): the
+    wall holds it out from just past the axis."""
+    chain_across: float = 0.004
+    """`chain`: the cup's largest offset from the target's axis across that direction (m)."""
+    chain_clear: float = 0.024
+    """`chain`: an ROI obstacle this far or further from the target's axis is deflected by the
+    rising wall (measured), so it is not in the grasp's way: the option schedule pushes only
+    those nearer (m)."""
     roi_radius: float = 0.040
     """Radius of the region of interest around the target's vertical axis (m): an obstacle
     centre closer than this laterally is in the way of the rising cup."""
@@ -192,6 +212,15 @@ class WorldConfig:
         lo, hi = self.task.push_band
         if not 0 <= lo < hi:
             raise ConfigError("task.push_band must be (low, high) with 0 ≤ low < high")
+        if self.task.push_goal not in ("band", "chain"):
+            raise ConfigError(f"task.push_goal must be 'band' or 'chain', "
+                              f"not '{self.task.push_goal}'")
+        lo, hi = self.task.chain_offset
+        a_lo, a_hi = self.task.chain_along
+        if not (0 <= lo < hi and a_lo < a_hi and self.task.chain_across > 0
+                and self.task.chain_clear > 0):
+            raise ConfigError("task.chain_offset and task.chain_along must be (low, high) with "
+                              "low < high, chain_across and chain_clear > 0")
         if self.task.push_offset not in ("lateral", "x"):
             raise ConfigError(f"task.push_offset must be 'lateral' or 'x', "
                               f"not '{self.task.push_offset}'")

@@ -39,7 +39,8 @@ from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.observers import GroundTruth, Observer, Perceived
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.perception.roi import obstacles_in_roi, vision_guided_option
+from vgpa_cli.envs.chaining import initiation_test, push_frame
+from vgpa_cli.perception.roi import obstacles_in_way, vision_guided_option
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.outcome import Outcome
 from vgpa_cli.sim.shift import Shift, ShiftSample, load_shift, shifted_trial
@@ -197,12 +198,13 @@ class StrawberryHarvestEnv(gym.Env):
     # ------------------------------------------------------------------ hierarchy hooks
     def set_option(self, option: int | str) -> None:
         """Switch the current option within the trial; the world is left as it is. A push
-        takes the ROI obstacle nearest the target's axis (as perceived) as the one to move."""
+        takes the obstacle in the grasp's way nearest the target's axis (as perceived:
+        `obstacles_in_way`, the ROI's under `band`) as the one to move."""
         self.option = _option_index(option)
         self._handled = None
         self._handled_seen = None
         if self.option == R.PUSH and self.perceived is not None:
-            inside = obstacles_in_roi(self.perceived.target, self.perceived.obstacles,
+            inside = obstacles_in_way(self.perceived.target, self.perceived.obstacles,
                                       self.cfg.task)
             if inside:
                 seen = np.asarray(self.perceived.obstacles[inside[0]], dtype=float)
@@ -216,22 +218,42 @@ class StrawberryHarvestEnv(gym.Env):
                                     self.cfg.task)
 
     def subgoals(self) -> tuple[bool, bool]:
-        """(obstacles separated, target harvested) in the true world: the high level's g^h."""
+        """(obstacles separated, target harvested) in the true world: the high level's g^h.
+        Separated: no obstacle in the grasp's way (`obstacles_in_way`: the ROI's, under
+        `band`)."""
         s = self.world_state
         assert s is not None
-        separated = not obstacles_in_roi(s.target.position, [o.position for o in s.obstacles],
+        separated = not obstacles_in_way(s.target.position, [o.position for o in s.obstacles],
                                          self.cfg.task)
         return separated, bool(self.outcome.success)
+
+    def in_initiation_set(self) -> bool:
+        """Whether the running push has brought the true world into the grasp's initiation
+        set (`envs.chaining.initiation_test` on its handled obstacle): measurement only, for
+        the push bench and diagnosis — never an input of a policy."""
+        s = self.world_state
+        assert s is not None
+        if self._handled is None:
+            return False
+        t = s.target.position
+        handled = s.obstacles[self._handled].position
+        others = [o.position - t for i, o in enumerate(s.obstacles) if i != self._handled]
+        return initiation_test(handled - t, s.ee - t, t - s.target.rest, others, self.cfg.task)
 
     def high_level_achieved(self) -> np.ndarray:
         return R.high_level_achieved(*self.subgoals())
 
     def save_world(self):
-        """Snapshot the world and the trial's bookkeeping (panda-gym's save_state)."""
-        return (self.world.save(), self.option, self._handled, self.outcome, self.compute_time)
+        """Snapshot the world and the trial's bookkeeping (panda-gym's save_state): the option,
+        the handled obstacle (true and as perceived), the outcome so far. Within one trial, on
+        one client; an observer that remembers (the camera's) is not rewound."""
+        seen = None if self._handled_seen is None else self._handled_seen.copy()
+        return (self.world.save(), self.option, self._handled, seen, self.outcome,
+                self.compute_time)
 
     def restore_world(self, snap) -> None:
-        wsnap, self.option, self._handled, self.outcome, self.compute_time = snap
+        wsnap, self.option, self._handled, seen, self.outcome, self.compute_time = snap
+        self._handled_seen = None if seen is None else seen.copy()
         self.world_state = self.world.restore(wsnap)
         self._perceive()
 
@@ -325,12 +347,21 @@ class StrawberryHarvestEnv(gym.Env):
         return {"observation": o, "achieved_goal": self._achieved(),
                 "desired_goal": R.desired_goal(self.option, self.cfg.task)}
 
-    def _offset(self, obstacle, target) -> float:
-        """Eq. 8's measure of an obstacle's offset from the target (`task.push_offset`)."""
+    def _push_fields(self, obstacle, target, ee) -> tuple[float, tuple[float, float]]:
+        """A push's achieved fields: Eq. 8's measure of the obstacle's offset from the target
+        (`task.push_offset`) under `band`; under `chain` its horizontal distance from the
+        target's axis and the cup's (along, across) in the push's frame (`push_frame`). No
+        obstacle handled: `NO_OBSTACLE`, never a reached push."""
+        if obstacle is None:
+            return R.NO_OBSTACLE, (0.0, 0.0)
+        if self.cfg.task.push_goal == "chain":
+            offset, along, across = push_frame(np.asarray(obstacle) - target,
+                                               np.asarray(ee) - target)
+            return offset, (along, across)
         dx = float(obstacle[0] - target[0])
         if self.cfg.task.push_offset == "lateral":
-            return math.hypot(dx, float(obstacle[1] - target[1]))
-        return abs(dx)
+            return math.hypot(dx, float(obstacle[1] - target[1])), (0.0, 0.0)
+        return abs(dx), (0.0, 0.0)
 
     def _achieved(self) -> np.ndarray:
         """The achieved goal from the true world: rewards (and HER, and the critic) judge
@@ -338,9 +369,9 @@ class StrawberryHarvestEnv(gym.Env):
         s = self.world_state
         assert s is not None
         t = s.target.position
-        offset = (R.NO_OBSTACLE if self._handled is None  # a push with nothing to push
-                  else self._offset(s.obstacles[self._handled].position, t))
-        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - s.target.rest)
+        handled = None if self._handled is None else s.obstacles[self._handled].position
+        offset, frame = self._push_fields(handled, t, s.ee)
+        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - s.target.rest, frame)
 
     def perceived_achieved(self) -> np.ndarray:
         """The achieved goal as the robot perceives it: the perceived target and pushed
@@ -348,9 +379,8 @@ class StrawberryHarvestEnv(gym.Env):
         s, p = self.world_state, self.perceived
         assert s is not None and p is not None and self._target0 is not None
         t = np.asarray(p.target, dtype=float)
-        offset = (R.NO_OBSTACLE if self._handled_seen is None
-                  else self._offset(self._handled_seen, t))
-        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - self._target0)
+        offset, frame = self._push_fields(self._handled_seen, t, s.ee)
+        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - self._target0, frame)
 
     def snapshot(self) -> TrialSnapshot:
         """The world as it is now, for a training curriculum to start a later episode here

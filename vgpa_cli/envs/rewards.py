@@ -7,9 +7,13 @@ Goal vector (`GOAL_DIM` = 10), achieved and desired alike:
 - `o_push, o_grasp`: one-hot of the option the goal belongs to;
 - `push_offset` (push only): the offset Eq. 8 measures of the obstacle being pushed from the
   target (`task.push_offset`: |x_obstacle − x_target|, or the horizontal distance from the
-  target's axis); `NO_OBSTACLE` when nothing is handled — a push with nothing to push is no
-  push. Desired: the middle of Eq. 8's band, so a ±half-band tolerance is exactly Eq. 8;
-- `ee−target` (grasp only): p_ee − p_target (desired 0: Eq. 9);
+  target's axis; under `chain` always the horizontal distance); `NO_OBSTACLE` when nothing
+  is handled — a push with nothing to push is no push. Desired: the middle of Eq. 8's band,
+  so a ±half-band tolerance is exactly Eq. 8 (under `chain`: the middle of the chain box);
+- `ee−target` (grasp): p_ee − p_target (desired 0: Eq. 9); (push, `task.push_goal =
+  "chain"` only) the cup in the push's frame — along and across the direction from the
+  target's axis to the handled obstacle, then 0 (`envs.chaining`); with `band` it is 0 for a
+  push, as before;
 - `tilt`: the cup's angle from vertical (Eq. 10; desired 0);
 - `target displacement`: the target's centre minus where it hung at rest (desired 0). It is
   what the universal option framework does with the positions that must stay put: a sub-goal
@@ -28,6 +32,7 @@ import math
 import numpy as np
 
 from vgpa_cli.config import TaskConfig
+from vgpa_cli.envs.chaining import chain_desired, in_chain_box
 
 GOAL_DIM = 10
 PUSH, GRASP = 0, 1
@@ -85,7 +90,11 @@ def compute_reward(achieved, desired, task: TaskConfig):
         return _reward_one(a.tolist(), d.tolist(), task)
     lo, hi = task.push_band
     is_push = d[..., PUSH] > 0.5
-    r_push = np.abs(a[..., I_OFFSET] - d[..., I_OFFSET]) <= (hi - lo) / 2 + 1e-12
+    if task.push_goal == "chain":
+        r_push = in_chain_box(a[..., I_OFFSET], a[..., 3], a[..., 4],
+                              (d[..., I_OFFSET], d[..., 3], d[..., 4]), task)
+    else:
+        r_push = np.abs(a[..., I_OFFSET] - d[..., I_OFFSET]) <= (hi - lo) / 2 + 1e-12
     r_grasp = np.linalg.norm(a[..., I_DELTA] - d[..., I_DELTA], axis=-1) <= (
         task.capture_distance + 1e-12)
     put = np.linalg.norm(a[..., I_DISP] - d[..., I_DISP], axis=-1) <= task.stay_put + 1e-12
@@ -98,7 +107,9 @@ def _reward_one(a: list[float], d: list[float], task: TaskConfig) -> float:
     """`compute_reward` for one goal pair in plain floats (the env calls it every step; numpy's
     per-call overhead was 14 µs of a 250 µs step). Tested equal to the batched path."""
     lo, hi = task.push_band
-    if d[PUSH] > 0.5:
+    if d[PUSH] > 0.5 and task.push_goal == "chain":
+        ok = bool(in_chain_box(a[I_OFFSET], a[3], a[4], (d[I_OFFSET], d[3], d[4]), task))
+    elif d[PUSH] > 0.5:
         ok = abs(a[I_OFFSET] - d[I_OFFSET]) <= (hi - lo) / 2 + 1e-12
     else:
         ok = _norm3(a, d, 3) <= task.capture_distance + 1e-12
@@ -116,18 +127,22 @@ def _norm3(a: list[float], d: list[float], i: int) -> float:
 def desired_goal(option: int, task: TaskConfig) -> np.ndarray:
     g = np.zeros(GOAL_DIM, dtype=np.float32)
     g[option] = 1.0
-    if option == PUSH:
+    if option == PUSH and task.push_goal == "chain":
+        g[I_OFFSET], g[3], g[4] = chain_desired(task)
+    elif option == PUSH:
         g[I_OFFSET] = sum(task.push_band) / 2.0
     return g
 
 
 def achieved_goal(option: int, push_offset: float, ee_to_target, tilt: float,
-                  displacement=(0.0, 0.0, 0.0)) -> np.ndarray:
-    """The achieved goal of `option`: the fields it does not use stay 0."""
+                  displacement=(0.0, 0.0, 0.0), cup_in_push_frame=(0.0, 0.0)) -> np.ndarray:
+    """The achieved goal of `option`: the fields it does not use stay 0. `cup_in_push_frame`
+    (along, across) is a `chain` push's; a `band` push leaves it 0."""
     g = np.zeros(GOAL_DIM, dtype=np.float32)
     g[option] = 1.0
     if option == PUSH:
         g[I_OFFSET] = push_offset
+        g[3], g[4] = cup_in_push_frame
     else:
         g[I_DELTA] = ee_to_target
     g[I_TILT] = tilt

@@ -33,9 +33,21 @@ def obstacles_in_roi(target, obstacles, task: TaskConfig) -> list[int]:
     return sorted(inside, key=lambda i: lateral_distance(target, obstacles[i]))
 
 
+def obstacles_in_way(target, obstacles, task: TaskConfig) -> list[int]:
+    """The ROI obstacles a push must move before the grasp, nearest the axis first: every one
+    under `task.push_goal = "band"` (the paper's rule); under `chain` only those nearer the
+    target's axis than `task.chain_clear` — the rising wall deflects the others (measured),
+    so they are outside the grasp's way (`envs.chaining`)."""
+    inside = obstacles_in_roi(target, obstacles, task)
+    if task.push_goal != "chain":
+        return inside
+    return [i for i in inside if lateral_distance(target, obstacles[i]) < task.chain_clear]
+
+
 def vision_guided_option(target, obstacles, task: TaskConfig) -> int:
-    """The vision-guided option of the paper's Sec. III-B: push while anything is in the ROI."""
-    return PUSH if obstacles_in_roi(target, obstacles, task) else GRASP
+    """The vision-guided option of the paper's Sec. III-B: push while anything is in the ROI
+    (under `chain`: in the grasp's way, `obstacles_in_way`)."""
+    return PUSH if obstacles_in_way(target, obstacles, task) else GRASP
 
 
 LEVELS = ("none", "slight", "moderate", "dense")
