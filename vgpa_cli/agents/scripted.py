@@ -289,6 +289,23 @@ class PlanController:
         return -1.0 if load > 0 else 1.0
 
 
+class ScriptedSwallow(PlanController):
+    """The tuned plan's swallow alone, from wherever the trial is: beneath the perceived
+    target (at a height clear of the fruit when it must move across), then up onto it. What
+    the push bench and the initiation-set measurement put after a push: a grasp whose
+    success depends only on the state it is handed."""
+
+    def __init__(self, plan: PushPlan = TUNED_PUSH_PLAN) -> None:
+        super().__init__(plan, name="scripted-swallow")
+
+    def act(self, env, obs) -> np.ndarray:
+        if not self.started:
+            self.started = True
+            self.pushes = self.plan_params.pushes  # no pushes left: only the swallow
+            self.plan = self.swallow(sense(env, obs, self.privileged))
+        return super().act(env, obs)
+
+
 def DirectPicking() -> PlanController:  # noqa: N802 - a baseline's constructor by its name
     """The paper's baseline: beneath the perceived target, then straight up to swallow it."""
     return PlanController(DIRECT_PLAN, name="direct")
