@@ -1,0 +1,280 @@
+"""The push bench's arms: ways to learn π_push alone within a fixed wall-clock budget (issue 20).
+
+Every arm trains the push on the training suite only, under the vision-guided schedule
+(`evaluation.push_bench.push_trial`: push while an obstacle is in the grasp's way, each push
+one option execution ended by its perceived sub-goal or its cap), through the run's training
+observer, and returns a deterministic `PushPolicy` — a network; no scripted action acts in
+it. The world's `task.push_goal` (`band` or `chain`) sets the push's sub-goal, reward and
+termination.
+
+- `ddpg` — today's learner: SB3 DDPG + HER (`future`) through PAES (`agents.paes.PaesDDPG`,
+  the asymmetric actor-critic of `build_low`), PAES's S the greedy push success on 12
+  validation scenes every `VALIDATE_EVERY` trials (the `best` guide needs the full loop's
+  snapshots: γ = 0 here). Arms (a) `band` and (b) `chain`.
+- `bc-ddpg` — (c): demonstrations of the reactive scripted push (`agents.experts.
+  PushExpert`) on the training scenes; the actor cloned from them and the critic pretrained
+  on them (policy evaluation of the cloned actor), then the `ddpg` loop with the
+  demonstrations kept in every batch and the Q-filtered BC loss (`agents.demo.DemoDDPG`:
+  DDPGfD, Nair et al. 2018).
+- `dagger` — (d): DAgger (Ross et al. 2011) against the reactive scripted push, which can be
+  asked at any state: iteration i rolls the push out with the expert acting with probability
+  0.5^i, labels every visited push state with the expert's action, aggregates, refits; the
+  iteration whose policy harvests most on the validation scenes (with the swallow) is kept.
+- `tqc` — (e): sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings scaled to the budget
+  (γ 0.95, lr 1e-3, τ 0.05, 2 critics, 256×256 instead of 512×512×512, batch 256 instead of
+  2048). Its policy is sb3-contrib's own `MultiInputPolicy`, whose actor also reads the true
+  achieved goal: under the state observer that is the perceived one, which is what the bench
+  trains on for this arm.
+
+Arms (c) and (d) use demonstrations: what comes of them is a named method, never `vgpa`.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from vgpa_cli.agents import sb3_adapter as sb3
+from vgpa_cli.agents.demo import DemoBuffer
+from vgpa_cli.agents.experts import PushExpert
+from vgpa_cli.agents.imitation import (
+    LabelSet, actor_fn, beta_schedule, bc_fit, pretrain_critic,
+)
+from vgpa_cli.agents.low_level import OptionEnv, scale_obs
+from vgpa_cli.agents.paes import PaesSchedule
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.push_bench import PushPolicy, PushStep, actor_policy, push_trial
+from vgpa_cli.evaluation.protocol import trial_seed
+from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.training.build import build_low, make_harvest_env, pick_scenarios, schedule_for
+from vgpa_cli.training.config import TrainConfig
+
+ARMS = ("ddpg", "bc-ddpg", "dagger", "tqc")
+VALIDATE_EVERY = 25
+"""Training trials between two greedy validations (PAES's S; DAgger's model selection)."""
+DAGGER_TRIALS = 60
+"""Trials rolled out per DAgger iteration."""
+DAGGER_EPOCHS = 8
+"""Epochs of behaviour cloning over the aggregated labels after each DAgger iteration."""
+DEMO_SECONDS = 0.15
+"""Share of the `bc-ddpg` budget spent recording the expert's demonstrations."""
+
+
+@dataclass
+class Bench:
+    """What every arm trains in: the run's config and world, the training scenes (never the
+    test split: `pick_scenarios`), 12 validation scenes, one harvest env."""
+
+    cfg: TrainConfig
+    world: WorldConfig
+    scenes: list[Scenario]
+    val: list[Scenario]
+    env: Any
+    rng: np.random.Generator
+    log: Callable[[str], None] = print
+    history: list[dict[str, Any]] = field(default_factory=list)
+    trials: int = 0
+    push_steps: int = 0
+
+    @classmethod
+    def make(cls, cfg: TrainConfig, world: WorldConfig,
+             log: Callable[[str], None] = print) -> Bench:
+        th.set_num_threads(cfg.torch_threads)
+        scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+        scenes = [s for s in scenes if s.obstacles]
+        env = make_harvest_env(cfg, scenes, world)
+        env.reset(seed=cfg.seed)
+        return cls(cfg, world, scenes, scenes[: cfg.validation_scenes], env,
+                   np.random.default_rng(cfg.seed), log)
+
+    def scene(self) -> Scenario:
+        return self.scenes[int(self.rng.integers(len(self.scenes)))]
+
+    def seed(self) -> int:
+        return int(self.rng.integers(2**31 - 1))
+
+    def validate(self, policy: PushPolicy, swallow: bool = False) -> dict[str, float]:
+        """Greedy pushes on the validation scenes (their protocol trial 0): the share that
+        reached the sub-goal in the true world, and with `swallow` the harvest."""
+        recs = [push_trial(self.env, s, trial_seed(s, 0), policy, swallow=swallow)
+                for s in self.val]
+        pushes = sum(r.pushes for r in recs)
+        out = {"reached": sum(r.reached_true for r in recs) / pushes if pushes else 0.0,
+               "in_set": sum(r.handover_in_set for r in recs) / max(1, sum(r.handover
+                                                                          for r in recs))}
+        if swallow:
+            out["harvest"] = sum(r.harvest for r in recs) / len(recs)
+        return out
+
+    def note(self, **row: Any) -> None:
+        row = {"trials": self.trials, "push_steps": self.push_steps, **row}
+        self.history.append(row)
+        self.log("  " + "  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                                  for k, v in row.items()))
+
+
+def train_arm(arm: str, bench: Bench, seconds: float) -> tuple[PushPolicy, Any, dict[str, Any]]:
+    """Train π_push by `arm` for `seconds` of wall time: its greedy policy, the SB3 model
+    behind it, and a summary."""
+    if arm not in ARMS:
+        raise VgpaError(f"unknown push-bench arm '{arm}' ({', '.join(ARMS)})")
+    t0 = time.perf_counter()
+    deadline = t0 + seconds
+    model = (_dagger if arm == "dagger" else lambda b, d: _rl(arm, b, d))(bench, deadline)
+    return _greedy(arm, model), model, {
+        "arm": arm, "train_s": time.perf_counter() - t0, "trials": bench.trials,
+        "push_steps": bench.push_steps, "history": bench.history}
+
+
+# ---------------------------------------------------------------------------- RL arms
+def _option_vec_env(bench: Bench) -> DummyVecEnv:
+    """HER computes rewards through an env: the option env's `compute_reward` (Eqs. 8–10 or
+    the chain box, on unscaled goals)."""
+    opt = OptionEnv(bench.env, push_cap=bench.cfg.push_cap, grasp_cap=bench.cfg.grasp_cap)
+    return DummyVecEnv([lambda: opt])
+
+
+def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
+    cfg = bench.cfg
+    if arm == "tqc":
+        try:
+            from sb3_contrib import TQC
+        except ImportError:
+            raise VgpaError("the `tqc` arm needs sb3-contrib (pip install -e '.[contrib]')") \
+                from None
+        model = TQC("MultiInputPolicy", vec_env, learning_rate=1e-3, buffer_size=cfg.low_buffer_size,
+                    learning_starts=cfg.learning_starts, batch_size=256, tau=0.05, gamma=0.95,
+                    replay_buffer_class=HerReplayBuffer,
+                    replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
+                    policy_kwargs=dict(net_arch=[256, 256], n_critics=2), seed=cfg.seed,
+                    verbose=0, device="cpu")
+        return sb3.silence(model)
+    cfg = cfg.replace(paes_guide="none", demo=arm == "bc-ddpg")
+    return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
+
+
+def _greedy(arm: str, model) -> PushPolicy:
+    if arm == "tqc":
+        def act(obs):
+            with th.no_grad():
+                x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
+                return model.actor(x, deterministic=True).numpy().reshape(-1)
+        return actor_policy(act)
+    return actor_policy(actor_fn(model))
+
+
+def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
+    cfg = bench.cfg
+    vec_env = _option_vec_env(bench)
+    model = _rl_model(arm, bench, vec_env)
+    if arm == "bc-ddpg":
+        _start_from_demonstrations(model, bench, deadline)
+    success = 0.0
+    while time.perf_counter() < deadline:
+        steps = 0
+
+        def store(ps: PushStep) -> None:
+            nonlocal steps
+            steps += 1
+            sb3.store_transition(model, scale_obs(ps.obs), scale_obs(ps.next_obs),
+                                 ps.action[None], ps.reward, ps.option_over,
+                                 {"TimeLimit.truncated": not bool(ps.info["harvest_success"])})
+
+        def behave(obs):
+            return sb3.behaviour_action(model, scale_obs(obs), cfg.learning_starts)[0]
+
+        push_trial(bench.env, bench.scene(), bench.seed(), behave, swallow=False,
+                   on_push_step=store)
+        bench.trials += 1
+        bench.push_steps += steps
+        if steps:
+            sb3.train_after_episode(model, steps, cfg.update_ratio, cfg.low_batch_size,
+                                    cfg.learning_starts)
+        if bench.trials % VALIDATE_EVERY == 0:
+            val = bench.validate(_greedy(arm, model))
+            success = cfg.ema_beta * success + (1 - cfg.ema_beta) * val["reached"]
+            if arm != "tqc":
+                model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
+            bench.note(reached=val["reached"], in_set=val["in_set"], s_push=success)
+    return model
+
+
+def expert_labels(bench: Bench, policy_or_none, beta: float, trials: int,
+                  labels: LabelSet, deadline: float | None = None) -> None:
+    """Roll pushes out (the expert acting with probability `beta` at each step, else the
+    learner `policy_or_none`) and label every visited push state with the expert's action."""
+    expert = PushExpert(bench.world)
+    rng = bench.rng
+    for _ in range(trials):
+        if deadline is not None and time.perf_counter() > deadline:
+            return
+        scene = bench.scene()
+
+        def act(obs):
+            a_expert = expert(obs["observation"])
+            if policy_or_none is None or rng.random() < beta:
+                return a_expert
+            return policy_or_none(obs)
+
+        def record(ps: PushStep) -> None:
+            labels.add(scene, scale_obs(ps.obs), expert(ps.obs["observation"]), ps.action,
+                       scale_obs(ps.next_obs), ps.reward, bool(ps.info["harvest_success"]))
+
+        rec = push_trial(bench.env, scene, bench.seed(), act, swallow=False, on_push_step=record)
+        bench.trials += 1
+        bench.push_steps += rec.push_steps
+
+
+def _start_from_demonstrations(model, bench: Bench, deadline: float) -> None:
+    """`bc-ddpg`: the expert's demonstrations (a share of the budget), the actor cloned, the
+    critic evaluated on them, and the demonstrations as the model's demo buffer."""
+    labels = LabelSet()
+    budget = deadline - time.perf_counter()
+    expert_labels(bench, None, 1.0, 10_000, labels,
+                  deadline=time.perf_counter() + DEMO_SECONDS * budget)
+    loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
+    closs = pretrain_critic(model, labels, steps=2000, batch_size=bench.cfg.low_batch_size)
+    data = labels.arrays()
+    model.demos = DemoBuffer(
+        obs={k: data[f"obs.{k}"] for k in ("observation", "achieved_goal", "desired_goal")},
+        next_obs={k: data[f"next_obs.{k}"] for k in ("observation", "achieved_goal",
+                                                      "desired_goal")},
+        actions=data["taken"], rewards=data["rewards"])
+    model.demo_rng = np.random.default_rng(bench.cfg.seed + 100)
+    val = bench.validate(_greedy("bc-ddpg", model))
+    bench.note(phase="bc", labels=len(labels), bc_loss=loss, critic_loss=closs,
+               reached=val["reached"], in_set=val["in_set"])
+
+
+# ---------------------------------------------------------------------------- DAgger
+def _dagger(bench: Bench, deadline: float):
+    vec_env = _option_vec_env(bench)
+    model = _rl_model("dagger", bench, vec_env)
+    labels = LabelSet()
+    best: tuple[float, Any] = (-1.0, None)
+    i = 0
+    while time.perf_counter() < deadline:
+        beta = beta_schedule(i)
+        learner = None if i == 0 else actor_policy(actor_fn(model))
+        expert_labels(bench, learner, beta, DAGGER_TRIALS, labels, deadline=deadline)
+        loss = bc_fit(model, labels, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
+                      rng=bench.rng)
+        val = bench.validate(actor_policy(actor_fn(model)), swallow=True)
+        bench.note(iteration=i, beta=beta, labels=len(labels), bc_loss=loss, **val)
+        if val["harvest"] >= best[0]:
+            best = (val["harvest"], copy.deepcopy(model.actor.state_dict()))
+        i += 1
+    if best[1] is not None:
+        model.actor.load_state_dict(best[1])
+    return model
+
