@@ -98,14 +98,23 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-learnt", action="store_true", help="only the scripted swallow")
     ap.add_argument("--out", default="reports/initiation_set")
+    ap.add_argument("--refit", action="store_true",
+                    help="fit again on the states the last run sampled (no new rollouts)")
     args = ap.parse_args()
     check_training_suite(load_suite(args.train), args.train)
     plans = plan_family_for_sampling()
     stay_put = TaskConfig().stay_put
-    train = sample(Path(args.train), args.seed, not args.no_learnt, plans)
+    out = Path(args.out)
+    rows_file = out.parent / (out.name + "_rows.json.gz")
+    if args.refit:  # the states sampled before, fitted again (e.g. over a wider grid)
+        with gzip.open(rows_file, "rt") as f:
+            saved = json.load(f)
+        train, test = saved["train"], saved["test"]
+    else:
+        train = sample(Path(args.train), args.seed, not args.no_learnt, plans)
+        test = sample(Path(args.test), args.seed + 1, not args.no_learnt, plans)
     ranked = fit_chain_test(train, stay_put)
     best = ranked[0]
-    test = sample(Path(args.test), args.seed + 1, not args.no_learnt, plans)
     default = TaskConfig()
     shipped = ChainBox(tuple(default.chain_offset), tuple(default.chain_along),
                        default.chain_across, default.chain_clear)
@@ -114,11 +123,11 @@ def main() -> None:
            "default_box": {"train": summary(train, shipped, stay_put),
                            "test": summary(test, shipped, stay_put), **shipped.as_task()},
            "runners_up": [s.to_dict() for s in ranked[1:15]], "plans": len(plans)}
-    out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".json").write_text(json.dumps(doc, indent=2) + "\n")
-    with gzip.open(out.parent / (out.name + "_rows.json.gz"), "wt") as f:
-        json.dump({"train": train, "test": test}, f)
+    if not args.refit:
+        with gzip.open(rows_file, "wt") as f:
+            json.dump({"train": train, "test": test}, f)
     lines = ["# The grasp's initiation set (issue 20)", "",
              f"{len(train)} sampled states on {args.train}, {len(test)} on {args.test} "
              f"({len(plans)} push plans). Fit on the training suite only.", "",

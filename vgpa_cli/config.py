@@ -160,13 +160,14 @@ class TaskConfig:
     lateral offset in `chain_offset`, the cup in the push's frame within `chain_along` and
     `chain_across`, and only obstacles nearer the axis than `chain_clear` count as in the
     way."""
-    chain_offset: tuple[float, float] = (0.042, 0.062)
+    chain_offset: tuple[float, float] = (0.030, 0.060)
     """`chain`: the handled obstacle's horizontal distance from the target's axis at the
-    hand-over (m)."""
-    chain_along: tuple[float, float] = (0.008, 0.016)
+    hand-over (m). This and the next three are the fit of `benchmarks/initiation_set.py` on
+    the training suite (docs/decisions.md, issue 20)."""
+    chain_along: tuple[float, float] = (-0.008, 0.016)
     """`chain`: the cup's offset from the target's axis towards the handled obstacle (m): the
-    wall holds it out from just past the axis."""
-    chain_across: float = 0.004
+    wall holds it out from about beneath the target."""
+    chain_across: float = 0.010
     """`chain`: the cup's largest offset from the target's axis across that direction (m)."""
     chain_clear: float = 0.024
     """`chain`: an ROI obstacle this far or further from the target's axis is deflected by the
@@ -254,9 +255,19 @@ def from_dict(cls: type[T], data: dict[str, Any], path: str = "") -> T:
         default = getattr(cls(), key)  # type: ignore[call-arg]
         if dataclasses.is_dataclass(default):
             kwargs[key] = from_dict(type(default), value, where)
+        elif isinstance(default, tuple) and "..." in str(fields[key].type):
+            kwargs[key] = _coerce_variadic(value, default, where)
         else:
             kwargs[key] = _coerce(value, default, where)
     return cls(**kwargs)
+
+
+def _coerce_variadic(value: Any, default: tuple, where: str) -> tuple:
+    """A `tuple[T, ...]` field (hidden widths, say): any length ≥ 1, each item as the
+    default's first."""
+    if not isinstance(value, (list, tuple)) or not value:
+        raise ConfigError(f"config: '{where}' must be a non-empty list")
+    return tuple(_coerce(v, default[0], f"{where}[{i}]") for i, v in enumerate(value))
 
 
 def _coerce(value: Any, default: Any, where: str) -> Any:

@@ -107,7 +107,6 @@ def push_expert_action(o: np.ndarray, ex: PushExpert) -> np.ndarray:
     others = [q for q in obstacles if float(np.linalg.norm(q - h)) > 1e-4]
     r_o = NOMINAL_OBSTACLE_RADIUS
     z_push = min(h[2], top_rim) - rim_above
-    lateral = math.hypot(h[0], h[1])
     d = push_direction(h, others)
     behind = d * (h[0] - c[0])  # how far the cup is behind the obstacle on the push line
     # on the push line: level with the obstacle's near side, the rim about its centre height

@@ -79,9 +79,12 @@ def _tensors(arrays: dict[str, np.ndarray], prefix: str, idx) -> dict[str, th.Te
 
 
 def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: float = 1e-3,
-           rng: np.random.Generator | None = None) -> float:
+           rng: np.random.Generator | None = None, cosine: bool = False) -> float:
     """Behaviour cloning of `model.actor` (an SB3 TD3/DDPG actor) on `labels`; the actor's
-    target is copied after. Returns the last epoch's mean loss."""
+    target is copied after. `cosine` anneals the learning rate to 0 over the epochs (a long
+    final fit: measured offline on 73 k push labels, 3 × 256 units, 100 epochs, the share of
+    held-out states whose action is off by > 0.3 fell from 27 % after 8 epochs to 7.5 %).
+    Returns the last epoch's mean loss."""
     rng = rng or np.random.default_rng(0)
     data = labels.arrays()
     n = len(labels)
@@ -89,6 +92,7 @@ def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: floa
         raise VgpaError("behaviour cloning needs labelled states")
     actor = model.actor
     opt = th.optim.Adam(actor.parameters(), lr=lr)
+    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, epochs) if cosine else None
     actor.set_training_mode(True)
     loss_sum = 0.0
     for _ in range(epochs):
@@ -101,9 +105,11 @@ def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: floa
             opt.zero_grad()
             loss.backward()
             opt.step()
-            loss_sum += float(loss)
+            loss_sum += float(loss.detach())
             batches += 1
         loss_sum /= max(batches, 1)
+        if sched is not None:
+            sched.step()
     actor.set_training_mode(False)
     polyak_update(actor.parameters(), model.actor_target.parameters(), 1.0)
     return loss_sum

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan, ScriptedSwallow
+from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.chaining import push_frame
@@ -227,10 +227,12 @@ def fit_chain_test(rows: Sequence[dict[str, Any]], stay_put: float, precision: f
     """Every box of the grid, ranked: those reaching `precision` first, then by recall of
     the tuned push's hand-overs, then by precision."""
     grid = itertools.product(
-        [(lo, hi) for lo in (0.036, 0.038, 0.040, 0.042, 0.044, 0.046) for hi in (0.060, 0.066)],
-        [(lo, hi) for lo in (-0.004, 0.0, 0.004, 0.006, 0.008) for hi in (0.014, 0.016, 0.020)],
-        (0.004, 0.006, 0.008, 0.010, 0.013),
-        (0.0, 0.020, 0.022, 0.024, 0.026))
+        [(lo, hi) for lo in (0.030, 0.032, 0.034, 0.036, 0.038, 0.040, 0.042, 0.044)
+         for hi in (0.060, 0.066)],
+        [(lo, hi) for lo in (-0.012, -0.008, -0.004, 0.0, 0.004, 0.008)
+         for hi in (0.014, 0.016, 0.020)],
+        (0.004, 0.006, 0.008, 0.010, 0.013, 0.016),
+        (0.020, 0.022, 0.024, 0.026))
     scores = [score_box(ChainBox(off, al, ac, cl), rows, stay_put)
               for off, al, ac, cl in grid]
     scores = [s for s in scores if s.passed >= min_passed]

@@ -31,6 +31,7 @@ from vgpa_cli.training.contract import (
     Hooks, LoopState, Progress, Sink, epoch_row, record_episode, record_epoch,
 )
 from vgpa_cli.training.curriculum import KINDS
+from vgpa_cli.training.dagger import initialise_low_level
 from vgpa_cli.training.episode import optimise, run_episode, validate
 
 
@@ -65,6 +66,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     state = LoopState()
     if resume and has_checkpoint(run_dir):
         state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
+    elif cfg.imitation == "dagger":  # vgpa-dagger: the low level learnt by DAgger first
+        initialise_low_level(agent, run_dir, log=getattr(progress, "note", None))
     attach_demos(agent, run_dir)  # vgpa-demo only
     if progress:
         progress.start(cfg, state)

@@ -65,8 +65,8 @@ class TrainConfig:
     """Mini-batch size of a DDPG update."""
     low_buffer_size: int = 1_000_000
     """Replay buffer capacity (transitions)."""
-    low_net: tuple[int, int] = (64, 64)
-    """Hidden widths of actor and critic (ReLU MLPs)."""
+    low_net: tuple[int, ...] = (64, 64)
+    """Hidden widths of actor and critic (ReLU MLPs), one per layer."""
     low_gamma: float = 0.98
     """Discount of the low level."""
     low_tau: float = 0.05
@@ -167,6 +167,23 @@ class TrainConfig:
     demo_batch: int = 128
     """Demonstration transitions in each mini-batch of `low_batch_size`."""
 
+    # -- imitation: the `vgpa-dagger` method (`training.dagger`; never `vgpa`)
+    imitation: str = ""
+    """`dagger`: before Algorithm 1, π_push and then π_grasp are learnt by DAgger against the
+    reactive scripted push and swallow (`agents.experts`) on the run's training scenes — the
+    method `vgpa-dagger`; empty: none."""
+    dagger_iterations: int = 30
+    """DAgger iterations of the push (the grasp's: half as many)."""
+    dagger_trials: int = 60
+    """Trials rolled out per DAgger iteration."""
+    dagger_epochs: int = 4
+    """Behaviour-cloning epochs over the aggregated labels after each iteration."""
+    dagger_final_epochs: int = 60
+    """Epochs of the final fit on all labels (learning rate annealed)."""
+    low_updates: bool = True
+    """Algorithm 1 trains the low level by DDPG + HER after each episode (line 24); false
+    keeps it as initialised (`vgpa-dagger`: its DAgger policies)."""
+
     # -- domain randomisation (issue 15)
     randomize: str = ""
     """A domain shift (a name of `vgpa_cli/data/shifts/` or a TOML file) sampled per training
@@ -202,6 +219,11 @@ class TrainConfig:
             (0 <= self.curriculum_midpush <= 1, "curriculum_midpush must lie in [0, 1]"),
             (1 <= self.demo_batch < self.low_batch_size,
              "demo_batch must lie in [1, low_batch_size)"),
+            (self.imitation in ("", "dagger"), "imitation must be '' or 'dagger'"),
+            (self.dagger_iterations >= 1 and self.dagger_trials >= 1
+             and self.dagger_epochs >= 1 and self.dagger_final_epochs >= 0,
+             "dagger_iterations, dagger_trials, dagger_epochs must be ≥ 1 "
+             "(dagger_final_epochs ≥ 0)"),
         ]
         for ok, message in checks:
             if not ok:
@@ -225,7 +247,8 @@ PRESETS: dict[str, dict[str, Any]] = {
                   validation_scenes=2, low_batch_size=32, low_buffer_size=5_000,
                   low_net=(32, 32), learning_starts=40, push_cap=15, grasp_cap=20,
                   high_batch_size=16, high_buffer_size=5_000, high_net=(16, 16),
-                  vg_tau0=1.0, demo_batch=8),
+                  vg_tau0=1.0, demo_batch=8, dagger_iterations=2, dagger_trials=3,
+                  dagger_epochs=1, dagger_final_epochs=2),
     # what the benchmark runs on this 2-core machine (≤ 45 min)
     "default": {},
     # the paper's Sec. IV-A numbers

@@ -130,7 +130,7 @@ def optimise(agent: Agent, result: EpisodeResult) -> None:
     """Lines 24–25: each option's DDPG in proportion to the steps it acted in the episode
     (on its own buffer only), then DIOL in proportion to all of them."""
     cfg = agent.cfg
-    for j in OPTIONS:
+    for j in OPTIONS if cfg.low_updates else ():
         acted = sum(o["steps"] for o in result.options if o["option"] == j)
         if acted:
             sb3.train_after_episode(agent.low[j], acted, cfg.update_ratio, cfg.low_batch_size,

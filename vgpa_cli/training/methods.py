@@ -64,20 +64,28 @@ class Method:
 
 _VGPA_TRAIN = "vgpa_cli.training.algorithm1:train_vgpa"
 _VGPA_LOAD = "vgpa_cli.agents.controller:load_vgpa_controller"
-_PLAIN = {"vision_guidance": False, "paes": False, "demo": False}
+_PLAIN = {"vision_guidance": False, "paes": False, "demo": False, "imitation": ""}
 
 METHODS: dict[str, Method] = {m.name: m for m in (
     Method("vgpa", TRAINED, "VGPA: DIOL high level, DDPG+HER low level with PAES, vision "
            "guidance (Algorithm 1)", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": False}),
+           {"vision_guidance": True, "paes": True, "demo": False, "imitation": ""}),
     Method("no-vg", TRAINED, "VGPA without vision guidance (ablation)", _VGPA_TRAIN,
-           _VGPA_LOAD, {"vision_guidance": False, "paes": True, "demo": False}),
+           _VGPA_LOAD,
+           {"vision_guidance": False, "paes": True, "demo": False, "imitation": ""}),
     Method("no-paes", TRAINED, "VGPA without PAES: plain Gaussian exploration (ablation)",
-           _VGPA_TRAIN, _VGPA_LOAD, {"vision_guidance": True, "paes": False, "demo": False}),
+           _VGPA_TRAIN, _VGPA_LOAD,
+           {"vision_guidance": True, "paes": False, "demo": False, "imitation": ""}),
     Method("vgpa-demo", TRAINED, "VGPA plus demonstrations (the oracle's and the scripted "
            "push's) in the low level's batches, with a Q-filtered behaviour-cloning loss "
            "(Nair et al. 2018): a named extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": True}),
+           {"vision_guidance": True, "paes": True, "demo": True, "imitation": ""}),
+    Method("vgpa-dagger", TRAINED, "VGPA's high level (DIOL, vision guidance; Algorithm 1) "
+           "over a low level learnt by DAgger from the reactive scripted push and swallow "
+           "(Ross et al. 2011), the push's sub-goal the grasp's initiation set: a named "
+           "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
+           {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
+            "low_updates": False, "curriculum": False}),
     Method("hac", TRAINED, "two-level Hierarchical Actor-Critic (Levy et al.)",
            "vgpa_cli.training.hac_loop:train_hac", "vgpa_cli.agents.hac:load_hac_controller",
            _PLAIN),

@@ -1,7 +1,7 @@
 """The push bench's arms: ways to learn π_push alone within a fixed wall-clock budget (issue 20).
 
 Every arm trains the push on the training suite only, under the vision-guided schedule
-(`evaluation.push_bench.push_trial`: push while an obstacle is in the grasp's way, each push
+(`agents.bench_trial.push_trial`: push while an obstacle is in the grasp's way, each push
 one option execution ended by its perceived sub-goal or its cap), through the run's training
 observer, and returns a deterministic `PushPolicy` — a network; no scripted action acts in
 it. The world's `task.push_goal` (`band` or `chain`) sets the push's sub-goal, reward and
@@ -31,7 +31,6 @@ Arms (c) and (d) use demonstrations: what comes of them is a named method, never
 
 from __future__ import annotations
 
-import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,28 +43,27 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.agents import sb3_adapter as sb3
 from vgpa_cli.agents.demo import DemoBuffer
-from vgpa_cli.agents.experts import PushExpert
-from vgpa_cli.agents.imitation import (
-    LabelSet, actor_fn, beta_schedule, bc_fit, pretrain_critic,
-)
+from vgpa_cli.agents.imitation import LabelSet, actor_fn, bc_fit, pretrain_critic
 from vgpa_cli.agents.low_level import OptionEnv, scale_obs
-from vgpa_cli.agents.paes import PaesSchedule
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.evaluation.push_bench import PushPolicy, PushStep, actor_policy, push_trial
-from vgpa_cli.evaluation.protocol import trial_seed
+from vgpa_cli.agents.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import build_low, make_harvest_env, pick_scenarios, schedule_for
 from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.contract import validation_seed
+from vgpa_cli.training.dagger import dagger, push_rollout
 
 ARMS = ("ddpg", "bc-ddpg", "dagger", "tqc")
 VALIDATE_EVERY = 25
 """Training trials between two greedy validations (PAES's S; DAgger's model selection)."""
 DAGGER_TRIALS = 60
 """Trials rolled out per DAgger iteration."""
-DAGGER_EPOCHS = 8
-"""Epochs of behaviour cloning over the aggregated labels after each DAgger iteration."""
+DAGGER_EPOCHS = 4
+"""Epochs of behaviour cloning over the aggregated labels after each DAgger iteration..."""
+DAGGER_FINAL_EPOCHS = 60
+"""...and of the final fit on all of them, the learning rate annealed (`bc_fit`)."""
 DEMO_SECONDS = 0.15
 """Share of the `bc-ddpg` budget spent recording the expert's demonstrations."""
 
@@ -106,7 +104,7 @@ class Bench:
     def validate(self, policy: PushPolicy, swallow: bool = False) -> dict[str, float]:
         """Greedy pushes on the validation scenes (their protocol trial 0): the share that
         reached the sub-goal in the true world, and with `swallow` the harvest."""
-        recs = [push_trial(self.env, s, trial_seed(s, 0), policy, swallow=swallow)
+        recs = [push_trial(self.env, s, validation_seed(s), policy, swallow=swallow)
                 for s in self.val]
         pushes = sum(r.pushes for r in recs)
         out = {"reached": sum(r.reached_true for r in recs) / pushes if pushes else 0.0,
@@ -209,47 +207,21 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
     return model
 
 
-def expert_labels(bench: Bench, policy_or_none, beta: float, trials: int,
-                  labels: LabelSet, deadline: float | None = None) -> None:
-    """Roll pushes out (the expert acting with probability `beta` at each step, else the
-    learner `policy_or_none`) and label every visited push state with the expert's action."""
-    expert = PushExpert(bench.world)
-    rng = bench.rng
-    for _ in range(trials):
-        if deadline is not None and time.perf_counter() > deadline:
-            return
-        scene = bench.scene()
-
-        def act(obs):
-            a_expert = expert(obs["observation"])
-            if policy_or_none is None or rng.random() < beta:
-                return a_expert
-            return policy_or_none(obs)
-
-        def record(ps: PushStep) -> None:
-            labels.add(scene, scale_obs(ps.obs), expert(ps.obs["observation"]), ps.action,
-                       scale_obs(ps.next_obs), ps.reward, bool(ps.info["harvest_success"]))
-
-        rec = push_trial(bench.env, scene, bench.seed(), act, swallow=False, on_push_step=record)
-        bench.trials += 1
-        bench.push_steps += rec.push_steps
-
-
 def _start_from_demonstrations(model, bench: Bench, deadline: float) -> None:
     """`bc-ddpg`: the expert's demonstrations (a share of the budget), the actor cloned, the
     critic evaluated on them, and the demonstrations as the model's demo buffer."""
     labels = LabelSet()
     budget = deadline - time.perf_counter()
-    expert_labels(bench, None, 1.0, 10_000, labels,
-                  deadline=time.perf_counter() + DEMO_SECONDS * budget)
+    push_rollout(bench.env, bench.world, bench.scenes, 10_000, bench.rng,
+                 deadline=time.perf_counter() + DEMO_SECONDS * budget)(None, 1.0, labels)
+    bench.push_steps += len(labels)
     loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
     closs = pretrain_critic(model, labels, steps=2000, batch_size=bench.cfg.low_batch_size)
     data = labels.arrays()
-    model.demos = DemoBuffer(
-        obs={k: data[f"obs.{k}"] for k in ("observation", "achieved_goal", "desired_goal")},
-        next_obs={k: data[f"next_obs.{k}"] for k in ("observation", "achieved_goal",
-                                                      "desired_goal")},
-        actions=data["taken"], rewards=data["rewards"])
+    keys = ("observation", "achieved_goal", "desired_goal")
+    model.demos = DemoBuffer(obs={k: data[f"obs.{k}"] for k in keys},
+                             next_obs={k: data[f"next_obs.{k}"] for k in keys},
+                             actions=data["taken"], rewards=data["rewards"])
     model.demo_rng = np.random.default_rng(bench.cfg.seed + 100)
     val = bench.validate(_greedy("bc-ddpg", model))
     bench.note(phase="bc", labels=len(labels), bc_loss=loss, critic_loss=closs,
@@ -258,23 +230,18 @@ def _start_from_demonstrations(model, bench: Bench, deadline: float) -> None:
 
 # ---------------------------------------------------------------------------- DAgger
 def _dagger(bench: Bench, deadline: float):
-    vec_env = _option_vec_env(bench)
-    model = _rl_model("dagger", bench, vec_env)
-    labels = LabelSet()
-    best: tuple[float, Any] = (-1.0, None)
-    i = 0
-    while time.perf_counter() < deadline:
-        beta = beta_schedule(i)
-        learner = None if i == 0 else actor_policy(actor_fn(model))
-        expert_labels(bench, learner, beta, DAGGER_TRIALS, labels, deadline=deadline)
-        loss = bc_fit(model, labels, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
-                      rng=bench.rng)
-        val = bench.validate(actor_policy(actor_fn(model)), swallow=True)
-        bench.note(iteration=i, beta=beta, labels=len(labels), bc_loss=loss, **val)
-        if val["harvest"] >= best[0]:
-            best = (val["harvest"], copy.deepcopy(model.actor.state_dict()))
-        i += 1
-    if best[1] is not None:
-        model.actor.load_state_dict(best[1])
-    return model
+    model = _rl_model("dagger", bench, _option_vec_env(bench))
+    rollout = push_rollout(bench.env, bench.world, bench.scenes, DAGGER_TRIALS, bench.rng,
+                           deadline=deadline)
 
+    def counted(learner, beta, labels) -> int:
+        n = rollout(learner, beta, labels)
+        bench.trials += DAGGER_TRIALS
+        bench.push_steps += n
+        return n
+
+    dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
+           rng=bench.rng, deadline=deadline, final_epochs=DAGGER_FINAL_EPOCHS,
+           validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
+           log=lambda **row: bench.note(**row))
+    return model

@@ -1,0 +1,164 @@
+"""DAgger for the low level (Ross et al. 2011): the loop, the push's and the grasp's rollouts,
+and `vgpa-dagger`'s start of Algorithm 1 (DESIGN §5 "Demonstrations start a learner").
+
+`dagger` is the loop: in iteration i the option is rolled out with the expert acting with
+probability β_i = 0.5^i and the learner otherwise; the expert labels *every* state the
+option visits; the labels are aggregated and the learner's actor refitted by behaviour
+cloning (`agents.imitation.bc_fit`). A fixed number of iterations (the pipeline: the same seed
+gives the same policies) or a wall-clock deadline (the push bench).
+
+The rollouts run bench trials (`evaluation.push_bench.push_trial`, the vision-guided
+schedule) on training scenes only:
+
+- the push's: pushes by the mixture, labelled by the reactive scripted push
+  (`agents.experts.PushExpert`); no grasp;
+- the grasp's: pushes by the greedy learnt π_push (the states the grasp will really be handed),
+  the grasp by the mixture, labelled by the reactive scripted swallow
+  (`agents.experts.SwallowExpert`) — its after-push curriculum, and from the scenario's start
+  where nothing is in the way.
+
+`initialise_low_level` is what `train_vgpa` calls before epoch 1 for a run with
+`imitation = "dagger"`: the push first, then the grasp after it; the labels are kept in the
+run's folder (`dagger_push.npz`, `dagger_grasp.npz`).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vgpa_cli.agents.experts import PushExpert, SwallowExpert
+from vgpa_cli.agents.imitation import LabelSet, actor_fn, bc_fit, beta_schedule
+from vgpa_cli.agents.low_level import scale_obs
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.agents.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
+from vgpa_cli.scenarios.model import Scenario
+
+Rollout = Callable[[PushPolicy | None, float, LabelSet], int]
+"""Roll trials out with the learner (None: the expert only) mixed at β, labelling into the
+set; returns the labelled steps."""
+
+
+def dagger(model, rollout: Rollout, *, epochs: int, batch_size: int,
+           rng: np.random.Generator, iterations: int | None = None,
+           deadline: float | None = None, final_epochs: int = 0,
+           validate: Callable[[PushPolicy], float] | None = None,
+           log: Callable[..., None] | None = None) -> LabelSet:
+    """The DAgger loop on `model`'s actor (module doc). With `validate`, the iteration whose
+    policy scores best is kept (ties: the later one); `final_epochs` refits once more on
+    all labels at the end. Returns the aggregated labels."""
+    labels = LabelSet()
+    best: tuple[float, Any] = (-1.0, None)
+    i = 0
+    while (iterations is None or i < iterations) and (
+            deadline is None or time.perf_counter() < deadline):
+        learner = None if i == 0 else actor_policy(actor_fn(model))
+        beta = beta_schedule(i)
+        rollout(learner, beta, labels)
+        loss = bc_fit(model, labels, epochs=epochs, batch_size=batch_size, rng=rng)
+        row: dict[str, Any] = {"iteration": i, "beta": beta, "labels": len(labels),
+                               "bc_loss": loss}
+        if validate is not None:
+            score = validate(actor_policy(actor_fn(model)))
+            row["val"] = score
+            if score >= best[0]:
+                best = (score, copy.deepcopy(model.actor.state_dict()))
+        if log is not None:
+            log(**row)
+        i += 1
+    if final_epochs:
+        loss = bc_fit(model, labels, epochs=final_epochs, batch_size=batch_size, rng=rng,
+                      cosine=True)
+        if log is not None:
+            log(iteration="final", labels=len(labels), bc_loss=loss)
+    elif best[1] is not None:
+        model.actor.load_state_dict(best[1])
+    return labels
+
+
+def _mixture(expert: Callable[[np.ndarray], np.ndarray], learner: PushPolicy | None,
+             beta: float, rng: np.random.Generator) -> PushPolicy:
+    def act(obs):
+        if learner is None or rng.random() < beta:
+            return expert(obs["observation"])
+        return learner(obs)
+    return act
+
+
+def _label(labels: LabelSet, scenario: Scenario, expert) -> Callable[[PushStep], None]:
+    def record(ps: PushStep) -> None:
+        labels.add(scenario, scale_obs(ps.obs), expert(ps.obs["observation"]), ps.action,
+                   scale_obs(ps.next_obs), ps.reward, bool(ps.info["harvest_success"]))
+    return record
+
+
+def push_rollout(env, world, scenes: list[Scenario], trials: int,
+                 rng: np.random.Generator, deadline: float | None = None) -> Rollout:
+    """The push's DAgger rollouts: `trials` trials on random training scenes."""
+    expert = PushExpert(world)
+
+    def rollout(learner, beta, labels) -> int:
+        n0 = len(labels)
+        for _ in range(trials):
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+            s = scenes[int(rng.integers(len(scenes)))]
+            push_trial(env, s, int(rng.integers(2**31 - 1)), _mixture(expert, learner, beta, rng),
+                       swallow=False, on_push_step=_label(labels, s, expert))
+        return len(labels) - n0
+    return rollout
+
+
+def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
+                  rng: np.random.Generator) -> Rollout:
+    """The grasp's DAgger rollouts: the learnt push hands over, the mixture grasps."""
+    expert = SwallowExpert(world)
+
+    def rollout(learner, beta, labels) -> int:
+        n0 = len(labels)
+        for _ in range(trials):
+            s = scenes[int(rng.integers(len(scenes)))]
+            push_trial(env, s, int(rng.integers(2**31 - 1)), push,
+                       grasp=_mixture(expert, learner, beta, rng),
+                       on_grasp_step=_label(labels, s, expert))
+        return len(labels) - n0
+    return rollout
+
+
+def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None = None) -> None:
+    """`imitation = "dagger"`: π_push, then π_grasp after it, learnt by DAgger on the run's
+    training scenes in its world through its training observer (module doc)."""
+    cfg = agent.cfg
+    env = agent.env.base
+    world = env.cfg
+    rng = np.random.default_rng(cfg.seed + 7)
+    scenes = agent.train_scenes
+    push_model, grasp_model = agent.low[R.PUSH], agent.low[R.GRASP]
+
+    def note(option):
+        return (lambda **row: log(option=option, **row)) if log else None
+
+    labels = dagger(push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng),
+                    epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
+                    iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
+                    log=note("push"))
+    _save(labels, Path(run_dir) / "dagger_push.npz")
+    push = actor_policy(actor_fn(push_model))
+    labels = dagger(grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng),
+                    epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
+                    iterations=max(1, cfg.dagger_iterations // 2),
+                    final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
+    _save(labels, Path(run_dir) / "dagger_grasp.npz")
+    agent.env.trial_over = True  # the option env starts a fresh trial next
+
+
+def _save(labels: LabelSet, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **labels.arrays())
+    tmp.replace(path)
