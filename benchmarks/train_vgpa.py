@@ -36,6 +36,7 @@ from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.perception import make_env
 from vgpa_cli.evaluation.protocol import evaluate
+from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way
 from vgpa_cli.reports.table1 import level_summary
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.build import build_agent
@@ -159,9 +160,25 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             return choose(env, obs)
 
         controller.choose = choosing  # type: ignore[method-assign]
+        start: dict[str, bool] = {}
+        begin = controller.begin_trial
+        need = {"roi": [0, 0], "way": [0, 0]}  # trials (starting so, of them with a push)
+
+        def beginning(env, begin=begin):  # measurement only: what the start holds, perceived
+            p = env.perceived
+            start["roi"] = bool(obstacles_in_roi(p.target, p.obstacles, env.cfg.task))
+            start["way"] = bool(obstacles_in_way(p.target, p.obstacles, env.cfg.task))
+            begin(env)
+
+        controller.begin_trial = beginning  # type: ignore[method-assign]
 
         def count(_result, c=controller) -> None:
             nonlocal pushes, reached, grasps_clear, captured_clear
+            pushed = any(o.option == 0 for o in c.options)
+            for key in need:
+                if start[key]:
+                    need[key][0] += 1
+                    need[key][1] += int(pushed)
             pushes += sum(o.option == 0 for o in c.options)
             reached += sum(o.option == 0 and o.achieved for o in c.options)
             for o, clear in zip(c.options, clear_at):
@@ -179,11 +196,17 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             "failures": {str(k): int(v) for k, v in
                          trials_df["failure_reason"].dropna().value_counts().items()},
             "pushes": pushes, "pushes_reaching_band": reached,
-            "grasps_on_clear_roi": grasps_clear, "clear_grasps_capturing": captured_clear}
+            "grasps_on_clear_roi": grasps_clear, "clear_grasps_capturing": captured_clear,
+            # issue 20: the trials whose start holds an obstacle in the perceived ROI (or in
+            # the grasp's way, under `chain`) and, of them, those the schedule pushed in
+            "roi_start_trials": need["roi"][0], "roi_start_pushed": need["roi"][1],
+            "way_start_trials": need["way"][0], "way_start_pushed": need["way"][1]}
         print(f"schedule {schedule:6s} " + "  ".join(
             f"{lvl} {out[schedule].get(lvl, math.nan):.1%}" for lvl in LEVELS)
             + f"  pushes {pushes} (sub-goal reached {reached})  grasps on a clear ROI "
-            f"{grasps_clear} (captured {captured_clear})  failures {out[schedule]['failures']}",
+            f"{grasps_clear} (captured {captured_clear})  failures {out[schedule]['failures']}"
+            f"  pushed in {need['roi'][1]}/{need['roi'][0]} trials starting with an ROI "
+            f"obstacle, {need['way'][1]}/{need['way'][0]} with one in the grasp's way",
             flush=True)
     env.close()
     return out
@@ -219,14 +242,18 @@ def write_markdown(path: Path, result: dict) -> None:
                   "method), the vision-guided module, or grasp only (state perception, test "
                   "trials):", "",
                   "| schedule | " + " | ".join(LEVELS) + " | pushes (sub-goal reached) | "
-                  "grasps begun on a clear ROI (captured) | failures |",
-                  "|---|" + "---|" * (len(LEVELS) + 3)]
+                  "grasps begun on a clear ROI (captured) | trials pushed: ROI obstacle at "
+                  "start / in the grasp's way | failures |",
+                  "|---|" + "---|" * (len(LEVELS) + 4)]
         for key, v in result["schedules"].items():
             fails = ", ".join(f"{k} {n}" for k, n in v["failures"].items()) or "–"
             lines.append(f"| {key} | " + " | ".join(
                 f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS)
                 + f" | {v['pushes']} ({v['pushes_reaching_band']}) | "
-                f"{v['grasps_on_clear_roi']} ({v['clear_grasps_capturing']}) | {fails} |")
+                f"{v['grasps_on_clear_roi']} ({v['clear_grasps_capturing']}) | "
+                f"{v.get('roi_start_pushed', '–')}/{v.get('roi_start_trials', '–')} · "
+                f"{v.get('way_start_pushed', '–')}/{v.get('way_start_trials', '–')} | "
+                f"{fails} |")
     lines += ["", "| epoch | episodes | env steps | high | low | D | wall s |",
               "|---|---|---|---|---|---|---|"]
     for r in result["curve"]:
@@ -240,7 +267,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--preset", default="default")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--method", default="vgpa", help="vgpa or an ablation (no-vg, no-paes)")
+    ap.add_argument("--method", default="vgpa",
+                    help="vgpa, an ablation (no-vg, no-paes) or a named extension (vgpa-demo, "
+                         "vgpa-dagger)")
     ap.add_argument("--config", default=None, help="JSON/TOML TrainConfig overrides (and a "
                                                    "[world] table), or inline JSON")
     ap.add_argument("--db", default="sqlite:///runs/bench.db")

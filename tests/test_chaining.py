@@ -165,3 +165,80 @@ def test_chain_push_ends_in_the_grasps_initiation_set():
             assert env.in_initiation_set() or env.vision_guided_option() == R.PUSH
     env.close()
     assert reached >= 5
+
+
+def test_table1_names_a_chain_world_by_its_push_goal():
+    from vgpa_cli.reports.table1 import world_label
+
+    assert world_label({}) == "default"
+    assert world_label({"task": {"push_goal": "chain"}}) == "push_goal=chain"
+    other = world_label({"task": {"push_goal": "chain", "stay_put": 0.02}})
+    assert other not in ("default", "push_goal=chain") and len(other) == 8
+
+
+def test_expert_labels_never_come_from_the_test_split():
+    from vgpa_cli.agents.imitation import LabelSet
+    from vgpa_cli.training.dagger import push_rollout
+
+    test = load_suite("scenarios/test")[:2]
+    env = StrawberryHarvestEnv(scenarios=test, world_config=WorldConfig.from_dict(
+        {"task": {"push_goal": "chain"}}))
+    labels = LabelSet()
+    rollout = push_rollout(env, env.cfg, test, trials=2, rng=np.random.default_rng(0))
+    with pytest.raises(Exception, match="training scenes only"):
+        rollout(None, 1.0, labels)
+    env.close()
+
+
+def test_behaviour_cloning_fits_the_expert_and_dagger_is_deterministic():
+    """Behaviour cloning on one scene's expert pushes cuts the actor's error against the
+    expert several-fold; two DAgger iterations with one seed give the same labels and the
+    same weights twice."""
+    import torch as th
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from vgpa_cli.agents.imitation import LabelSet, actor_fn, bc_fit
+    from vgpa_cli.agents.low_level import OptionEnv
+    from vgpa_cli.training.build import build_low, schedule_for
+    from vgpa_cli.training.config import preset_config
+    from vgpa_cli.training.dagger import dagger, push_rollout
+
+    world = WorldConfig.from_dict({"task": {"push_goal": "chain"}})
+    scenes = [s for s in load_suite("scenarios/train") if s.id == "train-moderate-014"]
+    cfg = preset_config("smoke", low_net=[64, 64])
+    keys = ("observation", "achieved_goal", "desired_goal")
+
+    def model_and_env():
+        env = StrawberryHarvestEnv(scenarios=scenes, world_config=world)
+        th.manual_seed(0)
+        return build_low(cfg, DummyVecEnv([lambda: OptionEnv(env)]), R.PUSH,
+                         schedule_for(cfg, [0.0, 0.0])), env
+
+    model, env = model_and_env()
+    labels = LabelSet()
+    push_rollout(env, world, scenes, 2, np.random.default_rng(0))(None, 1.0, labels)
+    data = labels.arrays()
+
+    def error():
+        act = actor_fn(model)
+        return float(np.mean([np.abs(act({k: data[f"obs.{k}"][i:i + 1] for k in keys})
+                                     - data["actions"][i]).mean() for i in range(len(labels))]))
+
+    before = error()
+    bc_fit(model, labels, epochs=1500, batch_size=64, rng=np.random.default_rng(0), cosine=True)
+    assert len(labels) > 20 and error() < 0.3 * before
+    env.close()
+
+    def run():
+        model, env = model_and_env()
+        rng = np.random.default_rng(3)
+        labels = dagger(model, push_rollout(env, world, scenes, 1, rng), epochs=2,
+                        batch_size=64, rng=rng, iterations=2)
+        env.close()
+        return model, labels
+
+    (m1, l1), (m2, l2) = run(), run()
+    assert np.array_equal(l1.arrays()["actions"], l2.arrays()["actions"])
+    assert np.array_equal(l1.arrays()["taken"], l2.arrays()["taken"])
+    for a, b in zip(m1.actor.parameters(), m2.actor.parameters()):
+        assert th.equal(a, b)

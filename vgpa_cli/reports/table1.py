@@ -30,6 +30,7 @@ runs of one method (seeds) are pooled.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -87,6 +88,11 @@ def world_label(world_config) -> str:
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:8]
     if world == WorldConfig():
         return "default"
+    # a world that differs only in the push's sub-goal is named by it (issue 20)
+    base = WorldConfig()
+    if world.task.push_goal != base.task.push_goal and dataclasses.replace(
+            world, task=dataclasses.replace(world.task, push_goal=base.task.push_goal)) == base:
+        return f"push_goal={world.task.push_goal}"
     text = json.dumps(world.to_dict(), sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
