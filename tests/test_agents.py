@@ -274,3 +274,29 @@ def test_controller_schedules_take_options_from_vision_or_grasp_only():
     with pytest.raises(ValueError, match="schedule"):
         HierarchicalController(high=None, actors=actors, caps={}, schedule="oracle")
     env.close()
+
+
+def test_option_returns_by_hand_and_their_target():
+    """`high_returns = "option"`: three steps of one option (r = −1 each, γ = 0.9) are
+    stored with their returns to the option's end (−2.71, −1.9, −1) and discounts (0.729,
+    0.81, 0.9), all bootstrapping from where the option ended; the target then adds
+    discount·U there."""
+    from vgpa_cli.training.episode import store_option_returns
+
+    agent = DIOL(obs_dim=1, hidden=(4,), gamma=0.9, buffer_size=10)
+    goal = np.array([0.0, 1.0])
+    seg = [(np.array([float(t)]), -1.0, np.array([t + 1.0]), t == 2, False) for t in range(3)]
+    store_option_returns(agent, goal, 0, seg, 0.9)
+    b = agent.buffer
+    np.testing.assert_allclose(b.reward[:3], [-1.0, -1.9, -2.71])
+    np.testing.assert_allclose(b.discount[:3], [0.9, 0.81, 0.729])
+    np.testing.assert_allclose(b.obs[:3, 0], [2.0, 1.0, 0.0])
+    assert (b.next_obs[:3, 0] == 3.0).all() and b.ended[:3].all()
+    # target of the first state: −2.71 + 0.729·max over options at the end (both nets −5, −2)
+    q = th.tensor([[-5.0, -2.0]])
+    y = diol_target(th.tensor([-2.71]), th.tensor([0.0]), th.tensor([1.0]), th.tensor([0]),
+                    q, q, 0.9, th.tensor([0.729]))
+    np.testing.assert_allclose(y.numpy(), [-2.71 - 0.729 * 2.0], rtol=1e-6)
+    # a one-step transition without a discount is the old target exactly
+    agent.store(np.array([0.0]), goal, 1, -1.0, np.array([1.0]), ended=False, done=False)
+    assert b.discount[3] == pytest.approx(0.9)

@@ -9,6 +9,16 @@ the option that ran and whether it ended at s′ (β). The intra-option target i
 with two Q networks and their soft-updated targets (the min of the two target values: clipped
 double Q), a Huber loss and ε-greedy acting. Rewards are Eq. 7's 0/−1, so every value lies in
 [−1/(1 − γ), 0]: the clamp only removes what bootstrapping errors add.
+
+A transition may also carry a multi-step return (`TrainConfig.high_returns = "option"`): the
+discounted rewards from its step to the end of its option, with s′ the state where the
+option ended and the discount γ^k of the k steps between (`discount`; one step: γ). The
+target is then `R + discount·(1 − done)·min(U₁, U₂)`: every step of an option still updates
+Q(s, o) (intra-option), but a push of 40 steps bootstraps from where it ended rather than
+through 40 one-step links — with γ = 0.99 a one-step chain of that length needs hundreds of
+sweeps to carry the hand-over's value back to the push's first state (measured: after 100
+epochs the push's values sat at the floor −1/(1 − γ) while pushes harvested 82 % of the
+time, docs/decisions.md).
 """
 
 from __future__ import annotations
@@ -34,14 +44,17 @@ class DiolBatch:
     next_obs: th.Tensor
     ended: th.Tensor
     done: th.Tensor
+    discount: th.Tensor
 
 
 class OptionReplay:
-    """A ring buffer of intra-option transitions (s, g^H, o, r, s′, β, done) as numpy arrays."""
+    """A ring buffer of intra-option transitions (s, g^H, o, r, s′, β, done, discount) as
+    numpy arrays."""
 
-    FIELDS = ("obs", "goal", "option", "reward", "next_obs", "ended", "done")
+    FIELDS = ("obs", "goal", "option", "reward", "next_obs", "ended", "done", "discount")
 
-    def __init__(self, size: int, obs_dim: int, goal_dim: int) -> None:
+    def __init__(self, size: int, obs_dim: int, goal_dim: int, gamma: float = 0.95) -> None:
+        self.gamma = float(gamma)
         self.size = int(size)
         self.obs = np.zeros((size, obs_dim), np.float32)
         self.goal = np.zeros((size, goal_dim), np.float32)
@@ -50,6 +63,7 @@ class OptionReplay:
         self.next_obs = np.zeros((size, obs_dim), np.float32)
         self.ended = np.zeros(size, np.float32)
         self.done = np.zeros(size, np.float32)
+        self.discount = np.full(size, self.gamma, np.float32)
         self.pos = 0
         self.full = False
 
@@ -57,11 +71,12 @@ class OptionReplay:
         return self.size if self.full else self.pos
 
     def add(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
-            done: bool) -> None:
+            done: bool, discount: float | None = None) -> None:
         i = self.pos
         self.obs[i], self.goal[i], self.option[i] = obs, goal, option
         self.reward[i], self.next_obs[i] = reward, next_obs
         self.ended[i], self.done[i] = float(ended), float(done)
+        self.discount[i] = self.gamma if discount is None else float(discount)
         self.pos = (i + 1) % self.size
         self.full = self.full or self.pos == 0
 
@@ -78,18 +93,22 @@ class OptionReplay:
         with np.load(path) as d:
             n = len(d["obs"])
             for f in self.FIELDS:
-                getattr(self, f)[:n] = d[f]
+                if f in d.files:  # a buffer saved before `discount` existed: one step each
+                    getattr(self, f)[:n] = d[f]
             self.pos, self.full = int(d["pos"]), bool(d["full"])
 
 
 def diol_target(reward: th.Tensor, done: th.Tensor, ended: th.Tensor, option: th.Tensor,
-                q1_next: th.Tensor, q2_next: th.Tensor, gamma: float) -> th.Tensor:
+                q1_next: th.Tensor, q2_next: th.Tensor, gamma: float,
+                discount: th.Tensor | None = None) -> th.Tensor:
     """The intra-option, clipped double-Q target y for a batch (q*_next: target nets at s′,
-    shape (batch, options)); see the module docstring."""
+    shape (batch, options)); `discount` per row (γ^k of a k-step return; None: γ, one step);
+    see the module docstring."""
     def u(q: th.Tensor) -> th.Tensor:
         cont = q.gather(1, option.view(-1, 1)).squeeze(1)
         return (1.0 - ended) * cont + ended * q.max(dim=1).values
-    y = reward + gamma * (1.0 - done) * th.min(u(q1_next), u(q2_next))
+    d = gamma if discount is None else discount
+    y = reward + d * (1.0 - done) * th.min(u(q1_next), u(q2_next))
     return y.clamp(-1.0 / (1.0 - gamma), 0.0)
 
 
@@ -109,7 +128,7 @@ class DIOL:
         self.q2_target = copy.deepcopy(self.q2)
         params = list(self.q1.parameters()) + list(self.q2.parameters())
         self.optimizer = th.optim.Adam(params, lr=lr)
-        self.buffer = OptionReplay(buffer_size, obs_dim, goal_dim)
+        self.buffer = OptionReplay(buffer_size, obs_dim, goal_dim, gamma)
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
 
@@ -136,8 +155,8 @@ class DIOL:
 
     # ------------------------------------------------------------------ learning
     def store(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
-              done: bool) -> None:
-        self.buffer.add(obs, goal, option, reward, next_obs, ended, done)
+              done: bool, discount: float | None = None) -> None:
+        self.buffer.add(obs, goal, option, reward, next_obs, ended, done, discount)
 
     def train(self, gradient_steps: int) -> float | None:
         """`gradient_steps` Huber-loss updates of both nets, each followed by a soft target
@@ -151,7 +170,7 @@ class DIOL:
             x_next = th.cat([b.next_obs, b.goal], dim=1)
             with th.no_grad():
                 y = diol_target(b.reward, b.done, b.ended, b.option, self.q1_target(x_next),
-                                self.q2_target(x_next), self.gamma)
+                                self.q2_target(x_next), self.gamma, b.discount)
             q1 = self.q1(x).gather(1, b.option.view(-1, 1)).squeeze(1)
             q2 = self.q2(x).gather(1, b.option.view(-1, 1)).squeeze(1)
             loss = F.smooth_l1_loss(q1, y) + F.smooth_l1_loss(q2, y)

@@ -97,6 +97,11 @@ class TrainConfig:
     """Soft target update rate of DIOL."""
     high_update_ratio: float = 0.1
     """DIOL gradient steps per env step, after each episode (paper line 25)."""
+    high_returns: str = "step"
+    """DIOL's targets: `step` — the one-step intra-option target of the universal option
+    framework (every primitive step bootstraps from the next); `option` — every step's
+    discounted return to the end of its option, bootstrapping where the option ended
+    (`agents.diol`): a long push's value reaches its first state in one backup."""
     epsilon: tuple[float, float] = (0.5, 0.05)
     """ε-greedy of the high level: from the first to the second value, linearly over epochs."""
     separate_goal_prob: float = 0.2
@@ -182,7 +187,12 @@ class TrainConfig:
     """Epochs of the final fit on all labels (learning rate annealed)."""
     low_updates: bool = True
     """Algorithm 1 trains the low level by DDPG + HER after each episode (line 24); false
-    keeps it as initialised (`vgpa-dagger`: its DAgger policies)."""
+    keeps it as initialised (`vgpa-dagger`: its DAgger policies). An imitation-started low
+    level that goes on training keeps the expert's own transitions in every batch with the
+    Q-filtered BC loss (DDPGfD: `agents.demo`), its critics first pretrained on them."""
+    critic_pretrain_steps: int = 2000
+    """Policy-evaluation steps of each critic on the expert's transitions before fine-tuning
+    (an imitation-started run with `low_updates`)."""
 
     # -- domain randomisation (issue 15)
     randomize: str = ""
@@ -220,6 +230,7 @@ class TrainConfig:
             (1 <= self.demo_batch < self.low_batch_size,
              "demo_batch must lie in [1, low_batch_size)"),
             (self.imitation in ("", "dagger"), "imitation must be '' or 'dagger'"),
+            (self.high_returns in ("step", "option"), "high_returns must be 'step' or 'option'"),
             (self.dagger_iterations >= 1 and self.dagger_trials >= 1
              and self.dagger_epochs >= 1 and self.dagger_final_epochs >= 0,
              "dagger_iterations, dagger_trials, dagger_epochs must be ≥ 1 "

@@ -69,6 +69,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         obs = env.begin_option(option)
         record = {"option": option, "source": source, "steps": 0, "achieved": False}
         furthest: tuple[float, object] = (MID_PUSH_FROM, None)  # (offset, world) of a push
+        segment: list[tuple] = []  # the option's high-level steps (`high_returns = "option"`)
         while True:                                                       # line 12
             action, buffer_action = sb3.behaviour_action(low, obs, cfg.learning_starts)  # 13
             next_obs, reward, term, trunc, info = env.step(action)        # line 14
@@ -84,14 +85,20 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             goal_met = r_high == 0.0
             failed = env.trial_over and not info["harvest_success"] and (
                 info["failure_reason"] != "timeout")
-            high.store(s_high, goal, option, floor if failed else r_high, s_next,
-                       ended=option_over, done=goal_met or failed)
+            step = (s_high, floor if failed else r_high, s_next, option_over,
+                    goal_met or failed)
+            if cfg.high_returns == "option":
+                segment.append(step)
+            else:
+                high.store(s_high, goal, option, step[1], s_next, ended=option_over,
+                           done=step[4])
             s_high, obs = s_next, next_obs
             if option == R.PUSH and agent.curriculum.midpush > 0 and not option_over:
                 furthest = _further(env, obs, furthest)
             if option_over or goal_met:
                 record["achieved"] = bool(info["is_success"])
                 break
+        store_option_returns(high, goal, option, segment, cfg.high_gamma)
         if goal_met and not option_over:
             # a separation episode stopped mid-option: close the HER episode there
             sb3.close_her_episode(low.replay_buffer)
@@ -105,6 +112,20 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
     return EpisodeResult(scenario, vision_guided, goal, int(bool(info["harvest_success"])),
                          info["failure_reason"], steps, options,
                          start=start.kind if start else "scenario")
+
+
+def store_option_returns(high, goal, option: int, segment: list[tuple], gamma: float) -> None:
+    """An option's high-level steps (s, r, s′, ended, done), each stored with its discounted
+    return to the option's end and s′ the state it ended in (`agents.diol`: the target
+    bootstraps there with γ^k, k the steps between)."""
+    if not segment:
+        return
+    _, _, s_end, ended, done = segment[-1]
+    ret, discount = 0.0, 1.0
+    for s, r, _, _, _ in reversed(segment):
+        ret = r + gamma * ret
+        discount *= gamma
+        high.store(s, goal, option, ret, s_end, ended=ended, done=done, discount=discount)
 
 
 MID_PUSH_FROM = 0.010
