@@ -203,13 +203,14 @@ def test_interface_follows_the_world_it_is_given(rise):
     assert doc["goal"]["desired"]["push"][R.I_OFFSET] == pytest.approx(0.055)
 
 
-@pytest.mark.parametrize("push_offset", ["x", "lateral"])
+@pytest.mark.parametrize("push_offset", ["x", "lateral", "chain"])
 def test_termination_tests_equal_the_envs_along_scripted_trials(rise, push_offset):
     """interface.json's tests, on the observation vector alone, give the env's own
     `perceived_reached()` at every step of scripted push-then-grasp trials, reached pushes
-    and the final capture included."""
+    and the final capture included — for Eq. 8 by either measure, and for the `chain` box."""
     _, record, _ = rise
-    world = WorldConfig.from_dict({"task": {"push_offset": push_offset}})
+    task = ({"push_goal": "chain"} if push_offset == "chain" else {"push_offset": push_offset})
+    world = WorldConfig.from_dict({"task": task})
     doc = I.build_interface(dataclasses.replace(policy_of_run(record), world=world),
                             {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
     seen = {(o, r) for o in (R.PUSH, R.GRASP) for r in (True, False)}

@@ -262,6 +262,8 @@ def _option(option: int, task, cap: int) -> dict[str, Any]:
            "equation": "stay put",
            "text": f"‖target_displacement‖ ≤ {task.stay_put * 1000:g} mm (task.stay_put): a "
                    f"sub-goal reached by knocking the target is a miss"}
+    if option == R.PUSH and task.push_goal == "chain":
+        return _option_doc(option, task, cap, _chain_conditions(task) + [put, tilt])
     if option == R.PUSH:
         lo, hi = task.push_band
         lateral = task.push_offset == "lateral"
@@ -277,11 +279,41 @@ def _option(option: int, task, cap: int) -> dict[str, Any]:
         first = {"measure": "norm", "slot": "ee_minus_target", "max": task.capture_distance,
                  "unit": "m", "equation": "Eq. 9",
                  "text": f"‖ee_minus_target‖ ≤ {task.capture_distance * 1000:g} mm"}
+    return _option_doc(option, task, cap, [first, put, tilt])
+
+
+def _chain_conditions(task) -> list[dict[str, Any]]:
+    """`task.push_goal = "chain"`: the fitted box of `envs.chaining` as conditions on the
+    observation: the handled obstacle's horizontal distance from the target's axis, and the
+    cup's offset along and across the direction to it."""
+    lo, hi = task.chain_offset
+    a_lo, a_hi = task.chain_along
+    req = {"unit": "m", "requires": "handled_present", "equation": "chain"}
+    return [
+        {"measure": "horizontal_norm", "slot": "handled_minus_target", "min": lo, "max": hi,
+         **req, "text": f"{lo * 1000:g} mm ≤ hypot(dx, dy) of handled_minus_target ≤ "
+                        f"{hi * 1000:g} mm (the grasp's initiation set, fitted: "
+                        f"task.chain_offset), with handled_present = 1"},
+        {"measure": "along", "slot": "ee_minus_target", "toward": "handled_minus_target",
+         "min": a_lo, "max": a_hi, **req,
+         "text": f"{a_lo * 1000:g} mm ≤ the cup's horizontal offset from the target's axis "
+                 f"along the direction to the handled obstacle ≤ {a_hi * 1000:g} mm "
+                 f"(task.chain_along)"},
+        {"measure": "across_abs", "slot": "ee_minus_target", "toward": "handled_minus_target",
+         "max": task.chain_across, **req,
+         "text": f"|the cup's horizontal offset across that direction| ≤ "
+                 f"{task.chain_across * 1000:g} mm (task.chain_across)"},
+    ]
+
+
+def _option_doc(option: int, task, cap: int, conditions: list[dict[str, Any]]
+                ) -> dict[str, Any]:
+    name = R.OPTION_NAMES[option]
     return {
         "index": option, "name": name, "network": N.NETWORKS[name],
         "desired_goal": [float(v) for v in R.desired_goal(option, task)],
         "cap_steps": cap,
-        "termination": {"all": [first, put, tilt],
+        "termination": {"all": conditions,
                         "text": f"before each action, the running {name} has ended if "
                                 f"every condition holds on the current observation (bounds "
                                 f"inclusive) or it has already taken {cap} actions "
@@ -304,8 +336,12 @@ def _perception(task) -> dict[str, Any]:
         "handled_track_m": HANDLED_TRACK,
         "target_first_seen": "target_displacement is measured from the perceived target "
                              "centre of the trial's first frame",
-        "vision_guided_option": "push if any perceived obstacle is inside the ROI, else "
-                                "grasp (Sec. III-B; for reference: pi_high decides here)",
+        "vision_guided_option": (
+            "push if any perceived obstacle is inside the ROI, else grasp (Sec. III-B; for "
+            "reference: pi_high decides here)" if task.push_goal != "chain" else
+            f"push if a perceived obstacle inside the ROI hangs nearer the target's axis "
+            f"than {task.chain_clear * 1000:g} mm (task.chain_clear: the rising wall deflects "
+            f"the others), else grasp (for reference: pi_high decides here)"),
     }
 
 

@@ -128,6 +128,11 @@ def _holds(cond: dict[str, Any], obs: np.ndarray, slots: dict[str, slice]) -> bo
         q = float(np.sqrt(np.sum(v * v)))
     elif measure == "tilt":
         q = math.acos(max(-1.0, min(1.0, math.cos(v[0]) * math.cos(v[1]))))
+    elif measure in ("along", "across_abs"):  # in the horizontal frame toward another slot
+        u = obs[slots[cond["toward"]]]
+        n = math.hypot(u[0], u[1])
+        ux, uy = (u[0] / n, u[1] / n) if n > 1e-9 else (1.0, 0.0)
+        q = v[0] * ux + v[1] * uy if measure == "along" else abs(-v[0] * uy + v[1] * ux)
     else:
         raise ValueError(f"unknown measure '{measure}' in {INTERFACE_FILE}")
     return q <= cond["max"] + EPS and ("min" not in cond or q >= cond["min"] - EPS)
