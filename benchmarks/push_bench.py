@@ -50,7 +50,7 @@ def evaluate(policy, world: WorldConfig, suite: str, trials: int, perception: st
                             max_pushes=3 if policy else 0)
     env.close()
     return {"summary": summarise(records), "eval_s": time.perf_counter() - t0,
-            "suite": suite, "trials": trials, "perception": perception}
+            "suite": suite, "eval_trials": trials, "perception": perception}
 
 
 def run_one(arm: str, goal: str, seed: int, minutes: float, overrides: dict, tag: str,
@@ -102,7 +102,8 @@ def table() -> None:
              "seeds (each seed's value in brackets).", "",
              "| arm | sub-goal | seeds | pushes reaching sub-goal (true / perceived) | "
              "hand-overs in initiation set | harvest slight / moderate / dense / **all** | "
-             "train min | trials |", "|---|---|---:|---|---|---|---:|---:|"]
+             "weakest level, worst seed | train min | training trials |",
+             "|---|---|---:|---|---|---|---:|---:|---:|"]
     for (arm, goal, tag), rs in sorted(groups.items()):
         def m(level, key):
             v = [r["summary"][level][key] for r in rs if level in r["summary"]]
@@ -117,6 +118,7 @@ def table() -> None:
             f"{100 * m('all', 'reached_true'):.1f} / {100 * m('all', 'reached_perceived'):.1f} | "
             f"{100 * m('all', 'handover_in_set'):.1f} ({each('all', 'handover_in_set')}) | "
             f"{harvest} / **{100 * m('all', 'harvest'):.1f}** ({each('all', 'harvest')}) | "
+            f"{100 * min(r['summary'][lvl]['harvest'] for r in rs for lvl in LEVELS[:3]):.1f} | "
             f"{np.mean([r.get('train_s', 0) for r in rs]) / 60:.1f} | "
             f"{np.mean([r.get('trials', 0) for r in rs]):.0f} |")
     Path("reports").mkdir(exist_ok=True)

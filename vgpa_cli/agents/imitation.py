@@ -65,6 +65,18 @@ class LabelSet:
         self.rewards.append(float(reward))
         self.dones.append(float(done))
 
+    @classmethod
+    def from_arrays(cls, data: dict[str, np.ndarray]) -> LabelSet:
+        """The set `arrays()` wrote."""
+        out = cls()
+        for k in KEYS:
+            out.obs[k] = list(data[f"obs.{k}"])
+            out.next_obs[k] = list(data[f"next_obs.{k}"])
+        out.actions, out.taken = list(data["actions"]), list(data["taken"])
+        out.rewards = [float(r) for r in data["rewards"]]
+        out.dones = [float(d) for d in data["dones"]]
+        return out
+
     def arrays(self) -> dict[str, np.ndarray]:
         out = {f"obs.{k}": np.stack(v) for k, v in self.obs.items()}
         out |= {f"next_obs.{k}": np.stack(v) for k, v in self.next_obs.items()}
@@ -141,7 +153,7 @@ def pretrain_critic(model, labels: LabelSet, steps: int, batch_size: int = 256) 
         model.critic.optimizer.step()
         polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
     model.critic.set_training_mode(False)
-    return float(loss)
+    return float(loss.detach())
 
 
 def actor_fn(model) -> Callable[[dict[str, np.ndarray]], np.ndarray]:

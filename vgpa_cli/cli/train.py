@@ -60,6 +60,11 @@ class RichProgress:
             f"{row['low_success']:6.1%}  D={row['vg_episodes']:<3} episodes "
             f"{row['episodes_total']:<6} steps {row['env_steps_total']:<8}{s}")
 
+    def note(self, **row: Any) -> None:
+        """A line of a phase before the epochs (`vgpa-dagger`'s DAgger iterations)."""
+        self.bar.console.print("  ".join(
+            f"{k} {v:.4f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+
     def stop(self) -> None:
         if self.bar.live.is_started:  # stopping a display never started prints a blank line
             self.bar.stop()

@@ -107,7 +107,8 @@ class Agent:
 
     def load_parts(self, folder: Path) -> None:
         for j, sub in LOW_FOLDERS.items():
-            self.low[j] = sb3_adapter.load_model(PaesDDPG, folder / sub, self.vec_env)  # type: ignore[assignment]
+            self.low[j] = sb3_adapter.load_model(low_class(self.cfg), folder / sub,  # type: ignore[assignment]
+                                                 self.vec_env)
         self.high.load(folder)
         saved = th.load(folder / "best_actors.pt", weights_only=False)
         for j, state in saved.items():
@@ -188,16 +189,27 @@ def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None,
                      grasp_cap=cfg.grasp_cap)
 
 
+def learns_from_demos(cfg: TrainConfig) -> bool:
+    """Whether the low level's updates draw on a demonstration buffer: `vgpa-demo`, and an
+    imitation-started run whose low level Algorithm 1 goes on training (DDPGfD)."""
+    return cfg.demo or bool(cfg.imitation and cfg.low_updates)
+
+
+def low_class(cfg: TrainConfig) -> type[PaesDDPG]:
+    """The SB3 class of a run's low-level models (a resume must load the same)."""
+    if learns_from_demos(cfg):
+        from vgpa_cli.agents.demo import DemoDDPG
+
+        return DemoDDPG
+    return PaesDDPG
+
+
 def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
               schedule: PaesSchedule) -> PaesDDPG:
     """The low-level policy of option `stage`: SB3 DDPG + HER (`future`), PAES acting, an
     asymmetric actor-critic (the actor reads only the perceived observation and the goal)."""
-    cls: type[PaesDDPG] = PaesDDPG
-    extra: dict = {}
-    if cfg.demo:
-        from vgpa_cli.agents.demo import DemoDDPG
-
-        cls, extra = DemoDDPG, {"demo_batch": cfg.demo_batch}
+    cls = low_class(cfg)
+    extra: dict = {"demo_batch": cfg.demo_batch} if learns_from_demos(cfg) else {}
     model = cls(
         AsymmetricPolicy, vec_env,
         learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
@@ -220,6 +232,11 @@ def attach_demos(agent: Agent, run_dir: Path) -> None:
     on the run's own training scenes (`DEMO_TRIALS` trials each, the protocol's trial starts;
     successful trials only are used)."""
     cfg = agent.cfg
+    if cfg.imitation and cfg.low_updates:  # the imitation phase's own transitions
+        from vgpa_cli.training.dagger import attach_imitation_demos
+
+        attach_imitation_demos(agent, run_dir)
+        return
     if not cfg.demo:
         return
     from vgpa_cli.agents.demo import load_demo_buffers

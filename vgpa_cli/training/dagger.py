@@ -33,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from vgpa_cli.agents.experts import PushExpert, SwallowExpert
-from vgpa_cli.agents.imitation import LabelSet, actor_fn, bc_fit, beta_schedule
+from vgpa_cli.agents.imitation import (
+    LabelSet, actor_fn, bc_fit, beta_schedule, pretrain_critic,
+)
 from vgpa_cli.agents.low_level import scale_obs
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.agents.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
@@ -154,7 +156,47 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
                     iterations=max(1, cfg.dagger_iterations // 2),
                     final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
     _save(labels, Path(run_dir) / "dagger_grasp.npz")
+    if cfg.low_updates:  # fine-tuning follows: critics that rate the cloned behaviour
+        for j, name in ((R.PUSH, "push"), (R.GRASP, "grasp")):
+            demos = LabelSet.from_arrays(expert_transitions(
+                load_labels(Path(run_dir) / f"dagger_{name}.npz")))
+            pretrain_critic(agent.low[j], demos, steps=cfg.critic_pretrain_steps,
+                            batch_size=cfg.low_batch_size)
     agent.env.trial_over = True  # the option env starts a fresh trial next
+
+
+def expert_transitions(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Of labelled steps (`LabelSet.arrays()`), those the expert itself took: its own
+    transitions (DAgger's learner steps label states; they are no transitions of the
+    expert)."""
+    own = np.all(np.isclose(data["taken"], data["actions"]), axis=1)
+    return {k: v[own] for k, v in data.items()}
+
+
+def load_labels(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def demo_buffer(data: dict[str, np.ndarray]):
+    """A `DemoBuffer` of expert transitions (`expert_transitions`' arrays)."""
+    from vgpa_cli.agents.demo import DemoBuffer
+
+    keys = ("observation", "achieved_goal", "desired_goal")
+    return DemoBuffer(obs={k: data[f"obs.{k}"] for k in keys},
+                      next_obs={k: data[f"next_obs.{k}"] for k in keys},
+                      actions=data["taken"], rewards=data["rewards"])
+
+
+def attach_imitation_demos(agent, run_dir: Path) -> None:
+    """An imitation-started run that goes on training its low level: each option's model
+    draws on the expert's own transitions of its DAgger phase (DDPGfD, `agents.demo`), read
+    from the run's folder (so a resumed run has them again)."""
+    for j, name in ((R.PUSH, "push"), (R.GRASP, "grasp")):
+        model = agent.low[j]
+        model.demos = demo_buffer(expert_transitions(
+            load_labels(Path(run_dir) / f"dagger_{name}.npz")))
+        model.demo_rng = np.random.default_rng(agent.cfg.seed + 100 + j)
 
 
 def _save(labels: LabelSet, path: Path) -> None:

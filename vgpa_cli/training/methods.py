@@ -86,6 +86,12 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
             "low_updates": False, "curriculum": False}),
+    Method("vgpa-dagger-ft", TRAINED, "vgpa-dagger whose DAgger low level Algorithm 1 goes "
+           "on training by DDPG + HER with the expert's transitions in every batch and a "
+           "Q-filtered BC loss (DDPGfD: Vecerik et al. 2017, Nair et al. 2018): a named "
+           "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
+           {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
+            "low_updates": True, "curriculum": False}),
     Method("hac", TRAINED, "two-level Hierarchical Actor-Critic (Levy et al.)",
            "vgpa_cli.training.hac_loop:train_hac", "vgpa_cli.agents.hac:load_hac_controller",
            _PLAIN),

@@ -20,6 +20,8 @@ termination.
   asked at any state: iteration i rolls the push out with the expert acting with probability
   0.5^i, labels every visited push state with the expert's action, aggregates, refits; the
   iteration whose policy harvests most on the validation scenes (with the swallow) is kept.
+- `dagger-ddpg` — (c) and (d) combined: DAgger for `DAGGER_SECONDS` of the budget, then
+  the critic evaluated on the expert's own transitions and the `bc-ddpg` fine-tuning.
 - `tqc` — (e): sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings scaled to the budget
   (γ 0.95, lr 1e-3, τ 0.05, 2 critics, 256×256 instead of 512×512×512, batch 256 instead of
   2048). Its policy is sb3-contrib's own `MultiInputPolicy`, whose actor also reads the true
@@ -42,7 +44,6 @@ from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.agents import sb3_adapter as sb3
-from vgpa_cli.agents.demo import DemoBuffer
 from vgpa_cli.agents.imitation import LabelSet, actor_fn, bc_fit, pretrain_critic
 from vgpa_cli.agents.low_level import OptionEnv, scale_obs
 from vgpa_cli.config import WorldConfig
@@ -53,9 +54,9 @@ from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import build_low, make_harvest_env, pick_scenarios, schedule_for
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import validation_seed
-from vgpa_cli.training.dagger import dagger, push_rollout
+from vgpa_cli.training.dagger import dagger, demo_buffer, expert_transitions, push_rollout
 
-ARMS = ("ddpg", "bc-ddpg", "dagger", "tqc")
+ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc")
 VALIDATE_EVERY = 25
 """Training trials between two greedy validations (PAES's S; DAgger's model selection)."""
 DAGGER_TRIALS = 60
@@ -66,6 +67,8 @@ DAGGER_FINAL_EPOCHS = 60
 """...and of the final fit on all of them, the learning rate annealed (`bc_fit`)."""
 DEMO_SECONDS = 0.15
 """Share of the `bc-ddpg` budget spent recording the expert's demonstrations."""
+DAGGER_SECONDS = 0.4
+"""Share of the `dagger-ddpg` budget spent in DAgger before the RL fine-tuning."""
 
 
 @dataclass
@@ -157,7 +160,7 @@ def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
                     policy_kwargs=dict(net_arch=[256, 256], n_critics=2), seed=cfg.seed,
                     verbose=0, device="cpu")
         return sb3.silence(model)
-    cfg = cfg.replace(paes_guide="none", demo=arm == "bc-ddpg")
+    cfg = cfg.replace(paes_guide="none", demo=arm in ("bc-ddpg", "dagger-ddpg"))
     return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
 
 
@@ -175,8 +178,8 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
     cfg = bench.cfg
     vec_env = _option_vec_env(bench)
     model = _rl_model(arm, bench, vec_env)
-    if arm == "bc-ddpg":
-        _start_from_demonstrations(model, bench, deadline)
+    if arm in ("bc-ddpg", "dagger-ddpg"):
+        _start_from_demonstrations(model, bench, deadline, dagger=arm == "dagger-ddpg")
     success = 0.0
     while time.perf_counter() < deadline:
         steps = 0
@@ -207,30 +210,37 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
     return model
 
 
-def _start_from_demonstrations(model, bench: Bench, deadline: float) -> None:
-    """`bc-ddpg`: the expert's demonstrations (a share of the budget), the actor cloned, the
-    critic evaluated on them, and the demonstrations as the model's demo buffer."""
-    labels = LabelSet()
+def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: bool) -> None:
+    """`bc-ddpg`: the expert's demonstrations (a share of the budget) and the actor cloned
+    from them; `dagger-ddpg`: DAgger instead (a larger share). Then the critic evaluated on
+    the expert's own transitions, which become the model's demo buffer (DDPGfD)."""
     budget = deadline - time.perf_counter()
-    push_rollout(bench.env, bench.world, bench.scenes, 10_000, bench.rng,
-                 deadline=time.perf_counter() + DEMO_SECONDS * budget)(None, 1.0, labels)
-    bench.push_steps += len(labels)
-    loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
-    closs = pretrain_critic(model, labels, steps=2000, batch_size=bench.cfg.low_batch_size)
-    data = labels.arrays()
-    keys = ("observation", "achieved_goal", "desired_goal")
-    model.demos = DemoBuffer(obs={k: data[f"obs.{k}"] for k in keys},
-                             next_obs={k: data[f"next_obs.{k}"] for k in keys},
-                             actions=data["taken"], rewards=data["rewards"])
+    if dagger:
+        labels = _run_dagger(model, bench, time.perf_counter() + DAGGER_SECONDS * budget)
+        loss = float("nan")
+    else:
+        labels = LabelSet()
+        push_rollout(bench.env, bench.world, bench.scenes, 10_000, bench.rng,
+                     deadline=time.perf_counter() + DEMO_SECONDS * budget)(None, 1.0, labels)
+        bench.push_steps += len(labels)
+        loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
+    demos = LabelSet.from_arrays(expert_transitions(labels.arrays()))
+    closs = pretrain_critic(model, demos, steps=2000, batch_size=bench.cfg.low_batch_size)
+    model.demos = demo_buffer(demos.arrays())
     model.demo_rng = np.random.default_rng(bench.cfg.seed + 100)
     val = bench.validate(_greedy("bc-ddpg", model))
-    bench.note(phase="bc", labels=len(labels), bc_loss=loss, critic_loss=closs,
-               reached=val["reached"], in_set=val["in_set"])
+    bench.note(phase="demonstrations", labels=len(labels), demos=len(demos), bc_loss=loss,
+               critic_loss=closs, reached=val["reached"], in_set=val["in_set"])
 
 
 # ---------------------------------------------------------------------------- DAgger
 def _dagger(bench: Bench, deadline: float):
     model = _rl_model("dagger", bench, _option_vec_env(bench))
+    _run_dagger(model, bench, deadline)
+    return model
+
+
+def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
     rollout = push_rollout(bench.env, bench.world, bench.scenes, DAGGER_TRIALS, bench.rng,
                            deadline=deadline)
 
@@ -240,8 +250,7 @@ def _dagger(bench: Bench, deadline: float):
         bench.push_steps += n
         return n
 
-    dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
-           rng=bench.rng, deadline=deadline, final_epochs=DAGGER_FINAL_EPOCHS,
-           validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
-           log=lambda **row: bench.note(**row))
-    return model
+    return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
+                  rng=bench.rng, deadline=deadline, final_epochs=DAGGER_FINAL_EPOCHS,
+                  validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
+                  log=lambda **row: bench.note(**row))
