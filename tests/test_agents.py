@@ -285,7 +285,8 @@ def test_option_returns_by_hand_and_their_target():
 
     agent = DIOL(obs_dim=1, hidden=(4,), gamma=0.9, buffer_size=10)
     goal = np.array([0.0, 1.0])
-    seg = [(np.array([float(t)]), -1.0, np.array([t + 1.0]), t == 2, False) for t in range(3)]
+    seg = [(np.array([float(t)]), -1.0, np.array([t + 1.0]), t == 2, False, None)
+           for t in range(3)]
     store_option_returns(agent, goal, 0, seg, 0.9)
     b = agent.buffer
     np.testing.assert_allclose(b.reward[:3], [-1.0, -1.9, -2.71])
@@ -300,3 +301,64 @@ def test_option_returns_by_hand_and_their_target():
     # a one-step transition without a discount is the old target exactly
     agent.store(np.array([0.0]), goal, 1, -1.0, np.array([1.0]), ended=False, done=False)
     assert b.discount[3] == pytest.approx(0.9)
+
+
+def test_initiation_sets_mask_acting_and_the_rechoice_target():
+    """With options' initiation sets, an unavailable option is never chosen (greedy or
+    ε-random) and the re-choice at an option's end maxes over the available ones only."""
+    q1 = th.tensor([[-1.0, -5.0]])  # the push looks better at s′ ...
+    y_all = diol_target(th.tensor([-1.0]), th.tensor([0.0]), th.tensor([1.0]), th.tensor([1]),
+                        q1, q1, 0.9)
+    y_masked = diol_target(th.tensor([-1.0]), th.tensor([0.0]), th.tensor([1.0]),
+                           th.tensor([1]), q1, q1, 0.9, next_avail=th.tensor([[0.0, 1.0]]))
+    np.testing.assert_allclose(y_all.numpy(), [-1.9])       # −1 + 0.9·(−1)
+    np.testing.assert_allclose(y_masked.numpy(), [-5.5])    # ... but is closed: −1 + 0.9·(−5)
+    agent = DIOL(obs_dim=2, hidden=(8,), seed=0)
+    a, goal = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    rng = np.random.default_rng(0)
+    assert {agent.act(a, goal, 1.0, rng, avail=[0.0, 1.0]) for _ in range(50)} == {1}
+    assert agent.greedy(a, goal, avail=[0.0, 1.0]) == 1
+    assert {agent.act(a, goal, 1.0, rng) for _ in range(50)} == {0, 1}
+
+
+def test_available_options_read_the_observation():
+    from vgpa_cli.config import TaskConfig
+    from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, available_options
+
+    o = np.zeros(OBS_DIM, np.float32)
+    base = OBS_LAYOUT["obstacles_minus_target"].start
+    assert list(available_options(o, TaskConfig())) == [0.0, 1.0]   # nothing to push
+    o[base:base + 4] = [0.030, 0.0, -0.03, 1.0]                    # 30 mm off, beneath
+    assert list(available_options(o, TaskConfig())) == [1.0, 1.0]  # band: in the ROI
+    chain = TaskConfig(push_goal="chain")
+    assert list(available_options(o, chain)) == [0.0, 1.0]         # chain: the wall deflects it
+    o[base:base + 4] = [0.010, 0.005, -0.03, 1.0]
+    assert list(available_options(o, chain)) == [1.0, 1.0]
+
+
+def test_the_greedy_hierarchy_keeps_to_the_initiation_sets():
+    """`HierarchicalController(initiation_sets=True)` (what `vgpa eval --run` loads for such
+    a run) never chooses the push with nothing in the grasp's way, even where Q says push."""
+    from types import SimpleNamespace
+
+    from vgpa_cli.agents.controller import HierarchicalController
+    from vgpa_cli.agents.low_level import HIGH_OBS_DIM
+    from vgpa_cli.config import TaskConfig
+    from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT
+
+    high = DIOL(obs_dim=HIGH_OBS_DIM, hidden=(8,), seed=0)
+    with th.no_grad():  # Q(push) = 0 > Q(grasp) = −10 everywhere
+        for q in (high.q1, high.q2):
+            last = [m for m in q.modules() if isinstance(m, th.nn.Linear)][-1]
+            last.weight.zero_()
+            last.bias.copy_(th.tensor([0.0, -10.0]))
+    env = SimpleNamespace(cfg=SimpleNamespace(task=TaskConfig(push_goal="chain")))
+    obs = {"observation": np.zeros(OBS_DIM, np.float32),
+           "achieved_goal": np.zeros(R.GOAL_DIM, np.float32),
+           "desired_goal": np.zeros(R.GOAL_DIM, np.float32)}
+    free = HierarchicalController(high=high, actors={}, caps={})
+    masked = HierarchicalController(high=high, actors={}, caps={}, initiation_sets=True)
+    assert free.choose(env, obs) == 0 and masked.choose(env, obs) == 1
+    base = OBS_LAYOUT["obstacles_minus_target"].start
+    obs["observation"][base:base + 4] = [0.010, 0.0, -0.03, 1.0]  # one in the grasp's way
+    assert masked.choose(env, obs) == 0

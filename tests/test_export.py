@@ -203,6 +203,52 @@ def test_interface_follows_the_world_it_is_given(rise):
     assert doc["goal"]["desired"]["push"][R.I_OFFSET] == pytest.approx(0.055)
 
 
+@pytest.mark.parametrize("push_goal", ["band", "chain"])
+def test_initiation_sets_in_the_interface_equal_the_envs(rise, push_goal):
+    """A run trained with `initiation_sets` exports them (`high_level.initiation`, schema
+    valid), and the interface's test equals `available_options` on random observations
+    (obstacles scattered about the ROI's edges) and at hand-worked edges; without it the key
+    is absent and π^H's argmax is the choice."""
+    from vgpa_cli.envs.harvest_env import available_options
+    from vgpa_cli.export.runtime import _initiation_holds
+    _, record, _ = rise
+    world = WorldConfig.from_dict({"task": {"push_goal": push_goal}})
+    base = policy_of_run(record)
+    assert "initiation" not in I.build_interface(base, {}, 1, {})["high_level"]
+    policy = dataclasses.replace(base, world=world,
+                                 config={**base.config, "initiation_sets": True})
+    doc = I.build_interface(policy, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    I.validate_interface(doc)
+    spec = doc["high_level"]["initiation"]
+    slots = {s["name"]: slice(s["start"], s["stop"]) for s in doc["observation"]["slots"]}
+    task = world.task
+    radius = task.chain_clear if push_goal == "chain" else task.roi_radius
+    assert spec["push"]["any_obstacle"]["horizontal_norm_max"] == pytest.approx(radius)
+    rng = np.random.default_rng(3)
+    sl = OBS_LAYOUT["obstacles_minus_target"]
+    seen = set()
+    for _ in range(2000):
+        obs = rng.normal(size=OBS_DIM).astype(np.float32)
+        ob = np.zeros(sl.stop - sl.start, np.float32)
+        for k in range(len(ob) // 4):
+            r, a = rng.uniform(0.0, 1.6 * task.roi_radius), rng.uniform(0, 2 * math.pi)
+            ob[4 * k: 4 * k + 4] = (r * math.cos(a), r * math.sin(a),
+                                    rng.uniform(-1.5 * task.roi_below, 1.5 * task.roi_above),
+                                    float(rng.random() < 0.5))
+        obs[sl] = ob
+        want = available_options(obs, task)
+        got = [_initiation_holds(spec[n], obs, slots) for n in R.OPTION_NAMES]
+        assert got == [bool(v) for v in want]
+        seen.add(bool(want[0]))
+    assert seen == {True, False}
+    edge = np.zeros(OBS_DIM, np.float32)  # one present obstacle on the x axis
+    for x, present, open_ in [(radius - 1e-4, 1.0, True), (radius + 1e-4, 1.0, False),
+                              (0.0, 0.0, False)]:
+        edge[sl.start: sl.start + 4] = (x, 0.0, 0.0, present)
+        assert _initiation_holds(spec["push"], edge, slots) is open_
+        assert bool(available_options(edge, task)[0]) is open_
+
+
 @pytest.mark.parametrize("push_offset", ["x", "lateral", "chain"])
 def test_termination_tests_equal_the_envs_along_scripted_trials(rise, push_offset):
     """interface.json's tests, on the observation vector alone, give the env's own

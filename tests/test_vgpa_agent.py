@@ -263,3 +263,36 @@ def test_a_randomised_run_is_its_own_row():
     assert run_label(plain) == "vgpa" and run_label(shifted) == "vgpa[randomize all]"
     assert run_label(own) == "vgpa-demo[randomize my-shift]"
     assert not is_privileged(run_label(shifted))
+
+
+def test_episodes_under_initiation_sets_store_what_is_open_at_each_next_state():
+    """`initiation_sets`: every DIOL transition carries the options open at s′ (the push only
+    where a perceived obstacle is in the grasp's way), and π^H never chose a closed push."""
+    from vgpa_cli.agents.low_level import HIGH_LEVEL_SLICES, unscale_obs
+    from vgpa_cli.envs.harvest_env import OBS_DIM, available_options
+
+    def full(high_obs):  # the high level's slots back in a whole (scaled) observation
+        o, k = np.zeros(OBS_DIM, np.float32), 0
+        for sl in HIGH_LEVEL_SLICES:
+            o[sl] = high_obs[k:k + sl.stop - sl.start]
+            k += sl.stop - sl.start
+        return unscale_obs(o)
+
+    # one-step rows (the default `high_returns`), stored in order: an option starts after
+    # a row that ended one
+    agent = build_agent(preset_config("smoke", learning_starts=0, initiation_sets=True))
+    scenes = [make_scenario(obstacles=[beneath_obstacle()]), make_scenario()]
+    for k in range(4):
+        run_episode(agent, scenes[k % 2], vision_guided=False, epsilon=1.0,
+                    rng=np.random.default_rng(k))
+    b, task = agent.high.buffer, agent.env.base.cfg.task
+    n = len(b)
+    assert n > 0 and set(np.unique(b.next_avail[:n, 1])) == {1.0}   # the grasp: always open
+    for i in range(n):
+        np.testing.assert_array_equal(b.next_avail[i], available_options(full(b.next_obs[i]),
+                                                                         task))
+    starts = [i for i in range(n) if i == 0 or b.ended[i - 1] or b.done[i - 1]]
+    assert any(b.option[i] == R.PUSH for i in starts)  # ε = 1 in the obstacle scene pushes
+    for i in starts:  # ... and only where the push was open
+        if b.option[i] == R.PUSH:
+            assert available_options(full(b.obs[i]), task)[0] == 1.0

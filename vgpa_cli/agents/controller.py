@@ -28,6 +28,7 @@ from vgpa_cli.agents.low_level import HIGH_OBS_DIM, current_obs, high_level_obs,
 from vgpa_cli.agents.paes import PaesDDPG
 from vgpa_cli.agents.sb3_adapter import MODEL_FILE, load_actor
 from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.harvest_env import available_options
 from vgpa_cli.errors import VgpaError
 
 HARVEST_GOAL = np.array([0.0, 1.0], dtype=np.float32)
@@ -59,6 +60,9 @@ class HierarchicalController:
     schedule: str = "policy"
     """Where options come from: `policy` (π^H, the method itself), `vision`, `grasp`."""
     goal: np.ndarray = field(default_factory=lambda: HARVEST_GOAL.copy())
+    initiation_sets: bool = False
+    """π^H chooses among the options whose initiation set holds the state
+    (`envs.harvest_env.available_options`, `TrainConfig.initiation_sets`)."""
     options: list[OptionRecord] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -88,7 +92,9 @@ class HierarchicalController:
             return int(env.vision_guided_option())
         if self.schedule == "grasp":
             return R.GRASP
-        return self.high.greedy(high_level_obs(scale_obs(obs)["observation"]), self.goal)
+        avail = (available_options(obs["observation"], env.cfg.task)
+                 if self.initiation_sets else None)
+        return self.high.greedy(high_level_obs(scale_obs(obs)["observation"]), self.goal, avail)
 
     def end_trial(self, info: dict) -> None:
         """Close the last option with the trial's final step (the protocol has no such call;
@@ -154,4 +160,5 @@ def load_hierarchy(folder: Path, cfg: dict, name: str, what: str) -> Hierarchica
               for o, p in paths.items()}
     high = load_greedy_diol(folder, cfg)
     caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
-    return HierarchicalController(high=high, actors=actors, caps=caps, name=name)
+    return HierarchicalController(high=high, actors=actors, caps=caps, name=name,
+                                  initiation_sets=bool(cfg.get("initiation_sets", False)))

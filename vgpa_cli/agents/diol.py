@@ -19,6 +19,11 @@ through 40 one-step links — with γ = 0.99 a one-step chain of that length nee
 sweeps to carry the hand-over's value back to the push's first state (measured: after 100
 epochs the push's values sat at the floor −1/(1 − γ) while pushes harvested 82 % of the
 time, docs/decisions.md).
+
+Options may have initiation sets (`TrainConfig.initiation_sets`): a transition then carries
+which options are available at s′ (`next_avail`), and the re-choice at an option's end takes
+the max over those only; acting chooses among the available ones (`avail`). Without it every
+option is available everywhere, as before.
 """
 
 from __future__ import annotations
@@ -45,15 +50,18 @@ class DiolBatch:
     ended: th.Tensor
     done: th.Tensor
     discount: th.Tensor
+    next_avail: th.Tensor
 
 
 class OptionReplay:
     """A ring buffer of intra-option transitions (s, g^H, o, r, s′, β, done, discount) as
     numpy arrays."""
 
-    FIELDS = ("obs", "goal", "option", "reward", "next_obs", "ended", "done", "discount")
+    FIELDS = ("obs", "goal", "option", "reward", "next_obs", "ended", "done", "discount",
+              "next_avail")
 
-    def __init__(self, size: int, obs_dim: int, goal_dim: int, gamma: float = 0.95) -> None:
+    def __init__(self, size: int, obs_dim: int, goal_dim: int, gamma: float = 0.95,
+                 n_options: int = 2) -> None:
         self.gamma = float(gamma)
         self.size = int(size)
         self.obs = np.zeros((size, obs_dim), np.float32)
@@ -64,6 +72,7 @@ class OptionReplay:
         self.ended = np.zeros(size, np.float32)
         self.done = np.zeros(size, np.float32)
         self.discount = np.full(size, self.gamma, np.float32)
+        self.next_avail = np.ones((size, n_options), np.float32)
         self.pos = 0
         self.full = False
 
@@ -71,12 +80,13 @@ class OptionReplay:
         return self.size if self.full else self.pos
 
     def add(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
-            done: bool, discount: float | None = None) -> None:
+            done: bool, discount: float | None = None, next_avail=None) -> None:
         i = self.pos
         self.obs[i], self.goal[i], self.option[i] = obs, goal, option
         self.reward[i], self.next_obs[i] = reward, next_obs
         self.ended[i], self.done[i] = float(ended), float(done)
         self.discount[i] = self.gamma if discount is None else float(discount)
+        self.next_avail[i] = 1.0 if next_avail is None else next_avail
         self.pos = (i + 1) % self.size
         self.full = self.full or self.pos == 0
 
@@ -93,20 +103,22 @@ class OptionReplay:
         with np.load(path) as d:
             n = len(d["obs"])
             for f in self.FIELDS:
-                if f in d.files:  # a buffer saved before `discount` existed: one step each
+                if f in d.files:  # saved before `discount`/`next_avail`: one step, all open
                     getattr(self, f)[:n] = d[f]
             self.pos, self.full = int(d["pos"]), bool(d["full"])
 
 
 def diol_target(reward: th.Tensor, done: th.Tensor, ended: th.Tensor, option: th.Tensor,
                 q1_next: th.Tensor, q2_next: th.Tensor, gamma: float,
-                discount: th.Tensor | None = None) -> th.Tensor:
+                discount: th.Tensor | None = None,
+                next_avail: th.Tensor | None = None) -> th.Tensor:
     """The intra-option, clipped double-Q target y for a batch (q*_next: target nets at s′,
     shape (batch, options)); `discount` per row (γ^k of a k-step return; None: γ, one step);
-    see the module docstring."""
+    `next_avail` the options available at s′ (None: all); see the module docstring."""
     def u(q: th.Tensor) -> th.Tensor:
         cont = q.gather(1, option.view(-1, 1)).squeeze(1)
-        return (1.0 - ended) * cont + ended * q.max(dim=1).values
+        choice = q if next_avail is None else q.masked_fill(next_avail < 0.5, -1e9)
+        return (1.0 - ended) * cont + ended * choice.max(dim=1).values
     d = gamma if discount is None else discount
     y = reward + d * (1.0 - done) * th.min(u(q1_next), u(q2_next))
     return y.clamp(-1.0 / (1.0 - gamma), 0.0)
@@ -128,7 +140,7 @@ class DIOL:
         self.q2_target = copy.deepcopy(self.q2)
         params = list(self.q1.parameters()) + list(self.q2.parameters())
         self.optimizer = th.optim.Adam(params, lr=lr)
-        self.buffer = OptionReplay(buffer_size, obs_dim, goal_dim, gamma)
+        self.buffer = OptionReplay(buffer_size, obs_dim, goal_dim, gamma, n_options)
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
 
@@ -143,20 +155,26 @@ class DIOL:
         x = th.as_tensor(np.concatenate([obs, goal])[None], dtype=th.float32)
         return ((self.q1(x) + self.q2(x)) / 2.0).numpy()[0]
 
-    def greedy(self, obs: np.ndarray, goal: np.ndarray) -> int:
-        return int(np.argmax(self.values(obs, goal)))
+    def greedy(self, obs: np.ndarray, goal: np.ndarray, avail=None) -> int:
+        """argmax Q over the options available here (`avail`, None: all)."""
+        q = self.values(obs, goal)
+        if avail is not None:
+            q = np.where(np.asarray(avail, bool), q, -np.inf)
+        return int(np.argmax(q))
 
     def act(self, obs: np.ndarray, goal: np.ndarray, epsilon: float,
-            rng: np.random.Generator) -> int:
-        """ε-greedy: a uniformly random option with probability ε."""
+            rng: np.random.Generator, avail=None) -> int:
+        """ε-greedy among the available options: a uniformly random one with probability ε."""
         if rng.random() < epsilon:
-            return int(rng.integers(self.n_options))
-        return self.greedy(obs, goal)
+            if avail is None:
+                return int(rng.integers(self.n_options))
+            return int(rng.choice(np.flatnonzero(np.asarray(avail, bool))))
+        return self.greedy(obs, goal, avail)
 
     # ------------------------------------------------------------------ learning
     def store(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
-              done: bool, discount: float | None = None) -> None:
-        self.buffer.add(obs, goal, option, reward, next_obs, ended, done, discount)
+              done: bool, discount: float | None = None, next_avail=None) -> None:
+        self.buffer.add(obs, goal, option, reward, next_obs, ended, done, discount, next_avail)
 
     def train(self, gradient_steps: int) -> float | None:
         """`gradient_steps` Huber-loss updates of both nets, each followed by a soft target
@@ -170,7 +188,8 @@ class DIOL:
             x_next = th.cat([b.next_obs, b.goal], dim=1)
             with th.no_grad():
                 y = diol_target(b.reward, b.done, b.ended, b.option, self.q1_target(x_next),
-                                self.q2_target(x_next), self.gamma, b.discount)
+                                self.q2_target(x_next), self.gamma, b.discount,
+                                b.next_avail)
             q1 = self.q1(x).gather(1, b.option.view(-1, 1)).squeeze(1)
             q2 = self.q2(x).gather(1, b.option.view(-1, 1)).squeeze(1)
             loss = F.smooth_l1_loss(q1, y) + F.smooth_l1_loss(q2, y)

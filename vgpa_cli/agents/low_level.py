@@ -68,6 +68,11 @@ def unscale_goal(goal) -> np.ndarray:
     return np.asarray(goal, dtype=np.float64) / GOAL_SCALE
 
 
+def unscale_obs(observation) -> np.ndarray:
+    """A scaled observation vector (`scale_obs`) back in env units."""
+    return np.asarray(observation, dtype=np.float64) / OBS_SCALE
+
+
 #: the high level's state: the observation without the option flag and the handled obstacle
 #: (both belong to the option being run, not to the scene)
 HIGH_LEVEL_SLICES = (slice(0, OBS_LAYOUT["handled_minus_target"].start),

@@ -123,7 +123,7 @@ def build_interface(policy: TrainedPolicy, errors: dict[str, float], n_checked: 
         "goal": _goal(task),
         "action": _action(world),
         "networks": _networks(),
-        "high_level": _high_level(),
+        "high_level": _high_level(task, bool(cfg.get("initiation_sets", False))),
         "options": [_option(o, task, caps[o]) for o in (R.PUSH, R.GRASP)],
         "perception": _perception(task),
         "verification": {"inputs": n_checked, "tolerance": N.TOLERANCE,
@@ -235,13 +235,13 @@ def _networks() -> dict[str, Any]:
     return out
 
 
-def _high_level() -> dict[str, Any]:
+def _high_level(task, initiation_sets: bool = False) -> dict[str, Any]:
     state_index = set(N.HIGH_STATE_INDEX.tolist())
     used = [n for n, sl in OBS_LAYOUT.items() if set(range(sl.start, sl.stop)) <= state_index]
     ignored = [n for n in OBS_LAYOUT if n not in used]
     if sum(OBS_LAYOUT[n].stop - OBS_LAYOUT[n].start for n in used) != len(state_index):
         raise RuntimeError("HIGH_LEVEL_SLICES cut through an observation slot")
-    return {
+    doc = {
         "goals": {"separate": [1.0, 0.0], "harvest": [0.0, 1.0]},
         "ask": [0.0, 1.0],
         "state_slots": used, "ignored_slots": ignored,
@@ -251,10 +251,36 @@ def _high_level() -> dict[str, Any]:
                 "option it returns (argmax of option_values). The slots in ignored_slots "
                 "belong to the running option and are not read.",
     }
+    if initiation_sets:
+        doc["initiation"] = _initiation(task)
+        doc["text"] = doc["text"].replace(
+            "run the option it returns (argmax of option_values)",
+            "run the available option (initiation) with the largest option_values")
+    return doc
+
+
+def _initiation(task) -> dict[str, Any]:
+    """The options' initiation sets (`TrainConfig.initiation_sets`,
+    `envs.harvest_env.available_options`) as a test on the observation: the push is open
+    when a present obstacle slot lies in the grasp's way, the grasp always."""
+    sl = OBS_LAYOUT["obstacles_minus_target"]
+    radius = task.roi_radius if task.push_goal != "chain" else min(task.roi_radius,
+                                                                     task.chain_clear)
+    way = {"slot": "obstacles_minus_target", "stride": 4, "count": (sl.stop - sl.start) // 4,
+           "present_component": 3, "horizontal_norm_max": radius,
+           "dz_min": -task.roi_below, "dz_max": task.roi_above}
+    return {
+        R.OPTION_NAMES[R.PUSH]: {"any_obstacle": way, "text": (
+            f"push is available when some obstacle k (components 4k..4k+3 of "
+            f"obstacles_minus_target) is present (4k+3 = 1) with hypot(dx, dy) < "
+            f"{radius * 1000:g} mm and {-task.roi_below * 1000:g} mm ≤ dz ≤ "
+            f"{task.roi_above * 1000:g} mm: an obstacle in the grasp's way; otherwise "
+            "choose the grasp")},
+        R.OPTION_NAMES[R.GRASP]: {"always": True, "text": "the grasp is always available"},
+    }
 
 
 def _option(option: int, task, cap: int) -> dict[str, Any]:
-    name = R.OPTION_NAMES[option]
     tilt = {"measure": "tilt", "slot": "roll_pitch", "max": math.radians(task.capture_tilt_deg),
             "unit": "rad", "equation": "Eq. 10",
             "text": f"tilt = arccos(cos(roll)·cos(pitch)) ≤ {task.capture_tilt_deg:g}°"}

@@ -42,10 +42,23 @@ class OnnxPolicy:
         self.ask = np.asarray(doc["high_level"]["ask"], dtype=np.float32)
 
     def choose(self, observation: np.ndarray) -> int:
-        """π^H's option for the harvest goal (`high_level.ask`)."""
-        _, option = self.sessions[N.HIGH].run(None, {
+        """π^H's option for the harvest goal (`high_level.ask`), among the available ones
+        when the interface states initiation sets (`high_level.initiation`)."""
+        values, option = self.sessions[N.HIGH].run(None, {
             N.OBSERVATION: _row(observation), N.GOAL: self.ask[None]})
-        return int(option[0])
+        avail = self.available(observation)
+        if avail is None:
+            return int(option[0])
+        return int(np.argmax(np.where(avail, values[0], -np.inf)))
+
+    def available(self, observation: np.ndarray) -> np.ndarray | None:
+        """Which options' initiation sets hold (`high_level.initiation`; None: all)."""
+        spec = self.interface["high_level"].get("initiation")
+        if spec is None:
+            return None
+        names = {int(o["index"]): o["name"] for o in self.interface["options"]}
+        return np.array([_initiation_holds(spec[names[i]], observation, self.slots)
+                         for i in sorted(names)], dtype=bool)
 
     def with_option(self, observation: np.ndarray, option: int) -> np.ndarray:
         """The observation with its `option` slot set to `option`'s one-hot."""
@@ -113,6 +126,22 @@ def option_reached(interface: dict[str, Any], option: int, observation: np.ndarr
     (spec,) = [o for o in interface["options"] if int(o["index"]) == int(option)]
     obs = np.asarray(observation, dtype=np.float64)
     return all(_holds(c, obs, slots) for c in spec["termination"]["all"])
+
+
+def _initiation_holds(spec: dict[str, Any], observation: np.ndarray,
+                      slots: dict[str, slice]) -> bool:
+    """One option's initiation test of `high_level.initiation` on an observation vector."""
+    if spec.get("always"):
+        return True
+    way = spec["any_obstacle"]
+    v = np.asarray(observation, dtype=np.float64)[slots[way["slot"]]]
+    for k in range(int(way["count"])):
+        o = v[k * way["stride"]: (k + 1) * way["stride"]]
+        if (o[way["present_component"]] > 0.5
+                and math.hypot(o[0], o[1]) < way["horizontal_norm_max"]
+                and way["dz_min"] <= o[2] <= way["dz_max"]):
+            return True
+    return False
 
 
 def _holds(cond: dict[str, Any], obs: np.ndarray, slots: dict[str, slice]) -> bool:

@@ -64,7 +64,7 @@ class Agent:
         return getattr(self.env.base.observer, "name", "?")
 
     def controller(self) -> HierarchicalController:
-        return controller_from(self.high, self.low, self.env.caps)
+        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets)
 
     @property
     def env_rng(self):
@@ -130,10 +130,10 @@ def _forward(actor: th.nn.Module, obs) -> np.ndarray:
         return actor(x).numpy().reshape(-1)
 
 
-def controller_from(high: DIOL, low: dict[int, PaesDDPG],
-                    caps: dict[int, int]) -> HierarchicalController:
+def controller_from(high: DIOL, low: dict[int, PaesDDPG], caps: dict[int, int],
+                    initiation_sets: bool = False) -> HierarchicalController:
     return HierarchicalController(high=high, actors={j: m.actor_action for j, m in low.items()},
-                                  caps=dict(caps))
+                                  caps=dict(caps), initiation_sets=initiation_sets)
 
 
 def make_training_observer(name: str):

@@ -102,6 +102,11 @@ class TrainConfig:
     framework (every primitive step bootstraps from the next); `option` — every step's
     discounted return to the end of its option, bootstrapping where the option ended
     (`agents.diol`): a long push's value reaches its first state in one backup."""
+    initiation_sets: bool = False
+    """π^H chooses only among the options whose initiation set holds the state
+    (`envs.harvest_env.available_options`): the push needs a perceived obstacle in the
+    grasp's way, the grasp is always open — in training (ε-greedy, DIOL's re-choice targets)
+    and evaluation alike. False: both options everywhere (the paper's)."""
     epsilon: tuple[float, float] = (0.5, 0.05)
     """ε-greedy of the high level: from the first to the second value, linearly over epochs."""
     separate_goal_prob: float = 0.2

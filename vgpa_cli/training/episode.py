@@ -23,8 +23,9 @@ import numpy as np
 
 from vgpa_cli.agents import sb3_adapter as sb3
 from vgpa_cli.agents.controller import HARVEST_GOAL, SEPARATE_GOAL, run_greedy_trial
-from vgpa_cli.agents.low_level import high_level_obs, unscale_goal
+from vgpa_cli.agents.low_level import high_level_obs, unscale_goal, unscale_obs
 from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.harvest_env import available_options
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import OPTIONS, Agent
 from vgpa_cli.training.contract import EpisodeResult, validation_seed
@@ -53,6 +54,12 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         scenario = start.scenario
         obs = env.new_trial(seed=seed, scenario=start.load, snapshot=start.snapshot)
     goal = HARVEST_GOAL.copy() if start else sample_high_goal(agent, rng)  # line 3
+    task = env.base.cfg.task
+
+    def avail(o):  # the options open at a state (None: all, the paper's)
+        return available_options(unscale_obs(o["observation"]), task) \
+            if cfg.initiation_sets else None
+
     floor = -1.0 / (1.0 - cfg.high_gamma)
     options: list[dict] = []
     info: dict = {"harvest_success": False, "failure_reason": None}
@@ -64,7 +71,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         elif vision_guided:                                               # lines 4–5
             option, source = env.base.vision_guided_option(), "vision"
         else:                                                             # lines 6–7, 10–11
-            option, source = high.act(s_high, goal, epsilon, rng), "policy"
+            option, source = high.act(s_high, goal, epsilon, rng, avail(obs)), "policy"
         low = agent.low[option]
         obs = env.begin_option(option)
         record = {"option": option, "source": source, "steps": 0, "achieved": False}
@@ -86,12 +93,12 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             failed = env.trial_over and not info["harvest_success"] and (
                 info["failure_reason"] != "timeout")
             step = (s_high, floor if failed else r_high, s_next, option_over,
-                    goal_met or failed)
+                    goal_met or failed, avail(next_obs))
             if cfg.high_returns == "option":
                 segment.append(step)
             else:
                 high.store(s_high, goal, option, step[1], s_next, ended=option_over,
-                           done=step[4])
+                           done=step[4], next_avail=step[5])
             s_high, obs = s_next, next_obs
             if option == R.PUSH and agent.curriculum.midpush > 0 and not option_over:
                 furthest = _further(env, obs, furthest)
@@ -115,17 +122,19 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
 
 
 def store_option_returns(high, goal, option: int, segment: list[tuple], gamma: float) -> None:
-    """An option's high-level steps (s, r, s′, ended, done), each stored with its discounted
+    """An option's high-level steps (s, r, s′, ended, done, options open at s′), each stored
+    with its discounted
     return to the option's end and s′ the state it ended in (`agents.diol`: the target
     bootstraps there with γ^k, k the steps between)."""
     if not segment:
         return
-    _, _, s_end, ended, done = segment[-1]
+    _, _, s_end, ended, done, avail_end = segment[-1]
     ret, discount = 0.0, 1.0
-    for s, r, _, _, _ in reversed(segment):
+    for s, r, *_ in reversed(segment):
         ret = r + gamma * ret
         discount *= gamma
-        high.store(s, goal, option, ret, s_end, ended=ended, done=done, discount=discount)
+        high.store(s, goal, option, ret, s_end, ended=ended, done=done, discount=discount,
+                   next_avail=avail_end)
 
 
 MID_PUSH_FROM = 0.010
