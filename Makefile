@@ -1,6 +1,7 @@
 # make demo  — set everything up and run the main job end to end (SQLite under runs/)
 # make test  — set everything up and run the test suite
 # make bench — the benchmarks (numbers into reports/)
+# make bench-push — issue 20's push bench: every arm × 2 seeds, the initiation set, the table
 # make bench-sweep — issue 16's sweep (6 methods, 3–5 seeds), Table I, Fig. 2 / Fig. 3 (hours)
 # make yolo-setup — the optional YOLO11 detector in its own .venv-yolo (torch 2.14.1)
 # make bench-yolo — dataset, ≤ 18 min YOLO11n training, perception benchmark (yolo vs colour)
@@ -17,7 +18,7 @@ YVENV ?= .venv-yolo
 YPY := $(YVENV)/bin/python
 YSTAMP := $(YVENV)/.installed
 
-.PHONY: setup yolo-setup test demo bench bench-yolo clean
+.PHONY: setup yolo-setup test demo bench bench-push bench-yolo clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -87,6 +88,23 @@ bench-yolo: setup yolo-setup
 	$(YVENV)/bin/vgpa detector train --data runs/datasets/fruit-crop160/data.yaml --epochs 200 --imgsz 160 --max-minutes 18 --name $(YOLO_RUN)
 	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-split test --noise-out reports/noise_model-yolo.json
 	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-split test --noise-out reports/noise_model-color-test.json
+
+# issue 20: the grasp's initiation set measured (and refitted), then π_push alone on the push
+# bench for every arm at seeds 0 and 1 (≤ 12 min of training each; about 4 hours on 2 cores),
+# then reports/push_bench.md; the tqc arm needs the contrib extra (sb3-contrib)
+bench-push: setup
+	$(PY) -m pip install --quiet -e '.[contrib]'
+	$(PY) benchmarks/initiation_set.py
+	$(PY) benchmarks/push_bench.py --arm expert --push-goal chain --seeds 0
+	$(PY) benchmarks/push_bench.py --arm expert --push-goal band --seeds 0
+	$(PY) benchmarks/push_bench.py --arm none --push-goal chain --seeds 0
+	$(PY) benchmarks/push_bench.py --arm ddpg --push-goal band --seeds 0,1 --minutes 12
+	$(PY) benchmarks/push_bench.py --arm ddpg --push-goal chain --seeds 0,1 --minutes 12
+	$(PY) benchmarks/push_bench.py --arm bc-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256]}'
+	$(PY) benchmarks/push_bench.py --arm dagger --push-goal chain --seeds 0,1 --minutes 11 --tag 3x256 --config '{"low_net": [256, 256, 256]}'
+	$(PY) benchmarks/push_bench.py --arm dagger-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256, 256]}'
+	$(PY) benchmarks/push_bench.py --arm tqc --push-goal chain --seeds 0,1 --minutes 12
+	$(PY) benchmarks/push_bench.py --table
 
 # issue 16: VGPA, NO-VG, NO-PAES and vgpa-demo at seeds 0-4, HAC and flat at 0-2, on the
 # default preset, then Table I, Fig. 2, Fig. 3 and the claims (about 9 hours on 2 cores at
