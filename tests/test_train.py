@@ -203,3 +203,16 @@ def test_sigterm_marks_the_run_killed_even_with_sigint_ignored(tmp_path):
     (rec,) = Store(url).list_runs()
     assert rec.status == "KILLED" and 1 <= rec.epochs_done < 200
     assert os.path.isdir(rec.run_dir)
+
+
+@pytest.mark.parametrize("name, method, push_goal", [("vgpa-dagger", "vgpa-dagger", "chain"),
+                                                     ("vgpa-chain", "vgpa", "chain")])
+def test_the_committed_configs_resolve(name, method, push_goal):
+    """configs/*.toml (what issue 20's runs trained with) resolve for their method."""
+    from vgpa_cli.training.methods import run_settings
+
+    path = Path(__file__).resolve().parents[1] / "configs" / f"{name}.toml"
+    cfg, world = run_settings(method, "default", path, seed=0)
+    assert cfg.method == method and world.task.push_goal == push_goal
+    if method == "vgpa-dagger":
+        assert cfg.initiation_sets and cfg.high_returns == "option" and cfg.imitation == "dagger"
