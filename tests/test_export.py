@@ -214,11 +214,14 @@ def test_initiation_sets_in_the_interface_equal_the_envs(rise, push_goal):
     _, record, _ = rise
     world = WorldConfig.from_dict({"task": {"push_goal": push_goal}})
     base = policy_of_run(record)
-    assert "initiation" not in I.build_interface(base, {}, 1, {})["high_level"]
+    from vgpa_cli.export.bundle import readme
+    plain = I.build_interface(base, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    assert "initiation" not in plain["high_level"] and "initiation sets" not in readme(plain)
     policy = dataclasses.replace(base, world=world,
                                  config={**base.config, "initiation_sets": True})
     doc = I.build_interface(policy, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
     I.validate_interface(doc)
+    assert "initiation sets: push is available when" in readme(doc)
     spec = doc["high_level"]["initiation"]
     slots = {s["name"]: slice(s["start"], s["stop"]) for s in doc["observation"]["slots"]}
     task = world.task

@@ -117,6 +117,10 @@ def readme(doc: dict[str, Any]) -> str:
     slots = "\n".join(
         f"| {_span(s['start'], s['stop'])} | `{s['name']}` | {s['unit']} | {s['frame']} |"
         for s in doc["observation"]["slots"])
+    initiation = doc["high_level"].get("initiation")
+    choose = ("run the option in its `option` output" if initiation is None else
+              "run the available option with the largest `option_values` (initiation sets: "
+              + initiation["push"]["text"] + "; " + initiation["grasp"]["text"] + ")")
     tests = "\n".join(f"- {o['name']} (cap {o['cap_steps']} actions): "
                       + "; ".join(c["text"] for c in o["termination"]["all"]) + "."
                       for o in (push, grasp))
@@ -154,7 +158,7 @@ from it). Then at every control step:
 2. If no option is running, or the running one has ended (its termination test below
    holds on this observation, or it has taken its cap of actions), call
    `{net['high']['file']}` with the observation and `goal` = {doc['high_level']['ask']}
-   (harvest), and run the option in its `option` output. A new push takes the perceived
+   (harvest), and {choose}. A new push takes the perceived
    obstacle in the ROI nearest the target's axis as the one it handles
    (`perception.handled_obstacle`): rebuild the observation for the new option (its
    `handled_*` slots and the one-hot `option` slot).
