@@ -464,10 +464,14 @@ def test_eval_and_render_pretrained(rise, tmp_path, monkeypatch):
 
 def test_the_shipped_policy_loads_and_acts():
     """The policy this package ships (vgpa_cli/data/pretrained): it loads, names its run and
-    code version, and acts — a finite action in [−1, 1] for a real observation."""
+    code version, and acts — a finite action in [−1, 1] for a real observation — keeping to
+    the options' initiation sets when its run trained with them."""
+    from vgpa_cli.export.bundle import EXPORTABLE
+
     shipped = load_pretrained()
-    assert shipped.meta["method"] == "vgpa" and shipped.meta["code_version"]
+    assert shipped.meta["method"] in EXPORTABLE and shipped.meta["code_version"]
     controller = shipped.controller()
+    assert controller.initiation_sets == bool(shipped.config.get("initiation_sets", False))
     env = StrawberryHarvestEnv([make_scenario([beneath_obstacle()])],
                                world_config=shipped.world)
     obs, _ = env.reset(seed=0)

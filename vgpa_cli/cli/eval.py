@@ -107,8 +107,9 @@ def eval_command(
     digest of its ranges) and its resolved ranges, each trial its draw, and Table I gives it
     a row of its own.
 
-    --pretrained evaluates the policy shipped with the package (the `default` preset's seed-0
-    run) exactly like a run, in the world it trained in, as `vgpa[pretrained]`.
+    --pretrained evaluates the policy shipped with the package (its meta.json says which run;
+    today vgpa-dagger seed 2) exactly like a run, in the world it trained in, as
+    `<method>[pretrained]`.
 
     Examples: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera;
     vgpa eval --baseline scripted-push --perception camera --shift lighting;
