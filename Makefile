@@ -101,6 +101,7 @@ bench-push: setup
 	$(PY) benchmarks/push_bench.py --arm ddpg --push-goal band --seeds 0,1 --minutes 12
 	$(PY) benchmarks/push_bench.py --arm ddpg --push-goal chain --seeds 0,1 --minutes 12
 	$(PY) benchmarks/push_bench.py --arm bc-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256]}'
+	$(PY) benchmarks/push_bench.py --arm bc-ddpg --push-goal chain --seeds 0,1 --minutes 15 --tag 15min --config '{"low_net": [256, 256]}'
 	$(PY) benchmarks/push_bench.py --arm dagger --push-goal chain --seeds 0,1 --minutes 11 --tag 3x256 --config '{"low_net": [256, 256, 256]}'
 	$(PY) benchmarks/push_bench.py --arm dagger-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256, 256]}'
 	$(PY) benchmarks/push_bench.py --arm tqc --push-goal chain --seeds 0,1 --minutes 12
