@@ -32,7 +32,7 @@ from vgpa_cli.agents.scripted import (
     CLEARANCE, NOMINAL_OBSTACLE_RADIUS, NOMINAL_TARGET_RADIUS, TUNED_PUSH_PLAN,
 )
 from vgpa_cli.config import WorldConfig
-from vgpa_cli.envs.harvest_env import MAX_OBSTACLES, OBS_LAYOUT
+from vgpa_cli.envs.harvest_env import OBS_LAYOUT, observed_obstacles
 
 NEAR = 0.004
 """A waypoint's coordinate counts as reached within this (m)."""
@@ -57,15 +57,6 @@ class PushExpert:
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return push_expert_action(observation, self)
-
-
-def _obstacles(o: np.ndarray) -> list[np.ndarray]:
-    base = OBS_LAYOUT["obstacles_minus_target"].start
-    out = []
-    for k in range(MAX_OBSTACLES):
-        if o[base + 4 * k + 3] > 0.5:
-            out.append(np.asarray(o[base + 4 * k: base + 4 * k + 3], dtype=float))
-    return out
 
 
 def _toward(c: np.ndarray, goal: np.ndarray, speed: float, max_t: float) -> np.ndarray:
@@ -96,7 +87,7 @@ def push_expert_action(o: np.ndarray, ex: PushExpert) -> np.ndarray:
     c = np.asarray(o[OBS_LAYOUT["ee_minus_target"]], dtype=float)
     a = np.zeros(5, dtype=np.float32)
     a[3:5] = np.clip(-np.asarray(o[OBS_LAYOUT["roll_pitch"]], dtype=float) / max_r, -1, 1)
-    obstacles = _obstacles(o)
+    obstacles = observed_obstacles(o)
     top_rim = -NOMINAL_TARGET_RADIUS - CLEARANCE  # higher, the rim would lift the target
     bottoms = [-NOMINAL_TARGET_RADIUS] + [q[2] - NOMINAL_OBSTACLE_RADIUS for q in obstacles]
     z_low = min(bottoms) - CLEARANCE - rim_above  # rim below every fruit
@@ -173,7 +164,7 @@ def swallow_expert_action(o: np.ndarray, ex: SwallowExpert) -> np.ndarray:
     c = np.asarray(o[OBS_LAYOUT["ee_minus_target"]], dtype=float)
     a = np.zeros(5, dtype=np.float32)
     a[3:5] = np.clip(-np.asarray(o[OBS_LAYOUT["roll_pitch"]], dtype=float) / max_r, -1, 1)
-    obstacles = _obstacles(o)
+    obstacles = observed_obstacles(o)
     bottoms = [-NOMINAL_TARGET_RADIUS] + [q[2] - NOMINAL_OBSTACLE_RADIUS for q in obstacles]
     z_low = min(bottoms) - CLEARANCE - cfg.gripper.ee_below_rim
     off = math.hypot(c[0], c[1])

@@ -404,17 +404,22 @@ class StrawberryHarvestEnv(gym.Env):
         }
 
 
+def observed_obstacles(observation: np.ndarray) -> list[np.ndarray]:
+    """The present obstacle slots of an observation vector (env units): each obstacle's
+    centre minus the target's, nearest the target's axis first (as `_observe` wrote them)."""
+    o = np.asarray(observation, dtype=float)
+    base = OBS_LAYOUT["obstacles_minus_target"].start
+    return [o[base + 4 * k: base + 4 * k + 3] for k in range(MAX_OBSTACLES)
+            if o[base + 4 * k + 3] > 0.5]
+
+
 def available_options(observation: np.ndarray, task) -> np.ndarray:
     """The options whose initiation set holds this state, as a (push, grasp) 0/1 vector read
     off the observation alone: the push needs a perceived obstacle in the grasp's way
     (`obstacles_in_way` on the obstacle slots: inside the ROI under `band`, nearer the axis
     than `task.chain_clear` under `chain`) — a push with nothing to push is no option — and
     the grasp is always open (`TrainConfig.initiation_sets`)."""
-    o = np.asarray(observation, dtype=float)
-    base = OBS_LAYOUT["obstacles_minus_target"].start
-    seen = [o[base + 4 * k: base + 4 * k + 3] for k in range(MAX_OBSTACLES)
-            if o[base + 4 * k + 3] > 0.5]
-    push = bool(obstacles_in_way(np.zeros(3), seen, task))
+    push = bool(obstacles_in_way(np.zeros(3), observed_obstacles(observation), task))
     return np.array([float(push), 1.0], dtype=np.float32)
 
 
