@@ -29,6 +29,7 @@ from vgpa_cli.agents.pretrained import TrainedPolicy
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import HANDLED_TRACK, MAX_OBSTACLES, OBS_DIM, OBS_LAYOUT
 from vgpa_cli.export import networks as N
+from vgpa_cli.perception.roi import way_radius
 
 FORMAT, VERSION = "vgpa-policy-interface", 1
 SCHEMA_FILE = "interface.schema.json"
@@ -264,8 +265,7 @@ def _initiation(task) -> dict[str, Any]:
     `envs.harvest_env.available_options`) as a test on the observation: the push is open
     when a present obstacle slot lies in the grasp's way, the grasp always."""
     sl = OBS_LAYOUT["obstacles_minus_target"]
-    radius = task.roi_radius if task.push_goal != "chain" else min(task.roi_radius,
-                                                                     task.chain_clear)
+    radius = way_radius(task)
     way = {"slot": "obstacles_minus_target", "stride": 4, "count": (sl.stop - sl.start) // 4,
            "present_component": 3, "horizontal_norm_max": radius,
            "dz_min": -task.roi_below, "dz_max": task.roi_above}

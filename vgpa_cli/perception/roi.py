@@ -41,7 +41,16 @@ def obstacles_in_way(target, obstacles, task: TaskConfig) -> list[int]:
     inside = obstacles_in_roi(target, obstacles, task)
     if task.push_goal != "chain":
         return inside
-    return [i for i in inside if lateral_distance(target, obstacles[i]) < task.chain_clear]
+    return [i for i in inside if lateral_distance(target, obstacles[i]) < way_radius(task)]
+
+
+def way_radius(task: TaskConfig) -> float:
+    """How near the target's axis (horizontally, strictly) an ROI obstacle must be to lie in
+    the grasp's way (`obstacles_in_way`): the ROI's radius under `band`, `task.chain_clear`
+    within it under `chain`."""
+    if task.push_goal != "chain":
+        return task.roi_radius
+    return min(task.roi_radius, task.chain_clear)
 
 
 def vision_guided_option(target, obstacles, task: TaskConfig) -> int:
