@@ -38,8 +38,9 @@ def export_command(
     are inside the graphs) and the goal; interface.json says what every input slot is (unit,
     frame), the goal vectors, the action's meaning and limits (10 mm / 3° per step), the
     control rate, the option caps, their termination tests and, for a run trained with
-    initiation sets, when each option may be chosen; README.md gives the control loop. The export is checked against torch with onnxruntime on 1,000 random inputs
-    (needs the `export` extra of the package). Only VGPA's hierarchy (vgpa, no-vg, no-paes,
+    initiation sets, when each option may be chosen; README.md gives the control loop. The
+    export is checked against torch with onnxruntime on 1,000 random inputs (needs the
+    `export` extra of the package). Only VGPA's hierarchy (vgpa, no-vg, no-paes,
     vgpa-demo, vgpa-dagger, vgpa-dagger-ft) is exportable.
 
     Example: vgpa export --run 3 --out exports/run3

@@ -145,21 +145,22 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
     def note(option):
         return (lambda **row: log(option=option, **row)) if log else None
 
-    labels = dagger(push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng),
-                    epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
-                    iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
-                    log=note("push"))
-    _save(labels, Path(run_dir) / "dagger_push.npz")
+    labels = {R.PUSH: dagger(
+        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng),
+        epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
+        iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
+        log=note("push"))}
+    _save(labels[R.PUSH], Path(run_dir) / "dagger_push.npz")
     push = actor_policy(actor_fn(push_model))
-    labels = dagger(grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng),
-                    epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
-                    iterations=max(1, cfg.dagger_iterations // 2),
-                    final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
-    _save(labels, Path(run_dir) / "dagger_grasp.npz")
+    labels[R.GRASP] = dagger(
+        grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng),
+        epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
+        iterations=max(1, cfg.dagger_iterations // 2),
+        final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
+    _save(labels[R.GRASP], Path(run_dir) / "dagger_grasp.npz")
     if cfg.low_updates:  # fine-tuning follows: critics that rate the cloned behaviour
-        for j, name in ((R.PUSH, "push"), (R.GRASP, "grasp")):
-            demos = LabelSet.from_arrays(expert_transitions(
-                load_labels(Path(run_dir) / f"dagger_{name}.npz")))
+        for j, option_labels in labels.items():
+            demos = LabelSet.from_arrays(expert_transitions(option_labels.arrays()))
             pretrain_critic(agent.low[j], demos, steps=cfg.critic_pretrain_steps,
                             batch_size=cfg.low_batch_size)
     agent.env.trial_over = True  # the option env starts a fresh trial next

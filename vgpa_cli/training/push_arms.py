@@ -224,9 +224,10 @@ def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: boo
                      deadline=time.perf_counter() + DEMO_SECONDS * budget)(None, 1.0, labels)
         bench.push_steps += len(labels)
         loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
-    demos = LabelSet.from_arrays(expert_transitions(labels.arrays()))
+    own = expert_transitions(labels.arrays())
+    demos = LabelSet.from_arrays(own)
     closs = pretrain_critic(model, demos, steps=2000, batch_size=bench.cfg.low_batch_size)
-    model.demos = demo_buffer(demos.arrays())
+    model.demos = demo_buffer(own)
     model.demo_rng = np.random.default_rng(bench.cfg.seed + 100)
     val = bench.validate(_greedy("bc-ddpg", model))
     bench.note(phase="demonstrations", labels=len(labels), demos=len(demos), bc_loss=loss,
