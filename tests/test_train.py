@@ -216,3 +216,24 @@ def test_the_committed_configs_resolve(name, method, push_goal):
     assert cfg.method == method and world.task.push_goal == push_goal
     if method == "vgpa-dagger":
         assert cfg.initiation_sets and cfg.high_returns == "option" and cfg.imitation == "dagger"
+
+
+def test_a_dagger_run_whose_trials_are_too_short_says_so_in_one_line(tmp_path):
+    """`vgpa-dagger` on the smoke preset (30-step trials): the pushes before a grasp use every
+    step, so DAgger has no grasp step to label — one error line (after the DAgger push's
+    progress lines) and exit 2, the run FAILED. With
+    trials long enough (80 steps; each DAgger push ended at the run's own push_cap) it
+    trains."""
+    db = f"sqlite:///{tmp_path}/d.db"
+    args = ["train", "--method", "vgpa-dagger", "--preset", "smoke", "--seed", "0",
+            "--scenarios", SUITE, "--db", db, "--runs-dir", str(tmp_path / "runs")]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 2, res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
+    assert errors == [res.output.strip().splitlines()[-1]]  # one line, the last printed
+    assert errors[0].startswith("error: DAgger's first rollouts labelled no step")
+    assert "Traceback" not in res.output
+    res = CliRunner().invoke(app, args + ["--config", '{"max_steps": 80}'])
+    assert res.exit_code == 0, res.output
+    statuses = sorted(r.status for r in Store(db).list_runs())
+    assert statuses == ["FAILED", "FINISHED"]

@@ -38,7 +38,8 @@ from vgpa_cli.agents.imitation import (
 )
 from vgpa_cli.agents.low_level import scale_obs
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.agents.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.agents.bench_trial import PUSH_CAP, PushPolicy, PushStep, actor_policy, push_trial
 from vgpa_cli.scenarios.model import Scenario
 
 Rollout = Callable[[PushPolicy | None, float, LabelSet], int]
@@ -62,6 +63,10 @@ def dagger(model, rollout: Rollout, *, epochs: int, batch_size: int,
         learner = None if i == 0 else actor_policy(actor_fn(model))
         beta = beta_schedule(i)
         rollout(learner, beta, labels)
+        if not len(labels):  # nothing to fit: a clear error, not numpy's on an empty stack
+            raise VgpaError("DAgger's first rollouts labelled no step: every trial ended "
+                            "before the option began (a max_steps too short for the pushes "
+                            "before a grasp?); give the trials more steps or more trials")
         loss = bc_fit(model, labels, epochs=epochs, batch_size=batch_size, rng=rng)
         row: dict[str, Any] = {"iteration": i, "beta": beta, "labels": len(labels),
                                "bc_loss": loss}
@@ -100,8 +105,10 @@ def _label(labels: LabelSet, scenario: Scenario, expert) -> Callable[[PushStep],
 
 
 def push_rollout(env, world, scenes: list[Scenario], trials: int,
-                 rng: np.random.Generator, deadline: float | None = None) -> Rollout:
-    """The push's DAgger rollouts: `trials` trials on random training scenes."""
+                 rng: np.random.Generator, deadline: float | None = None,
+                 cap: int = PUSH_CAP) -> Rollout:
+    """The push's DAgger rollouts: `trials` trials on random training scenes, each push
+    ended after `cap` steps (a run's own `push_cap`)."""
     expert = PushExpert(world)
 
     def rollout(learner, beta, labels) -> int:
@@ -111,14 +118,15 @@ def push_rollout(env, world, scenes: list[Scenario], trials: int,
                 break
             s = scenes[int(rng.integers(len(scenes)))]
             push_trial(env, s, int(rng.integers(2**31 - 1)), _mixture(expert, learner, beta, rng),
-                       swallow=False, on_push_step=_label(labels, s, expert))
+                       swallow=False, on_push_step=_label(labels, s, expert), cap=cap)
         return len(labels) - n0
     return rollout
 
 
 def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
-                  rng: np.random.Generator) -> Rollout:
-    """The grasp's DAgger rollouts: the learnt push hands over, the mixture grasps."""
+                  rng: np.random.Generator, cap: int = PUSH_CAP) -> Rollout:
+    """The grasp's DAgger rollouts: the learnt push (each push ended after `cap` steps)
+    hands over, the mixture grasps."""
     expert = SwallowExpert(world)
 
     def rollout(learner, beta, labels) -> int:
@@ -127,7 +135,7 @@ def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPol
             s = scenes[int(rng.integers(len(scenes)))]
             push_trial(env, s, int(rng.integers(2**31 - 1)), push,
                        grasp=_mixture(expert, learner, beta, rng),
-                       on_grasp_step=_label(labels, s, expert))
+                       on_grasp_step=_label(labels, s, expert), cap=cap)
         return len(labels) - n0
     return rollout
 
@@ -146,14 +154,15 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
         return (lambda **row: log(option=option, **row)) if log else None
 
     labels = {R.PUSH: dagger(
-        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng),
+        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng, cap=cfg.push_cap),
         epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
         iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
         log=note("push"))}
     _save(labels[R.PUSH], Path(run_dir) / "dagger_push.npz")
     push = actor_policy(actor_fn(push_model))
     labels[R.GRASP] = dagger(
-        grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng),
+        grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng,
+                                   cap=cfg.push_cap),
         epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
         iterations=max(1, cfg.dagger_iterations // 2),
         final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
