@@ -42,7 +42,7 @@ from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.build import build_agent
 from vgpa_cli.training.config import config_from_dict
 from vgpa_cli.training.episode import optimise, run_episode
-from vgpa_cli.training.methods import controller_for_run, run_settings
+from vgpa_cli.training.methods import controller_for_run, resolve_settings
 from vgpa_cli.training.runner import run_world, start_run
 
 LEVELS = ("slight", "moderate", "dense", "all")
@@ -285,7 +285,8 @@ def main() -> None:
     args = ap.parse_args()
     store = Store(args.db)
     if args.run is None:
-        cfg, world = run_settings(args.method, args.preset, args.config, seed=args.seed)
+        settings = resolve_settings(args.method, args.preset, args.config, seed=args.seed)
+        cfg, world = settings.train, settings.world
     else:  # the run's own config and world (the flags' would misreport it, and its throughput)
         rec = store.get_run(args.run)
         cfg, world = config_from_dict(rec.config), run_world(rec)
@@ -294,7 +295,7 @@ def main() -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     if args.run is None:
         t0 = time.perf_counter()
-        run_id = start_run(cfg, store, world=world)
+        run_id = start_run(cfg, store, world=world, sources=settings.sources)
         result["train_wall_s"] = round(time.perf_counter() - t0, 1)
     else:
         run_id = args.run

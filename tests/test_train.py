@@ -11,10 +11,11 @@ from typer.testing import CliRunner
 import vgpa_cli  # noqa: F401
 from vgpa_cli.cli.app import app
 from vgpa_cli.db.store import Store
-from vgpa_cli.errors import ConfigError
+from vgpa_cli.errors import ConfigError, VgpaError
 from vgpa_cli.training.algorithm1 import epsilon_at
 from vgpa_cli.training.config import preset_config, read_config
 from vgpa_cli.training.contract import Hooks
+from vgpa_cli.training.methods import METHODS, TRAINED_NAMES, check_consistent
 from vgpa_cli.training.runner import create_run, resume_run, start_run, train_run
 
 pytestmark = pytest.mark.filterwarnings("ignore:observer 'noisy' unavailable")
@@ -218,22 +219,121 @@ def test_the_committed_configs_resolve(name, method, push_goal):
         assert cfg.initiation_sets and cfg.high_returns == "option" and cfg.imitation == "dagger"
 
 
-def test_a_dagger_run_whose_trials_are_too_short_says_so_in_one_line(tmp_path):
-    """`vgpa-dagger` on the smoke preset (30-step trials): the pushes before a grasp use every
-    step, so DAgger has no grasp step to label — one error line (after the DAgger push's
-    progress lines) and exit 2, the run FAILED. With
-    trials long enough (80 steps; each DAgger push ended at the run's own push_cap) it
-    trains."""
+ROW_CONFIGS = {"vgpa-dagger": "configs/vgpa-dagger.toml"}
+"""The config file each reported Table I row of a method trained with; every other trained
+method's rows trained on the plain defaults (and the preset)."""
+
+
+@pytest.mark.parametrize("preset", ["smoke", "default"])
+@pytest.mark.parametrize("name", TRAINED_NAMES)
+def test_a_methods_name_alone_resolves_as_its_rows_config(name, preset):
+    """`vgpa train --method M` and `vgpa train --method M --config <the file M's row trained
+    with>` resolve to the same TrainConfig and world, compared as data, with the same
+    sources; a method without such a file adds nothing but the switches it stands for."""
+    from vgpa_cli.training.methods import resolve_settings
+
+    bare = resolve_settings(name, preset, seed=0)
+    root = Path(__file__).resolve().parents[1]
+    if name in ROW_CONFIGS:
+        filed = resolve_settings(name, preset, root / ROW_CONFIGS[name], seed=0)
+        assert filed.train.to_dict() == bare.train.to_dict()
+        assert filed.world.to_dict() == bare.world.to_dict()
+        assert filed.sources == bare.sources
+    elif name != "vgpa-dagger-ft":  # (it carries vgpa-dagger's settings: its description)
+        assert METHODS[name].settings == ""
+        assert {k for k, v in bare.sources.items() if v == "method"} <= set(
+            METHODS[name].forces)
+
+
+def test_vgpa_daggers_settings_are_its_rows():
+    """The bare name trains issue 20's row: three 256-unit layers, option returns, γ 0.99,
+    initiation sets, the `chain` sub-goal, 40 DAgger iterations of 60 trials; a config file
+    and the flags go on top, each named as the source of what it changed."""
+    from vgpa_cli.training.methods import differences, resolve_settings
+
+    s = resolve_settings("vgpa-dagger", "default", seed=2)
+    t = s.train
+    assert (t.low_net, t.high_gamma, t.high_returns, t.initiation_sets) == (
+        (256, 256, 256), 0.99, "option", True)
+    assert (t.dagger_iterations, t.dagger_trials, t.epochs) == (40, 60, 100)
+    assert s.world.task.push_goal == "chain"
+    assert s.sources == {"seed": "flag", "low_net": "method", "high_gamma": "method",
+                         "high_returns": "method", "initiation_sets": "method",
+                         "imitation": "method", "low_updates": "method",
+                         "curriculum": "method", "world.task.push_goal": "method"}
+    o = resolve_settings("vgpa-dagger", "smoke",
+                         '{"high_gamma": 0.95, "epochs": 3, "world": {"task": {"push_goal": '
+                         '"band"}}}', seed=0)
+    assert o.sources["epochs"] == "file" and o.sources["low_net"] == "method"
+    assert o.sources["max_steps"] == "preset" and "high_gamma" not in o.sources
+    assert o.world.task.push_goal == "band" and "world.task.push_goal" not in o.sources
+    rows = differences(o.train.to_dict(), o.world.to_dict(), o.sources)
+    assert [r[0] for r in rows][:2] == ["n_scenarios", "epochs"]  # in the config's order
+    assert ("low_net", (256, 256, 256), "method") in rows
+
+
+def test_every_packaged_method_settings_file_belongs_to_a_method():
+    from vgpa_cli.training.methods import settings_path
+
+    named = {m.settings for m in METHODS.values() if m.settings}
+    files = {p.stem for p in settings_path("x").parent.glob("*.toml")}
+    assert named == files
+    for m in METHODS.values():
+        if m.settings:  # readable, and no contradiction of the switches the name forces
+            m.own_settings()
+            check_consistent(m.name, m.own_settings().train)
+
+
+@pytest.mark.parametrize("name", TRAINED_NAMES)
+def test_every_trained_method_trains_on_the_smoke_preset(tmp_path, name):
+    """`vgpa train --method M --preset smoke` exits 0 for every trained method, and prints,
+    before it starts, the settings that differ from the defaults with their sources;
+    `vgpa runs show` prints the same for the stored run."""
     db = f"sqlite:///{tmp_path}/d.db"
-    args = ["train", "--method", "vgpa-dagger", "--preset", "smoke", "--seed", "0",
-            "--scenarios", SUITE, "--db", db, "--runs-dir", str(tmp_path / "runs")]
-    res = CliRunner().invoke(app, args)
-    assert res.exit_code == 2, res.output
-    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
-    assert errors == [res.output.strip().splitlines()[-1]]  # one line, the last printed
-    assert errors[0].startswith("error: DAgger's first rollouts labelled no step")
-    assert "Traceback" not in res.output
-    res = CliRunner().invoke(app, args + ["--config", '{"max_steps": 80}'])
+    res = CliRunner().invoke(app, ["train", "--method", name, "--preset", "smoke", "--seed",
+                                   "0", "--scenarios", SUITE, "--db", db, "--runs-dir",
+                                   str(tmp_path / "runs")])
     assert res.exit_code == 0, res.output
-    statuses = sorted(r.status for r in Store(db).list_runs())
-    assert statuses == ["FAILED", "FINISHED"]
+    (rec,) = Store(db).list_runs()
+    assert rec.status == "FINISHED" and rec.method == name
+    assert rec.settings_from["epochs"] == "preset"
+    assert res.output.index("settings that differ") < res.output.index(f"run {rec.id}:")
+    shown = CliRunner().invoke(app, ["runs", "show", str(rec.id), "--db", db]).output
+    for key, source in rec.settings_from.items():
+        assert any(line.split()[:1] == [key] and line.split()[-1] == source
+                   for line in shown.splitlines()), (key, shown)
+    if name == "vgpa-dagger":
+        assert rec.world_config["task"]["push_goal"] == "chain"
+        assert "world.task.push_goal" in res.output
+
+
+def test_dagger_rolls_out_again_until_its_first_labels_and_then_says_so_in_one_line(
+        tmp_path, monkeypatch):
+    """A first DAgger iteration whose trials began no option (a few trials on scenes with
+    nothing in the grasp's way, say) rolls out again; one that never labels is one error
+    line and exit 2, the run FAILED."""
+    import numpy as np
+
+    from vgpa_cli.training import dagger as D
+
+    calls = []
+
+    def never(learner, beta, labels):
+        calls.append(beta)
+        return 0
+
+    with pytest.raises(VgpaError, match="labelled no step in 20 rounds"):
+        D.dagger(None, never, epochs=1, batch_size=4, rng=np.random.default_rng(0),
+                 iterations=2)
+    assert len(calls) == D.FIRST_ROUNDS
+
+    monkeypatch.setattr(D, "push_rollout", lambda *a, **k: never)
+    db = f"sqlite:///{tmp_path}/d.db"
+    res = CliRunner().invoke(app, ["train", "--method", "vgpa-dagger", "--preset", "smoke",
+                                   "--scenarios", SUITE, "--db", db, "--runs-dir",
+                                   str(tmp_path / "runs")])
+    assert res.exit_code == 2, res.output
+    assert res.output.strip().splitlines()[-1].startswith(
+        "error: DAgger's first rollouts labelled no step")
+    assert "Traceback" not in res.output
+    assert [r.status for r in Store(db).list_runs()] == ["FAILED"]

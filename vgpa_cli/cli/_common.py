@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -70,6 +70,27 @@ ShiftOption = Annotated[str | None, typer.Option(
     "(fruit-size, fruit-mass, stem, camera-pose, depth-noise, lighting, all; `vgpa shifts "
     "list`) or a TOML file of the same keys; none by default. Trial k of scene s draws the "
     "same world for every method.")]
+
+
+def print_settings(rows: list[tuple[str, Any, str]], title: str) -> None:
+    """The settings that differ from the plain defaults, each with the layer it came from
+    (`training.methods.differences`): what `vgpa train` prints before it starts and
+    `vgpa runs show` for a stored run."""
+    import json
+
+    from rich import box
+    from rich.table import Table
+
+    if not rows:
+        console.print(f"{title}: none (the plain defaults)")
+        return
+    console.print(f"{title}:", markup=False, highlight=False)
+    table = Table(box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False)
+    for col in ("setting", "value", "from"):
+        table.add_column(col, overflow="fold")
+    for key, value, source in rows:
+        table.add_row(key, json.dumps(value, ensure_ascii=False), source)
+    console.print(table, markup=False, highlight=False)
 
 
 def check_config(source: str | None, what: str = "--config") -> None:

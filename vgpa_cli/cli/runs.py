@@ -18,7 +18,7 @@ from rich.cells import cell_len
 from rich.console import Console
 from rich.table import Table
 
-from vgpa_cli.cli._common import DbOption, console
+from vgpa_cli.cli._common import DbOption, console, print_settings
 from vgpa_cli.reports.runs import percent, run_rows, world_summary
 
 app = typer.Typer(help="List and inspect training runs.", no_args_is_help=True)
@@ -146,7 +146,14 @@ def show(
     console.print(info)
     console.print("config: " + json.dumps(r.config, sort_keys=True), markup=False,
                   highlight=False)
+    from vgpa_cli.training.methods import differences
+
     console.print("world: " + world_summary(r.world_config), markup=False, highlight=False)
+    print_settings(differences(r.config, r.world_config, r.settings_from),
+                   "settings that differ from the plain defaults"
+                   + ("" if r.settings_from is not None else
+                      " (where each came from was not recorded: a run stored before "
+                      "schema 4)"))
     epochs = store.epochs_frame([r.id]).tail(10)
     if not epochs.empty:
         t = Table(title="last epochs")

@@ -19,7 +19,9 @@ from rich.progress import (
     BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
 )
 
-from vgpa_cli.cli._common import DbOption, check_config, console, err_console
+from vgpa_cli.cli._common import (
+    DbOption, check_config, console, err_console, print_settings,
+)
 from vgpa_cli.paths import check_in_dir, check_out_dir
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.training.methods import TRAINED_NAMES
@@ -99,7 +101,7 @@ def train(
     Example: vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     """
     from vgpa_cli.db.store import Store
-    from vgpa_cli.training.methods import run_settings
+    from vgpa_cli.training.methods import differences, resolve_settings
     from vgpa_cli.training.runner import create_run, resume_run, train_run
 
     check_config(config)
@@ -120,11 +122,15 @@ def train(
                 if not scenarios.is_dir():
                     raise VgpaError(f"scenario folder not found: {scenarios}")
                 overrides["scenarios"] = str(scenarios)
-            cfg, world = run_settings(method, preset, config, **overrides)
+            settings = resolve_settings(method, preset, config, **overrides)
+            cfg, world = settings.train, settings.world
             if not Path(cfg.scenarios).is_dir():
                 raise VgpaError(f"scenario folder not found: {cfg.scenarios} "
                                 "(run `vgpa scenarios gen` first)")
-            run_id = create_run(cfg, store, runs_dir, world)
+            run_id = create_run(cfg, store, runs_dir, world, settings.sources)
+            print_settings(differences(cfg.to_dict(), world.to_dict(), settings.sources),
+                           f"{method} on preset {preset}: settings that differ from the "
+                           "plain defaults")
             console.print(f"run {run_id}: {store.get_run(run_id).name}")
             train_run(run_id, store, progress)
     except KeyboardInterrupt:

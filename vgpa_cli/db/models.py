@@ -24,6 +24,8 @@ COLUMN`; `MIGRATIONS` lists what each version added):
   version 1 have NULL there (unknown), and `shift` ''.
 - 3 (issue 15): `trials.shift_sample`, the trial's draw of its evaluation's domain shift
   (NULL: no shift, or a trial written before version 3).
+- 4 (issue 26): `runs.settings_from`, where each of the run's settings that differs from the
+  plain defaults came from (NULL: a run stored before version 4).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Bump when a table or column changes (and add the change to `MIGRATIONS`); a database of
 a version that cannot be migrated is refused with one line."""
 
@@ -73,6 +75,10 @@ class Run(Base):
     world_config: Mapped[str | None] = mapped_column(Text, nullable=True)
     """The resolved `WorldConfig` the run trained in, JSON text (NULL: a schema-1 run, which
     trained in the default world)."""
+    settings_from: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """JSON object: each setting of `config` and `world_config` (`world.task.push_goal`) that
+    differs from the plain defaults → the layer it came from (`preset`, `method`, `file`,
+    `flag`; `training.methods.resolve_settings`). NULL: not recorded (before schema 4)."""
     run_dir: Mapped[str] = mapped_column(String(1024))
     started_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
@@ -219,6 +225,7 @@ MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
         ("evaluations", "world_config", "TEXT"),
         ("trials", "search_time_s", "FLOAT")],
     3: [("trials", "shift_sample", "TEXT")],
+    4: [("runs", "settings_from", "TEXT")],
 }
 """What each schema version added: (table, column, portable SQL type) for `ALTER TABLE ADD
 COLUMN`, from the previous version."""

@@ -55,6 +55,8 @@ class RunRecord:
     run_dir: str
     world_config: dict[str, Any] | None
     """The resolved WorldConfig the run trained in (None: a schema-1 run, default world)."""
+    settings_from: dict[str, str] | None
+    """Where each non-default setting came from (None: not recorded)."""
     started_at: datetime | None
     finished_at: datetime | None
     heartbeat_at: datetime | None
@@ -115,11 +117,13 @@ class Store:
 
     # ------------------------------------------------------------------ runs
     def create_run(self, name: str, method: str, preset: str, config: dict[str, Any],
-                   seed: int, run_dir: str, world_config: dict[str, Any] | None = None) -> int:
+                   seed: int, run_dir: str, world_config: dict[str, Any] | None = None,
+                   settings_from: dict[str, str] | None = None) -> int:
         now = utcnow()
         run = Run(name=name, method=method, preset=preset, status="RUNNING",
                   config=_json(config), seed=int(seed), code_version=code_version(),
-                  world_config=_json(world_config), run_dir=str(run_dir), started_at=now,
+                  world_config=_json(world_config), settings_from=_json(settings_from),
+                  run_dir=str(run_dir), started_at=now,
                   heartbeat_at=now, epochs_done=0, episodes_done=0, env_steps=0)
         try:
             with self._sessions.begin() as s:
@@ -376,6 +380,7 @@ def _run_record(run: Run) -> RunRecord:
                      status=run.status, config=_parse(run.config) or {}, seed=run.seed,
                      code_version=run.code_version, run_dir=run.run_dir,
                      world_config=_parse(run.world_config),
+                     settings_from=_parse(run.settings_from),
                      started_at=run.started_at, finished_at=run.finished_at,
                      heartbeat_at=run.heartbeat_at, epochs_done=run.epochs_done,
                      episodes_done=run.episodes_done, env_steps=run.env_steps)

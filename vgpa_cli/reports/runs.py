@@ -38,16 +38,10 @@ def percent(x: float | None) -> str:
 def world_summary(world: dict | None) -> str:
     """The fields of a run's world that differ from the default world ('default' if none;
     a run stored before schema 2 trained in the default world)."""
-    from vgpa_cli.config import WorldConfig
-
-    def flat(d: dict, prefix: str = "") -> dict:
-        out: dict = {}
-        for k, v in d.items():
-            out |= flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v}
-        return out
+    from vgpa_cli.config import WorldConfig, flatten
 
     if world is None:
         return "default (not recorded: a run from before schema 2)"
-    base, mine = flat(json.loads(json.dumps(WorldConfig().to_dict()))), flat(world)
+    base, mine = flatten(json.loads(json.dumps(WorldConfig().to_dict()))), flatten(world)
     changed = {k: v for k, v in mine.items() if base.get(k) != v}
     return ", ".join(f"{k} = {v!r}" for k, v in sorted(changed.items())) or "default"

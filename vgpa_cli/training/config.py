@@ -182,8 +182,9 @@ class TrainConfig:
     """`dagger`: before Algorithm 1, π_push and then π_grasp are learnt by DAgger against the
     reactive scripted push and swallow (`agents.experts`) on the run's training scenes — the
     method `vgpa-dagger`; empty: none."""
-    dagger_iterations: int = 30
-    """DAgger iterations of the push (the grasp's: half as many)."""
+    dagger_iterations: int = 40
+    """DAgger iterations of the push (the grasp's: half as many); 40 is what `vgpa-dagger`'s
+    row trained with."""
     dagger_trials: int = 60
     """Trials rolled out per DAgger iteration."""
     dagger_epochs: int = 4

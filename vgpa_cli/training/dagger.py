@@ -42,6 +42,12 @@ from vgpa_cli.errors import VgpaError
 from vgpa_cli.agents.bench_trial import PUSH_CAP, PushPolicy, PushStep, actor_policy, push_trial
 from vgpa_cli.scenarios.model import Scenario
 
+FIRST_ROUNDS = 20
+"""A first iteration whose trials labelled nothing (none began the option: a few trials
+on scenes with nothing in the grasp's way, or pushes that took a short trial's every step)
+rolls out again, up to this many rounds, before DAgger gives up; an iteration that labels
+at all rolls once, so a run that labelled in its first round is unchanged by it."""
+
 Rollout = Callable[[PushPolicy | None, float, LabelSet], int]
 """Roll trials out with the learner (None: the expert only) mixed at β, labelling into the
 set; returns the labelled steps."""
@@ -63,10 +69,15 @@ def dagger(model, rollout: Rollout, *, epochs: int, batch_size: int,
         learner = None if i == 0 else actor_policy(actor_fn(model))
         beta = beta_schedule(i)
         rollout(learner, beta, labels)
+        for _ in range(FIRST_ROUNDS - 1):  # the first labels: roll on while none came
+            if len(labels):
+                break
+            rollout(learner, beta, labels)
         if not len(labels):  # nothing to fit: a clear error, not numpy's on an empty stack
-            raise VgpaError("DAgger's first rollouts labelled no step: every trial ended "
-                            "before the option began (a max_steps too short for the pushes "
-                            "before a grasp?); give the trials more steps or more trials")
+            raise VgpaError(f"DAgger's first rollouts labelled no step in {FIRST_ROUNDS} "
+                            "rounds: every trial ended before the option began (a max_steps "
+                            "too short for the pushes before a grasp?); give the trials "
+                            "more steps or more trials")
         loss = bc_fit(model, labels, epochs=epochs, batch_size=batch_size, rng=rng)
         row: dict[str, Any] = {"iteration": i, "beta": beta, "labels": len(labels),
                                "bc_loss": loss}

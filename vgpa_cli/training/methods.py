@@ -6,6 +6,13 @@ loader), the config switches the name stands for (`forces`), and whether it is p
 (it sees what a robot cannot: the `oracle`'s true state and planning in a copy of the
 world). Baselines are methods too: nothing to train, a factory instead of a loader.
 
+A method also carries its own settings (`settings`): the TrainConfig and WorldConfig fields
+its reported Table I row was trained with, a packaged file `vgpa_cli/data/methods/<name>.toml`
+in `--config`'s format. A run's settings are resolved in layers (`resolve_settings`): the
+plain defaults, the preset, the method's settings, the `--config` file, the command's flags,
+and last the switches the name stands for — so `vgpa train --method M` alone trains row M, and
+each setting that differs from the defaults is known with the layer it came from.
+
 A config that contradicts its method — `--method vgpa` with `paes = false` — is refused
 (`method_config`, one line naming the method that config really is), so a stored run's
 `method` always says what it trained (DESIGN §6). Code is referred to by dotted name and
@@ -16,7 +23,7 @@ loading torch, and a baseline added to `agents.baselines.BASELINES` needs only i
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from importlib import import_module
+from importlib import import_module, resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -24,9 +31,11 @@ from vgpa_cli.errors import VgpaError
 
 if TYPE_CHECKING:
     from vgpa_cli.config import WorldConfig
-    from vgpa_cli.training.config import TrainConfig
+    from vgpa_cli.training.config import ConfigFile, TrainConfig
 
 TRAINED, BASELINE = "trained", "baseline"
+LAYERS = ("preset", "method", "file", "flag")
+"""Where a run's setting can come from, lowest first (`resolve_settings`)."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +52,17 @@ class Method:
     """TrainConfig fields the name stands for; a config may not set them otherwise."""
     privileged: bool = False
     """Sees what a robot cannot (Table I labels its rows so)."""
+    settings: str = ""
+    """Its own settings: the stem of `vgpa_cli/data/methods/<settings>.toml`, the fields its
+    reported row was trained with (budgets stay the preset's); empty: the plain defaults."""
+
+    def own_settings(self) -> ConfigFile:
+        """The method's settings file, read as a `--config` file is (empty: none)."""
+        from vgpa_cli.training.config import ConfigFile, read_config
+
+        if not self.settings:
+            return ConfigFile()
+        return read_config(settings_path(self.settings))
 
     def train_function(self):
         if self.kind != TRAINED:
@@ -85,13 +105,13 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "(Ross et al. 2011), the push's sub-goal the grasp's initiation set: a named "
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": False, "curriculum": False}),
+            "low_updates": False, "curriculum": False}, settings="vgpa-dagger"),
     Method("vgpa-dagger-ft", TRAINED, "vgpa-dagger whose DAgger low level Algorithm 1 goes "
            "on training by DDPG + HER with the expert's transitions in every batch and a "
            "Q-filtered BC loss (DDPGfD: Vecerik et al. 2017, Nair et al. 2018): a named "
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": True, "curriculum": False}),
+            "low_updates": True, "curriculum": False}, settings="vgpa-dagger"),
     Method("hac", TRAINED, "two-level Hierarchical Actor-Critic (Levy et al.)",
            "vgpa_cli.training.hac_loop:train_hac", "vgpa_cli.agents.hac:load_hac_controller",
            _PLAIN),
@@ -137,26 +157,111 @@ def method_of(config: dict[str, Any]) -> str | None:
     return None
 
 
-def method_config(name: str, preset: str, **explicit: Any) -> TrainConfig:
-    """The resolved `TrainConfig` of a run of method `name`: the preset, then the fields
-    given explicitly (a config file's, --seed, --scenarios), then the switches the method
-    forces — after refusing any explicit field that contradicts them."""
-    from vgpa_cli.training.config import preset_config
+def settings_path(stem: str) -> Path:
+    """The packaged settings file `stem` (`Method.settings`)."""
+    return Path(str(resources.files("vgpa_cli"))) / "data" / "methods" / f"{stem}.toml"
 
-    check_consistent(name, explicit)
-    return preset_config(preset, **{**explicit, "method": name, **METHODS[name].forces})
+
+@dataclass(frozen=True)
+class RunSettings:
+    """A new run's resolved settings and where each one that is not a plain default came
+    from."""
+
+    train: TrainConfig
+    world: WorldConfig
+    sources: dict[str, str]
+    """Setting → layer (`LAYERS`) for every TrainConfig field (but `method` and `preset`)
+    and every world field (`world.task.push_goal`) whose value differs from the plain
+    defaults: the last layer that changed it."""
+
+
+def resolve_settings(name: str, preset: str, config: str | Path | ConfigFile | None = None,
+                     **flags: Any) -> RunSettings:
+    """The settings of a new run of method `name` (module doc): the plain defaults, then
+    preset `preset`, the method's own settings, the config file (a path, inline JSON or a
+    read `ConfigFile`), `flags` (the command's --seed, --scenarios), and last the switches
+    the method forces — after refusing any given field that contradicts them. A layer that
+    restates the value below it does not become its source, so a config file repeating the
+    method's settings resolves, and reports, exactly as the bare method."""
+    from vgpa_cli.config import WorldConfig, flatten, unflatten
+    from vgpa_cli.training.config import (
+        PRESETS, ConfigFile, TrainConfig, preset_config, read_config, resolve_world,
+    )
+
+    m = method(name, TRAINED)
+    if preset not in PRESETS:
+        preset_config(preset)  # the one-line error naming the presets
+    file = config if isinstance(config, ConfigFile) else read_config(config)
+    own = m.own_settings()
+    check_consistent(name, {**own.train, **file.train, **flags})
+    train, sources = _layered(flatten(TrainConfig().to_dict()), [
+        ("preset", {**PRESETS[preset], "preset": preset}), ("method", own.train),
+        ("file", file.train), ("flag", flags), ("method", {"method": name, **m.forces})])
+    world, world_sources = _layered(flatten(WorldConfig().to_dict()), [
+        ("method", flatten(own.world)), ("file", flatten(file.world))])
+    cfg = preset_config(preset, **{k: v for k, v in train.items() if k != "preset"})
+    resolved_world = resolve_world(unflatten({k: world[k] for k in world_sources}))
+    sources.pop("method", None)
+    sources.pop("preset", None)
+    return RunSettings(cfg, resolved_world,
+                       {**sources, **{f"world.{k}": v for k, v in world_sources.items()}})
+
+
+def method_config(name: str, preset: str, **explicit: Any) -> TrainConfig:
+    """The resolved `TrainConfig` of a run of method `name` with `explicit` fields (a config
+    file's, --seed, --scenarios) on its settings (`resolve_settings`)."""
+    from vgpa_cli.training.config import ConfigFile
+
+    return resolve_settings(name, preset, ConfigFile(train=explicit)).train
 
 
 def run_settings(name: str, preset: str, config: str | Path | None = None,
                  **overrides: Any) -> tuple[TrainConfig, WorldConfig]:
-    """(TrainConfig, WorldConfig) of a new run: `method_config` of the preset, the config
-    file's fields and `overrides` (the CLI's --seed, --scenarios), and the file's `[world]`
-    table on the default world."""
-    from vgpa_cli.training.config import read_config, resolve_world
+    """(TrainConfig, WorldConfig) of a new run: `resolve_settings` of the config file's
+    fields and `overrides` (the CLI's --seed, --scenarios)."""
+    s = resolve_settings(name, preset, config, **overrides)
+    return s.train, s.world
 
-    file = read_config(config)
-    return (method_config(name, preset, **{**file.train, **overrides}),
-            resolve_world(file.world))
+
+def differences(config: dict[str, Any], world: dict[str, Any] | None,
+                sources: dict[str, str] | None = None) -> list[tuple[str, Any, str]]:
+    """(setting, value, source) of every setting of a (stored) config and world that differs
+    from the plain defaults, in field order; the source from `sources` ("–": not recorded,
+    a run stored before its sources were)."""
+    from vgpa_cli.config import WorldConfig, flatten
+    from vgpa_cli.training.config import TrainConfig
+
+    sources = sources or {}
+    rows = []
+    for prefix, values, plain in (("", config, TrainConfig().to_dict()),
+                                  ("world.", world or {}, WorldConfig().to_dict())):
+        values, plain = flatten(values), flatten(plain)
+        for k in [*(k for k in plain if k in values), *(k for k in values if k not in plain)]:
+            if (k in ("method", "preset") and not prefix) or (
+                    k in plain and _same(values[k], plain[k])):
+                continue
+            rows.append((prefix + k, values[k], sources.get(prefix + k, "–")))
+    return rows
+
+
+def _layered(base: dict[str, Any], layers: list[tuple[str, dict[str, Any]]]
+             ) -> tuple[dict[str, Any], dict[str, str]]:
+    """`base` with each layer's values on top, and for every value that ends up differing
+    from `base` the last layer that changed it."""
+    values, sources = dict(base), {}
+    for layer, fields in layers:
+        for k, v in fields.items():
+            if k not in values or not _same(v, values[k]):
+                values[k], sources[k] = v, layer
+    return values, {k: s for k, s in sources.items()
+                    if k not in base or not _same(values[k], base[k])}
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equal as data (a TOML list equals a tuple default)."""
+    def plain(v):
+        return [plain(x) for x in v] if isinstance(v, (list, tuple)) else v
+    return plain(a) == plain(b)
 
 
 def check_consistent(name: str, explicit: dict[str, Any]) -> None:

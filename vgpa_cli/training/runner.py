@@ -61,17 +61,20 @@ def run_name(cfg: TrainConfig) -> str:
 
 def start_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
               progress: Progress | None = None, hooks: Hooks | None = None,
-              world: WorldConfig | None = None) -> int:
+              world: WorldConfig | None = None, sources: dict[str, str] | None = None
+              ) -> int:
     """Create the run row and train it; returns the run id."""
-    run_id = create_run(cfg, store, runs_dir, world)
+    run_id = create_run(cfg, store, runs_dir, world, sources)
     train_run(run_id, store, progress, hooks)
     return run_id
 
 
 def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
-               world: WorldConfig | None = None) -> int:
-    """The run's row (RUNNING, resolved config and world, seed) and its folder; returns the
-    run id. Refuses, before writing anything, a method that contradicts its config and a
+               world: WorldConfig | None = None, sources: dict[str, str] | None = None
+               ) -> int:
+    """The run's row (RUNNING, resolved config and world, seed, and `sources`: where each
+    non-default setting came from, `methods.RunSettings`) and its folder; returns the run
+    id. Refuses, before writing anything, a method that contradicts its config and a
     training suite holding held-out test scenarios."""
     _check_trainable(cfg)
     pick_scenarios(cfg.scenarios, cfg.n_scenarios)
@@ -85,7 +88,7 @@ def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
     (run_dir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
     (run_dir / "world.json").write_text(json.dumps(world.to_dict(), indent=2) + "\n")
     return store.create_run(name, cfg.method, cfg.preset, cfg.to_dict(), cfg.seed,
-                            str(run_dir), world_config=world.to_dict())
+                            str(run_dir), world_config=world.to_dict(), settings_from=sources)
 
 
 def train_run(run_id: int, store: Store, progress: Progress | None = None,

@@ -132,14 +132,20 @@ def absolute_sqlite(url: str) -> str:
     return url
 
 
+def job_settings(job: SweepJob):
+    """The job's `RunSettings`: its method's on the preset, the sweep's config on top."""
+    from vgpa_cli.training.config import ConfigFile
+    from vgpa_cli.training.methods import resolve_settings
+    return resolve_settings(job.method, job.preset,
+                            ConfigFile(train=job.overrides, world=job.world), seed=job.seed)
+
+
 def job_config(job: SweepJob):
-    from vgpa_cli.training.methods import method_config
-    return method_config(job.method, job.preset, **{**job.overrides, "seed": job.seed})
+    return job_settings(job).train
 
 
 def job_world(job: SweepJob):
-    from vgpa_cli.training.config import resolve_world
-    return resolve_world(job.world)
+    return job_settings(job).world
 
 
 def find_existing(store, cfg, world=None) -> Any | None:
@@ -180,7 +186,8 @@ def run_job(job: SweepJob) -> JobResult:
     th.set_num_threads(1)
     t0 = time.perf_counter()
     store = Store(job.db_url)
-    cfg, world = job_config(job), job_world(job)
+    settings = job_settings(job)
+    cfg, world = settings.train, settings.world
     found = find_existing(store, cfg, world)
     if found is not None and found.status == "FINISHED":
         action, run_id = "skipped", found.id
@@ -189,7 +196,7 @@ def run_job(job: SweepJob) -> JobResult:
         resume_run(run_id, store)
     else:
         action = "started"
-        run_id = create_run(cfg, store, Path(job.runs_dir), world)
+        run_id = create_run(cfg, store, Path(job.runs_dir), world, settings.sources)
         train_run(run_id, store)
     rec = store.get_run(run_id)
     ep = store.epochs_frame([run_id])
