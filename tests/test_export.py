@@ -56,6 +56,11 @@ RISE_TRAINING = dict(epochs=20, episodes_per_epoch=10, max_steps=30, grasp_cap=3
 (measured 6 of 6 trials), so the round trip is a real harvest, not a fixed-point check."""
 
 
+ZERO = {"high": 0.0, "push": 0.0, "grasp": 0.0}
+NO_CHECK = N.Comparison(1, ZERO, ZERO, 1, False, 1.0)
+"""A check result for building an interface without exporting."""
+
+
 @pytest.fixture(scope="module")
 def rise(tmp_path_factory):
     """(store, run record, scene): a VGPA run that learnt to harvest the hand-built scene."""
@@ -79,11 +84,11 @@ def exported(rise, tmp_path_factory):
 def test_onnx_equals_torch_on_1000_random_inputs(rise, exported):
     _, record, _ = rise
     controller = policy_of_run(record).controller()
-    errors = N.max_errors(controller, {k: exported.files[k] for k in N.NETWORKS}, n=1000,
-                          seed=1)
-    print("max |onnxruntime − torch|:", errors)
-    assert set(errors) == {"high", "push", "grasp"}
-    assert all(e <= 1e-5 for e in errors.values()), errors
+    check = N.compare(controller, {k: exported.files[k] for k in N.NETWORKS}, n=1000, seed=1)
+    print("max |onnxruntime − torch|:", check.max_abs_error, check.allowance_used)
+    assert set(check.max_abs_error) == {"high", "push", "grasp"}
+    assert check.ok and check.same_option == 1000
+    assert all(e <= 1e-5 for e in check.max_abs_error.values()), check
     # one input at a time, as the controller acts (DIOL.values, actor_action): torch's own
     # batch-of-one rounding differs by ulps, so values agree to 1e-6 relative, actions
     # (bounded by tanh) to 1e-5, and the chosen option is the same
@@ -105,9 +110,29 @@ def test_onnx_equals_torch_on_1000_random_inputs(rise, exported):
             ref = controller.actors[o]({k: v[i:i + 1] for k, v in scaled.items()})
             assert np.max(np.abs(action[0] - ref)) <= 1e-5
     # the export measured itself the same way and wrote it down
-    doc = json.loads(exported.files["interface"].read_text())
-    assert doc["verification"]["inputs"] == 1000
-    assert all(v <= 1e-5 for v in doc["verification"]["max_abs_error"].values())
+    ver = json.loads(exported.files["interface"].read_text())["verification"]
+    assert ver["inputs"] == 1000 and (ver["atol"], ver["rtol"]) == (N.ATOL, N.RTOL)
+    assert all(v <= 1e-5 for v in ver["max_abs_error"].values())
+    assert all(v <= 1 for v in ver["allowance_used"].values())
+    assert ver["decision"]["same_option"] == 1000
+
+
+def test_the_check_is_allclose_and_the_decision_exact():
+    """`Comparison`: a network passes within atol + rtol·|b| (a value of 400 may differ by
+    a few float32 spacings, 1e-5 near zero may not), and π^H passes only if it picks torch's
+    option on every input; a failure is one line naming what disagrees."""
+    ok = N.Comparison(1000, {"high": 1.2e-4, "push": 8e-6, "grasp": 1e-6},
+                      {"high": 0.08, "push": 0.25, "grasp": 0.09}, 1000, True, 1.0)
+    assert ok.ok and ok.to_dict()["atol"] == 2.0 ** -16
+    assert 1.2e-4 <= N.ATOL + N.RTOL * 400 and 1e-4 > N.ATOL + N.RTOL * 1e-3
+    bad = dataclasses.replace(ok, allowance_used={**ok.allowance_used, "high": 2.5},
+                              same_option=998)
+    line = bad.failure()
+    assert not bad.ok and "\n" not in line
+    assert "high 0.00012 (2.5× the allowance)" in line and "on 2 of 1000 inputs" in line
+    values = np.array([[1.0, 2.0], [3.0, 2.0]])
+    avail = np.array([[True, False], [True, True]])
+    assert np.argmax(np.where(avail, values, -np.inf), axis=1).tolist() == [0, 0]
 
 
 def test_graph_inputs_are_unscaled_and_as_the_interface_says(rise, exported):
@@ -192,7 +217,7 @@ def test_interface_follows_the_world_it_is_given(rise):
         "action": {"max_translation": 0.02, "max_rotation_deg": 5.0},
         "physics": {"substeps": 5},
         "task": {"push_band": [0.05, 0.06], "push_offset": "lateral", "stay_put": 0.02}}))
-    doc = I.build_interface(policy, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    doc = I.build_interface(policy, NO_CHECK, {})
     I.validate_interface(doc)
     assert doc["action"]["limits"]["per_step_translation_m"] == 0.02
     assert doc["action"]["components"][3]["per_step_at_1"] == pytest.approx(math.radians(5))
@@ -215,11 +240,11 @@ def test_initiation_sets_in_the_interface_equal_the_envs(rise, push_goal):
     world = WorldConfig.from_dict({"task": {"push_goal": push_goal}})
     base = policy_of_run(record)
     from vgpa_cli.export.bundle import readme
-    plain = I.build_interface(base, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    plain = I.build_interface(base, NO_CHECK, {})
     assert "initiation" not in plain["high_level"] and "initiation sets" not in readme(plain)
     policy = dataclasses.replace(base, world=world,
                                  config={**base.config, "initiation_sets": True})
-    doc = I.build_interface(policy, {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+    doc = I.build_interface(policy, NO_CHECK, {})
     I.validate_interface(doc)
     assert "initiation sets: push is available when" in readme(doc)
     spec = doc["high_level"]["initiation"]
@@ -261,7 +286,7 @@ def test_termination_tests_equal_the_envs_along_scripted_trials(rise, push_offse
     task = ({"push_goal": "chain"} if push_offset == "chain" else {"push_offset": push_offset})
     world = WorldConfig.from_dict({"task": task})
     doc = I.build_interface(dataclasses.replace(policy_of_run(record), world=world),
-                            {"high": 0.0, "push": 0.0, "grasp": 0.0}, 1, {})
+                            NO_CHECK, {})
     seen = {(o, r) for o in (R.PUSH, R.GRASP) for r in (True, False)}
     met = set()
     for offset in (0.0, 0.004):
@@ -460,6 +485,50 @@ def test_eval_and_render_pretrained(rise, tmp_path, monkeypatch):
     assert gif.read_bytes()[:6] == b"GIF89a"
     res = runner.invoke(app, ["eval", "--pretrained", "--baseline", "direct", "--db", url])
     assert res.exit_code == 2 and "exactly one of" in res.output
+
+
+def test_the_shipped_policy_exports(tmp_path):
+    """`vgpa export --pretrained --out DIR` on the policy this package ships: exit 0, the
+    three ONNX files and interface.json, every output within the allclose rule and π^H's
+    option under its initiation sets the same as torch's on every checked input."""
+    out = tmp_path / "shipped"
+    res = CliRunner().invoke(app, ["export", "--pretrained", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert {p.name for p in out.iterdir()} >= {"pi_high.onnx", "pi_push.onnx", "pi_grasp.onnx",
+                                               "interface.json"}
+    doc = json.loads((out / "interface.json").read_text())
+    I.validate_interface(doc)
+    ver = doc["verification"]
+    assert ver["decision"]["same_option"] == ver["inputs"] == 1000
+    assert ver["decision"]["initiation_sets"] == bool(
+        load_pretrained().config.get("initiation_sets"))
+    assert all(v <= 1 for v in ver["allowance_used"].values())
+    assert "the same option on 1000 of 1000" in " ".join(res.output.split())
+
+
+def test_an_export_that_disagrees_is_one_line(rise, tmp_path, monkeypatch):
+    store, record, _ = rise
+    real = N.compare
+
+    def off(*a, **k):
+        c = real(*a, **k)
+        return dataclasses.replace(c, same_option=c.same_option - 3)
+    monkeypatch.setattr(N, "compare", off)
+    res = CliRunner().invoke(app, ["export", "--run", str(record.id), "--out",
+                                   str(tmp_path / "x"), "--db", store.url])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    (line,) = res.output.strip().splitlines()
+    assert line.startswith(f"error: run {record.id}: the ONNX export disagrees with torch")
+    assert "π^H chose another option on 3 of 1000 inputs" in line
+
+
+def test_the_interface_schema_names_every_exportable_method():
+    from vgpa_cli.export.bundle import EXPORTABLE
+
+    schema = json.loads((Path(I.__file__).parents[1] / "data" / "interface.schema.json")
+                        .read_text())
+    assert set(schema["properties"]["policy"]["properties"]["method"]["enum"]) == set(
+        EXPORTABLE)
 
 
 def test_the_shipped_policy_loads_and_acts():

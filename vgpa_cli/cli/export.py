@@ -39,8 +39,9 @@ def export_command(
     frame), the goal vectors, the action's meaning and limits (10 mm / 3° per step), the
     control rate, the option caps, their termination tests and, for a run trained with
     initiation sets, when each option may be chosen; README.md gives the control loop. The
-    export is checked against torch with onnxruntime on 1,000 random inputs (needs the
-    `export` extra of the package). Only VGPA's hierarchy (vgpa, no-vg, no-paes,
+    export is checked against torch with onnxruntime on 1,000 random inputs: every output
+    within |a − b| ≤ atol + rtol·|b| (float32's rounding, both in interface.json) and π^H's
+    option the same on every one (needs the `export` extra of the package). Only VGPA's hierarchy (vgpa, no-vg, no-paes,
     vgpa-demo, vgpa-dagger, vgpa-dagger-ft) is exportable.
 
     Example: vgpa export --run 3 --out exports/run3
@@ -67,6 +68,7 @@ def export_command(
         console.print(f"shipped run {run} into {out}: "
                       + ", ".join(str(p.relative_to(out)) for p in written))
         return
+    from vgpa_cli.export import networks as N
     from vgpa_cli.export.bundle import export_policy, policy_of_run
 
     if pretrained:
@@ -78,5 +80,10 @@ def export_command(
     result = export_policy(policy, out)
     for name, path in result.files.items():
         console.print(f"{name:>9}  {path}")
-    console.print("onnxruntime vs torch, max |error|: "
-                  + ", ".join(f"{k} {v:.2g}" for k, v in result.errors.items()))
+    c = result.check
+    console.print(f"onnxruntime vs torch on {c.inputs} inputs, |a − b| ≤ {N.ATOL:.2g} + "
+                  f"{N.RTOL:.2g}·|b|: " + ", ".join(
+                      f"{k} max {c.max_abs_error[k]:.2g} ({c.allowance_used[k]:.0%} of it)"
+                      for k in c.max_abs_error)
+                  + f"; the same option on {c.same_option} of {c.inputs}", markup=False,
+                  highlight=False)

@@ -8,7 +8,9 @@
 The source is a run's checkpoint (`policy_of_run`) or the shipped policy
 (`agents.pretrained.load_pretrained`). The export checks itself before it writes the
 interface: onnxruntime against the torch controller on `CHECK_INPUTS` random inputs, every
-network within `networks.TOLERANCE`.
+output within numpy's `allclose` rule at float32's tolerances (`networks.ATOL`, `RTOL`) and
+π^H's option under the initiation sets the same on every input (`networks.compare`); an
+export that disagrees is a one-line error.
 """
 
 from __future__ import annotations
@@ -42,8 +44,8 @@ class ExportResult:
     folder: Path
     files: dict[str, Path]
     """Every file written, by network name, plus `interface` and `readme`."""
-    errors: dict[str, float]
-    """max |onnxruntime − torch| per network on the check inputs."""
+    check: N.Comparison
+    """onnxruntime against torch on the check inputs."""
 
 
 def policy_of_run(record: Any) -> TrainedPolicy:
@@ -80,12 +82,11 @@ def export_policy(policy: TrainedPolicy, out: Path, check_inputs: int = CHECK_IN
     controller = policy.controller()
     out = Path(out)
     paths = N.export_networks(controller, out)
-    errors = N.max_errors(controller, paths, n=check_inputs)
-    bad = {k: v for k, v in errors.items() if not v <= N.TOLERANCE}
-    if bad:
-        raise RuntimeError(f"the ONNX export disagrees with torch beyond {N.TOLERANCE:g}: "
-                           f"{bad}")
-    doc = I.build_interface(policy, errors, check_inputs, _versions())
+    check = N.compare(controller, paths, n=check_inputs,
+                      task=policy.world.task if policy.config.get("initiation_sets") else None)
+    if not check.ok:
+        raise VgpaError(f"{policy.what}: {check.failure()} (no interface.json written)")
+    doc = I.build_interface(policy, check, _versions())
     try:
         I.validate_interface(doc)
     except jsonschema.ValidationError as e:  # e.g. a hand-made meta.json without a run name
@@ -95,7 +96,7 @@ def export_policy(policy: TrainedPolicy, out: Path, check_inputs: int = CHECK_IN
     (out / INTERFACE_FILE).write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
     (out / README_FILE).write_text(readme(doc))
     files = {**paths, "interface": out / INTERFACE_FILE, "readme": out / README_FILE}
-    return ExportResult(folder=out, files=files, errors=errors)
+    return ExportResult(folder=out, files=files, check=check)
 
 
 def _versions() -> dict[str, str]:
@@ -112,7 +113,8 @@ def readme(doc: dict[str, Any]) -> str:
     """The export folder's README: the control loop in the interface's own numbers."""
     ctl, act, net = doc["control"], doc["action"]["limits"], doc["networks"]
     push, grasp = sorted(doc["options"], key=lambda o: o["index"])
-    src, err = doc["policy"], doc["verification"]["max_abs_error"]
+    src, ver = doc["policy"], doc["verification"]
+    err, used = ver["max_abs_error"], ver["allowance_used"]
     obs_dim, goal_dim = doc["observation"]["dim"], doc["goal"]["dim"]
     slots = "\n".join(
         f"| {_span(s['start'], s['stop'])} | `{s['name']}` | {s['unit']} | {s['frame']} |"
@@ -187,9 +189,12 @@ o = spec["options"][int(option[0])]
 
 ## Checked
 
-onnxruntime against the torch policy on {doc['verification']['inputs']} random inputs:
-max |error| π^H {err['high']:.2g}, π_push {err['push']:.2g}, π_grasp {err['grasp']:.2g}
-(tolerance {doc['verification']['tolerance']:g}). In Python,
+onnxruntime against the torch policy on {ver['inputs']} random inputs, every output within
+|onnx − torch| ≤ atol + rtol·|torch| (atol {ver['atol']:.3g}, rtol {ver['rtol']:.3g}: float32
+rounding over 256-unit layers): max |error| π^H {err['high']:.2g}, π_push {err['push']:.2g},
+π_grasp {err['grasp']:.2g}, at most {max(used.values()):.0%} of that allowance; π^H's option
+{'among the available options ' if ver['decision']['initiation_sets'] else ''}the same as
+torch's on {ver['decision']['same_option']} of {ver['inputs']} inputs. In Python,
 `vgpa_cli.export.runtime.OnnxController` runs this loop on this folder.
 """
 

@@ -99,10 +99,10 @@ GOAL_FIELDS = (
 ACTION_COMPONENTS = ("dx", "dy", "dz", "droll", "dpitch")
 
 
-def build_interface(policy: TrainedPolicy, errors: dict[str, float], n_checked: int,
+def build_interface(policy: TrainedPolicy, check: N.Comparison,
                     versions: dict[str, str]) -> dict[str, Any]:
-    """The interface document of `policy`'s export (`errors`: the measured max |onnxruntime
-    − torch| per network over `n_checked` inputs; `versions`: of the libraries used)."""
+    """The interface document of `policy`'s export (`check`: onnxruntime against torch on
+    the check inputs, `networks.compare`; `versions`: of the libraries used)."""
     world, task, cfg = policy.world, policy.world.task, policy.config
     caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
     return {
@@ -127,10 +127,14 @@ def build_interface(policy: TrainedPolicy, errors: dict[str, float], n_checked: 
         "high_level": _high_level(task, bool(cfg.get("initiation_sets", False))),
         "options": [_option(o, task, caps[o]) for o in (R.PUSH, R.GRASP)],
         "perception": _perception(task),
-        "verification": {"inputs": n_checked, "tolerance": N.TOLERANCE,
-                         "max_abs_error": errors, "versions": versions,
+        "verification": {**check.to_dict(), "versions": versions,
                          "text": "onnxruntime's outputs against the torch controller's on "
-                                 "random inputs in env units"},
+                                 "random inputs in env units: each output within |onnx − "
+                                 "torch| ≤ atol + rtol·|torch| (numpy's allclose; float32 "
+                                 "rounding), allowance_used the largest share of that bound "
+                                 "taken; π^H's option (among the available options, with "
+                                 "initiation sets) the same as torch's on decision."
+                                 "same_option of the inputs"},
     }
 
 

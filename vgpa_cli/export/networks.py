@@ -9,9 +9,11 @@ Every input is in env units (metres, radians, m/s, as `OBS_LAYOUT` and the goal 
 the fixed input scales `OBS_SCALE`/`GOAL_SCALE` and the high level's choice of observation
 slots (`HIGH_LEVEL_SLICES`) are inside the graphs, so one observation vector feeds all three
 (docs/decisions.md, "Export"). The modules exported are the very ones the torch controller
-acts with (`load_hierarchy`'s), wrapped to take plain tensors; `max_errors` runs both on the
+acts with (`load_hierarchy`'s), wrapped to take plain tensors; `compare` runs both on the
 same random inputs through the torch controller's own path (`scale_obs`, `actor_action`,
-`DIOL.values`).
+`DIOL.values`), checks every output by numpy's `allclose` rule with float32's tolerances
+(`ATOL`, `RTOL`) and the decision exactly: π^H's option, under the initiation sets, the same
+on every input.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import logging
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +35,7 @@ from vgpa_cli.agents.low_level import (
     GOAL_SCALE, HIGH_LEVEL_SLICES, OBS_SCALE, high_level_obs, scale_obs,
 )
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT
+from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, available_options
 from vgpa_cli.errors import VgpaError
 
 HIGH = "high"
@@ -42,8 +45,16 @@ OBSERVATION, DESIRED_GOAL, GOAL = "observation", "desired_goal", "goal"
 ACTION, OPTION_VALUES, OPTION = "action", "option_values", "option"
 HIGH_GOAL_DIM = 2
 ACTION_DIM = 5
-TOLERANCE = 1e-5
-"""The largest |onnxruntime − torch| an export may show on its check inputs."""
+ATOL = 2.0 ** -16
+"""onnxruntime may differ from torch by |a − b| ≤ ATOL + RTOL·|b| (numpy's `allclose`).
+Both sum the same float32 products in their own order; a dot product of n terms rounds by
+up to n·2⁻²⁴ of the sum of its terms' magnitudes, 2⁻¹⁶ (1.5e-5) for one 256-unit layer.
+ATOL is that bound on outputs of order one (tanh actions; option values near zero, where
+the sum cancels)."""
+RTOL = 2.0 ** -13
+"""… and RTOL (1.2e-4) the same bound relative to the output, taken over the three layers
+and the two implementations rounding independently (8 × 2⁻¹⁶): option values reach a few
+hundred, where 1e-5 absolute is below float32's own spacing (3e-5 at 256)."""
 HIGH_STATE_INDEX = np.concatenate([np.arange(s.start, s.stop) for s in HIGH_LEVEL_SLICES])
 """The observation's indices that make the high level's state (`high_level_obs`)."""
 
@@ -190,12 +201,67 @@ def onnx_outputs(paths: dict[str, Path], inputs: dict[str, np.ndarray]) -> dict[
     return out
 
 
-def max_errors(controller: HierarchicalController, paths: dict[str, Path], n: int = 1000,
-               seed: int = 0) -> dict[str, float]:
-    """max |onnxruntime − torch| per network over `n` random inputs (`random_inputs`)."""
+@dataclass(frozen=True)
+class Comparison:
+    """onnxruntime against torch on the same check inputs (`compare`)."""
+
+    inputs: int
+    max_abs_error: dict[str, float]
+    """max |onnxruntime − torch| per network."""
+    allowance_used: dict[str, float]
+    """max |a − b| / (ATOL + RTOL·|b|) per network: ≤ 1 passes."""
+    same_option: int
+    """Inputs on which π^H's option under the initiation sets is torch's."""
+    initiation_sets: bool
+    min_margin: float
+    """The smallest gap between the two option values torch chose between (both available)."""
+
+    @property
+    def ok(self) -> bool:
+        return (all(v <= 1.0 for v in self.allowance_used.values())
+                and self.same_option == self.inputs)
+
+    def failure(self) -> str:
+        """What disagrees, in one line."""
+        parts = [f"{name} {self.max_abs_error[name]:.2g} ({used:.1f}× the allowance)"
+                 for name, used in self.allowance_used.items() if used > 1.0]
+        if self.same_option != self.inputs:
+            parts.append(f"π^H chose another option on {self.inputs - self.same_option} of "
+                         f"{self.inputs} inputs")
+        return (f"the ONNX export disagrees with torch beyond |a − b| ≤ {ATOL:.2g} + "
+                f"{RTOL:.2g}·|b| on {self.inputs} random inputs: " + "; ".join(parts))
+
+    def to_dict(self) -> dict[str, object]:
+        return {"inputs": self.inputs, "atol": ATOL, "rtol": RTOL,
+                "max_abs_error": self.max_abs_error, "allowance_used": self.allowance_used,
+                "decision": {"same_option": self.same_option,
+                             "initiation_sets": self.initiation_sets,
+                             "min_margin": self.min_margin}}
+
+
+def available(observation: np.ndarray, task=None) -> np.ndarray:
+    """Per row, which options π^H may choose (`available_options` under `task`, for a policy
+    trained with initiation sets; all when `task` is None)."""
+    if task is None:
+        return np.ones((len(observation), 2), bool)
+    return np.stack([available_options(o, task) for o in observation]).astype(bool)
+
+
+def compare(controller: HierarchicalController, paths: dict[str, Path], n: int = 1000,
+            seed: int = 0, task=None) -> Comparison:
+    """onnxruntime against torch on `n` random inputs (`random_inputs`): every output by the
+    `allclose` rule, and π^H's option — the argmax of its values among the options available
+    (under the initiation sets of `task`, if given) — exactly."""
     inputs = random_inputs(n, seed)
     ref, got = torch_outputs(controller, inputs), onnx_outputs(paths, inputs)
-    return {name: float(np.max(np.abs(got[name] - ref[name]))) for name in paths}
+    errors = {name: float(np.max(np.abs(got[name] - ref[name]))) for name in paths}
+    used = {name: float(np.max(np.abs(got[name] - ref[name])
+                               / (ATOL + RTOL * np.abs(ref[name])))) for name in paths}
+    avail = available(inputs[OBSERVATION], task)
+    mine, theirs = (np.argmax(np.where(avail, v[HIGH], -np.inf), axis=1) for v in (ref, got))
+    gaps = np.abs(ref[HIGH][:, 0] - ref[HIGH][:, 1])[avail.all(axis=1)]
+    return Comparison(n, errors, used, int(np.sum(mine == theirs)), task is not None,
+                      float(gaps.min()) if len(gaps) else float("nan"))
 
 
 def session(path: Path):
