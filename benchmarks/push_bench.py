@@ -134,7 +134,9 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, default=12.0)
     ap.add_argument("--config", default="{}", help="TrainConfig overrides as JSON")
     ap.add_argument("--tag", default="", help="a name for this variant in the table")
-    ap.add_argument("--suite", default="scenarios/test")
+    ap.add_argument("--suite", default="scenarios/val",
+                    help="where the arm is judged: the validation split (every choice is made "
+                    "there); pass scenarios/test only for a reported row")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--perception", default="state")
     ap.add_argument("--table", action="store_true")

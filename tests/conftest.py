@@ -18,7 +18,7 @@ def suites():
 
     root = Path(__file__).resolve().parents[1] / "scenarios"
     if (root / "train").is_dir() and (root / "test").is_dir():
-        return {name: load_suite(root / name) for name in ("train", "test")}
+        return {name: load_suite(root / name) for name in ("train", "val", "test")}
     return generate_suites(0)
 
 

@@ -185,7 +185,7 @@ def test_expert_labels_never_come_from_the_test_split():
         {"task": {"push_goal": "chain"}}))
     labels = LabelSet()
     rollout = push_rollout(env, env.cfg, test, trials=2, rng=np.random.default_rng(0))
-    with pytest.raises(Exception, match="training scenes only"):
+    with pytest.raises(Exception, match="never sees the test split"):
         rollout(None, 1.0, labels)
     env.close()
 

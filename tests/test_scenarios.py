@@ -25,16 +25,22 @@ def generated(tmp_path_factory):
     res = runner.invoke(app, ["scenarios", "gen", "--out", str(out), "--seed", "5",
                               "--no-certify"])
     assert res.exit_code == 0, res.output
-    assert not (out / "manifest.json").exists()
+    # uncertified: no oracle counts, but each split's content for the held-out guard
+    assert set(json.loads((out / "manifest.json").read_text())) == {"content"}
     return out
 
 
-def test_gen_writes_the_two_suites(generated):
-    train, test = load_suite(generated / "train"), load_suite(generated / "test")
-    assert len(train) == 100 and len(test) == 60
+def test_gen_writes_the_three_splits(generated):
+    train, val, test = (load_suite(generated / n) for n in ("train", "val", "test"))
+    assert len(train) == 100 and len(val) == 30 and len(test) == 60
     assert all(n >= 25 for n in Counter(s.level for s in train).values())
+    assert Counter(s.level for s in val) == {"slight": 10, "moderate": 10, "dense": 10}
     assert Counter(s.level for s in test) == {"slight": 20, "moderate": 20, "dense": 20}
     assert_disjoint(train, test)
+    assert_disjoint(val, test, "val")
+    assert_disjoint(train, val, "train", "val")
+    content = json.loads((generated / "manifest.json").read_text())["content"]
+    assert {n: len(v) for n, v in content.items()} == {"train": 100, "val": 30, "test": 60}
     for f in (generated / "test").glob("*.json"):
         doc = json.loads(f.read_text())
         assert doc["id"] == f.stem and doc["level"] in ("slight", "moderate", "dense")
@@ -48,11 +54,14 @@ def scene_content(s):
                       sort_keys=True)
 
 
-def assert_disjoint(train, test):
-    """No held-out scene (its content, or its seed) is in the training suite, and each suite
-    says which split it is — what `vgpa train` checks before training."""
-    assert {s.suite for s in train} == {"train"} and {s.suite for s in test} == {"test"}
+def assert_disjoint(train, test, a="train", b="test"):
+    """No scene of one split (its content — also as the guard hashes it, without its level
+    and seed — or its seed) is in the other, and each says which split it is."""
+    from vgpa_cli.suites import scene_hash
+
+    assert {s.suite for s in train} == {a} and {s.suite for s in test} == {b}
     assert not {scene_content(s) for s in train} & {scene_content(s) for s in test}
+    assert not {scene_hash(s) for s in train} & {scene_hash(s) for s in test}
     assert not {s.seed for s in train} & {s.seed for s in test}
 
 
@@ -69,15 +78,24 @@ def test_disjointness_check_finds_a_held_out_scene_under_another_name(suites):
 def test_shipped_suites_are_disjoint():
     from pathlib import Path
 
+    from vgpa_cli.suites import scene_hash
+
     root = Path(__file__).resolve().parents[1] / "scenarios"
-    assert_disjoint(load_suite(root / "train"), load_suite(root / "test"))
+    train, val, test = (load_suite(root / n) for n in ("train", "val", "test"))
+    assert_disjoint(train, test)
+    assert_disjoint(val, test, "val")
+    assert_disjoint(train, val, "train", "val")
+    # the committed manifest lists exactly the committed scenes' content
+    content = json.loads((root / "manifest.json").read_text())["content"]
+    for name, scenes in (("train", train), ("val", val), ("test", test)):
+        assert content[name] == {s.id: scene_hash(s) for s in scenes}
 
 
 def test_same_seed_writes_byte_identical_files(generated, tmp_path):
     res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path), "--seed", "5",
                               "--no-certify"])
     assert res.exit_code == 0
-    for sub in ("train", "test"):
+    for sub in ("train", "val", "test"):
         a = sorted((generated / sub).glob("*.json"))
         b = sorted((tmp_path / sub).glob("*.json"))
         assert [x.name for x in a] == [x.name for x in b]

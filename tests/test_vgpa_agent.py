@@ -103,7 +103,7 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
     def reset(self, *, seed=None, options=None):
         out = real_reset(self, seed=seed, options=options)
         o = options or {}
-        own = self._by_id[self.scenario.id]  # the scene as the suite has it
+        own = _suite_scene(self, self.scenario.id)  # the scene as its suite has it
         moved = float(np.max(np.abs(np.subtract(self.world.scenario.gripper_start.position,
                                                 own.gripper_start.position))))
         resets.append((phase["now"], "snapshot" in o and o["snapshot"] is not None, moved))
@@ -239,7 +239,7 @@ def test_domain_randomised_training_draws_each_trial_from_the_shift(monkeypatch)
     def reset(self, *, seed=None, options=None):
         out = real(self, seed=seed, options=options)
         seen.append((self.shift, round(self.world.fruits[0].radius, 6),
-                     self._by_id[self.scenario.id].target.radius))
+                     _suite_scene(self, self.scenario.id).target.radius))
         return out
 
     monkeypatch.setattr(StrawberryHarvestEnv, "reset", reset)
@@ -296,3 +296,13 @@ def test_episodes_under_initiation_sets_store_what_is_open_at_each_next_state():
     for i in starts:  # ... and only where the push was open
         if b.option[i] == R.PUSH:
             assert available_options(full(b.obs[i]), task)[0] == 1.0
+
+
+def _suite_scene(env, sid):
+    """A scene as its suite file has it: the env's own (training) scenes, or the validation
+    split's, which validation resets to without adding them to the env."""
+    if sid in env._by_id:
+        return env._by_id[sid]
+    from vgpa_cli.scenarios.io import load_suite
+
+    return {s.id: s for s in load_suite("scenarios/val")}[sid]

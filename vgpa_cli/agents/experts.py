@@ -47,16 +47,28 @@ it: its true radius is unknown, and it rises as it swings out."""
 
 @dataclass(frozen=True)
 class PushExpert:
-    """The reactive push of the module doc, with the tuned push's parameters."""
+    """The reactive push of the module doc, with the tuned push's parameters; `direction`,
+    `rim` and `overshoot` are the push family's (`agents.scripted.PushPlan`) — the
+    privileged teacher (`agents.teacher`) chooses among them per trial."""
 
     cfg: WorldConfig
     push_within: float = TUNED_PUSH_PLAN.push_within
     overshoot: float = TUNED_PUSH_PLAN.overshoot
     push_speed: float = TUNED_PUSH_PLAN.push_speed
     approach_speed: float = 1.0
+    direction: str = TUNED_PUSH_PLAN.direction
+    """`away` from the target's axis, or `across`: from the far side, under the target."""
+    rim: float = TUNED_PUSH_PLAN.rim
+    """The rim pushes this many (nominal) obstacle radii above the obstacle's centre."""
 
     def __call__(self, observation: np.ndarray) -> np.ndarray:
         return push_expert_action(observation, self)
+
+    @classmethod
+    def from_plan(cls, cfg: WorldConfig, plan) -> PushExpert:
+        """The reactive push with a `PushPlan`'s parameters (its axis must be `x`)."""
+        return cls(cfg, push_within=plan.push_within, overshoot=plan.overshoot,
+                   push_speed=plan.push_speed, direction=plan.direction, rim=plan.rim)
 
 
 def _toward(c: np.ndarray, goal: np.ndarray, speed: float, max_t: float) -> np.ndarray:
@@ -97,8 +109,10 @@ def push_expert_action(o: np.ndarray, ex: PushExpert) -> np.ndarray:
     h = np.asarray(o[OBS_LAYOUT["handled_minus_target"]], dtype=float)
     others = [q for q in obstacles if float(np.linalg.norm(q - h)) > 1e-4]
     r_o = NOMINAL_OBSTACLE_RADIUS
-    z_push = min(h[2], top_rim) - rim_above
+    z_push = min(h[2] + ex.rim * r_o, top_rim) - rim_above
     d = push_direction(h, others)
+    if ex.direction == "across":
+        d = -d
     behind = d * (h[0] - c[0])  # how far the cup is behind the obstacle on the push line
     # on the push line: level with the obstacle's near side, the rim about its centre height
     # (a pushed fruit swings up on its stem; the push keeps its own height, as the plan does)

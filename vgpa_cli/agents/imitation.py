@@ -15,8 +15,8 @@ pretraining — for the named demonstration methods only, never `vgpa`.
   that RL fine-tuning begins with a critic that rates the demonstrated behaviour (DDPGfD,
   Vecerik et al. 2017; Nair et al. 2018).
 
-Labels come from training scenes only: `LabelSet.add` refuses a state recorded on a scene of
-the held-out split (`scenario.suite == "test"`).
+Labels come from training scenes only: `LabelSet.add` refuses a state recorded on a held-out
+scene, by label or by content (`suites.refuse_held_out`).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.suites import refuse_held_out
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
 
@@ -54,9 +55,7 @@ class LabelSet:
     def add(self, scenario, obs: dict[str, np.ndarray], label: np.ndarray,
             taken: np.ndarray, next_obs: dict[str, np.ndarray], reward: float,
             done: bool) -> None:
-        if getattr(scenario, "suite", "") == "test":
-            raise VgpaError(f"expert labels come from training scenes only; {scenario.id} "
-                            "belongs to the test split")
+        refuse_held_out([scenario], "an expert's labels")
         for k in KEYS:
             self.obs[k].append(np.asarray(obs[k], dtype=np.float32).reshape(-1))
             self.next_obs[k].append(np.asarray(next_obs[k], dtype=np.float32).reshape(-1))

@@ -29,6 +29,7 @@ from vgpa_cli.scenarios.io import (
     load_scenario, load_suite, suite_files, write_scenario, write_scenario_file,
 )
 from vgpa_cli.scenarios.model import LEVELS, Scenario
+from vgpa_cli.suites import MANIFEST, content_manifest, scene_hash
 
 app = typer.Typer(help="Generate, list and render scenario suites.", no_args_is_help=True)
 
@@ -51,7 +52,8 @@ def _bar(label: str, total: int) -> Iterator[Callable[[Scenario], None]]:
 
 @app.command("gen")
 def gen(
-    out: Annotated[Path, typer.Option("--out", help="Folder to write train/ and test/ into.")]
+    out: Annotated[Path, typer.Option("--out", help="Folder to write train/, val/ and test/ "
+                                      "into.")]
     = Path("scenarios"),
     seed: Annotated[int, typer.Option("--seed", min=0, help="Suite seed: same seed, same bytes.")]
     = 0,
@@ -62,25 +64,26 @@ def gen(
     trials: Annotated[int, typer.Option("--trials", min=1, help="Trial starts certified per "
                                         "scene (the evaluation protocol's trial seeds).")] = 3,
 ) -> None:
-    """Write the training suite (100) and the held-out test suite (60, 20 per level).
+    """Write the training suite (100), the validation split (30, 10 per level) and the
+    held-out test suite (60, 20 per level).
 
     Every draw is certified by the privileged oracle at each of its trial starts; a draw no
     plan solves is redrawn, and DIR/manifest.json records per suite and level how many were
-    drawn and rejected.
+    drawn and rejected, and each split's scene content hashes: what learns or chooses
+    refuses a held-out scene by its content, whatever its file is called.
 
     Example: vgpa scenarios gen --out scenarios/ --seed 0
     """
     from vgpa_cli.evaluation.certify import Certifier
 
-    for folder in (out, out / "train", out / "test"):  # before a minute of certifying
-        check_out_dir(folder)
-    if certify:
-        check_out_file(out / "manifest.json")
     cfg = GeneratorConfig()
+    for folder in (out, *(out / name for name in cfg.counts())):  # before minutes of work
+        check_out_dir(folder)
+    check_out_file(out / MANIFEST)
     certifier = Certifier(trials) if certify else None
     manifest: dict = {}
     try:
-        with _bar("generating", cfg.train_count + cfg.test_count) as advance:
+        with _bar("generating", sum(cfg.counts().values())) as advance:
             suites = generate_suites(seed, cfg, certify=certifier, manifest=manifest,
                                      on_scene=advance)
     finally:
@@ -93,8 +96,13 @@ def gen(
                 old.unlink()
         for s in scenarios:
             write_scenario(s, folder)
-    if certify:
-        _write_json(out / "manifest.json", manifest)
+    overlap = _shared_content(suites)
+    if overlap:
+        raise VgpaError(f"the generated splits share a scene's content ({overlap}): they "
+                        "must be disjoint")
+    # without certificates the counts say nothing of the oracle; the content always counts
+    doc = {**(manifest if certify else {}), "content": content_manifest(suites)}
+    _write_json(out / MANIFEST, doc)
     table = Table(title=f"scenarios written to {out}/ (seed {seed}"
                         f"{', certified' if certify else ', not certified'})")
     table.add_column("suite")
@@ -108,6 +116,18 @@ def gen(
                                 if certify else "") for lvl in LEVELS]
         table.add_row(name, *cells, str(len(scenarios)))
     console.print(table)
+
+
+def _shared_content(suites: dict[str, list[Scenario]]) -> str:
+    """'' if no two splits hold a scene of the same content, else the first pair found."""
+    seen: dict[str, str] = {}
+    for name, scenes in suites.items():
+        for s in scenes:
+            h = scene_hash(s)
+            if h in seen and seen[h].split("/")[0] != name:
+                return f"{seen[h]} and {name}/{s.id}"
+            seen[h] = f"{name}/{s.id}"
+    return ""
 
 
 def _write_json(path: Path, doc: dict) -> None:

@@ -28,6 +28,7 @@ from vgpa_cli.agents.baselines import make_baseline
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.suites import refuse_held_out
 
 DEMO_CONTROLLERS = ("oracle", "scripted-push", "direct")
 ARRAYS = ("observation", "achieved_goal", "desired_goal", "action", "next_observation",
@@ -91,10 +92,7 @@ def _segments_reached(options: list[int], reached: list[bool]) -> list[bool]:
 def record_demos(scenarios: Sequence[Scenario], controllers: Sequence[str], trials: int,
                  env, on_trial: Callable[[str, Any], None] | None = None) -> dict[str, np.ndarray]:
     """Run every controller on every scene × trial in `env`; the arrays of the file."""
-    test = [s.id for s in scenarios if s.suite == "test"]
-    if test:
-        raise VgpaError(f"demonstrations come from training scenes only; {test[0]} belongs to "
-                        "the test split")
+    refuse_held_out(scenarios, "demonstrations")
     for name in controllers:
         if name not in DEMO_CONTROLLERS:
             raise VgpaError(f"unknown demonstrator '{name}' ({', '.join(DEMO_CONTROLLERS)})")

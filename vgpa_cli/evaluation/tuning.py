@@ -14,10 +14,10 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 from vgpa_cli.agents.scripted import PlanController, PushPlan
-from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.perception import make_env
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.model import LEVELS, Scenario
+from vgpa_cli.suites import refuse_held_out
 
 
 @dataclass(frozen=True)
@@ -39,10 +39,7 @@ def tune_push_plan(scenarios: Sequence[Scenario], plans: Sequence[PushPlan], tri
                    perception: str = "state",
                    on_plan: Callable[[PlanScore], None] | None = None) -> list[PlanScore]:
     """Every plan's success on `scenarios` × `trials`, best first (ties keep grid order)."""
-    test = [s.id for s in scenarios if s.suite == "test"]
-    if test:
-        raise VgpaError(f"the scripted push is tuned on training scenes only; {test[0]} "
-                        f"(and {len(test) - 1} more) belong to the test split")
+    refuse_held_out(scenarios, "tuning the scripted push")
     env = make_env(scenarios, perception)
     scores: list[PlanScore] = []
     try:

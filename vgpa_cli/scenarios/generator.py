@@ -68,7 +68,13 @@ class GeneratorConfig:
     start_spread: float = 0.020
     """The end-effector starts within ± this of the target's axis in x and y (m)."""
     train_count: int = 100
+    val_count: int = 30
+    """The validation split every choice is made on (10 per level)."""
     test_count: int = 60
+
+    def counts(self) -> dict[str, int]:
+        """Scenes per split, in the order they are generated."""
+        return {"train": self.train_count, "val": self.val_count, "test": self.test_count}
 
 
 def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
@@ -236,7 +242,7 @@ def generate_suite(seed: int, suite: str, count: int, cfg: GeneratorConfig | Non
     fresh numbers) and `manifest[level]` counts `drawn` and `rejected`; the kept scenario
     carries its certificate."""
     cfg = cfg or GeneratorConfig()
-    stream = {"train": 0, "test": 1}.get(suite, 2)
+    stream = {"train": 0, "test": 1, "val": 2}.get(suite, 3)
     rng = np.random.default_rng(np.random.SeedSequence([seed, stream]))
     out: list[Scenario] = []
     for level, n in level_counts(count).items():
@@ -273,11 +279,13 @@ def generate_suites(seed: int, cfg: GeneratorConfig | None = None,
                     manifest: dict | None = None,
                     on_scene: Callable[[Scenario], None] | None = None,
                     ) -> dict[str, list[Scenario]]:
-    """The training suite (100) and the disjoint held-out test suite (60, 20 per level);
-    `manifest` (if given) gets `{"train" | "test": {level: {"drawn", "rejected"}}}`."""
+    """The training suite (100), the validation split (30, 10 per level) and the held-out
+    test suite (60, 20 per level), each from its own random stream (adding a split leaves
+    the others' bytes as they were), disjoint by content; `manifest` (if given) gets
+    `{"train" | "val" | "test": {level: {"drawn", "rejected"}}}`."""
     cfg = cfg or GeneratorConfig()
     out = {}
-    for name, count in (("train", cfg.train_count), ("test", cfg.test_count)):
+    for name, count in cfg.counts().items():
         counts: dict[str, dict[str, int]] = {}
         out[name] = generate_suite(seed, name, count, cfg, certify, counts, on_scene)
         if manifest is not None:

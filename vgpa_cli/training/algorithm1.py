@@ -111,7 +111,7 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
             s_push=sch.success[0], s_grasp=sch.success[1])
         row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
-            "epsilon": eps, "observer": agent.observer_name, "val_stage_rate": stage_rate,
+            "epsilon": eps, "observer": agent.observer_name, "val_source": agent.val_source, "val_stage_rate": stage_rate,
             "train_stage_rate": [reached[j] / tried[j] if tried[j] else None for j in (0, 1)],
             "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
             "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)

@@ -30,7 +30,7 @@ from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS, Scenario
-from vgpa_cli.suites import check_training_suite
+from vgpa_cli.suites import check_training_suite, scene_hash
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.curriculum import StartCurriculum
 
@@ -56,6 +56,8 @@ class Agent:
     best_actors: dict[int, th.nn.Module | None]
     """Each option's actor as it was when its smoothed success last peaked (PAES's `best`
     guide)."""
+    val_source: str = ""
+    """Where `val_scenes` come from (`validation_scenarios`)."""
 
     @property
     def observer_name(self) -> str:
@@ -153,8 +155,8 @@ def make_training_observer(name: str):
 
 def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
     """The first `n` scenarios of `folder`, interleaved over the levels (slight, moderate,
-    dense, slight, …) so a small `n` still covers every level. A folder holding any scenario
-    of the held-out test split is refused: training never sees the test suite."""
+    dense, slight, …) so a small `n` still covers every level. A folder holding any held-out
+    scene (by label or by content) is refused: training never sees the test suite."""
     suite = load_suite(Path(folder))
     if not suite:
         raise VgpaError(f"no scenarios in {folder}")
@@ -164,6 +166,22 @@ def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
     for k in range(max(len(v) for v in by_level.values())):
         mixed += [by_level[lvl][k] for lvl in LEVELS if k < len(by_level[lvl])]
     return mixed[:n]
+
+
+def validation_scenarios(cfg: TrainConfig, train: list[Scenario]) -> tuple[list[Scenario], str]:
+    """The run's validation scenes and where they come from (`TrainConfig.val_scenarios`):
+    the first `validation_scenes` of the validation split, interleaved over the levels, or
+    of the training scenes for a suite without a split. A validation split that shares a
+    scene with the training scenes is refused."""
+    folder = Path(cfg.val_scenarios) if cfg.val_scenarios else Path(cfg.scenarios).parent / "val"
+    if not cfg.val_scenarios and not folder.is_dir():
+        return train[: cfg.validation_scenes], "train"
+    val = pick_scenarios(folder, cfg.validation_scenes)
+    shared = {scene_hash(s) for s in val} & {scene_hash(s) for s in train}
+    if shared:
+        raise VgpaError(f"{folder}: the validation split shares {len(shared)} scenes with "
+                        f"the training scenes ({cfg.scenarios}); they must be disjoint")
+    return val, str(folder)
 
 
 def schedule_for(cfg: TrainConfig, success, best=None) -> PaesSchedule:
@@ -280,8 +298,8 @@ def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
     schedule = schedule_for(cfg, [0.0, 0.0])
     low = {j: build_low(cfg, vec_env, j, schedule) for j in OPTIONS}
     high = build_high(cfg)
-    val = scenes[: cfg.validation_scenes]
+    val, val_source = validation_scenarios(cfg, scenes)
     curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0,
                                  push=cfg.curriculum_push, midpush=cfg.curriculum_midpush)
     return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
-                 {j: None for j in OPTIONS})
+                 {j: None for j in OPTIONS}, val_source)

@@ -56,7 +56,13 @@ class TrainConfig:
     max_steps: int = 200
     """M3: primitive steps per episode (the trial's time limit)."""
     validation_scenes: int = 12
-    """Greedy validation after every epoch on this many fixed training-suite scenes."""
+    """Greedy validation after every epoch on this many fixed scenes of the validation split
+    (interleaved over the levels)."""
+    val_scenarios: str = ""
+    """Folder of the validation split (the training curve, PAES's S, EMA(sr_h) of Eq. 3):
+    empty — the `val` folder beside the training folder (`scenarios/train` →
+    `scenarios/val`), or, for a suite without one, its first training scenes (as before the
+    split existed; the epoch rows say which). Held-out scenes are refused by content."""
 
     # -- low level: DDPG + HER (stable-baselines3)
     low_lr: float = 1e-3

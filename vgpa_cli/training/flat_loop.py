@@ -28,7 +28,7 @@ from vgpa_cli.agents.paes import PaesDDPG
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.training.build import make_harvest_env, pick_scenarios
+from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
 from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import (
@@ -66,7 +66,7 @@ def build_flat_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Flat
         learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
         gamma=cfg.low_gamma, net=tuple(cfg.low_net), n_sampled_goal=cfg.n_sampled_goal,
         sigma=cfg.plain_sigma, seed=cfg.seed)
-    return FlatAgent(cfg, env, vec_env, model, scenes, scenes[: cfg.validation_scenes])
+    return FlatAgent(cfg, env, vec_env, model, scenes, validation_scenarios(cfg, scenes)[0])
 
 
 def run_flat_episode(agent: FlatAgent, scenario: Scenario, seed: int) -> tuple[int, str | None,

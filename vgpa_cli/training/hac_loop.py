@@ -22,7 +22,7 @@ from stable_baselines3.common.utils import set_random_seed
 from vgpa_cli.agents.hac import HACAgent, HACConfig, horizon_for, task_goal
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
-from vgpa_cli.training.build import make_harvest_env, pick_scenarios
+from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
 from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import (
@@ -69,7 +69,7 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
     th.set_num_threads(cfg.torch_threads)
     rng = np.random.default_rng(cfg.seed)
     scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
-    val_scenes = scenes[: cfg.validation_scenes]
+    val_scenes, _ = validation_scenarios(cfg, scenes)
     env = make_harvest_env(cfg, scenes, world)
     env.reset(seed=cfg.seed)
     agent = HACAgent(hac_config(cfg), env.cfg.task, seed=cfg.seed + 1)

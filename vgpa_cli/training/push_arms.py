@@ -51,7 +51,9 @@ from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.agents.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
 from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.training.build import build_low, make_harvest_env, pick_scenarios, schedule_for
+from vgpa_cli.training.build import (
+    build_low, make_harvest_env, pick_scenarios, schedule_for, validation_scenarios,
+)
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import validation_seed
 from vgpa_cli.training.dagger import dagger, demo_buffer, expert_transitions, push_rollout
@@ -74,7 +76,8 @@ DAGGER_SECONDS = 0.4
 @dataclass
 class Bench:
     """What every arm trains in: the run's config and world, the training scenes (never the
-    test split: `pick_scenarios`), 12 validation scenes, one harvest env."""
+    test split: `pick_scenarios`), 12 scenes of the validation split (every choice an arm
+    makes: PAES's S, DAgger's kept iteration), one harvest env."""
 
     cfg: TrainConfig
     world: WorldConfig
@@ -95,7 +98,7 @@ class Bench:
         scenes = [s for s in scenes if s.obstacles]
         env = make_harvest_env(cfg, scenes, world)
         env.reset(seed=cfg.seed)
-        return cls(cfg, world, scenes, scenes[: cfg.validation_scenes], env,
+        return cls(cfg, world, scenes, validation_scenarios(cfg, scenes)[0], env,
                    np.random.default_rng(cfg.seed), log)
 
     def scene(self) -> Scenario:
