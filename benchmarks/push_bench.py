@@ -1,19 +1,32 @@
-"""The push bench (issue 20): π_push alone, the scripted swallow after it, minutes per arm.
+"""The push bench (issues 20, 25): π_push alone, the scripted swallow after it, minutes per arm.
 
 Trains the push by one arm (`vgpa_cli.training.push_arms`) on the training suite for a fixed
-wall-clock budget, under the vision-guided schedule, then evaluates it on the held-out suite
-(× trials, state perception unless said) with the tuned scripted swallow replanned at every
-step after its pushes. Reports per level: pushes reaching their sub-goal (true and
-perceived), hand-overs inside the grasp's initiation set, harvest, training trials and wall
-time. Two reference rows need no training: `expert` (the reactive scripted push the
-imitation arms learn from) and `none` (no push: the swallow from the scenario's start).
+wall-clock budget, under the vision-guided schedule, then evaluates it with the tuned
+scripted swallow replanned at every step after its pushes, on the validation split (where
+every choice is made: `--suite`, default `scenarios/val`) and on the held-out suite for the
+reported row (`--report-suite`, default `scenarios/test`), × trials, state perception unless
+said. Reports per level: pushes reaching their sub-goal (true and perceived), hand-overs
+inside the grasp's initiation set, harvest, training trials and wall time.
 
-    python benchmarks/push_bench.py --arm dagger --push-goal chain --seeds 0,1 --minutes 12
-    python benchmarks/push_bench.py --arm ddpg --push-goal band --seeds 0 --minutes 12
+Reference rows need no training: `expert` (the reactive tuned push the imitation arms learn
+from), `teacher` (the privileged teacher: per trial, the push family's first member that
+harvests in a rollout of the trial's world — it bounds a student of it; privileged, never a
+robot's method) and `none` (no push: the swallow from the scenario's start).
+
+A fine-tuning arm (`ibrl`, `rlpd`, `residual`, `ibrl-rlpd`) starts from a saved imitation
+arm of the same seed (`--start NAME`, e.g. `dagger-chain-privileged`) and is scored beside
+that start: both are evaluated on both suites.
+
+    python benchmarks/push_bench.py --arm dagger --teacher privileged --seeds 0,1 --minutes 11 \\
+        --tag privileged --config '{"low_net": [256, 256, 256]}'
+    python benchmarks/push_bench.py --arm ibrl --start dagger-chain-privileged --seeds 0,1 \\
+        --minutes 15
+    python benchmarks/push_bench.py --arm teacher --seeds 0
     python benchmarks/push_bench.py --table          # reports/push_bench.md from every result
 
-Each (arm, push goal, seed) writes `reports/push_bench/ARM-GOAL[-TAG]-sSEED.json`; one arm at a
-time per core (two at once halve each other's speed — the wall times say so).
+Each (arm, push goal, tag, seed) writes `reports/push_bench/ARM-GOAL[-TAG]-sSEED.json`, and a
+trained arm its actor (`.pt`) and, for DAgger, its labels (`.labels.npz`); one arm at a time
+per core (two at once halve each other's speed — the wall times and `load` say so).
 """
 
 from __future__ import annotations
@@ -25,9 +38,11 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch as th
 
 import vgpa_cli  # noqa: F401
 from vgpa_cli.agents.experts import PushExpert
+from vgpa_cli.agents.teacher import PrivilegedTeacher
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.envs.observers import make_observer
@@ -35,92 +50,170 @@ from vgpa_cli.evaluation.push_bench import evaluate_push, summarise
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.training.config import preset_config, resolve_world
-from vgpa_cli.training.push_arms import ARMS, Bench, train_arm
+from vgpa_cli.training.dagger import load_labels
+from vgpa_cli.training.push_arms import ARMS, FINE_TUNE, Bench, start_policy, train_arm
 
 OUT = Path("reports/push_bench")
+REFERENCE = ("expert", "teacher", "none")
 
 
-def evaluate(policy, world: WorldConfig, suite: str, trials: int, perception: str) -> dict:
-    """`policy` None: no push at all (the swallow from the scenario's start)."""
+def _acting(ex):
+    return lambda obs: ex(obs["observation"])
+
+
+def evaluate(policy, world: WorldConfig, suite: str, trials: int, perception: str,
+             per_trial=None) -> dict:
+    """`policy` None (and no `per_trial`): no push at all (the swallow from the start)."""
     scenes = load_suite(suite)
     env = StrawberryHarvestEnv(scenarios=scenes, world_config=world,
                                observer=make_observer(perception))
     t0 = time.perf_counter()
-    records = evaluate_push(env, scenes, trials, policy or (lambda obs: np.zeros(5, np.float32)),
-                            max_pushes=3 if policy else 0)
+    pushing = policy is not None or per_trial is not None
+    records = evaluate_push(env, scenes, trials,
+                            policy or (lambda obs: np.zeros(5, np.float32)),
+                            per_trial=per_trial, max_pushes=3 if pushing else 0)
     env.close()
     return {"summary": summarise(records), "eval_s": time.perf_counter() - t0,
             "suite": suite, "eval_trials": trials, "perception": perception}
 
 
-def run_one(arm: str, goal: str, seed: int, minutes: float, overrides: dict, tag: str,
-            suite: str, trials: int, perception: str) -> dict:
+def both(policy, world, args, per_trial=None) -> dict:
+    """The choice suite's scores (`summary`, `suite`) and the reported suite's (`report`)."""
+    out = evaluate(policy, world, args.suite, args.trials, args.perception, per_trial)
+    if args.report_suite:
+        out["report"] = evaluate(policy, world, args.report_suite, args.trials,
+                                 args.perception, per_trial)
+    return out
+
+
+def run_one(arm: str, seed: int, args) -> dict:
+    goal = args.push_goal
+    overrides = json.loads(args.config)
+    if args.teacher != "scripted":
+        overrides["teacher"] = args.teacher
     world = resolve_world({"task": {"push_goal": goal}})
     cfg = preset_config("default", seed=seed, **overrides)
-    print(f"== {arm} / {goal} / seed {seed}: {minutes:g} min", flush=True)
+    th.set_num_threads(cfg.torch_threads)
+    name = f"{arm}-{goal}{('-' + args.tag) if args.tag else ''}-s{seed}"
+    print(f"== {name}: {args.minutes:g} min", flush=True)
     info: dict = {"arm": arm, "train_s": 0.0, "trials": 0}
+    per_trial = policy = start = None
     if arm == "expert":
-        policy = (lambda ex: (lambda obs: ex(obs["observation"])))(PushExpert(world))
-    elif arm == "none":
-        policy = None
-    else:
+        policy = _acting(PushExpert(world))
+    elif arm == "teacher":
+        teacher = PrivilegedTeacher(world)
+        per_trial = lambda env, s, sd: _acting(teacher.choose(env, s, sd))  # noqa: E731
+    elif arm != "none":
         bench = Bench.make(cfg, world)
-        policy, _, info = train_arm(arm, bench, minutes * 60)
+        if arm in FINE_TUNE:
+            bench.start = load_start(args.start, seed)
+            start = start_policy(bench)
+        policy, model, info = train_arm(arm, bench, args.minutes * 60)
+        save_arm(name, model, bench, cfg)
         bench.env.close()
-    result = {**info, "push_goal": goal, "seed": seed, "minutes": minutes, "config": overrides,
-              "tag": tag, "pid_load": os.getloadavg()[0]}
-    result.update(evaluate(policy, world, suite, trials, perception))
-    name = f"{arm}-{goal}{('-' + tag) if tag else ''}-s{seed}.json"
+    result = {**info, "push_goal": goal, "seed": seed, "minutes": args.minutes,
+              "config": overrides, "tag": args.tag, "start_from": args.start if start else "",
+              "load": os.getloadavg()[0]}
+    result.update(both(policy, world, args, per_trial))
+    if start is not None:
+        result["start"] = both(start, world, args)
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / name).write_text(json.dumps(result, indent=1) + "\n")
+    (OUT / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
     show(result)
     return result
 
 
+def save_arm(name: str, model, bench: Bench, cfg) -> None:
+    """The trained actor (a fine-tuning start for other arms) and DAgger's labels."""
+    if not hasattr(model, "actor") or arm_of(name) == "tqc":
+        return
+    OUT.mkdir(parents=True, exist_ok=True)
+    th.save({"actor": model.actor.state_dict(), "config": cfg.to_dict()}, OUT / f"{name}.pt")
+    if bench.labels is not None and len(bench.labels):
+        np.savez_compressed(OUT / f"{name}.labels.npz", **bench.labels.arrays())
+
+
+def arm_of(name: str) -> str:
+    return next(a for a in sorted(ARMS, key=len, reverse=True) if name.startswith(a + "-"))
+
+
+def load_start(start: str, seed: int) -> dict:
+    """A saved imitation arm of this seed: its actor's weights and its labels."""
+    if not start:
+        raise SystemExit("error: a fine-tuning arm needs --start NAME (a saved imitation arm)")
+    base = OUT / f"{start}-s{seed}"
+    for suffix in (".pt", ".labels.npz"):
+        if not base.with_name(base.name + suffix).is_file():
+            raise SystemExit(f"error: no saved start {base}{suffix} (train it first)")
+    saved = th.load(base.with_name(base.name + ".pt"), weights_only=False)
+    return {"actor": saved["actor"], "labels": load_labels(base.with_name(base.name
+                                                                           + ".labels.npz"))}
+
+
+def _cells(s: dict) -> str:
+    return " | ".join(f"{lvl} {100 * s[lvl]['harvest']:.1f}" for lvl in (*LEVELS, "all")
+                      if lvl in s)
+
+
 def show(r: dict) -> None:
     s = r["summary"]
-    cells = " | ".join(f"{lvl} {100 * s[lvl]['harvest']:.1f}" for lvl in (*LEVELS, "all")
-                       if lvl in s)
     a = s["all"]
-    print(f"   harvest: {cells} | pushes {a['pushes']}, reached {a['reached_true']:.3f} "
-          f"(perceived {a['reached_perceived']:.3f}), hand-overs in set "
+    print(f"   {r['suite']}: {_cells(s)} | pushes {a['pushes']}, reached "
+          f"{a['reached_true']:.3f} (perceived {a['reached_perceived']:.3f}), hand-overs in set "
           f"{a['handover_in_set']:.3f} of {a['handovers']}; trained {r.get('train_s', 0):.0f} s, "
-          f"{r.get('trials', 0)} trials", flush=True)
+          f"{r.get('trials', 0)} trials, load {r.get('load', 0):.1f}", flush=True)
+    if "report" in r:
+        print(f"   {r['report']['suite']}: {_cells(r['report']['summary'])}", flush=True)
+    if "start" in r:
+        print(f"   start ({r['start_from']}): {r['start']['suite']} "
+              f"{_cells(r['start']['summary'])}", flush=True)
 
 
 def table() -> None:
-    rows = []
+    groups: dict[tuple, list[dict]] = {}
     for f in sorted(OUT.glob("*.json")):
         r = json.loads(f.read_text())
-        rows.append(r)
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
+        if "report" not in r:  # issue 20's results (judged on the test suite): not comparable
+            continue
         groups.setdefault((r["arm"], r["push_goal"], r.get("tag", "")), []).append(r)
-    lines = ["# Push bench (issue 20)", "",
-             "π_push alone, trained on the training suite for the budget, evaluated on the "
-             "held-out suite with the scripted swallow after it; state perception. Mean over "
-             "seeds (each seed's value in brackets).", "",
-             "| arm | sub-goal | seeds | pushes reaching sub-goal (true / perceived) | "
-             "hand-overs in initiation set | harvest slight / moderate / dense / **all** | "
-             "weakest level, worst seed | train min | training trials |",
-             "|---|---|---:|---|---|---|---:|---:|---:|"]
-    for (arm, goal, tag), rs in sorted(groups.items()):
-        def m(level, key):
-            v = [r["summary"][level][key] for r in rs if level in r["summary"]]
-            return float(np.nanmean(v)) if v else float("nan")
 
-        def each(level, key):
-            return "/".join(f"{100 * r['summary'][level][key]:.0f}" for r in rs)
+    def mean(rs, part, level, key="harvest"):
+        v = [(r[part] if part == "summary" else r[part]["summary"])[level][key] for r in rs]
+        return float(np.nanmean(v)) if v else float("nan")
 
-        harvest = " / ".join(f"{100 * m(lvl, 'harvest'):.1f}" for lvl in LEVELS[:3])
+    def each(rs, part, level):
+        return "/".join(f"{100 * (r[part] if part == 'summary' else r[part]['summary'])[level]['harvest']:.0f}"
+                        for r in rs)
+
+    def levels(rs, part):
+        return " / ".join(f"{100 * mean(rs, part, lvl):.1f}" for lvl in LEVELS) + \
+            f" / **{100 * mean(rs, part, 'all'):.1f}**"
+
+    lines = ["# Push bench (issue 25)", "",
+             "π_push alone, trained on the training suite for the budget; evaluated with the "
+             "scripted swallow after it on the validation split (where arms are chosen) and "
+             "on the held-out suite (the reported row), × 3 trials, state perception. Mean "
+             "over seeds (each seed in brackets). A fine-tuning arm's start is the saved "
+             "imitation arm of the same seed, scored in the same run.", "",
+             "| arm | sub-goal | seeds | val slight / moderate / dense / **all** | "
+             "test slight / moderate / dense / **all** | test in-set | start → tuned, dense "
+             "(val; test) | train min | load |",
+             "|---|---|---:|---|---|---:|---|---:|---:|"]
+    order = {a: i for i, a in enumerate((*REFERENCE, *ARMS))}
+    for (arm, goal, tag), rs in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 99),
+                                                                      kv[0][2])):
+        ft = "–"
+        if all("start" in r for r in rs):
+            ft = (f"{100 * mean(rs, 'start', 'dense'):.1f} → {100 * mean(rs, 'summary', 'dense'):.1f}"
+                  f" ({each(rs, 'start', 'dense')} → {each(rs, 'summary', 'dense')}); "
+                  f"{100 * np.mean([r['start']['report']['summary']['dense']['harvest'] for r in rs]):.1f}"
+                  f" → {100 * mean(rs, 'report', 'dense'):.1f}")
         lines.append(
-            f"| {arm}{(' ' + tag) if tag else ''} | {goal} | {len(rs)} | "
-            f"{100 * m('all', 'reached_true'):.1f} / {100 * m('all', 'reached_perceived'):.1f} | "
-            f"{100 * m('all', 'handover_in_set'):.1f} ({each('all', 'handover_in_set')}) | "
-            f"{harvest} / **{100 * m('all', 'harvest'):.1f}** ({each('all', 'harvest')}) | "
-            f"{100 * min(r['summary'][lvl]['harvest'] for r in rs for lvl in LEVELS[:3]):.1f} | "
+            f"| {arm}{(' ' + tag) if tag else ''} | {goal} | {len(rs)} | {levels(rs, 'summary')} "
+            f"({each(rs, 'summary', 'all')}) | {levels(rs, 'report')} ({each(rs, 'report', 'all')}) | "
+            f"{100 * mean(rs, 'report', 'all', 'handover_in_set'):.1f} | {ft} | "
             f"{np.mean([r.get('train_s', 0) for r in rs]) / 60:.1f} | "
-            f"{np.mean([r.get('trials', 0) for r in rs]):.0f} |")
+            f"{np.mean([r.get('load', r.get('pid_load', 0)) for r in rs]):.1f} |")
     Path("reports").mkdir(exist_ok=True)
     Path("reports/push_bench.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -128,15 +221,20 @@ def table() -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--arm", choices=(*ARMS, "expert", "none"))
+    ap.add_argument("--arm", choices=(*ARMS, *REFERENCE))
     ap.add_argument("--push-goal", default="chain", choices=("band", "chain"))
+    ap.add_argument("--teacher", default="scripted", choices=("scripted", "privileged"),
+                    help="DAgger's push expert (TrainConfig.teacher)")
+    ap.add_argument("--start", default="", help="a fine-tuning arm's saved imitation start: "
+                    "the result name without -sSEED (e.g. dagger-chain-privileged)")
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--minutes", type=float, default=12.0)
     ap.add_argument("--config", default="{}", help="TrainConfig overrides as JSON")
     ap.add_argument("--tag", default="", help="a name for this variant in the table")
     ap.add_argument("--suite", default="scenarios/val",
-                    help="where the arm is judged: the validation split (every choice is made "
-                    "there); pass scenarios/test only for a reported row")
+                    help="where arms are judged and chosen: the validation split")
+    ap.add_argument("--report-suite", default="scenarios/test",
+                    help="the reported row's suite (read for the report only; '' for none)")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--perception", default="state")
     ap.add_argument("--table", action="store_true")
@@ -146,10 +244,8 @@ def main() -> None:
         return
     if not args.arm:
         ap.error("--arm is required (or --table)")
-    seeds = [int(s) for s in args.seeds.split(",")]
-    for seed in seeds:
-        run_one(args.arm, args.push_goal, seed, args.minutes, json.loads(args.config),
-                args.tag, args.suite, args.trials, args.perception)
+    for seed in (int(s) for s in args.seeds.split(",")):
+        run_one(args.arm, seed, args)
 
 
 if __name__ == "__main__":

@@ -332,8 +332,43 @@ def test_available_options_read_the_observation():
     assert list(available_options(o, TaskConfig())) == [1.0, 1.0]  # band: in the ROI
     chain = TaskConfig(push_goal="chain")
     assert list(available_options(o, chain)) == [0.0, 1.0]         # chain: the wall deflects it
+    # the paper's choice (push_initiation = "roi"): any obstacle in the ROI opens the push
+    assert list(available_options(o, chain, "roi")) == [1.0, 1.0]
+    o[base:base + 4] = [0.045, 0.0, -0.03, 1.0]                    # outside the ROI's 40 mm
+    assert list(available_options(o, chain, "roi")) == [0.0, 1.0]
     o[base:base + 4] = [0.010, 0.005, -0.03, 1.0]
     assert list(available_options(o, chain)) == [1.0, 1.0]
+
+
+def test_a_push_with_nothing_in_the_way_handles_the_nearest_roi_obstacle():
+    """Under `chain` a push π^H chose with no obstacle in the grasp's way (the ROI initiation
+    set) moves the ROI obstacle nearest the axis; with one in the way, that one."""
+    from vgpa_cli.config import WorldConfig
+    from vgpa_cli.envs import rewards as R
+    from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
+    from vgpa_cli.envs.observers import GroundTruth
+    from vgpa_cli.perception.roi import lateral_distance
+    from vgpa_cli.scenarios.io import load_suite
+
+    scenes = [s for s in load_suite("scenarios/train") if s.level == "slight"]
+    env = StrawberryHarvestEnv(scenarios=scenes, observer=GroundTruth(),
+                               world_config=WorldConfig.from_dict({"task": {"push_goal": "chain"}}))
+    seen = set()
+    try:
+        for s in scenes:
+            env.reset(seed=0, options={"scenario": s})
+            p = env.perceived
+            d = lateral_distance(p.target, p.obstacles[0])
+            kind = "way" if d < env.cfg.task.chain_clear else "roi"
+            env.set_option(R.PUSH)
+            o = env._obs()["observation"]
+            assert o[OBS_LAYOUT["handled_present"]][0] == 1.0, (s.id, kind)
+            seen.add(kind)
+            if seen == {"way", "roi"}:
+                break
+    finally:
+        env.close()
+    assert seen == {"way", "roi"}
 
 
 def test_the_greedy_hierarchy_keeps_to_the_initiation_sets():

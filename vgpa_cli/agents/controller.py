@@ -63,6 +63,8 @@ class HierarchicalController:
     initiation_sets: bool = False
     """π^H chooses among the options whose initiation set holds the state
     (`envs.harvest_env.available_options`, `TrainConfig.initiation_sets`)."""
+    push_open: str = "way"
+    """Where the push's initiation set holds (`TrainConfig.push_initiation`)."""
     options: list[OptionRecord] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -92,7 +94,7 @@ class HierarchicalController:
             return int(env.vision_guided_option())
         if self.schedule == "grasp":
             return R.GRASP
-        avail = (available_options(obs["observation"], env.cfg.task)
+        avail = (available_options(obs["observation"], env.cfg.task, self.push_open)
                  if self.initiation_sets else None)
         return self.high.greedy(high_level_obs(scale_obs(obs)["observation"]), self.goal, avail)
 
@@ -161,4 +163,5 @@ def load_hierarchy(folder: Path, cfg: dict, name: str, what: str) -> Hierarchica
     high = load_greedy_diol(folder, cfg)
     caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
     return HierarchicalController(high=high, actors=actors, caps=caps, name=name,
-                                  initiation_sets=bool(cfg.get("initiation_sets", False)))
+                                  initiation_sets=bool(cfg.get("initiation_sets", False)),
+                                  push_open=str(cfg.get("push_initiation", "way")))

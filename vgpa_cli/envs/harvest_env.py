@@ -40,7 +40,7 @@ from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.observers import GroundTruth, Observer, Perceived
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs.chaining import initiation_test, push_frame
-from vgpa_cli.perception.roi import obstacles_in_way, vision_guided_option
+from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way, vision_guided_option
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.outcome import Outcome
 from vgpa_cli.sim.shift import Shift, ShiftSample, load_shift, shifted_trial
@@ -199,13 +199,16 @@ class StrawberryHarvestEnv(gym.Env):
     def set_option(self, option: int | str) -> None:
         """Switch the current option within the trial; the world is left as it is. A push
         takes the obstacle in the grasp's way nearest the target's axis (as perceived:
-        `obstacles_in_way`, the ROI's under `band`) as the one to move."""
+        `obstacles_in_way`, the ROI's under `band`) as the one to move, or, with none in the
+        way (a push π^H chose under the ROI initiation set), the ROI obstacle nearest the
+        axis."""
         self.option = _option_index(option)
         self._handled = None
         self._handled_seen = None
         if self.option == R.PUSH and self.perceived is not None:
-            inside = obstacles_in_way(self.perceived.target, self.perceived.obstacles,
-                                      self.cfg.task)
+            p = self.perceived
+            inside = (obstacles_in_way(p.target, p.obstacles, self.cfg.task)
+                      or obstacles_in_roi(p.target, p.obstacles, self.cfg.task))
             if inside:
                 seen = np.asarray(self.perceived.obstacles[inside[0]], dtype=float)
                 self._handled_seen = seen.copy()
@@ -413,13 +416,15 @@ def observed_obstacles(observation: np.ndarray) -> list[np.ndarray]:
             if o[base + 4 * k + 3] > 0.5]
 
 
-def available_options(observation: np.ndarray, task) -> np.ndarray:
+def available_options(observation: np.ndarray, task, push_open: str = "way") -> np.ndarray:
     """The options whose initiation set holds this state, as a (push, grasp) 0/1 vector read
     off the observation alone: the push needs a perceived obstacle in the grasp's way
-    (`obstacles_in_way` on the obstacle slots: inside the ROI under `band`, nearer the axis
-    than `task.chain_clear` under `chain`) — a push with nothing to push is no option — and
-    the grasp is always open (`TrainConfig.initiation_sets`)."""
-    push = bool(obstacles_in_way(np.zeros(3), observed_obstacles(observation), task))
+    (`push_open = "way"`, `obstacles_in_way` on the obstacle slots: inside the ROI under
+    `band`, nearer the axis than `task.chain_clear` under `chain`) or anywhere in the ROI
+    (`"roi"`, the paper's choice) — a push with nothing to push is no option — and the grasp
+    is always open (`TrainConfig.initiation_sets`, `TrainConfig.push_initiation`)."""
+    near = obstacles_in_way if push_open == "way" else obstacles_in_roi
+    push = bool(near(np.zeros(3), observed_obstacles(observation), task))
     return np.array([float(push), 1.0], dtype=np.float32)
 
 

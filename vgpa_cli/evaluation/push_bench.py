@@ -7,7 +7,7 @@ measures the push alone (`agents.bench_trial`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from vgpa_cli.agents.bench_trial import PushPolicy, PushTrial, push_trial
@@ -15,11 +15,19 @@ from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.scenarios.model import LEVELS, Scenario
 
 
-def evaluate_push(env, scenarios: Sequence[Scenario], trials: int, push: PushPolicy,
+def evaluate_push(env, scenarios: Sequence[Scenario], trials: int, push: PushPolicy | None,
+                  per_trial: Callable[[Any, Scenario, int], PushPolicy] | None = None,
                   **kw: Any) -> list[PushTrial]:
-    """Every scene × trial (the protocol's trial seeds) with `push`."""
-    return [push_trial(env, s, trial_seed(s, k), push, **kw)
-            for s in scenarios for k in range(trials)]
+    """Every scene × trial (the protocol's trial seeds) with `push`, or with the push
+    `per_trial(env, scene, seed)` gives for that trial (the privileged teacher's choice,
+    made by its own rollouts of the trial's world before the trial)."""
+    out = []
+    for s in scenarios:
+        for k in range(trials):
+            seed = trial_seed(s, k)
+            policy = push if per_trial is None else per_trial(env, s, seed)
+            out.append(push_trial(env, s, seed, policy, **kw))
+    return out
 
 
 def summarise(records: Sequence[PushTrial]) -> dict[str, dict[str, float]]:

@@ -124,7 +124,8 @@ def build_interface(policy: TrainedPolicy, errors: dict[str, float], n_checked: 
         "goal": _goal(task),
         "action": _action(world),
         "networks": _networks(),
-        "high_level": _high_level(task, bool(cfg.get("initiation_sets", False))),
+        "high_level": _high_level(task, bool(cfg.get("initiation_sets", False)),
+                                  str(cfg.get("push_initiation", "way"))),
         "options": [_option(o, task, caps[o]) for o in (R.PUSH, R.GRASP)],
         "perception": _perception(task),
         "verification": {"inputs": n_checked, "tolerance": N.TOLERANCE,
@@ -236,7 +237,7 @@ def _networks() -> dict[str, Any]:
     return out
 
 
-def _high_level(task, initiation_sets: bool = False) -> dict[str, Any]:
+def _high_level(task, initiation_sets: bool = False, push_open: str = "way") -> dict[str, Any]:
     state_index = set(N.HIGH_STATE_INDEX.tolist())
     used = [n for n, sl in OBS_LAYOUT.items() if set(range(sl.start, sl.stop)) <= state_index]
     ignored = [n for n in OBS_LAYOUT if n not in used]
@@ -253,19 +254,21 @@ def _high_level(task, initiation_sets: bool = False) -> dict[str, Any]:
                 "belong to the running option and are not read.",
     }
     if initiation_sets:
-        doc["initiation"] = _initiation(task)
+        doc["initiation"] = _initiation(task, push_open)
         doc["text"] = doc["text"].replace(
             "run the option it returns (argmax of option_values)",
             "run the available option (initiation) with the largest option_values")
     return doc
 
 
-def _initiation(task) -> dict[str, Any]:
+def _initiation(task, push_open: str = "way") -> dict[str, Any]:
     """The options' initiation sets (`TrainConfig.initiation_sets`,
     `envs.harvest_env.available_options`) as a test on the observation: the push is open
-    when a present obstacle slot lies in the grasp's way, the grasp always."""
+    when a present obstacle slot lies in the grasp's way (`push_open = "way"`) or in the
+    ROI (`"roi"`), the grasp always."""
     sl = OBS_LAYOUT["obstacles_minus_target"]
-    radius = way_radius(task)
+    radius = way_radius(task) if push_open == "way" else task.roi_radius
+    where = "an obstacle in the grasp's way" if push_open == "way" else "an obstacle in the ROI"
     way = {"slot": "obstacles_minus_target", "stride": 4, "count": (sl.stop - sl.start) // 4,
            "present_component": 3, "horizontal_norm_max": radius,
            "dz_min": -task.roi_below, "dz_max": task.roi_above}
@@ -274,7 +277,7 @@ def _initiation(task) -> dict[str, Any]:
             f"push is available when some obstacle k (components 4k..4k+3 of "
             f"obstacles_minus_target) is present (4k+3 = 1) with hypot(dx, dy) < "
             f"{radius * 1000:g} mm and {-task.roi_below * 1000:g} mm ≤ dz ≤ "
-            f"{task.roi_above * 1000:g} mm: an obstacle in the grasp's way; otherwise "
+            f"{task.roi_above * 1000:g} mm: {where}; otherwise "
             "choose the grasp")},
         R.OPTION_NAMES[R.GRASP]: {"always": True, "text": "the grasp is always available"},
     }

@@ -66,6 +66,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     state = LoopState()
     if resume and has_checkpoint(run_dir):
         state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
+    elif cfg.low_level_from:  # π^H over another run's low level
+        agent.take_low_level(Path(cfg.low_level_from))
     elif cfg.imitation == "dagger":  # vgpa-dagger: the low level learnt by DAgger first
         initialise_low_level(agent, run_dir, log=getattr(progress, "note", None))
     attach_demos(agent, run_dir)  # vgpa-demo only

@@ -66,7 +66,8 @@ class Agent:
         return getattr(self.env.base.observer, "name", "?")
 
     def controller(self) -> HierarchicalController:
-        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets)
+        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets,
+                               self.cfg.push_initiation)
 
     @property
     def env_rng(self):
@@ -107,6 +108,26 @@ class Agent:
         with open(folder / "curriculum.pkl", "wb") as f:
             pickle.dump(self.curriculum.state(), f)
 
+    def take_low_level(self, run_dir: Path) -> None:
+        """π_push's and π_grasp's actors from another run's last checkpoint
+        (`low_level_from`): their weights only (not the critics, buffers or high level)."""
+        from vgpa_cli.training.checkpoint import checkpoint_dir
+
+        folder = checkpoint_dir(Path(run_dir))
+        for j, sub in LOW_FOLDERS.items():
+            path = folder / sub / sb3_adapter.MODEL_FILE
+            if not path.is_file():
+                raise VgpaError(f"low_level_from: {run_dir} has no checkpoint of its low "
+                                f"level ({path} missing)")
+            saved = sb3_adapter.load_actor(low_class(self.cfg), path).actor.state_dict()
+            mine = self.low[j].actor.state_dict()
+            if {k: v.shape for k, v in saved.items()} != {k: v.shape for k, v in mine.items()}:
+                raise VgpaError(f"low_level_from: {run_dir}'s actors have another shape than "
+                                f"this run's low_net {list(self.cfg.low_net)}")
+            self.low[j].actor.load_state_dict(saved)
+            self.low[j].actor_target.load_state_dict(saved)
+        self.env.trial_over = True
+
     def load_parts(self, folder: Path) -> None:
         for j, sub in LOW_FOLDERS.items():
             self.low[j] = sb3_adapter.load_model(low_class(self.cfg), folder / sub,  # type: ignore[assignment]
@@ -133,9 +154,11 @@ def _forward(actor: th.nn.Module, obs) -> np.ndarray:
 
 
 def controller_from(high: DIOL, low: dict[int, PaesDDPG], caps: dict[int, int],
-                    initiation_sets: bool = False) -> HierarchicalController:
+                    initiation_sets: bool = False, push_open: str = "way"
+                    ) -> HierarchicalController:
     return HierarchicalController(high=high, actors={j: m.actor_action for j, m in low.items()},
-                                  caps=dict(caps), initiation_sets=initiation_sets)
+                                  caps=dict(caps), initiation_sets=initiation_sets,
+                                  push_open=push_open)
 
 
 def make_training_observer(name: str):

@@ -113,6 +113,12 @@ class TrainConfig:
     (`envs.harvest_env.available_options`): the push needs a perceived obstacle in the
     grasp's way, the grasp is always open — in training (ε-greedy, DIOL's re-choice targets)
     and evaluation alike. False: both options everywhere (the paper's)."""
+    push_initiation: str = "way"
+    """With `initiation_sets`, where the push is open: `way` — a perceived obstacle in the
+    grasp's way (`obstacles_in_way`: the vision-guided rule's own trigger, so π^H's choice
+    is the rule's wherever it has one); `roi` — any perceived obstacle in the ROI (the
+    paper's Sec. III-B: π^H then learns which obstacles are worth pushing; a push with none
+    in the way handles the ROI obstacle nearest the axis)."""
     epsilon: tuple[float, float] = (0.5, 0.05)
     """ε-greedy of the high level: from the first to the second value, linearly over epochs."""
     separate_goal_prob: float = 0.2
@@ -188,6 +194,11 @@ class TrainConfig:
     """`dagger`: before Algorithm 1, π_push and then π_grasp are learnt by DAgger against the
     reactive scripted push and swallow (`agents.experts`) on the run's training scenes — the
     method `vgpa-dagger`; empty: none."""
+    teacher: str = "scripted"
+    """The expert DAgger's push labels come from: `scripted` — the reactive tuned push;
+    `privileged` — per trial, the member of the push family that a search in the trial's
+    world finds harvesting (learning by cheating: `agents.teacher`), carried out by the
+    reactive push with its parameters. At training only; the student reads perception."""
     dagger_iterations: int = 30
     """DAgger iterations of the push (the grasp's: half as many)."""
     dagger_trials: int = 60
@@ -201,6 +212,11 @@ class TrainConfig:
     keeps it as initialised (`vgpa-dagger`: its DAgger policies). An imitation-started low
     level that goes on training keeps the expert's own transitions in every batch with the
     Q-filtered BC loss (DDPGfD: `agents.demo`), its critics first pretrained on them."""
+    low_level_from: str = ""
+    """A run folder (`runs/<run name>`) whose last checkpoint's π_push and π_grasp this run
+    takes instead of learning its own (no DAgger phase); with `low_updates = false` they stay
+    as they are, so Algorithm 1 trains π^H alone over that low level — the way to compare
+    high levels (initiation sets, targets) on one low level. The stored config names it."""
     critic_pretrain_steps: int = 2000
     """Policy-evaluation steps of each critic on the expert's transitions before fine-tuning
     (an imitation-started run with `low_updates`)."""
@@ -241,6 +257,9 @@ class TrainConfig:
             (1 <= self.demo_batch < self.low_batch_size,
              "demo_batch must lie in [1, low_batch_size)"),
             (self.imitation in ("", "dagger"), "imitation must be '' or 'dagger'"),
+            (self.push_initiation in ("way", "roi"), "push_initiation must be 'way' or 'roi'"),
+            (self.teacher in ("scripted", "privileged"),
+             "teacher must be 'scripted' or 'privileged'"),
             (self.high_returns in ("step", "option"), "high_returns must be 'step' or 'option'"),
             (self.dagger_iterations >= 1 and self.dagger_trials >= 1
              and self.dagger_epochs >= 1 and self.dagger_final_epochs >= 0,

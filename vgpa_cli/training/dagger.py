@@ -11,7 +11,8 @@ The rollouts run bench trials (`evaluation.push_bench.push_trial`, the vision-gu
 schedule) on training scenes only:
 
 - the push's: pushes by the mixture, labelled by the reactive scripted push
-  (`agents.experts.PushExpert`); no grasp;
+  (`agents.experts.PushExpert`), or by the privileged teacher's choice of push for each
+  trial (`TrainConfig.teacher = "privileged"`, `agents.teacher`); no grasp;
 - the grasp's: pushes by the greedy learnt π_push (the states the grasp will really be handed),
   the grasp by the mixture, labelled by the reactive scripted swallow
   (`agents.experts.SwallowExpert`) — its after-push curriculum, and from the scenario's start
@@ -32,11 +33,12 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.agents.experts import PushExpert, SwallowExpert
+from vgpa_cli.agents.experts import SwallowExpert
 from vgpa_cli.agents.imitation import (
     LabelSet, actor_fn, bc_fit, beta_schedule, pretrain_critic,
 )
 from vgpa_cli.agents.low_level import scale_obs
+from vgpa_cli.agents.teacher import PrivilegedTeacher, expert_for_trial
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.agents.bench_trial import PUSH_CAP, PushPolicy, PushStep, actor_policy, push_trial
@@ -106,10 +108,12 @@ def _label(labels: LabelSet, scenario: Scenario, expert) -> Callable[[PushStep],
 
 def push_rollout(env, world, scenes: list[Scenario], trials: int,
                  rng: np.random.Generator, deadline: float | None = None,
-                 cap: int = PUSH_CAP) -> Rollout:
+                 cap: int = PUSH_CAP, teacher: PrivilegedTeacher | None = None) -> Rollout:
     """The push's DAgger rollouts: `trials` trials on random training scenes, each push
-    ended after `cap` steps (a run's own `push_cap`)."""
-    expert = PushExpert(world)
+    ended after `cap` steps (a run's own `push_cap`), labelled by the reactive tuned push or,
+    with `teacher`, by the member of the push family the privileged teacher chose for that
+    trial (`agents.teacher`)."""
+    expert_of = expert_for_trial(teacher, world)
 
     def rollout(learner, beta, labels) -> int:
         n0 = len(labels)
@@ -117,10 +121,18 @@ def push_rollout(env, world, scenes: list[Scenario], trials: int,
             if deadline is not None and time.perf_counter() > deadline:
                 break
             s = scenes[int(rng.integers(len(scenes)))]
-            push_trial(env, s, int(rng.integers(2**31 - 1)), _mixture(expert, learner, beta, rng),
+            seed = int(rng.integers(2**31 - 1))
+            expert = expert_of(env, s, seed)
+            push_trial(env, s, seed, _mixture(expert, learner, beta, rng),
                        swallow=False, on_push_step=_label(labels, s, expert), cap=cap)
         return len(labels) - n0
     return rollout
+
+
+def make_teacher(cfg, world) -> PrivilegedTeacher | None:
+    """The run's DAgger push teacher (`TrainConfig.teacher`): None for the reactive tuned
+    push (`scripted`)."""
+    return PrivilegedTeacher(world) if cfg.teacher == "privileged" else None
 
 
 def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
@@ -154,7 +166,8 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
         return (lambda **row: log(option=option, **row)) if log else None
 
     labels = {R.PUSH: dagger(
-        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng, cap=cfg.push_cap),
+        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng, cap=cfg.push_cap,
+                                 teacher=make_teacher(cfg, world)),
         epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
         iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
         log=note("push"))}

@@ -57,7 +57,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
     task = env.base.cfg.task
 
     def avail(o):  # the options open at a state (None: all, the paper's)
-        return available_options(unscale_obs(o["observation"]), task) \
+        return available_options(unscale_obs(o["observation"]), task, cfg.push_initiation) \
             if cfg.initiation_sets else None
 
     floor = -1.0 / (1.0 - cfg.high_gamma)

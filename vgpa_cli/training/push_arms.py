@@ -56,9 +56,24 @@ from vgpa_cli.training.build import (
 )
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import validation_seed
-from vgpa_cli.training.dagger import dagger, demo_buffer, expert_transitions, push_rollout
+from vgpa_cli.training.dagger import (
+    dagger, demo_buffer, expert_transitions, make_teacher, push_rollout,
+)
 
-ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc")
+FINE_TUNE: dict[str, dict[str, bool]] = {
+    "ibrl": {"ibrl": True},
+    "rlpd": {"rlpd": True},
+    "residual": {"residual": True},
+    "ibrl-rlpd": {"ibrl": True, "rlpd": True},
+}
+"""Reward fine-tuning from a saved imitation start (`agents.finetune`): which of IBRL's
+actor choice, RLPD's recipe and a residual policy each arm uses."""
+ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc", *FINE_TUNE)
+RLPD_CRITICS = 5
+"""RLPD's critic ensemble here (theirs: 10) ..."""
+RLPD_UPDATE_RATIO = 2.0
+"""... and its gradient steps per env step (theirs: 20; here 4× the default 0.5): two cores
+and a wall-clock budget, so more updates mean fewer trials."""
 VALIDATE_EVERY = 25
 """Training trials between two greedy validations (PAES's S; DAgger's model selection)."""
 DAGGER_TRIALS = 60
@@ -86,6 +101,12 @@ class Bench:
     env: Any
     rng: np.random.Generator
     log: Callable[[str], None] = print
+    labels: LabelSet | None = None
+    """What an imitation arm learnt from (DAgger's aggregated labels), for a fine-tuning
+    start."""
+    start: dict[str, Any] | None = None
+    """A fine-tuning arm's imitation start: `actor` (its state dict) and `labels` (the
+    expert-labelled steps it was learnt from, `LabelSet.arrays()`)."""
     history: list[dict[str, Any]] = field(default_factory=list)
     trials: int = 0
     push_steps: int = 0
@@ -132,12 +153,23 @@ def train_arm(arm: str, bench: Bench, seconds: float) -> tuple[PushPolicy, Any, 
     behind it, and a summary."""
     if arm not in ARMS:
         raise VgpaError(f"unknown push-bench arm '{arm}' ({', '.join(ARMS)})")
+    if arm in FINE_TUNE and bench.start is None:
+        raise VgpaError(f"the `{arm}` arm fine-tunes a saved imitation start (--start)")
     t0 = time.perf_counter()
     deadline = t0 + seconds
     model = (_dagger if arm == "dagger" else lambda b, d: _rl(arm, b, d))(bench, deadline)
     return _greedy(arm, model), model, {
         "arm": arm, "train_s": time.perf_counter() - t0, "trials": bench.trials,
-        "push_steps": bench.push_steps, "history": bench.history}
+        "push_steps": bench.push_steps, "history": bench.history,
+        **({"ibrl_il_share": model.il_share[0] / max(1, model.il_share[1])}
+           if arm in FINE_TUNE and FINE_TUNE[arm].get("ibrl") else {})}
+
+
+def start_policy(bench: Bench) -> PushPolicy:
+    """The greedy imitation start a fine-tuning arm began from (as it was, for the table)."""
+    model = _rl_model("dagger", bench, _option_vec_env(bench))
+    model.actor.load_state_dict(bench.start["actor"])
+    return actor_policy(actor_fn(model))
 
 
 # ---------------------------------------------------------------------------- RL arms
@@ -164,7 +196,43 @@ def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
                     verbose=0, device="cpu")
         return sb3.silence(model)
     cfg = cfg.replace(paes_guide="none", demo=arm in ("bc-ddpg", "dagger-ddpg"))
+    if arm in FINE_TUNE:
+        return _fine_tune_model(FINE_TUNE[arm], bench, vec_env)
     return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
+
+
+def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
+    """A `FineTuneDDPG` on the start's actor: IBRL's frozen copy, RLPD's ensemble with
+    LayerNorm and half of each batch from the start's expert transitions, or the residual
+    head; the critics fitted to the expert's transitions first."""
+    from vgpa_cli.agents.finetune import FineTuneDDPG, FineTunePolicy
+
+    cfg = bench.cfg
+    rlpd = spec.get("rlpd", False)
+    model = FineTuneDDPG(
+        FineTunePolicy, vec_env, learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
+        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
+        gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
+                                  goal_selection_strategy="future"),
+        policy_kwargs=dict(net_arch=list(cfg.low_net), layer_norm=rlpd,
+                           n_critics=RLPD_CRITICS if rlpd else 2),
+        seed=cfg.seed, verbose=0, device="cpu", stage=R.PUSH, paes=cfg.paes,
+        schedule=schedule_for(cfg, [0.0, 0.0]), kappa=cfg.kappa, plain_sigma=cfg.plain_sigma,
+        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2)
+    model = sb3.silence(model)
+    model.start_from(bench.start["actor"], ibrl=spec.get("ibrl", False),
+                     residual=spec.get("residual", False))
+    own = expert_transitions(bench.start["labels"])
+    loss = pretrain_critic(model, LabelSet.from_arrays(own), steps=2000,
+                           batch_size=cfg.low_batch_size)
+    if rlpd:  # symmetric sampling: half of every batch the expert's own transitions
+        model.demos = demo_buffer(own)
+        model.demo_rng = np.random.default_rng(cfg.seed + 100)
+    model.update_ratio = RLPD_UPDATE_RATIO if rlpd else cfg.update_ratio
+    bench.note(phase="start", demos=len(own["actions"]), critic_loss=loss)
+    return model
 
 
 def _greedy(arm: str, model) -> PushPolicy:
@@ -174,6 +242,8 @@ def _greedy(arm: str, model) -> PushPolicy:
                 x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
                 return model.actor(x, deterministic=True).numpy().reshape(-1)
         return actor_policy(act)
+    if arm in FINE_TUNE:  # IBRL's choice between the actors, or the (residual) actor
+        return actor_policy(model.actor_action)
     return actor_policy(actor_fn(model))
 
 
@@ -184,6 +254,10 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
     if arm in ("bc-ddpg", "dagger-ddpg"):
         _start_from_demonstrations(model, bench, deadline, dagger=arm == "dagger-ddpg")
     success = 0.0
+    updates = getattr(model, "update_ratio", cfg.update_ratio)
+    if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
+        success = bench.validate(_greedy(arm, model))["reached"]
+        model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
     while time.perf_counter() < deadline:
         steps = 0
 
@@ -202,7 +276,7 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
         bench.trials += 1
         bench.push_steps += steps
         if steps:
-            sb3.train_after_episode(model, steps, cfg.update_ratio, cfg.low_batch_size,
+            sb3.train_after_episode(model, steps, updates, cfg.low_batch_size,
                                     cfg.learning_starts)
         if bench.trials % VALIDATE_EVERY == 0:
             val = bench.validate(_greedy(arm, model))
@@ -240,13 +314,14 @@ def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: boo
 # ---------------------------------------------------------------------------- DAgger
 def _dagger(bench: Bench, deadline: float):
     model = _rl_model("dagger", bench, _option_vec_env(bench))
-    _run_dagger(model, bench, deadline)
+    bench.labels = _run_dagger(model, bench, deadline)
     return model
 
 
 def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
+    teacher = make_teacher(bench.cfg, bench.world)
     rollout = push_rollout(bench.env, bench.world, bench.scenes, DAGGER_TRIALS, bench.rng,
-                           deadline=deadline)
+                           deadline=deadline, teacher=teacher)
 
     def counted(learner, beta, labels) -> int:
         n = rollout(learner, beta, labels)
@@ -257,4 +332,5 @@ def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
     return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
                   rng=bench.rng, deadline=deadline, final_epochs=DAGGER_FINAL_EPOCHS,
                   validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
-                  log=lambda **row: bench.note(**row))
+                  log=lambda **row: bench.note(**row, **(
+                      {"teacher_rollouts": teacher.rollouts} if teacher else {})))

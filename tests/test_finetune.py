@@ -1,0 +1,101 @@
+"""Issue 25: reward fine-tuning that keeps its imitation start — IBRL's choice between two
+actors and the residual policy's sum, on hand-made networks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from torch import nn
+
+from vgpa_cli.agents.finetune import (
+    RESIDUAL_SCALE, ResidualMu, ibrl_choice, pair_min, residual_action,
+)
+
+
+class Const(nn.Module):
+    """An actor that proposes one fixed action whatever it sees."""
+
+    def __init__(self, action):
+        super().__init__()
+        self.a = th.tensor(action, dtype=th.float32)
+
+    def forward(self, obs):
+        n = next(iter(obs.values())).shape[0]
+        return self.a.expand(n, -1)
+
+
+class Bowl(nn.Module):
+    """Two critics valuing an action by its distance to a best action, −‖a − a*‖ (the second
+    a little lower): the action nearer a* is worth more."""
+
+    def __init__(self, best):
+        super().__init__()
+        self.best = th.tensor(best, dtype=th.float32)
+
+    def forward(self, obs, actions):
+        q = -(actions - self.best).norm(dim=1, keepdim=True)
+        return q, q - 0.1
+
+
+def test_ibrl_picks_the_proposal_the_critic_values_more():
+    a_il = th.tensor([[0.5, 0.0], [0.5, 0.0], [0.2, 0.2]])
+    a_rl = th.tensor([[-0.5, 0.0], [0.9, 0.1], [0.1, 0.1]])
+    q_il = th.tensor([[-1.0], [-3.0], [-2.0]])
+    q_rl = th.tensor([[-2.0], [-1.0], [-2.0]])
+    a, il = ibrl_choice(q_il, q_rl, a_il, a_rl)
+    assert il.squeeze(1).tolist() == [True, False, True]  # a tie keeps the imitation action
+    assert th.equal(a, th.stack([a_il[0], a_rl[1], a_il[2]]))
+
+
+def test_ibrl_acts_and_bootstraps_with_the_better_actor():
+    """A FineTuneDDPG with hand-made actors and critics: its greedy action is the imitation
+    actor's where that is nearer the critic's best, the RL actor's otherwise; its TD target
+    at s′ takes the better of the two (each by the minimum over the critic pair)."""
+    from vgpa_cli.agents.finetune import FineTuneDDPG
+
+    model = FineTuneDDPG.__new__(FineTuneDDPG)  # only the parts the rules read
+    obs = {"observation": th.zeros(1, 3)}
+    model.target_rng = np.random.default_rng(0)
+    for best, expect in (((0.4, 0.0, 0, 0, 0), "il"), ((-0.6, 0.0, 0, 0, 0), "rl")):
+        model.il_actor = Const([0.5, 0.0, 0, 0, 0])
+        model.actor = model.actor_target = Const([-0.5, 0.0, 0, 0, 0])
+        model.critic = model.critic_target = Bowl(best)
+        a = model.greedy(obs)
+        want = model.il_actor(obs) if expect == "il" else model.actor(obs)
+        assert th.equal(a, want)
+        q = model._target_values(obs)
+        q_il = min(v.item() for v in Bowl(best)(obs, model.il_actor(obs)))
+        q_rl = min(v.item() for v in Bowl(best)(obs, model.actor(obs)))
+        assert q.item() == pytest.approx(max(q_il, q_rl))
+    model.il_actor = None  # no imitation actor: the RL actor alone
+    assert th.equal(model.greedy(obs), model.actor(obs))
+
+
+def test_the_residual_adds_a_bounded_correction_and_starts_as_its_base():
+    base = nn.Sequential(nn.Linear(2, 2), nn.Tanh())
+    with th.no_grad():
+        base[0].weight.copy_(th.tensor([[1.0, 0.0], [0.0, -1.0]]))
+        base[0].bias.zero_()
+    res = nn.Sequential(nn.Linear(2, 4), nn.ReLU(), nn.Linear(4, 2))
+    mu = ResidualMu(base, res)
+    f = th.tensor([[0.3, 0.4], [2.0, -2.0]])
+    assert th.allclose(mu(f), base(f))  # the last layer starts at zero: the start itself
+    with th.no_grad():
+        res[2].bias.copy_(th.tensor([1.0, -0.5]))  # a correction of tanh(1), tanh(−0.5)
+    want = (base(f) + RESIDUAL_SCALE * th.tanh(th.tensor([1.0, -0.5]))).clamp(-1, 1)
+    assert th.allclose(mu(f), want)
+    assert th.allclose(residual_action(th.tensor([[0.9]]), th.tensor([[1.0]])),
+                       th.tensor([[1.0]]))  # kept within the action limits
+    # only the correction learns
+    assert all(not p.requires_grad for p in mu.base.parameters())
+    mu(f).sum().backward()
+    assert res[2].bias.grad is not None and base[0].weight.grad is None
+
+
+def test_the_ensemble_target_is_the_minimum_of_a_random_pair():
+    v = th.tensor([[1.0, -2.0, 3.0, 0.5]])
+    rng = np.random.default_rng(3)
+    idx = np.random.default_rng(3).choice(4, size=2, replace=False)
+    assert pair_min(v, rng).item() == min(v[0, idx].tolist())
+    assert pair_min(v[:, :2], rng).item() == -2.0
