@@ -37,7 +37,7 @@ from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.perception import make_env
 from vgpa_cli.evaluation.protocol import evaluate
 from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way
-from vgpa_cli.reports.table1 import level_summary
+from vgpa_cli.reports.table1 import level_summary, wilson_interval
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.training.build import build_agent
 from vgpa_cli.training.config import config_from_dict
@@ -160,6 +160,26 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             return choose(env, obs)
 
         controller.choose = choosing  # type: ignore[method-assign]
+        choices = {"empty": [0, 0], "deflected": [0, 0]}
+        """π^H's choices at states whose perceived ROI is empty / holds obstacles but none in
+        the grasp's way: (choices, pushes); trials with such a push: `*_trials`."""
+        pushed_when: dict[str, bool] = {}
+        inner = controller.choose
+
+        def watching(env, obs, inner=inner):  # measurement only
+            option = inner(env, obs)
+            p = env.perceived
+            roi = obstacles_in_roi(p.target, p.obstacles, env.cfg.task)
+            way = obstacles_in_way(p.target, p.obstacles, env.cfg.task)
+            kind = "empty" if not roi else "deflected" if not way else None
+            if kind:
+                choices[kind][0] += 1
+                choices[kind][1] += int(option == 0)
+                pushed_when[kind] = pushed_when.get(kind, False) or option == 0
+            return option
+
+        controller.choose = watching  # type: ignore[method-assign]
+        trials_with = {"empty": [0, 0], "deflected": [0, 0]}
         start: dict[str, bool] = {}
         begin = controller.begin_trial
         need = {"roi": [0, 0], "way": [0, 0]}  # trials (starting so, of them with a push)
@@ -174,6 +194,11 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
 
         def count(_result, c=controller) -> None:
             nonlocal pushes, reached, grasps_clear, captured_clear
+            for kind in trials_with:
+                if kind in pushed_when:
+                    trials_with[kind][0] += 1
+                    trials_with[kind][1] += int(pushed_when[kind])
+            pushed_when.clear()
             pushed = any(o.option == 0 for o in c.options)
             for key in need:
                 if start[key]:
@@ -191,8 +216,13 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
                        suite=str(suite), progress=False, env=env, on_trial=count)
         trials_df = scratch.trials_frame([eid])
         summ = level_summary(trials_df)
+        wins, n = int(trials_df["success"].sum()), len(trials_df)
         out[schedule] = {
             **{r.level: round(float(r.success_rate), 4) for r in summ.itertuples()},
+            "ci95": [round(x, 4) for x in wilson_interval(wins, n)],
+            "choices_empty_roi": choices["empty"], "choices_deflected_only": choices["deflected"],
+            "trials_choosing_on_empty_roi": trials_with["empty"],
+            "trials_choosing_on_deflected_only": trials_with["deflected"],
             "failures": {str(k): int(v) for k, v in
                          trials_df["failure_reason"].dropna().value_counts().items()},
             "pushes": pushes, "pushes_reaching_band": reached,
@@ -206,7 +236,9 @@ def diagnose(store: Store, run_id: int, suite: Path, trials: int) -> dict:
             + f"  pushes {pushes} (sub-goal reached {reached})  grasps on a clear ROI "
             f"{grasps_clear} (captured {captured_clear})  failures {out[schedule]['failures']}"
             f"  pushed in {need['roi'][1]}/{need['roi'][0]} trials starting with an ROI "
-            f"obstacle, {need['way'][1]}/{need['way'][0]} with one in the grasp's way",
+            f"obstacle, {need['way'][1]}/{need['way'][0]} with one in the grasp's way; "
+            f"pushes chosen on an empty ROI {choices['empty'][1]}/{choices['empty'][0]}, "
+            f"with only deflected obstacles {choices['deflected'][1]}/{choices['deflected'][0]}",
             flush=True)
     env.close()
     return out
@@ -241,19 +273,26 @@ def write_markdown(path: Path, result: dict) -> None:
         lines += ["", "What limits it — the same low level with its options from π^H (the "
                   "method), the vision-guided module, or grasp only (state perception, test "
                   "trials):", "",
-                  "| schedule | " + " | ".join(LEVELS) + " | pushes (sub-goal reached) | "
-                  "grasps begun on a clear ROI (captured) | trials pushed: ROI obstacle at "
-                  "start / in the grasp's way | failures |",
-                  "|---|" + "---|" * (len(LEVELS) + 4)]
-        for key, v in result["schedules"].items():
-            fails = ", ".join(f"{k} {n}" for k, n in v["failures"].items()) or "–"
-            lines.append(f"| {key} | " + " | ".join(
-                f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS)
-                + f" | {v['pushes']} ({v['pushes_reaching_band']}) | "
-                f"{v['grasps_on_clear_roi']} ({v['clear_grasps_capturing']}) | "
-                f"{v.get('roi_start_pushed', '–')}/{v.get('roi_start_trials', '–')} · "
-                f"{v.get('way_start_pushed', '–')}/{v.get('way_start_trials', '–')} | "
-                f"{fails} |")
+                  "| suite | schedule | " + " | ".join(LEVELS) + " | 95 % CI (all) | pushes "
+                  "(sub-goal reached) | grasps begun on a clear ROI (captured) | trials "
+                  "pushed: ROI obstacle at start / in the grasp's way | pushes chosen: empty "
+                  "ROI / only deflected obstacles | failures |",
+                  "|---|---|" + "---|" * (len(LEVELS) + 6)]
+        for suite, schedules in (("test", result["schedules"]),
+                                 ("val", result.get("schedules_val", {}))):
+            for key, v in schedules.items():
+                fails = ", ".join(f"{k} {n}" for k, n in v["failures"].items()) or "–"
+                ci = v.get("ci95")
+                lines.append(f"| {suite} | {key} | " + " | ".join(
+                    f"{100 * v[lvl]:.1f} %" if lvl in v else "–" for lvl in LEVELS)
+                    + (f" | [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci else " | –")
+                    + f" | {v['pushes']} ({v['pushes_reaching_band']}) | "
+                    f"{v['grasps_on_clear_roi']} ({v['clear_grasps_capturing']}) | "
+                    f"{v.get('roi_start_pushed', '–')}/{v.get('roi_start_trials', '–')} · "
+                    f"{v.get('way_start_pushed', '–')}/{v.get('way_start_trials', '–')} | "
+                    + "{}/{} · {}/{}".format(*v.get("choices_empty_roi", ["–", "–"]),
+                                             *v.get("choices_deflected_only", ["–", "–"]))
+                    + f" | {fails} |")
     lines += ["", "| epoch | episodes | env steps | high | low | D | wall s |",
               "|---|---|---|---|---|---|---|"]
     for r in result["curve"]:
@@ -273,7 +312,11 @@ def main() -> None:
     ap.add_argument("--config", default=None, help="JSON/TOML TrainConfig overrides (and a "
                                                    "[world] table), or inline JSON")
     ap.add_argument("--db", default="sqlite:///runs/bench.db")
-    ap.add_argument("--suite", default="scenarios/test")
+    ap.add_argument("--suite", default="scenarios/test",
+                    help="the reported rows' suite (read for the report only)")
+    ap.add_argument("--val-suite", default="scenarios/val",
+                    help="where choices are made: the schedules' diagnosis is also run here "
+                         "('' to skip)")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--run", type=int, default=None, help="evaluate this run (with its own config), do not train")
     ap.add_argument("--diagnose-only", action="store_true",
@@ -310,6 +353,9 @@ def main() -> None:
         raise SystemExit("error: --diagnose-only needs --run RUN_ID")
     if not args.diagnose_only:
         result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
+        out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
+    if args.val_suite:
+        result["schedules_val"] = diagnose(store, run_id, Path(args.val_suite), args.trials)
         out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     result["schedules"] = diagnose(store, run_id, Path(args.suite), args.trials)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
