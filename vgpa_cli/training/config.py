@@ -199,8 +199,9 @@ class TrainConfig:
     `privileged` — per trial, the member of the push family that a search in the trial's
     world finds harvesting (learning by cheating: `agents.teacher`), carried out by the
     reactive push with its parameters. At training only; the student reads perception."""
-    dagger_iterations: int = 30
-    """DAgger iterations of the push (the grasp's: half as many)."""
+    dagger_iterations: int = 40
+    """DAgger iterations of the push (the grasp's: half as many); 40 is what `vgpa-dagger`'s
+    row trained with."""
     dagger_trials: int = 60
     """Trials rolled out per DAgger iteration."""
     dagger_epochs: int = 4
