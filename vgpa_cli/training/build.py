@@ -30,7 +30,7 @@ from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS, Scenario
-from vgpa_cli.suites import check_training_suite
+from vgpa_cli.suites import check_training_suite, scene_hash
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.curriculum import StartCurriculum
 
@@ -56,6 +56,8 @@ class Agent:
     best_actors: dict[int, th.nn.Module | None]
     """Each option's actor as it was when its smoothed success last peaked (PAES's `best`
     guide)."""
+    val_source: str = ""
+    """Where `val_scenes` come from (`validation_scenarios`)."""
 
     @property
     def observer_name(self) -> str:
@@ -64,7 +66,8 @@ class Agent:
         return getattr(self.env.base.observer, "name", "?")
 
     def controller(self) -> HierarchicalController:
-        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets)
+        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets,
+                               self.cfg.push_initiation)
 
     @property
     def env_rng(self):
@@ -105,6 +108,26 @@ class Agent:
         with open(folder / "curriculum.pkl", "wb") as f:
             pickle.dump(self.curriculum.state(), f)
 
+    def take_low_level(self, run_dir: Path) -> None:
+        """π_push's and π_grasp's actors from another run's last checkpoint
+        (`low_level_from`): their weights only (not the critics, buffers or high level)."""
+        from vgpa_cli.training.checkpoint import checkpoint_dir
+
+        folder = checkpoint_dir(Path(run_dir))
+        for j, sub in LOW_FOLDERS.items():
+            path = folder / sub / sb3_adapter.MODEL_FILE
+            if not path.is_file():
+                raise VgpaError(f"low_level_from: {run_dir} has no checkpoint of its low "
+                                f"level ({path} missing)")
+            saved = sb3_adapter.load_actor(low_class(self.cfg), path).actor.state_dict()
+            mine = self.low[j].actor.state_dict()
+            if {k: v.shape for k, v in saved.items()} != {k: v.shape for k, v in mine.items()}:
+                raise VgpaError(f"low_level_from: {run_dir}'s actors have another shape than "
+                                f"this run's low_net {list(self.cfg.low_net)}")
+            self.low[j].actor.load_state_dict(saved)
+            self.low[j].actor_target.load_state_dict(saved)
+        self.env.trial_over = True
+
     def load_parts(self, folder: Path) -> None:
         for j, sub in LOW_FOLDERS.items():
             self.low[j] = sb3_adapter.load_model(low_class(self.cfg), folder / sub,  # type: ignore[assignment]
@@ -131,9 +154,11 @@ def _forward(actor: th.nn.Module, obs) -> np.ndarray:
 
 
 def controller_from(high: DIOL, low: dict[int, PaesDDPG], caps: dict[int, int],
-                    initiation_sets: bool = False) -> HierarchicalController:
+                    initiation_sets: bool = False, push_open: str = "way"
+                    ) -> HierarchicalController:
     return HierarchicalController(high=high, actors={j: m.actor_action for j, m in low.items()},
-                                  caps=dict(caps), initiation_sets=initiation_sets)
+                                  caps=dict(caps), initiation_sets=initiation_sets,
+                                  push_open=push_open)
 
 
 def make_training_observer(name: str):
@@ -153,8 +178,8 @@ def make_training_observer(name: str):
 
 def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
     """The first `n` scenarios of `folder`, interleaved over the levels (slight, moderate,
-    dense, slight, …) so a small `n` still covers every level. A folder holding any scenario
-    of the held-out test split is refused: training never sees the test suite."""
+    dense, slight, …) so a small `n` still covers every level. A folder holding any held-out
+    scene (by label or by content) is refused: training never sees the test suite."""
     suite = load_suite(Path(folder))
     if not suite:
         raise VgpaError(f"no scenarios in {folder}")
@@ -164,6 +189,22 @@ def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
     for k in range(max(len(v) for v in by_level.values())):
         mixed += [by_level[lvl][k] for lvl in LEVELS if k < len(by_level[lvl])]
     return mixed[:n]
+
+
+def validation_scenarios(cfg: TrainConfig, train: list[Scenario]) -> tuple[list[Scenario], str]:
+    """The run's validation scenes and where they come from (`TrainConfig.val_scenarios`):
+    the first `validation_scenes` of the validation split, interleaved over the levels, or
+    of the training scenes for a suite without a split. A validation split that shares a
+    scene with the training scenes is refused."""
+    folder = Path(cfg.val_scenarios) if cfg.val_scenarios else Path(cfg.scenarios).parent / "val"
+    if not cfg.val_scenarios and not folder.is_dir():
+        return train[: cfg.validation_scenes], "train"
+    val = pick_scenarios(folder, cfg.validation_scenes)
+    shared = {scene_hash(s) for s in val} & {scene_hash(s) for s in train}
+    if shared:
+        raise VgpaError(f"{folder}: the validation split shares {len(shared)} scenes with "
+                        f"the training scenes ({cfg.scenarios}); they must be disjoint")
+    return val, str(folder)
 
 
 def schedule_for(cfg: TrainConfig, success, best=None) -> PaesSchedule:
@@ -280,8 +321,8 @@ def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
     schedule = schedule_for(cfg, [0.0, 0.0])
     low = {j: build_low(cfg, vec_env, j, schedule) for j in OPTIONS}
     high = build_high(cfg)
-    val = scenes[: cfg.validation_scenes]
+    val, val_source = validation_scenarios(cfg, scenes)
     curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0,
                                  push=cfg.curriculum_push, midpush=cfg.curriculum_midpush)
     return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
-                 {j: None for j in OPTIONS})
+                 {j: None for j in OPTIONS}, val_source)
