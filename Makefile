@@ -67,8 +67,9 @@ demo: setup
 	$(VGPA) render --baseline scripted-push --scenario scenarios/test/test-dense-000.json
 	$(VGPA) render --pretrained --scenario scenarios/test/test-dense-000.json
 	$(VGPA) render --run $(LAST_RUN) --scenario scenarios/test/test-dense-000.json
-	# Table I, the figures and the results page; its path is the last line printed
-	$(VGPA) report --out reports --html
+	# Table I, the figures and the results page, the committed record (results/) shown first
+	# and labelled, what the demo ran after it; the page's path is the last line printed
+	$(VGPA) report --out reports --html --record sqlite:///results/vgpa-results.db
 
 bench: setup
 	$(PY) benchmarks/env_throughput.py

@@ -40,7 +40,7 @@ from vgpa_cli.export import interface as I  # noqa: E402
 from vgpa_cli.export import networks as N  # noqa: E402
 from vgpa_cli.export.bundle import export_policy, policy_of_run  # noqa: E402
 from vgpa_cli.export.runtime import OnnxController, option_reached  # noqa: E402
-from vgpa_cli.export.ship import portable_path, ship_run  # noqa: E402
+from vgpa_cli.export.ship import portable_path, row_summary, ship_run  # noqa: E402
 from vgpa_cli.scenarios.io import write_scenario  # noqa: E402
 from vgpa_cli.training.methods import method_config  # noqa: E402
 from vgpa_cli.training.runner import start_run  # noqa: E402
@@ -72,6 +72,28 @@ def rise(tmp_path_factory):
     cfg = method_config("vgpa", "smoke", scenarios=str(root / "suite"), **RISE_TRAINING)
     run_id = start_run(cfg, store, root / "runs")
     return store, store.get_run(run_id), scene
+
+
+@pytest.fixture(scope="module")
+def shippable(rise, tmp_path_factory):
+    """(store, record, scene): the rise run as one that may ship — its code version a
+    commit's (as on a clean checkout), its test row measured (the scene as a held-out suite,
+    × 3 trials through the camera)."""
+    import sqlite3
+
+    store, record, scene = rise
+    suite = tmp_path_factory.mktemp("heldout") / "suite"
+    write_scenario(dataclasses.replace(scene, suite="test"), suite)
+    res = CliRunner().invoke(app, ["eval", "--run", str(record.id), "--suite", str(suite),
+                                   "--trials", "3", "--perception", "camera", "--db",
+                                   store.url])
+    assert res.exit_code == 0, res.output
+    con = sqlite3.connect(store.url.removeprefix("sqlite:///"))
+    con.execute("UPDATE runs SET code_version = '0.1.0+g0123456789ab' WHERE id = ?",
+                (record.id,))
+    con.commit()
+    con.close()
+    return store, store.get_run(record.id), scene, suite
 
 
 @pytest.fixture(scope="module")
@@ -395,13 +417,13 @@ def test_cli_export_errors_are_one_line(rise, tmp_path):
             (args, res.output)
 
 
-def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
+def test_ship_then_pretrained(shippable, tmp_path, monkeypatch):
     """A run shipped as package data holds only the policy files, config, world and meta;
     it loads back as the same controller, `--pretrained` exports it, and an absent one is a
     one-line error."""
     import vgpa_cli.agents.pretrained as P
 
-    store, record, scene = rise
+    store, record, scene, _ = shippable
     dest = tmp_path / "pretrained"
     written = ship_run(record, dest, store=store)
     files = sorted(str(p.relative_to(dest)) for p in dest.rglob("*") if p.is_file())
@@ -418,8 +440,15 @@ def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
     assert set(th.load(dest / "diol.pt", weights_only=False)) == {"q1", "q2"}
     meta = json.loads((dest / "meta.json").read_text())
     assert (meta["run"], meta["method"], meta["seed"]) == (record.name, "vgpa", record.seed)
-    assert meta["code_version"] == record.code_version
+    assert meta["code_version"] == record.code_version == "0.1.0+g0123456789ab"
     assert meta["figures"]["validation"]["epochs"] == 10
+    row = meta["test_row"]  # the camera row on the held-out scene × 3, every trial kept
+    assert (row["perception"], row["trials_per_scene"], row["suite_split"]) == (
+        "camera", 3, "test")
+    assert len(row["outcomes"]) == row["trials"] == 3
+    assert {k: row[k] for k in ("trials", "successes", "success", "success_by_level")} == \
+        row_summary(row["outcomes"])
+    assert row["command"].startswith("vgpa eval --pretrained --suite ")
     shipped = load_pretrained(dest)
     assert shipped.world == WorldConfig.from_dict(record.world_config)
     assert shipped.config == record.config
@@ -451,6 +480,23 @@ def test_ship_then_pretrained(rise, tmp_path, monkeypatch):
     assert len(res.output.strip().splitlines()) == 1
 
 
+def test_ship_refuses_uncommitted_code_and_a_run_without_its_test_row(rise, tmp_path):
+    """A shipped policy is trained from a committed tree and carries its test row: a run of
+    a dirty tree, or one never evaluated through the camera on the held-out suite × 3, is
+    one line and exit 2."""
+    store, record, _ = rise
+    from vgpa_cli.errors import VgpaError
+
+    for version, said in (("0.1.0+g0123456789ab.dirty", "uncommitted code"),
+                          ("0.1.0", "no git checkout")):
+        with pytest.raises(VgpaError, match=said):
+            ship_run(dataclasses.replace(record, code_version=version), tmp_path / "a", store)
+    fresh = Store(f"sqlite:///{tmp_path / 'fresh.db'}")
+    with pytest.raises(VgpaError, match="no finished evaluation to ship as its test row"):
+        ship_run(dataclasses.replace(record, code_version="0.1.0+gabc"), tmp_path / "b", fresh)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
 def test_a_shipped_config_carries_no_absolute_path_of_the_training_machine(tmp_path):
     root = tmp_path / "project"
     assert portable_path(str(root / "scenarios" / "train"), root) == "scenarios/train"
@@ -459,12 +505,12 @@ def test_a_shipped_config_carries_no_absolute_path_of_the_training_machine(tmp_p
     assert portable_path("", root) == ""
 
 
-def test_eval_and_render_pretrained(rise, tmp_path, monkeypatch):
+def test_eval_and_render_pretrained(shippable, tmp_path, monkeypatch):
     """`vgpa eval --pretrained` evaluates the shipped policy like a run, in the world it
     trained in, as its own Table I row `vgpa[pretrained]`; `vgpa render --pretrained` too."""
     import vgpa_cli.agents.pretrained as P
 
-    store, record, scene = rise
+    store, record, scene, _ = shippable
     dest = tmp_path / "pretrained"
     ship_run(record, dest, store=store)
     monkeypatch.setattr(P, "pretrained_dir", lambda: dest)
@@ -529,6 +575,56 @@ def test_the_interface_schema_names_every_exportable_method():
                         .read_text())
     assert set(schema["properties"]["policy"]["properties"]["method"]["enum"]) == set(
         EXPORTABLE)
+
+
+SHIPPED_BEFORE_ISSUE_26 = "vgpa-dagger-default-s2-20261217T213351"
+"""Issue 20's shipped run, trained from a dirty tree before `--ship` refused one; the
+policy issue 25 ships (chosen on val, from a committed tree) replaces it."""
+
+
+def test_the_shipped_policy_was_trained_from_a_committed_tree():
+    meta = load_pretrained().meta
+    if meta["run"] == SHIPPED_BEFORE_ISSUE_26:
+        pytest.xfail(f"the shipped policy is still issue 20's {SHIPPED_BEFORE_ISSUE_26}, "
+                     f"code version {meta['code_version']}")
+    assert "+g" in meta["code_version"] and not meta["code_version"].endswith(".dirty")
+
+
+def test_the_shipped_policys_test_row_is_its_trials_and_a_rerun_reproduces_them():
+    """meta.json states the shipped policy's test row (the held-out suite × 3, camera) with
+    every trial's outcome: the row is the aggregate of those trials, they cover the suite as
+    it is committed, and re-running a handful (per level the first stored success and the
+    first failure) through `vgpa eval --pretrained`'s path gives the same outcomes, step for
+    step — what the full `vgpa eval --pretrained --suite scenarios/test --trials 3
+    --perception camera` (about 3 minutes) reproduces as a whole."""
+    from vgpa_cli.evaluation.perception import make_env
+    from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import suite_hash
+
+    shipped = load_pretrained()
+    row = shipped.meta["test_row"]
+    assert (row["suite_split"], row["perception"], row["trials_per_scene"], row["shift"]) == (
+        "test", "camera", 3, "")
+    scenes = {sc.id: sc for sc in load_suite(Path(__file__).resolve().parents[1] / row["suite"])}
+    assert suite_hash(list(scenes.values())) == row["suite_hash"]
+    outcomes = row["outcomes"]
+    assert sorted((o["scenario_id"], o["trial"]) for o in outcomes) == sorted(
+        (sid, k) for sid in scenes for k in range(3))
+    assert {k: row[k] for k in ("trials", "successes", "success", "success_by_level")} == \
+        row_summary(outcomes)
+    picks = {}
+    for o in outcomes:
+        picks.setdefault((o["level"], o["success"]), o)
+    env = make_env([scenes[o["scenario_id"]] for o in picks.values()], "camera",
+                   row["detector"], world=shipped.world)
+    controller = shipped.controller()
+    try:
+        for o in picks.values():
+            r = run_trial(env, controller, scenes[o["scenario_id"]], o["trial"])
+            assert (r.success, r.failure_reason, r.steps) == (
+                o["success"], o["failure_reason"], o["steps"]), o
+    finally:
+        env.close()
 
 
 def test_the_shipped_policy_loads_and_acts():

@@ -73,9 +73,20 @@ def site(tmp_path_factory):
     _image(out / "scenes" / f"{THREE[2]}.png")
     _image(out / "episodes" / f"run{vgpa}-vgpa-{THREE[2]}-t0.gif", frames=2)
     _image(out / "episodes" / f"scripted-push-{THREE[2]}-t0.gif", frames=2)
-    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(out), "--html"])
+    # the committed record beside it: real runs (12 epochs, two seeds of VGPA, one of HAC)
+    record = f"sqlite:///{root / 'record.db'}"
+    kept = Store(record)
+    for method, seed in (("vgpa", 0), ("vgpa", 1), ("hac", 0)):
+        rid = _run(kept, method, seed, epochs=12)
+        _eval(kept, method, scen, (1, 1, seed) if method == "vgpa" else (0, 0, 0),
+              run_id=rid)
+    _eval(kept, "direct", scen, (1, 1, 0))
+    _eval(kept, "direct", scen, (1, 1, 0), perception="state")
+    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(out), "--html",
+                                 "--record", record])
     assert r.exit_code == 0, r.output
-    return {"out": out, "output": r.output, "runs": (vgpa, hac, vgpa + 2), "url": url}
+    return {"out": out, "output": r.output, "runs": (vgpa, hac, vgpa + 2), "url": url,
+            "record": record}
 
 
 class _Page(HTMLParser):
@@ -187,6 +198,29 @@ def test_the_page_holds_what_the_report_wrote(site):
         assert part in suite, part
 
 
+def test_the_page_shows_the_committed_record_first_and_labelled(site):
+    """With --record the page opens with the committed record — its headline table, Table
+    I, Fig. 2 of its runs (12 epochs, not the demo's 3), its claims — and says what was run
+    here apart; every file of it under OUT/record/."""
+    out = site["out"]
+    html = html_text.unescape((out / "index.html").read_text(encoding="utf-8"))
+    assert html.index('id="record"') < html.index('id="table1"')
+    assert "The committed record: sqlite:///" in html and "what was run here" in html
+    assert 'src="record/fig2_vgpa_vs_hac.png"' in html and 'class="table1-record"' in html
+    assert "Where it stands (the README's table)" in html and "| vgpa |" not in html
+    curve = pd.read_csv(out / "record" / "comparison_curves.csv")
+    assert curve[curve["method"] == "vgpa"]["epoch"].max() == 12
+    claims = (out / "record" / "comparison.md").read_text().split("## Claims")[1]
+    verdicts = [line for line in claims.splitlines() if line.startswith("- ")]
+    assert any(v in line for line in verdicts for v in (": holds", ": contradicted",
+                                                       ": undecided"))
+    assert any(line.startswith("- VGPA final high-level success") for line in verdicts)
+    assert any(line.startswith("- Occlusion costs direct picking") for line in verdicts)
+    r = CliRunner().invoke(app, ["report", "--db", site["url"], "--out", str(out / "x"),
+                                 "--record", site["record"]])
+    assert r.exit_code == 2 and "give --html too" in r.output
+
+
 def test_report_html_on_a_database_without_runs_or_shifts(tmp_path):
     """Evaluations only: the page says there are no runs and no comparison, no robustness."""
     url = f"sqlite:///{tmp_path / 'r.db'}"
@@ -236,6 +270,15 @@ def test_chromium_opens_the_page_with_nothing_broken(site, tmp_path):
     run_dom = _parse(_chromium(tmp_path, run, "--dump-dom"))
     assert run_dom.body.get("data-broken-images") == "0"
     _check_links(run_dom, run)
+
+
+@needs_chromium
+def test_table1_fits_a_1280_px_window(site, tmp_path):
+    """At 1280 px neither Table I (with its shift and world columns) nor the record's
+    scrolls sideways: the page's own script counts the tables wider than their box."""
+    dom = _parse(_chromium(tmp_path, site["out"] / "index.html", "--window-size=1280,1600",
+                           "--dump-dom"))
+    assert dom.body.get("data-wide-tables") == "0", dom.body
 
 
 @needs_chromium

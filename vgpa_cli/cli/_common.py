@@ -53,8 +53,8 @@ BaselineOption = Annotated[str | None, typer.Option(
     "--baseline", help=f"A baseline: {', '.join(BASELINE_NAMES)} (oracle: privileged — the "
     "true world and a plan search in a copy of it, the ceiling of a suite).")]
 PretrainedOption = Annotated[bool, typer.Option(
-    "--pretrained", help="The policy shipped with the package (vgpa_cli/data/pretrained: the "
-    "default preset's seed-0 run) instead of a baseline or a run.")]
+    "--pretrained", help="The policy shipped with the package instead of a baseline or a run "
+    "(`vgpa_cli/data/pretrained/`; its meta.json names the run it came from).")]
 PerceptionOption = Annotated[str, typer.Option(
     "--perception", help="Where fruit positions come from: state or camera.")]
 DetectorOption = Annotated[str, typer.Option(

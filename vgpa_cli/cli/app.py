@@ -7,6 +7,7 @@ Examples:
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json
     vgpa report --out reports/
+    vgpa results add --db sqlite:///runs/vgpa.db --run 3
     vgpa demos --suite scenarios/train --out runs/demos/train.npz
     vgpa runs list
     vgpa shifts show camera-pose --seed 7
@@ -24,6 +25,7 @@ from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import export as export_cli
 from vgpa_cli.cli import render as render_cli
 from vgpa_cli.cli import report as report_cli
+from vgpa_cli.cli import results as results_cli
 from vgpa_cli.cli import runs as runs_cli
 from vgpa_cli.cli import shifts as shifts_cli
 from vgpa_cli.cli import sweep as sweep_cli
@@ -32,6 +34,7 @@ from vgpa_cli.cli._common import VgpaGroup
 
 app = typer.Typer(
     name="vgpa", cls=VgpaGroup, no_args_is_help=True, add_completion=False,
+    rich_markup_mode="markdown",
     help="Experiment manager for learning obstacle separation and strawberry harvesting "
          "in clusters (VGPA).",
 )
@@ -41,6 +44,7 @@ app.command("eval")(eval_cli.eval_command)
 app.command("render")(render_cli.render_command)
 app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")
+app.add_typer(results_cli.app, name="results")
 app.command("sweep")(sweep_cli.sweep_command)
 app.add_typer(detector.app, name="detector")
 app.command("demos")(demos_cli.demos_command)

@@ -21,7 +21,8 @@ from vgpa_cli.cli._common import console
 from vgpa_cli.paths import check_out_dir
 
 app = typer.Typer(help="The YOLO11 fruit detector: render a dataset, train offline.",
-                  no_args_is_help=True)
+                  no_args_is_help=True,
+                  rich_markup_mode="markdown")
 
 
 @app.command("dataset")

@@ -107,13 +107,16 @@ def eval_command(
     digest of its ranges) and its resolved ranges, each trial its draw, and Table I gives it
     a row of its own.
 
-    --pretrained evaluates the policy shipped with the package (its meta.json says which run;
-    today vgpa-dagger seed 2) exactly like a run, in the world it trained in, as
-    `<method>[pretrained]`.
+    --pretrained evaluates the policy shipped with the package exactly like a run, in the
+    world it trained in, as `<method>[pretrained]`; its meta.json names the run, its code
+    version and its test row, which `vgpa eval --pretrained --suite scenarios/test --trials
+    3 --perception camera` reproduces.
 
-    Examples: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera;
-    vgpa eval --baseline scripted-push --perception camera --shift lighting;
-    vgpa eval --pretrained --perception camera
+    Example: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+
+    Example: vgpa eval --baseline scripted-push --perception camera --shift lighting
+
+    Example: vgpa eval --pretrained --perception camera
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate

@@ -47,7 +47,7 @@ def render_command(
     fps: Annotated[float, typer.Option("--fps", min=0.5, help="Frames per second of the GIF.")]
     = 10.0,
     out: Annotated[Path | None, typer.Option(
-        "--out", help="GIF path (default reports/episodes/<run or baseline>-<scenario>-t<k>.gif).")]
+        "--out", help="GIF path (default `reports/episodes/<run or baseline>-<scenario>-t<k>.gif`).")]
     = None,
     db: DbOption = None,
 ) -> None:
@@ -59,8 +59,9 @@ def render_command(
     Nothing is written to the results database. With --shift the trial is the shifted
     evaluation's own trial k (the same draw).
 
-    Examples: vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --out dense.gif;
-    vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json --shift all
+    Example: vgpa render --run 2 --scenario scenarios/test/test-dense-000.json --out dense.gif
+
+    Example: vgpa render --baseline direct --scenario scenarios/test/test-dense-000.json --shift all
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.perception import make_env

@@ -30,77 +30,80 @@ def report_command(
     html: Annotated[bool, typer.Option(
         "--html", help="Also write OUT/index.html: every table, figure, run and suite on "
         "pages to open in a browser (static: no server, no network).")] = False,
+    record: Annotated[str | None, typer.Option(
+        "--record", help="With --html: also report this database (the committed record, "
+        "sqlite:///results/vgpa-results.db) into OUT/record/ and show it on the page beside "
+        "--db's, each labelled.")] = None,
     db: DbOption = None,
 ) -> None:
-    """Write table1.md, table1.csv, table1.tex, robustness.md/.csv/.png and one
+    """Write table1.md, table1.csv, table1.tex, headline.md, robustness.md/.csv/.png and one
     training-curve PNG per run (and with --html the results page, OUT/index.html).
 
     A Table I row is one method × perception × suite × detector (and weights) × shift ×
     world, per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
     harvest time of the successful trials, from the latest finished evaluation of each key
     and run. Suites are known by their content: a regenerated suite is a new suite, and rows
-    of different suites, detectors or shifts are never pooled. Fig. 2, Fig. 3 and the
-    comparison tables count finished runs only. The robustness table (written when the
-    database holds shifted evaluations) gives, on one suite (--suite, else the held-out one)
-    and one perception, each method's success under each domain shift and its drop from
-    the method's own unshifted row, with seed intervals for trained methods.
+    of different suites, detectors or shifts are never pooled.
+
+    headline.md is the README's "Where it stands" table: the held-out suite, unshifted, one
+    line per method with state and camera side by side (`vgpa results readme` writes it into
+    README.md).
+
+    Fig. 2, Fig. 3 and the comparison tables count finished runs only; the paper's claims
+    are checked on them and on Table I. The robustness table (written when the database
+    holds shifted evaluations) gives, on one suite (--suite, else the held-out one) and one
+    perception, each method's success under each domain shift and its drop from the method's
+    own unshifted row, with seed intervals for trained methods.
 
     --html ties them together: index.html holds Table I per suite (sortable), the training
     comparison and the paper's claims, Fig. 2, Fig. 3 and the robustness table; a page per
-    run (config, world, curve, evaluations, episode GIFs from reports/episodes/) and per suite
-    (manifest, certificates, scene renders from reports/scenes/) hang from it.
+    run (config, world, curve, evaluations, episode GIFs from reports/episodes/) and per
+    suite (manifest, certificates, scene renders from reports/scenes/) hang from it. With
+    --record the committed record's Table I, figures and claims come first, labelled, and
+    --db's follow as what was run here.
 
     Example: vgpa report --suite scenarios/test --out reports/ --html
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.perception import PERCEPTIONS
-    from vgpa_cli.reports.curves import write_run_curves
-    from vgpa_cli.reports.robustness import write_robustness
-    from vgpa_cli.reports.table1 import select_suite, to_markdown, write_table1
+    from vgpa_cli.reports.build import write_reports
+    from vgpa_cli.reports.table1 import to_markdown
 
     if robustness_perception not in PERCEPTIONS:
         fail(f"unknown perception '{robustness_perception}' (state or camera)")
+    if record is not None and not html:
+        fail("--record shows the committed record on the results page: give --html too")
     check_out_dir(out)
     store = Store(db, create=False)
-    trials = every_trial = store.trials_frame()
-    if trials.empty and not store.list_runs():
-        fail(f"the database '{store.url}' holds no runs and no evaluations: nothing to report "
-             "(run `vgpa eval --baseline direct` or `vgpa train` first)")
+    kept = Store(record, create=False) if record is not None else None
     digest = None
     if suite is not None:
         from vgpa_cli.scenarios.io import load_suite
-        from vgpa_cli.suites import short, suite_hash
+        from vgpa_cli.suites import suite_hash
 
         digest = suite_hash(load_suite(suite))
-        trials = select_suite(trials, digest)
-        if trials.empty:
-            console.print(f"no evaluations of the suite in {suite} (content {short(digest)}) "
-                          "in the database", markup=False, highlight=False)
-    table, paths = write_table1(trials, out)
-    robust, rpaths = write_robustness(trials, out, suite_hash=digest,
-                                      perception=robustness_perception)
-    paths += rpaths
-    epochs = store.epochs_frame()
-    curves = write_run_curves(epochs, out)
-    # Fig. 2, Fig. 3, epochs to 90 % and final success over seeds (issue 6)
-    from vgpa_cli.reports.figures import write_comparison
-    # (finished runs only: a run still training would end its curve, and its seed, early)
-    finished = [r.id for r in store.list_runs() if r.status == "FINISHED"]
-    curves += write_comparison(store.epochs_frame(finished), out)
-    if table.empty:
+    written = write_reports(store, out, digest, robustness_perception)
+    if suite is not None and written.table.empty:
+        from vgpa_cli.suites import short
+
+        console.print(f"no evaluations of the suite in {suite} (content {short(digest)}) "
+                      "in the database", markup=False, highlight=False)
+    if written.table.empty:
         console.print("no finished evaluations in the database yet "
                       "(run `vgpa eval --baseline direct` first)")
     else:
-        typer.echo(to_markdown(table))
-    if rpaths:
+        typer.echo(to_markdown(written.table))
+    if written.robustness is not None:
         from vgpa_cli.reports.robustness import to_markdown as robustness_markdown
 
-        typer.echo(robustness_markdown(robust))
-    for p in paths + curves:
+        typer.echo(robustness_markdown(written.robustness))
+    for p in written.paths:
         console.print(f"wrote {p}", markup=False, highlight=False)
     if html:
-        from vgpa_cli.reports.site import write_site
+        from vgpa_cli.reports.site import RECORD, write_site
 
-        index = write_site(store, out, every_trial, epochs, table, bool(rpaths))
+        committed = (write_reports(kept, out / RECORD, digest, robustness_perception)
+                     if kept is not None else None)
+        index = write_site(store, out, written, record=committed, record_store=kept)
         console.print(f"results page: {index.resolve()}", markup=False, highlight=False,
                       soft_wrap=True)

@@ -21,7 +21,8 @@ from rich.table import Table
 from vgpa_cli.cli._common import DbOption, console, print_settings
 from vgpa_cli.reports.runs import percent, run_rows, world_summary
 
-app = typer.Typer(help="List and inspect training runs.", no_args_is_help=True)
+app = typer.Typer(help="List and inspect training runs.", no_args_is_help=True,
+                  rich_markup_mode="markdown")
 
 
 def _when(t) -> str:
@@ -126,7 +127,8 @@ def show(
     run_id: Annotated[int, typer.Argument(help="The run id (see `vgpa runs list`).")],
     db: DbOption = None,
 ) -> None:
-    """One run: its record, config, last epochs and evaluations.
+    """One run: its record, config, its settings that differ from the plain defaults with
+    the layer each came from (preset, method, file, flag), its last epochs and evaluations.
 
     Example: vgpa runs show 3
     """

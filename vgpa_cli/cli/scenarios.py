@@ -31,7 +31,8 @@ from vgpa_cli.scenarios.io import (
 from vgpa_cli.scenarios.model import LEVELS, Scenario
 from vgpa_cli.suites import MANIFEST, content_manifest, scene_hash
 
-app = typer.Typer(help="Generate, list and render scenario suites.", no_args_is_help=True)
+app = typer.Typer(help="Generate, list and render scenario suites.", no_args_is_help=True,
+                  rich_markup_mode="markdown")
 
 
 @contextmanager

@@ -23,7 +23,8 @@ from vgpa_cli.cli._common import console
 from vgpa_cli.sim.shift import KEYS, NO_SHIFT, SAMPLE_FIELD, built_in_shifts, load_shift
 
 app = typer.Typer(help="Named domain shifts (robustness): list them, validate and sample one.",
-                  no_args_is_help=True)
+                  no_args_is_help=True,
+                  rich_markup_mode="markdown")
 
 
 @app.command("list")
@@ -50,7 +51,9 @@ def show_command(
 ) -> None:
     """Validate a shift, print its ranges and the sample drawn for reset seed SEED.
 
-    Examples: vgpa shifts show stem --seed 7;  vgpa shifts show my-shift.toml
+    Example: vgpa shifts show stem --seed 7
+
+    Example: vgpa shifts show my-shift.toml
     """
     s = load_shift(shift)
     if s is None:

@@ -91,10 +91,16 @@ def train(
     runs_dir: Annotated[Path, typer.Option("--runs-dir", help="Where run folders go.")]
     = Path("runs"),
 ) -> None:
-    """Train VGPA: DIOL high level, DDPG+HER low level with PAES, vision guidance.
+    """Train a method (VGPA by default) into the results database.
+
+    The settings resolve in layers: the plain defaults, the preset, the method's own
+    settings (what its reported Table I row was trained with, `vgpa_cli/data/methods/`), the
+    --config file, the flags. So `--method M` alone trains row M. Before training, every
+    setting that differs from the plain defaults is printed with the layer it came from;
+    `vgpa runs show` prints the same for the stored run.
 
     The run stores its resolved config and world and trains in that world. Every epoch
-    writes its metrics and a checkpoint (runs/<run>/checkpoint); every episode its row.
+    writes its metrics and a checkpoint (`runs/<run>/checkpoint`); every episode its row.
     Ctrl-C marks the run KILLED; --resume RUN_ID continues it. A training folder holding
     scenarios of the held-out test split is refused.
 

@@ -209,6 +209,15 @@ def migrate(engine: Engine, version: int) -> None:
                      .values(value=str(SCHEMA_VERSION)))
 
 
+def checkpoint(url: str) -> None:
+    """A SQLite database's write-ahead log folded into its file (and the log emptied), so
+    the file alone holds every row: what a committed database needs. Other databases: no-op."""
+    engine = get_engine(resolve_url(url))
+    if engine.dialect.name == "sqlite":
+        with engine.connect() as conn:
+            conn.exec_driver_sql("PRAGMA wal_checkpoint(TRUNCATE)")
+
+
 def sessionmaker_for(url: str | None = None, create: bool = True) -> sessionmaker[Session]:
     return sessionmaker(open_database(url, create), expire_on_commit=False)
 

@@ -322,6 +322,75 @@ class Store:
                      **{c: getattr(e, c) for c in EVAL_COLUMNS}} for t, e in s.execute(stmt)]
         return pd.DataFrame(data, columns=cols)
 
+    # ------------------------------------------------------------------ copying
+    def copy_from(self, source: Store, run_ids: Iterable[int] = (),
+                  evaluation_ids: Iterable[int] = ()) -> dict[str, int]:
+        """Copy finished runs (their row and epochs, and every finished evaluation of theirs
+        with its trials) and finished evaluations (with their trials, and their run) from
+        `source` into this database — what `results/` keeps: no episodes, no options, no
+        checkpoints. Ids are this database's own; a run already here (by name) and an
+        evaluation already here (the same method, run, suite, perception, detector, weights,
+        shift, world, trials per scene and creation time) are kept, not doubled. Returns the
+        counts `runs`, `evaluations` (copied) and `runs_kept`, `evaluations_kept`."""
+        with source._sessions() as s:
+            runs = {int(r): self._copyable(s, Run, r, "run") for r in run_ids}
+            evals = {int(e): self._copyable(s, Evaluation, e, "evaluation")
+                     for e in evaluation_ids}
+            if runs:
+                for ev in s.execute(select(Evaluation).where(
+                        Evaluation.run_id.in_(list(runs)),
+                        Evaluation.finished.is_(True))).scalars():
+                    evals.setdefault(ev.id, ev)
+            for ev in list(evals.values()):
+                if ev.run_id is not None and ev.run_id not in runs:
+                    runs[ev.run_id] = self._copyable(s, Run, ev.run_id, "run")
+            epochs = {r: [_columns(e, ("id", "run_id")) for e in s.execute(
+                select(Epoch).where(Epoch.run_id == r).order_by(Epoch.epoch)).scalars()]
+                for r in runs}
+            trials = {e: [_columns(t, ("id", "evaluation_id")) for t in s.execute(
+                select(Trial).where(Trial.evaluation_id == e)).scalars()] for e in evals}
+            run_rows = {r: _columns(run, ("id",)) for r, run in runs.items()}
+            eval_rows = {e: _columns(ev, ("id",)) for e, ev in evals.items()}
+        counts = dict.fromkeys(("runs", "runs_kept", "evaluations", "evaluations_kept"), 0)
+        with self._sessions.begin() as d:
+            new_id: dict[int, int] = {}
+            for old, row in run_rows.items():
+                here = d.execute(select(Run.id).where(Run.name == row["name"])).scalar()
+                if here is None:
+                    here = d.execute(Run.__table__.insert().values(**row)).inserted_primary_key[0]
+                    if epochs[old]:
+                        d.execute(Epoch.__table__.insert(),
+                                  [{**e, "run_id": here} for e in epochs[old]])
+                    counts["runs"] += 1
+                else:
+                    counts["runs_kept"] += 1
+                new_id[old] = int(here)
+            have = {_evaluation_key(_columns(ev, ("id",)))
+                    for ev in d.execute(select(Evaluation)).scalars()}
+            for old, row in eval_rows.items():
+                row = {**row, "run_id": new_id.get(row["run_id"])}
+                if _evaluation_key(row) in have:
+                    counts["evaluations_kept"] += 1
+                    continue
+                here = d.execute(Evaluation.__table__.insert().values(**row)
+                                 ).inserted_primary_key[0]
+                if trials[old]:
+                    d.execute(Trial.__table__.insert(),
+                              [{**t, "evaluation_id": here} for t in trials[old]])
+                counts["evaluations"] += 1
+        return counts
+
+    @staticmethod
+    def _copyable(s, model, key: int, what: str):
+        row = s.get(model, int(key))
+        if row is None:
+            raise NotFoundError(f"unknown {what} id {key}")
+        done = row.status == "FINISHED" if model is Run else bool(row.finished)
+        if not done:
+            raise VgpaError(f"{what} {key} is not finished: only finished {what}s are kept "
+                            "in the record")
+        return row
+
     # ------------------------------------------------------------------ internals
     @staticmethod
     def _run(s, run_id: int) -> Run:
@@ -359,6 +428,18 @@ def _only(columns: dict[str, Any], allowed: list[str], table: str) -> dict[str, 
     if unknown:
         raise TypeError(f"{table} has no column(s) {', '.join(unknown)}")
     return dict(columns)
+
+
+def _columns(row: Any, leave: tuple[str, ...]) -> dict[str, Any]:
+    """A mapped row's column values (but `leave`), as an insert takes them."""
+    return {c.name: getattr(row, c.name) for c in row.__table__.columns if c.name not in leave}
+
+
+def _evaluation_key(row: dict[str, Any]) -> tuple:
+    """What makes two evaluation rows one (`copy_from`): all but the id and `finished`."""
+    when = row["created_at"]
+    return (*(row[k] for k in EVAL_COLUMNS if k not in ("created_at", "finished")),
+            when.replace(tzinfo=None).isoformat() if when is not None else None)
 
 
 def _json(value: dict[str, Any] | None) -> str | None:

@@ -173,8 +173,78 @@ def claims(final: pd.DataFrame, to90: pd.DataFrame,
     return out
 
 
-def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
-    """Fig. 2, Fig. 3, the epochs-to-90 % and final-success tables into `out_dir`."""
+PAPER_DIRECT = {"slight": 0.757, "moderate": 0.583, "dense": 0.450}
+"""Direct picking in the paper's Table I (simulation), by level."""
+PAPER_VGPA = 0.967
+"""VGPA in the paper's Table I (simulation)."""
+HIERARCHIES = ("vgpa", "vgpa-demo", "vgpa-dagger", "vgpa-dagger-ft")
+"""The methods whose held-out rows the Table I claims compare with direct picking: VGPA and
+its named extensions, and their variants (`vgpa-dagger[pretrained]`, the shipped policy;
+`vgpa[randomize all]`), each said as itself, never as VGPA."""
+
+
+def table_claims(table: pd.DataFrame) -> list[str]:
+    """The paper's Table I claims on the held-out suite's unshifted rows (`table1.table1`),
+    through the camera where there is a camera row, else the state: occlusion costs direct
+    picking (slight above dense), and VGPA — and each named extension — harvests more than
+    direct picking. Each is marked by 95 % intervals as the training claims are: a trained
+    method's over seeds when it has several runs, else Wilson's over trials."""
+    from vgpa_cli.reports.headline import own_world
+    from vgpa_cli.suites import HELD_OUT
+
+    if table is None or table.empty:
+        return []
+    t = table[(table["split"] == HELD_OUT) & (table["shift"] == "")]
+    out = []
+
+    def row(method: str, level: str):
+        """The method's row in its own world (`own_world`), camera first."""
+        m = t[(t["method"] == method) & (t["level"] == level)
+              & (t["world"] == own_world(method))]
+        for perception in ("camera", "state"):
+            r = m[m["perception"] == perception]
+            if len(r):
+                return r.iloc[0]
+        return None
+
+    def interval(r) -> tuple[float, float]:
+        seeded = r["runs"] >= 2 and not pd.isna(r["seed_ci_low"])
+        return ((r["seed_ci_low"], r["seed_ci_high"]) if seeded else (r["ci_low"], r["ci_high"]))
+
+    def said(r) -> str:
+        lo, hi = interval(r)
+        return f"{100 * r['success_rate']:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+    slight, dense = row("direct", "slight"), row("direct", "dense")
+    if slight is not None and dense is not None:
+        out.append(f"Occlusion costs direct picking ({slight['perception']}): slight "
+                   f"{said(slight)} vs dense {said(dense)}: "
+                   f"{_verdict(interval(slight), interval(dense))} (claim: dense below "
+                   f"slight; paper: {100 * PAPER_DIRECT['slight']:.1f} % vs "
+                   f"{100 * PAPER_DIRECT['dense']:.1f} %).")
+    direct = row("direct", "all")
+    hierarchies = sorted({m for m in t["method"] if m.split("[", 1)[0] in HIERARCHIES},
+                         key=lambda m: (HIERARCHIES.index(m.split("[", 1)[0]), m))
+    for method in hierarchies:
+        mine = row(method, "all")
+        if direct is None or mine is None:
+            continue
+        what = ("VGPA" if method == "vgpa" else f"{method} (VGPA's method, another regime)"
+                if method.startswith("vgpa[") else f"{method} (a named extension of VGPA)")
+        runs = f", {int(mine['runs'])} run(s)" if mine["runs"] else ""
+        out.append(f"{what} harvests {said(mine)} of the held-out trials "
+                   f"({mine['perception']}{runs}) vs direct picking "
+                   f"{said(direct)}: {_verdict(interval(mine), interval(direct))} (claim: "
+                   f"VGPA above direct picking; paper: {100 * PAPER_VGPA:.1f} % vs "
+                   f"{100 * PAPER_DIRECT['slight']:.1f} / {100 * PAPER_DIRECT['moderate']:.1f}"
+                   f" / {100 * PAPER_DIRECT['dense']:.1f} % by level).")
+    return out
+
+
+def write_comparison(epochs: pd.DataFrame, out_dir: Path,
+                     table: pd.DataFrame | None = None) -> list[Path]:
+    """Fig. 2, Fig. 3, the epochs-to-90 % and final-success tables into `out_dir`, and the
+    paper's claims on them (and on Table I's `table`, if given)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     curve = curves(epochs)
@@ -193,12 +263,14 @@ def write_comparison(epochs: pd.DataFrame, out_dir: Path) -> list[Path]:
     final.to_csv(out_dir / "final_success.csv", index=False)
     area.to_csv(out_dir / "curve_area.csv", index=False)
     md = out_dir / "comparison.md"
-    found = claims(final, to90, area) or ["(not enough methods)"]
+    found = claims(final, to90, area) + table_claims(table) or [
+        "(not enough methods: the training claims need VGPA's runs beside HAC's or an "
+        "ablation's, the Table I claims a held-out evaluation of direct picking)"]
     md.write_text("# Training comparison (validation success, mean and 95 % bootstrap CI over "
                   "seeds)\n\n## Final success\n\n" + final_markdown(final) +
                   "\n## Epochs to 90 % high-level success\n\n" + epochs_to_90_markdown(to90) +
                   "\n## Learning speed without a threshold\n\n" + area_markdown(area) +
-                  "\n## Claims of the paper, checked on these runs\n\n" +
+                  "\n## Claims of the paper, checked on these runs and evaluations\n\n" +
                   "".join(f"- {c}\n" for c in found))
     return [*paths, out_dir / "comparison_curves.csv", out_dir / "epochs_to_90.csv",
             out_dir / "final_success.csv", out_dir / "curve_area.csv", md]

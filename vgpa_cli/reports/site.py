@@ -41,6 +41,8 @@ from vgpa_cli.reports.table1 import (
 from vgpa_cli.scenarios.model import LEVELS
 
 INDEX = "index.html"
+RECORD = "record"
+"""The folder (under OUT) of the committed record's report (`vgpa report --record`)."""
 PAGES = "pages"
 """The folder (under OUT) of the run and suite pages."""
 KEY_ATTRS = ["suite", "split", "suite_path", "method", "privileged", "perception", "detector",
@@ -52,11 +54,11 @@ EPISODE_OF_RUN = re.compile(r"^run(\d+)-")
 """`vgpa render --run N` names its GIFs `runN-…` (`cli/render.py`)."""
 
 
-def write_site(store, out: str | Path, trials: pd.DataFrame, epochs: pd.DataFrame,
-               table: pd.DataFrame, robustness: bool) -> Path:
+def write_site(store, out: str | Path, written, record=None, record_store=None) -> Path:
     """Write `out/index.html` and its pages from what `vgpa report` just wrote into `out`
-    (`table`: Table I as in `table1.csv`; `robustness`: whether it wrote the robustness
-    files); returns the index's path."""
+    (`written`: `reports.build.Written` of `store`); with `record` (the `Written` of the
+    committed record, `record_store`, in `out/RECORD/`) the index shows it first, labelled,
+    and this database's after it as what was run here. Returns the index's path."""
     out = Path(out)
     pages = out / PAGES
     pages.mkdir(parents=True, exist_ok=True)
@@ -65,29 +67,49 @@ def write_site(store, out: str | Path, trials: pd.DataFrame, epochs: pd.DataFram
     env = _environment()
     common = {"version": __version__, "db": _shown_url(store.url),
               "generated": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M")}
-    suites = [_suite(g) for g in by_suite(table)]
+    suites = [_suite(g) for g in by_suite(written.table)]
     page_of_hash = {s["hash"]: s["page"] for s in suites if s["hash"] != UNHASHED}
     runs = run_rows(store)
     gifs = sorted((out / "episodes").glob("*.gif")) if (out / "episodes").is_dir() else []
     for s in suites:
         _render(env, "suite.html", pages / s["page"], root="../", title=s["heading"],
                 suite=s, **_suite_files(s, out), **common)
-    per_eval = _evaluation_success(trials)
+    per_eval = _evaluation_success(written.trials)
     for r in runs:
         _render(env, "run.html", pages / _run_page(r["id"]), root="../",
                 title=f"run {r['id']}: {r['name']}",
-                **_run(r, store, out, epochs, per_eval, page_of_hash, gifs), **common)
+                **_run(r, store, out, written.epochs, per_eval, page_of_hash, gifs), **common)
     index = out / INDEX
+    robustness = written.robustness is not None
     _render(env, "index.html", index, root="", title="vgpa results", suites=suites,
             runs=[{**r, "page": f"{PAGES}/{_run_page(r['id'])}"} for r in runs],
             comparison=_markdown(out / "comparison.md"),
-            figures=[(f, caption) for f, caption in FIGURES if (out / f).is_file()],
+            figures=_figures(out),
             robustness=_markdown(out / "robustness.md") if robustness else None,
             robustness_png="robustness.png" if robustness else None,
             episodes=[g.name for g in gifs if not EPISODE_OF_RUN.match(g.name)],
             files=sorted(p.name for p in out.iterdir() if p.is_file() and p.name != INDEX),
+            record=_record(record, record_store, out) if record is not None else None,
             **common)
     return index
+
+
+def _figures(folder: Path, prefix: str = "") -> list[tuple[str, str]]:
+    """Fig. 2 and Fig. 3 as written into `folder`, as (src relative to the index, caption)."""
+    return [(prefix + f, caption) for f, caption in FIGURES if (folder / f).is_file()]
+
+
+def _record(written, store, out: Path) -> dict[str, Any]:
+    """What the index shows of the committed record (`RECORD`): its headline table, Table I,
+    Fig. 2, Fig. 3, claims and runs, every file under `out/RECORD/`."""
+    folder = Path(written.out)
+    return {"db": _shown_url(store.url), "dir": RECORD,
+            "headline": _markdown(folder / "headline.md", title=False),
+            "suites": [_suite(g) for g in by_suite(written.table)],
+            "figures": _figures(folder, f"{RECORD}/"),
+            "comparison": _markdown(folder / "comparison.md"),
+            "runs": run_rows(store),
+            "files": sorted(p.name for p in folder.iterdir() if p.is_file())}
 
 
 # ---------------------------------------------------------------------------- Jinja2
@@ -107,15 +129,15 @@ def _render(env: Environment, template: str, path: Path, **context: Any) -> None
     path.write_text(env.get_template(template).render(**context), encoding="utf-8")
 
 
-def _markdown(path: Path) -> Markup | None:
+def _markdown(path: Path, title: bool = True) -> Markup | None:
     """A report's Markdown (its `# ` title left out: the page gives its own) as HTML; raw
-    HTML in it is escaped."""
+    HTML in it is escaped. `title=False`: the file has no title to leave out."""
     if not path.is_file():
         return None
     from markdown_it import MarkdownIt
 
     text = path.read_text(encoding="utf-8")
-    if text.startswith("# "):
+    if title and text.startswith("# "):
         text = text.split("\n", 1)[1] if "\n" in text else ""
     return Markup(MarkdownIt("commonmark", {"html": False}).enable("table").render(text))
 

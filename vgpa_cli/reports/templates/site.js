@@ -38,6 +38,13 @@
       return !img.complete || img.naturalWidth === 0;
     });
     document.body.setAttribute("data-broken-images", String(broken.length));
+    // tables wider than the window (scrolling sideways): data-wide-tables counts Table I's
+    var wide = Array.prototype.filter.call(
+      document.querySelectorAll("table.table1, table.table1-record"), function (t) {
+        return t.scrollWidth > t.clientWidth + 1 || t.getBoundingClientRect().right >
+          document.documentElement.clientWidth + 1;
+      });
+    document.body.setAttribute("data-wide-tables", String(wide.length));
     if (broken.length) {
       var p = document.getElementById("broken-images");
       p.textContent = broken.length + " picture(s) missing: " + broken.map(function (img) {
