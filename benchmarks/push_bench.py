@@ -51,7 +51,9 @@ from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.training.config import preset_config, resolve_world
 from vgpa_cli.training.dagger import load_labels
-from vgpa_cli.training.push_arms import ARMS, FINE_TUNE, Bench, start_policy, train_arm
+from vgpa_cli.training.push_arms import (
+    ANCHOR, ARMS, FINE_TUNE, Bench, start_policy, train_arm,
+)
 
 OUT = Path("reports/push_bench")
 REFERENCE = ("expert", "teacher", "none")
@@ -107,11 +109,13 @@ def run_one(arm: str, seed: int, args) -> dict:
         bench = Bench.make(cfg, world)
         if arm in FINE_TUNE:
             bench.start = load_start(args.start, seed)
+            bench.anchor = args.anchor
             start = start_policy(bench)
         policy, model, info = train_arm(arm, bench, args.minutes * 60)
         save_arm(name, model, bench, cfg)
         bench.env.close()
     result = {**info, "push_goal": goal, "seed": seed, "minutes": args.minutes,
+              "anchor": args.anchor if arm in FINE_TUNE else None,
               "config": overrides, "tag": args.tag, "start_from": args.start if start else "",
               "load": os.getloadavg()[0]}
     result.update(both(policy, world, args, per_trial))
@@ -227,6 +231,8 @@ def main() -> None:
                     help="DAgger's push expert (TrainConfig.teacher)")
     ap.add_argument("--start", default="", help="a fine-tuning arm's saved imitation start: "
                     "the result name without -sSEED (e.g. dagger-chain-privileged)")
+    ap.add_argument("--anchor", type=float, default=ANCHOR,
+                    help="a fine-tuning arm's TD3+BC weight on its start (0: none)")
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--minutes", type=float, default=12.0)
     ap.add_argument("--config", default="{}", help="TrainConfig overrides as JSON")

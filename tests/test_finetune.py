@@ -99,3 +99,14 @@ def test_the_ensemble_target_is_the_minimum_of_a_random_pair():
     idx = np.random.default_rng(3).choice(4, size=2, replace=False)
     assert pair_min(v, rng).item() == min(v[0, idx].tolist())
     assert pair_min(v[:, :2], rng).item() == -2.0
+
+
+def test_the_anchor_weighs_the_normalised_value_against_leaving_the_start():
+    from vgpa_cli.agents.finetune import anchor_loss
+
+    q = th.tensor([[-2.0], [-4.0]])            # mean −3, mean |Q| 3: normalised mean −1
+    pi = th.tensor([[0.5, 0.0], [0.0, 0.0]])
+    start = th.tensor([[0.0, 0.0], [0.0, 0.0]])  # ‖π − start‖²: 0.25 and 0, mean 0.125
+    assert anchor_loss(q, pi, start, 2.5).item() == pytest.approx(2.5 + 0.125)
+    # at the start itself only the value term is left
+    assert anchor_loss(q, start, start, 1.0).item() == pytest.approx(1.0)

@@ -37,10 +37,18 @@ from torch.nn import functional as F
 
 from vgpa_cli.agents.asymmetric import AsymmetricPolicy
 from vgpa_cli.agents.demo import DemoDDPG
-from vgpa_cli.agents.paes import ACTION_L2
 
 RESIDUAL_SCALE = 0.5
 """The residual's largest correction of an action component in [−1, 1]."""
+ACTOR_LR = 1e-4
+"""The actor's learning rate while fine-tuning (the critic keeps the run's): a tenth of
+training from scratch, so that one noisy critic cannot carry the start away at once."""
+CRITIC_WARMUP = 5000
+"""Env steps of the fine-tuning run's own data the critic learns from before the actor
+moves at all: the critic pretrained on the expert's transitions has never seen the
+learner's states nor any other action, and an actor that climbs it at once follows its
+errors (measured: IBRL's greedy push fell from 1.0 to 0.0–0.7 of pushes reaching the
+sub-goal within 100 trials, RLPD's to 0.0)."""
 
 
 # ---------------------------------------------------------------------------- pure rules
@@ -58,6 +66,14 @@ def residual_action(base: th.Tensor, correction: th.Tensor,
     """Johannink et al.'s residual policy: the base action plus `scale` · the correction
     (itself in [−1, 1]), kept within the action limits [−1, 1]."""
     return th.clamp(base + scale * correction, -1.0, 1.0)
+
+
+def anchor_loss(q_pi: th.Tensor, pi: th.Tensor, a_start: th.Tensor, lam: float) -> th.Tensor:
+    """TD3+BC's actor loss (Fujimoto & Gu 2021) with the start's action as the anchor:
+    `−λ · mean(Q) / mean|Q| + mean ‖π(s) − a_start(s)‖²` (the value normalised by its own
+    scale, so λ weighs improvement against leaving the start whatever the reward's scale)."""
+    scale = q_pi.abs().mean().detach().clamp_min(1e-6)
+    return -lam * q_pi.mean() / scale + (pi - a_start).pow(2).sum(dim=1).mean()
 
 
 def pair_min(values: th.Tensor, rng: np.random.Generator) -> th.Tensor:
@@ -132,16 +148,31 @@ class FineTuneDDPG(DemoDDPG):
     - the residual arm replaces the actor's head by `ResidualMu` (`make_residual`).
     """
 
-    def __init__(self, *args: Any, bc: bool = False, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, bc: bool = False, actor_lr: float = ACTOR_LR,
+                 critic_warmup: int = CRITIC_WARMUP, action_l2: float = 0.0,
+                 anchor: float = 0.0, **kwargs: Any) -> None:
+        self.anchor = anchor
+        """TD3+BC's λ (Fujimoto & Gu 2021): with λ > 0 the actor's loss is
+        `anchor_loss` — the normalised value plus the distance to the start's action — so it
+        moves from its start only where the critic's gain outweighs the distance; 0: the
+        plain −Q."""
+        self.start_actor: nn.Module | None = None
+        self.action_l2 = action_l2
+        """The actor's action penalty (`PaesDDPG`'s `ACTION_L2` from scratch; none here: the
+        start's actions are the expert's, and a penalty pulling them toward 0 slows the
+        push — a cost the sparse reward barely sees)."""
         self.il_actor: nn.Module | None = None
         self.bc = bc
+        self.actor_lr = actor_lr
+        self.critic_warmup = critic_warmup
+        """The actor learns once `num_timesteps` reaches this (`CRITIC_WARMUP`)."""
         self.il_share = [0, 0]
         """(acting steps where IBRL chose the imitation action, acting steps)."""
         super().__init__(*args, **kwargs)
         self.target_rng = np.random.default_rng(int(self.seed or 0) + 77)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "il_actor", "target_rng"]
+        return [*super()._excluded_save_params(), "il_actor", "start_actor", "target_rng"]
 
     # ------------------------------------------------------------------ starts
     def start_from(self, actor_state: dict[str, th.Tensor], ibrl: bool = False,
@@ -149,6 +180,9 @@ class FineTuneDDPG(DemoDDPG):
         """Load the imitation actor's weights into the actor and its target; keep a frozen
         copy for IBRL; or make the actor a residual on it."""
         self.actor.load_state_dict(actor_state)
+        self.start_actor = copy.deepcopy(self.actor)
+        for p in self.start_actor.parameters():
+            p.requires_grad_(False)
         if ibrl:
             self.il_actor = copy.deepcopy(self.actor)
             for p in self.il_actor.parameters():
@@ -177,10 +211,16 @@ class FineTuneDDPG(DemoDDPG):
 
     # ------------------------------------------------------------------ acting
     def q_value(self, obs: dict[str, th.Tensor], actions: th.Tensor,
-                target: bool = False) -> th.Tensor:
-        """The ensemble's mean value (n, 1) of `actions` at `obs`."""
-        critic = self.critic_target if target else self.critic
-        return th.cat(critic(obs, actions), dim=1).mean(dim=1, keepdim=True)
+                pessimistic: bool = False) -> th.Tensor:
+        """The critics' value (n, 1) of `actions` at `obs`: their mean (what the actor
+        ascends), or with `pessimistic` their minimum (what IBRL's choice compares: an
+        action the critics disagree on is not taken for the best)."""
+        q = th.cat(self.critic(obs, actions), dim=1)
+        return q.min(dim=1, keepdim=True)[0] if pessimistic else q.mean(dim=1, keepdim=True)
+
+    def _choose(self, obs, a_il: th.Tensor, a_rl: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        return ibrl_choice(self.q_value(obs, a_il, pessimistic=True),
+                           self.q_value(obs, a_rl, pessimistic=True), a_il, a_rl)
 
     def greedy(self, obs: dict[str, th.Tensor]) -> th.Tensor:
         """The deterministic policy that is evaluated: IBRL's choice between the actors, or
@@ -189,8 +229,7 @@ class FineTuneDDPG(DemoDDPG):
             a_rl = self.actor(obs)
             if self.il_actor is None:
                 return a_rl
-            a_il = self.il_actor(obs)
-            return ibrl_choice(self.q_value(obs, a_il), self.q_value(obs, a_rl), a_il, a_rl)[0]
+            return self._choose(obs, self.il_actor(obs), a_rl)[0]
 
     def actor_action(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
@@ -211,7 +250,7 @@ class FineTuneDDPG(DemoDDPG):
             x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
             a_il = il(x)
             r = th.as_tensor(a_rl, dtype=th.float32).reshape(1, -1)
-            a, il_wins = ibrl_choice(self.q_value(x, a_il), self.q_value(x, r), a_il, r)
+            a, il_wins = self._choose(x, a_il, r)
         self.il_share[0] += int(il_wins.item())
         self.il_share[1] += 1
         return a.numpy().reshape(-1).astype(np.float32)
@@ -223,9 +262,13 @@ class FineTuneDDPG(DemoDDPG):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """`PaesDDPG.train` with the fine-tuning targets: IBRL's max over the two actors'
         proposals at s′, the ensemble's random-pair minimum, the actor on the ensemble's
-        mean value; the clipped value range and the action penalty as before."""
+        mean value at its own learning rate and only after the critic's warm-up; the
+        clipped value range and the action penalty as before."""
         self.policy.set_training_mode(True)
-        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        self._update_learning_rate([self.critic.optimizer])
+        for group in self.actor.optimizer.param_groups:
+            group["lr"] = self.actor_lr
+        actor_learns = self.num_timesteps >= self.critic_warmup
         floor = -1.0 / (1.0 - self.gamma)
         for _ in range(gradient_steps):
             self._n_updates += 1
@@ -239,15 +282,20 @@ class FineTuneDDPG(DemoDDPG):
             self.critic.optimizer.zero_grad()
             critic_loss.backward()  # type: ignore[union-attr]
             self.critic.optimizer.step()
-
+            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            if not actor_learns:
+                continue
             pi = self.actor(b.observations)
             q_pi = self.q_value(b.observations, pi)
-            rl = (-q_pi).mean() + ACTION_L2 * pi.pow(2).mean()
+            rl = (-q_pi).mean() + self.action_l2 * pi.pow(2).mean()
+            if self.anchor > 0 and self.start_actor is not None:
+                with th.no_grad():
+                    a_start = self.start_actor(b.observations)
+                rl = anchor_loss(q_pi, pi, a_start, self.anchor)
             actor_loss = self.actor_loss(rl, b, pi, q_pi)
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
             polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
 
     def _target_values(self, nxt: dict[str, th.Tensor]) -> th.Tensor:

@@ -7,6 +7,7 @@ measures the push alone (`agents.bench_trial`).
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -49,6 +50,9 @@ def summarise(records: Sequence[PushTrial]) -> dict[str, dict[str, float]]:
             "handover_in_set": (sum(r.handover_in_set for r in rs) / handovers
                                 if handovers else float("nan")),
             "harvest": sum(r.harvest for r in rs) / len(rs),
+            "failures": dict(Counter(r.failure for r in rs if not r.harvest)),
+            "failed_after_handover_in_set": sum(r.handover_in_set and not r.harvest
+                                                for r in rs),
             "push_steps": sum(r.push_steps for r in rs),
         }
     return out

@@ -69,6 +69,10 @@ FINE_TUNE: dict[str, dict[str, bool]] = {
 """Reward fine-tuning from a saved imitation start (`agents.finetune`): which of IBRL's
 actor choice, RLPD's recipe and a residual policy each arm uses."""
 ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc", *FINE_TUNE)
+ANCHOR = 2.5
+"""Every fine-tuning arm's actor is anchored to its start (TD3+BC's λ = 2.5): unanchored,
+IBRL's and RLPD's greedy pushes collapsed within 25 trials of the actor's first update
+(docs/decisions.md)."""
 RLPD_CRITICS = 5
 """RLPD's critic ensemble here (theirs: 10) ..."""
 RLPD_UPDATE_RATIO = 2.0
@@ -104,6 +108,8 @@ class Bench:
     labels: LabelSet | None = None
     """What an imitation arm learnt from (DAgger's aggregated labels), for a fine-tuning
     start."""
+    anchor: float = ANCHOR
+    """A fine-tuning arm's TD3+BC weight λ (`agents.finetune.anchor_loss`); 0: plain −Q."""
     start: dict[str, Any] | None = None
     """A fine-tuning arm's imitation start: `actor` (its state dict) and `labels` (the
     expert-labelled steps it was learnt from, `LabelSet.arrays()`)."""
@@ -220,7 +226,7 @@ def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
                            n_critics=RLPD_CRITICS if rlpd else 2),
         seed=cfg.seed, verbose=0, device="cpu", stage=R.PUSH, paes=cfg.paes,
         schedule=schedule_for(cfg, [0.0, 0.0]), kappa=cfg.kappa, plain_sigma=cfg.plain_sigma,
-        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2)
+        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2, anchor=bench.anchor)
     model = sb3.silence(model)
     model.start_from(bench.start["actor"], ibrl=spec.get("ibrl", False),
                      residual=spec.get("residual", False))
