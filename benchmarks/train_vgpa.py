@@ -290,8 +290,8 @@ def write_markdown(path: Path, result: dict) -> None:
                     f"{v['grasps_on_clear_roi']} ({v['clear_grasps_capturing']}) | "
                     f"{v.get('roi_start_pushed', '–')}/{v.get('roi_start_trials', '–')} · "
                     f"{v.get('way_start_pushed', '–')}/{v.get('way_start_trials', '–')} | "
-                    + "{}/{} · {}/{}".format(*v.get("choices_empty_roi", ["–", "–"]),
-                                             *v.get("choices_deflected_only", ["–", "–"]))
+                    + "{1}/{0} · {3}/{2}".format(*v.get("choices_empty_roi", ["–", "–"]),
+                                                 *v.get("choices_deflected_only", ["–", "–"]))
                     + f" | {fails} |")
     lines += ["", "| epoch | episodes | env steps | high | low | D | wall s |",
               "|---|---|---|---|---|---|---|"]

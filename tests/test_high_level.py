@@ -45,3 +45,37 @@ def test_a_low_level_of_another_shape_is_refused(tmp_path):
         agent.take_low_level(runs / first.name)
     with pytest.raises(VgpaError, match="no checkpoint"):
         agent.take_low_level(tmp_path / "nowhere")
+
+
+def test_the_large_margin_loss_on_hand_worked_values():
+    from vgpa_cli.agents.diol import margin_loss
+
+    q = th.tensor([[-10.0, -12.0], [-10.0, -9.0], [-10.0, -30.0]])
+    option = th.tensor([0, 0, 1])  # the rule chose push, push, grasp
+    avail = th.tensor([[1.0, 1.0], [1.0, 1.0], [0.0, 1.0]])
+    loss = margin_loss(q, option, avail, margin=5.0)
+    # row 0: max(−10, −12 + 5) + 10 = 3; row 1: the other option leads, max(−10, −9 + 5)
+    # + 10 = 6; row 2: only the grasp is open, −30 + 30 = 0
+    assert loss.tolist() == pytest.approx([3.0, 6.0, 0.0])
+    assert margin_loss(th.tensor([[-1.0, -20.0]]), th.tensor([0]), th.ones(1, 2),
+                       5.0).item() == 0.0  # leads by more than the margin: nothing to learn
+
+
+def test_vision_guided_decisions_are_stored_as_the_margins_demonstrations():
+    """In a vision-guided episode the first step of each option the rule chose is marked;
+    no other row is (so the margin teaches the rule's choices at its decision states only)."""
+    import numpy as np
+
+    from vgpa_cli.training.episode import run_episode
+
+    agent = build_agent(preset_config("smoke", high_margin=2.0, high_returns="option",
+                                      curriculum=False))
+    assert agent.high.margin == 2.0
+    rng = np.random.default_rng(0)
+    result = run_episode(agent, agent.train_scenes[2], True, 0.5, rng)
+    buf = agent.high.buffer
+    rule = sum(o["source"] == "vision" for o in result.options)
+    assert rule == len(result.options) >= 1
+    assert int(buf.guided[: len(buf)].sum()) == rule
+    run_episode(agent, agent.train_scenes[2], False, 0.5, rng)  # π^H's own: none marked
+    assert int(buf.guided[: len(buf)].sum()) == rule

@@ -51,6 +51,8 @@ class DiolBatch:
     done: th.Tensor
     discount: th.Tensor
     next_avail: th.Tensor
+    guided: th.Tensor
+    avail: th.Tensor
 
 
 class OptionReplay:
@@ -58,7 +60,7 @@ class OptionReplay:
     numpy arrays."""
 
     FIELDS = ("obs", "goal", "option", "reward", "next_obs", "ended", "done", "discount",
-              "next_avail")
+              "next_avail", "guided", "avail")
 
     def __init__(self, size: int, obs_dim: int, goal_dim: int, gamma: float = 0.95,
                  n_options: int = 2) -> None:
@@ -73,6 +75,11 @@ class OptionReplay:
         self.done = np.zeros(size, np.float32)
         self.discount = np.full(size, self.gamma, np.float32)
         self.next_avail = np.ones((size, n_options), np.float32)
+        self.guided = np.zeros(size, np.float32)
+        """1 where the row is a decision of the vision-guided rule: the first step of an
+        option it chose (the large-margin loss's demonstrations)."""
+        self.avail = np.ones((size, n_options), np.float32)
+        """The options open at s (where the rule chose among them)."""
         self.pos = 0
         self.full = False
 
@@ -80,8 +87,11 @@ class OptionReplay:
         return self.size if self.full else self.pos
 
     def add(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
-            done: bool, discount: float | None = None, next_avail=None) -> None:
+            done: bool, discount: float | None = None, next_avail=None,
+            guided: bool = False, avail=None) -> None:
         i = self.pos
+        self.guided[i] = float(guided)
+        self.avail[i] = 1.0 if avail is None else avail
         self.obs[i], self.goal[i], self.option[i] = obs, goal, option
         self.reward[i], self.next_obs[i] = reward, next_obs
         self.ended[i], self.done[i] = float(ended), float(done)
@@ -103,8 +113,8 @@ class OptionReplay:
         with np.load(path) as d:
             n = len(d["obs"])
             for f in self.FIELDS:
-                if f in d.files:  # saved before `discount`/`next_avail`: one step, all open
-                    getattr(self, f)[:n] = d[f]
+                if f in d.files:  # saved before `discount`/`next_avail`/`guided`: one
+                    getattr(self, f)[:n] = d[f]  # step, all open, no demonstrations
             self.pos, self.full = int(d["pos"]), bool(d["full"])
 
 
@@ -124,13 +134,24 @@ def diol_target(reward: th.Tensor, done: th.Tensor, ended: th.Tensor, option: th
     return y.clamp(-1.0 / (1.0 - gamma), 0.0)
 
 
+def margin_loss(q: th.Tensor, option: th.Tensor, avail: th.Tensor, margin: float) -> th.Tensor:
+    """DQfD's large-margin loss (Hester et al. 2018) on demonstrated choices, per row:
+    `max_o [Q(s, o) + m·1(o ≠ o_E)] − Q(s, o_E)` over the options open at s (`avail`), 0
+    once the demonstrated option `o_E` leads every other by the margin `m`."""
+    lead = q + margin * (1.0 - F.one_hot(option, q.shape[1]).to(q.dtype))
+    lead = lead.masked_fill(avail < 0.5, -1e9)
+    return lead.max(dim=1).values - q.gather(1, option.view(-1, 1)).squeeze(1)
+
+
 class DIOL:
     """The high-level learner: two option-value networks over (state, g^H)."""
 
     def __init__(self, obs_dim: int, goal_dim: int = 2, n_options: int = 2,
                  hidden: tuple[int, ...] = (64, 64), lr: float = 1e-3, gamma: float = 0.95,
                  tau: float = 0.05, batch_size: int = 128, buffer_size: int = 100_000,
-                 seed: int = 0) -> None:
+                 seed: int = 0, margin: float = 0.0) -> None:
+        self.margin = float(margin)
+        """DQfD's margin on the vision-guided rule's decisions (`margin_loss`); 0: none."""
         self.obs_dim, self.goal_dim, self.n_options = obs_dim, goal_dim, n_options
         self.gamma, self.tau, self.batch_size = gamma, tau, batch_size
         th.manual_seed(seed)
@@ -173,8 +194,10 @@ class DIOL:
 
     # ------------------------------------------------------------------ learning
     def store(self, obs, goal, option: int, reward: float, next_obs, ended: bool,
-              done: bool, discount: float | None = None, next_avail=None) -> None:
-        self.buffer.add(obs, goal, option, reward, next_obs, ended, done, discount, next_avail)
+              done: bool, discount: float | None = None, next_avail=None,
+              guided: bool = False, avail=None) -> None:
+        self.buffer.add(obs, goal, option, reward, next_obs, ended, done, discount, next_avail,
+                        guided, avail)
 
     def train(self, gradient_steps: int) -> float | None:
         """`gradient_steps` Huber-loss updates of both nets, each followed by a soft target
@@ -190,9 +213,14 @@ class DIOL:
                 y = diol_target(b.reward, b.done, b.ended, b.option, self.q1_target(x_next),
                                 self.q2_target(x_next), self.gamma, b.discount,
                                 b.next_avail)
-            q1 = self.q1(x).gather(1, b.option.view(-1, 1)).squeeze(1)
-            q2 = self.q2(x).gather(1, b.option.view(-1, 1)).squeeze(1)
+            q1_all, q2_all = self.q1(x), self.q2(x)
+            q1 = q1_all.gather(1, b.option.view(-1, 1)).squeeze(1)
+            q2 = q2_all.gather(1, b.option.view(-1, 1)).squeeze(1)
             loss = F.smooth_l1_loss(q1, y) + F.smooth_l1_loss(q2, y)
+            if self.margin > 0 and bool((b.guided > 0).any()):
+                g = b.guided > 0
+                loss = loss + sum(margin_loss(q[g], b.option[g], b.avail[g], self.margin).mean()
+                                  for q in (q1_all, q2_all))
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()

@@ -308,7 +308,7 @@ def attach_demos(agent: Agent, run_dir: Path) -> None:
 def build_high(cfg: TrainConfig) -> DIOL:
     return DIOL(HIGH_OBS_DIM, hidden=tuple(cfg.high_net), lr=cfg.high_lr, gamma=cfg.high_gamma,
                 tau=cfg.high_tau, batch_size=cfg.high_batch_size,
-                buffer_size=cfg.high_buffer_size, seed=cfg.seed + 2)
+                buffer_size=cfg.high_buffer_size, seed=cfg.seed + 2, margin=cfg.high_margin)
 
 
 def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:

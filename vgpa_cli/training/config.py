@@ -119,6 +119,11 @@ class TrainConfig:
     is the rule's wherever it has one); `roi` — any perceived obstacle in the ROI (the
     paper's Sec. III-B: π^H then learns which obstacles are worth pushing; a push with none
     in the way handles the ROI obstacle nearest the axis)."""
+    high_margin: float = 0.0
+    """DQfD's large-margin loss (Hester et al. 2018) on the vision-guided episodes'
+    decisions: DIOL learns the rule's option to lead every other open one by this margin
+    (in the option values' units, steps of reward), while TD learning goes on — π^H starts
+    as the rule and leaves it where the values say; 0: none (the paper's)."""
     epsilon: tuple[float, float] = (0.5, 0.05)
     """ε-greedy of the high level: from the first to the second value, linearly over epochs."""
     separate_goal_prob: float = 0.2
@@ -259,6 +264,7 @@ class TrainConfig:
              "demo_batch must lie in [1, low_batch_size)"),
             (self.imitation in ("", "dagger"), "imitation must be '' or 'dagger'"),
             (self.push_initiation in ("way", "roi"), "push_initiation must be 'way' or 'roi'"),
+            (self.high_margin >= 0, "high_margin must be ≥ 0"),
             (self.teacher in ("scripted", "privileged"),
              "teacher must be 'scripted' or 'privileged'"),
             (self.high_returns in ("step", "option"), "high_returns must be 'step' or 'option'"),

@@ -77,6 +77,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         record = {"option": option, "source": source, "steps": 0, "achieved": False}
         furthest: tuple[float, object] = (MID_PUSH_FROM, None)  # (offset, world) of a push
         segment: list[tuple] = []  # the option's high-level steps (`high_returns = "option"`)
+        decided = (source == "vision", avail(obs))  # the rule's decision, at the option's start
         while True:                                                       # line 12
             action, buffer_action = sb3.behaviour_action(low, obs, cfg.learning_starts)  # 13
             next_obs, reward, term, trunc, info = env.step(action)        # line 14
@@ -97,15 +98,17 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             if cfg.high_returns == "option":
                 segment.append(step)
             else:
+                first = record["steps"] == 1
                 high.store(s_high, goal, option, step[1], s_next, ended=option_over,
-                           done=step[4], next_avail=step[5])
+                           done=step[4], next_avail=step[5], guided=first and decided[0],
+                           avail=decided[1] if first else None)
             s_high, obs = s_next, next_obs
             if option == R.PUSH and agent.curriculum.midpush > 0 and not option_over:
                 furthest = _further(env, obs, furthest)
             if option_over or goal_met:
                 record["achieved"] = bool(info["is_success"])
                 break
-        store_option_returns(high, goal, option, segment, cfg.high_gamma)
+        store_option_returns(high, goal, option, segment, cfg.high_gamma, decided)
         if goal_met and not option_over:
             # a separation episode stopped mid-option: close the HER episode there
             sb3.close_her_episode(low.replay_buffer)
@@ -121,20 +124,23 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
                          start=start.kind if start else "scenario")
 
 
-def store_option_returns(high, goal, option: int, segment: list[tuple], gamma: float) -> None:
+def store_option_returns(high, goal, option: int, segment: list[tuple], gamma: float,
+                         decided: tuple[bool, object] = (False, None)) -> None:
     """An option's high-level steps (s, r, s′, ended, done, options open at s′), each stored
     with its discounted
     return to the option's end and s′ the state it ended in (`agents.diol`: the target
-    bootstraps there with γ^k, k the steps between)."""
+    bootstraps there with γ^k, k the steps between). `decided`: whether the vision-guided
+    rule chose the option, and the options open where it did (its first step)."""
     if not segment:
         return
     _, _, s_end, ended, done, avail_end = segment[-1]
     ret, discount = 0.0, 1.0
-    for s, r, *_ in reversed(segment):
+    for k, (s, r, *_) in reversed(list(enumerate(segment))):
         ret = r + gamma * ret
         discount *= gamma
         high.store(s, goal, option, ret, s_end, ended=ended, done=done, discount=discount,
-                   next_avail=avail_end)
+                   next_avail=avail_end, guided=k == 0 and decided[0],
+                   avail=decided[1] if k == 0 else None)
 
 
 MID_PUSH_FROM = 0.010
