@@ -51,6 +51,8 @@ from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.training.config import preset_config, resolve_world
 from vgpa_cli.training.dagger import load_labels
+from vgpa_cli.agents.bench_trial import actor_policy
+from vgpa_cli.agents.imitation import actor_fn
 from vgpa_cli.training.push_arms import (
     ANCHOR, ARMS, FINE_TUNE, Bench, start_policy, train_arm,
 )
@@ -121,10 +123,27 @@ def run_one(arm: str, seed: int, args) -> dict:
     result.update(both(policy, world, args, per_trial))
     if start is not None:
         result["start"] = both(start, world, args)
+    if arm in FINE_TUNE and FINE_TUNE[arm].get("ibrl"):  # what would ship: the RL actor
+        result["actor"] = both(actor_policy(actor_fn(model)), world, args)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
     show(result)
     return result
+
+
+def evaluate_saved(name: str, args) -> None:
+    """Score a saved IBRL arm's RL actor alone (without the critic's choice) into its
+    result file (`actor`), as a run of the arm now does."""
+    path = OUT / f"{name}.json"
+    result = json.loads(path.read_text())
+    world = resolve_world({"task": {"push_goal": result["push_goal"]}})
+    cfg = preset_config("default", seed=result["seed"], **result["config"])
+    bench = Bench.make(cfg, world, log=lambda *_: None)
+    bench.start = {"actor": th.load(OUT / f"{name}.pt", weights_only=False)["actor"]}
+    result["actor"] = both(start_policy(bench), world, args)
+    bench.env.close()
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"   {name} RL actor alone: {_cells(result['actor']['summary'])}", flush=True)
 
 
 def save_arm(name: str, model, bench: Bench, cfg) -> None:
@@ -171,6 +190,9 @@ def show(r: dict) -> None:
     if "start" in r:
         print(f"   start ({r['start_from']}): {r['start']['suite']} "
               f"{_cells(r['start']['summary'])}", flush=True)
+    if "actor" in r:
+        print(f"   RL actor alone: {r['actor']['suite']} {_cells(r['actor']['summary'])}",
+              flush=True)
 
 
 def table() -> None:
@@ -180,6 +202,9 @@ def table() -> None:
         if "report" not in r:  # issue 20's results (judged on the test suite): not comparable
             continue
         groups.setdefault((r["arm"], r["push_goal"], r.get("tag", "")), []).append(r)
+        if "actor" in r:  # an IBRL arm's RL actor alone (what the pipeline ships)
+            groups.setdefault((r["arm"], r["push_goal"], (r.get("tag", "") + " actor").strip()),
+                              []).append({**r, **r["actor"], "report": r["actor"]["report"]})
 
     def mean(rs, part, level, key="harvest"):
         v = [(r[part] if part == "summary" else r[part]["summary"])[level][key] for r in rs]
@@ -244,9 +269,14 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--perception", default="state")
     ap.add_argument("--table", action="store_true")
+    ap.add_argument("--evaluate-saved", default="", metavar="NAME",
+                    help="score a saved IBRL arm's RL actor alone (e.g. ibrl-chain-s0)")
     args = ap.parse_args()
     if args.table:
         table()
+        return
+    if args.evaluate_saved:
+        evaluate_saved(args.evaluate_saved, args)
         return
     if not args.arm:
         ap.error("--arm is required (or --table)")

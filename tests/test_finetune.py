@@ -110,3 +110,33 @@ def test_the_anchor_weighs_the_normalised_value_against_leaving_the_start():
     assert anchor_loss(q, pi, start, 2.5).item() == pytest.approx(2.5 + 0.125)
     # at the start itself only the value term is left
     assert anchor_loss(q, start, start, 1.0).item() == pytest.approx(1.0)
+
+
+def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monkeypatch):
+    """`push_finetune = "ibrl"`: after DAgger's push the bench's IBRL arm runs for
+    `finetune_trials` trials from it, and the low level keeps the RL actor."""
+    from vgpa_cli.db.store import Store
+    from vgpa_cli.training import push_arms
+    from vgpa_cli.training.methods import run_settings
+    from vgpa_cli.training.runner import start_run
+
+    seen = {}
+    real = push_arms.fine_tune_push
+
+    def spy(arm, bench, trials):
+        seen.update(arm=arm, trials=trials, start=bench.start["actor"])
+        model = real(arm, bench, trials)
+        seen["tuned"] = {k: v.clone() for k, v in model.actor.state_dict().items()}
+        return model
+
+    monkeypatch.setattr(push_arms, "fine_tune_push", spy)
+    cfg, world = run_settings("vgpa-dagger", "smoke", None, push_finetune="ibrl")
+    store = Store(f"sqlite:///{tmp_path / 'v.db'}")
+    run = store.get_run(start_run(cfg, store, runs_dir=tmp_path / "runs", world=world))
+    assert run.status == "FINISHED" and seen["arm"] == "ibrl" and seen["trials"] == 4
+    from vgpa_cli.training.build import build_agent
+
+    agent = build_agent(cfg, world)
+    agent.load_parts(tmp_path / "runs" / run.name / "checkpoint")
+    for k, v in agent.low[0].actor.state_dict().items():
+        assert th.equal(v, seen["tuned"][k])

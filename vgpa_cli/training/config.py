@@ -218,6 +218,14 @@ class TrainConfig:
     keeps it as initialised (`vgpa-dagger`: its DAgger policies). An imitation-started low
     level that goes on training keeps the expert's own transitions in every batch with the
     Q-filtered BC loss (DDPGfD: `agents.demo`), its critics first pretrained on them."""
+    push_finetune: str = ""
+    """After DAgger's push, fine-tune it by reward before the grasp learns after it: `ibrl`,
+    `rlpd` or `ibrl-rlpd` (`agents.finetune`, the push bench's arms, `finetune_trials`
+    trials under the vision-guided schedule, anchored to the DAgger start); the RL actor is
+    what the low level keeps. Empty: none."""
+    finetune_trials: int = 2500
+    """Training trials of the push's fine-tuning (the push bench's 15 minutes gave IBRL
+    2,653)."""
     low_level_from: str = ""
     """A run folder (`runs/<run name>`) whose last checkpoint's π_push and π_grasp this run
     takes instead of learning its own (no DAgger phase); with `low_updates = false` they stay
@@ -265,6 +273,9 @@ class TrainConfig:
             (self.imitation in ("", "dagger"), "imitation must be '' or 'dagger'"),
             (self.push_initiation in ("way", "roi"), "push_initiation must be 'way' or 'roi'"),
             (self.high_margin >= 0, "high_margin must be ≥ 0"),
+            (self.push_finetune in ("", "ibrl", "rlpd", "ibrl-rlpd"),
+             "push_finetune must be '', 'ibrl', 'rlpd' or 'ibrl-rlpd'"),
+            (self.finetune_trials >= 1, "finetune_trials must be ≥ 1"),
             (self.teacher in ("scripted", "privileged"),
              "teacher must be 'scripted' or 'privileged'"),
             (self.high_returns in ("step", "option"), "high_returns must be 'step' or 'option'"),
@@ -296,7 +307,7 @@ PRESETS: dict[str, dict[str, Any]] = {
                   low_net=(32, 32), learning_starts=40, push_cap=15, grasp_cap=20,
                   high_batch_size=16, high_buffer_size=5_000, high_net=(16, 16),
                   vg_tau0=1.0, demo_batch=8, dagger_iterations=2, dagger_trials=3,
-                  dagger_epochs=1, dagger_final_epochs=2),
+                  dagger_epochs=1, dagger_final_epochs=2, finetune_trials=4),
     # what the benchmark runs on this 2-core machine (≤ 45 min)
     "default": {},
     # the paper's Sec. IV-A numbers

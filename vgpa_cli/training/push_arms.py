@@ -253,7 +253,15 @@ def _greedy(arm: str, model) -> PushPolicy:
     return actor_policy(actor_fn(model))
 
 
-def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
+def fine_tune_push(arm: str, bench: Bench, trials: int):
+    """A fine-tuning arm for a fixed number of training trials (a run's reproducible budget,
+    where the bench gives wall time): the fine-tuned model (`bench.start` is its start)."""
+    if arm not in FINE_TUNE:
+        raise VgpaError(f"unknown push fine-tuning '{arm}' ({', '.join(FINE_TUNE)})")
+    return _rl(arm, bench, float("inf"), max_trials=bench.trials + trials)
+
+
+def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
     cfg = bench.cfg
     vec_env = _option_vec_env(bench)
     model = _rl_model(arm, bench, vec_env)
@@ -264,7 +272,7 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
     if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
         success = bench.validate(_greedy(arm, model))["reached"]
         model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
-    while time.perf_counter() < deadline:
+    while time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials):
         steps = 0
 
         def store(ps: PushStep) -> None:
