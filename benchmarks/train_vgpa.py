@@ -322,6 +322,9 @@ def main() -> None:
     ap.add_argument("--diagnose-only", action="store_true",
                     help="with --run: only the option-schedule diagnosis (writes nothing to "
                          "the database, so a sweep's Table I stays as it is)")
+    ap.add_argument("--schedules-only", action="store_true",
+                    help="after training, only the schedules' diagnosis (state, val and test): "
+                         "no Table I evaluations (comparing high levels over one low level)")
     ap.add_argument("--throughput-steps", type=int, default=3000,
                     help="steps per throughput round (0: skip)")
     ap.add_argument("--out", default="reports/train_vgpa")
@@ -352,7 +355,7 @@ def main() -> None:
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")  # partial
     if args.diagnose_only and args.run is None:
         raise SystemExit("error: --diagnose-only needs --run RUN_ID")
-    if not args.diagnose_only:
+    if not (args.diagnose_only or args.schedules_only):
         result["test"] = evaluate_all(store, run_id, Path(args.suite), args.trials)
         out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     if args.val_suite:
@@ -360,7 +363,7 @@ def main() -> None:
         out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
     result["schedules"] = diagnose(store, run_id, Path(args.suite), args.trials)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    if args.throughput_steps > 0 and not args.diagnose_only:  # last: the trained run's figures are safe by then
+    if args.throughput_steps > 0 and not (args.diagnose_only or args.schedules_only):  # last: the trained run's figures are safe by then
         result["throughput"] = throughput(cfg, args.throughput_steps, world=world)
         print("throughput", result["throughput"], flush=True)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")

@@ -130,7 +130,7 @@ def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monk
         return model
 
     monkeypatch.setattr(push_arms, "fine_tune_push", spy)
-    cfg, world = run_settings("vgpa-dagger", "smoke", None, push_finetune="ibrl")
+    cfg, world = run_settings("vgpa-ibrl", "smoke", None)
     store = Store(f"sqlite:///{tmp_path / 'v.db'}")
     run = store.get_run(start_run(cfg, store, runs_dir=tmp_path / "runs", world=world))
     assert run.status == "FINISHED" and seen["arm"] == "ibrl" and seen["trials"] == 4

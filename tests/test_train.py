@@ -234,12 +234,15 @@ def test_a_methods_name_alone_resolves_as_its_rows_config(name, preset):
 
     bare = resolve_settings(name, preset, seed=0)
     root = Path(__file__).resolve().parents[1]
-    if name in ROW_CONFIGS:
-        filed = resolve_settings(name, preset, root / ROW_CONFIGS[name], seed=0)
+    # a method trained with another's settings (vgpa-dagger-ft, vgpa-ibrl: vgpa-dagger's)
+    # trained with that method's file
+    row = ROW_CONFIGS.get(name) or ROW_CONFIGS.get(METHODS[name].settings)
+    if row:
+        filed = resolve_settings(name, preset, root / row, seed=0)
         assert filed.train.to_dict() == bare.train.to_dict()
         assert filed.world.to_dict() == bare.world.to_dict()
         assert filed.sources == bare.sources
-    elif name != "vgpa-dagger-ft":  # (it carries vgpa-dagger's settings: its description)
+    else:
         assert METHODS[name].settings == ""
         assert {k for k, v in bare.sources.items() if v == "method"} <= set(
             METHODS[name].forces)

@@ -169,6 +169,7 @@ class FineTuneDDPG(DemoDDPG):
         self.il_share = [0, 0]
         """(acting steps where IBRL chose the imitation action, acting steps)."""
         super().__init__(*args, **kwargs)
+        self.uniform_warmup = False  # a fine-tuning run acts from its start at once
         self.target_rng = np.random.default_rng(int(self.seed or 0) + 77)
 
     def _excluded_save_params(self) -> list[str]:
@@ -198,16 +199,6 @@ class FineTuneDDPG(DemoDDPG):
             self.policy.actor_target = copy.deepcopy(self.policy.actor)
             self._create_aliases()
         self.actor_target.load_state_dict(self.actor.state_dict())
-
-    def _sample_action(self, learning_starts: int, action_noise: Any = None,
-                       n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        """No uniform warm-up: a fine-tuning run acts from its start at once (the first
-        updates still wait for `learning_starts` steps in the buffer)."""
-        obs = self._last_obs
-        assert obs is not None, "self._last_obs was not set"
-        scaled = np.stack([self.behaviour_action({k: v[i:i + 1] for k, v in obs.items()})
-                           for i in range(n_envs)])
-        return self.policy.unscale_action(scaled), scaled
 
     # ------------------------------------------------------------------ acting
     def q_value(self, obs: dict[str, th.Tensor], actions: th.Tensor,

@@ -160,6 +160,8 @@ class PaesDDPG(DDPG):
         self.explore_rng = np.random.default_rng(explore_seed)
         self.mode_counts = {UNIFORM: 0, GUIDE: 0, POLICY: 0}
         self.guide_actor: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None
+        self.uniform_warmup = True
+        """SB3's uniform actions before `learning_starts` (a fine-tuning start acts at once)."""
         super().__init__(*args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
@@ -211,7 +213,7 @@ class PaesDDPG(DDPG):
 
     def _sample_action(self, learning_starts: int, action_noise: Any = None,
                        n_envs: int = 1) -> tuple[np.ndarray, np.ndarray]:
-        if self.num_timesteps < learning_starts:  # SB3's warm-up: uniform actions
+        if self.uniform_warmup and self.num_timesteps < learning_starts:  # SB3's warm-up
             unscaled = np.array([self.action_space.sample() for _ in range(n_envs)])
             scaled = self.policy.scale_action(unscaled)
         else:

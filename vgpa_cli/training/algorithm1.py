@@ -33,6 +33,7 @@ from vgpa_cli.training.contract import (
 from vgpa_cli.training.curriculum import KINDS
 from vgpa_cli.training.dagger import initialise_low_level
 from vgpa_cli.training.episode import optimise, run_episode, validate
+from vgpa_cli.training.push_arms import finetune_push
 
 
 def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
@@ -69,7 +70,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     elif cfg.low_level_from:  # π^H over another run's low level
         agent.take_low_level(Path(cfg.low_level_from))
     elif cfg.imitation == "dagger":  # vgpa-dagger: the low level learnt by DAgger first
-        initialise_low_level(agent, run_dir, log=getattr(progress, "note", None))
+        initialise_low_level(agent, run_dir, log=getattr(progress, "note", None),
+                             tune_push=finetune_push)
     attach_demos(agent, run_dir)  # vgpa-demo only
     if progress:
         progress.start(cfg, state)

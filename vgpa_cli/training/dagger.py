@@ -163,7 +163,12 @@ def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPol
     return rollout
 
 
-def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None = None) -> None:
+PushTuner = Callable[[Any, LabelSet, Callable[..., None] | None], None]
+"""Fine-tunes the agent's DAgger push from its labels (`push_arms.finetune_push`)."""
+
+
+def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None = None,
+                         tune_push: PushTuner | None = None) -> None:
     """`imitation = "dagger"`: π_push, then π_grasp after it, learnt by DAgger on the run's
     training scenes in its world through its training observer (module doc)."""
     cfg = agent.cfg
@@ -183,8 +188,8 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
         iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
         log=note("push"))}
     _save(labels[R.PUSH], Path(run_dir) / "dagger_push.npz")
-    if cfg.push_finetune:  # reward fine-tuning of the DAgger push, anchored to it
-        finetune_push(agent, labels[R.PUSH], note("push-finetune"))
+    if cfg.push_finetune and tune_push is not None:  # reward fine-tuning, anchored to it
+        tune_push(agent, labels[R.PUSH], note("push-finetune"))
     push = actor_policy(actor_fn(push_model))
     labels[R.GRASP] = dagger(
         grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng,
@@ -199,26 +204,6 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
             pretrain_critic(agent.low[j], demos, steps=cfg.critic_pretrain_steps,
                             batch_size=cfg.low_batch_size)
     agent.env.trial_over = True  # the option env starts a fresh trial next
-
-
-def finetune_push(agent, labels: LabelSet, log: Callable[..., None] | None = None) -> None:
-    """`push_finetune`: the push bench's fine-tuning arm on the run's own training scenes,
-    validation scenes and env, for `finetune_trials` trials from the DAgger push (its actor
-    and its expert's transitions); the RL actor replaces the DAgger actor (IBRL's critic
-    choice is for training: the actor alone is what acts, measured on the bench)."""
-    from vgpa_cli.training.push_arms import Bench, fine_tune_push
-
-    cfg = agent.cfg
-    model = agent.low[R.PUSH]
-    bench = Bench(cfg, agent.env.base.cfg, agent.train_scenes, agent.val_scenes,
-                  agent.env.base, np.random.default_rng(cfg.seed + 11),
-                  log=lambda line: log(line=line.strip()) if log else None,
-                  start={"actor": copy.deepcopy(model.actor.state_dict()),
-                         "labels": labels.arrays()})
-    tuned = fine_tune_push(cfg.push_finetune, bench, cfg.finetune_trials)
-    model.actor.load_state_dict(tuned.actor.state_dict())
-    model.actor_target.load_state_dict(tuned.actor.state_dict())
-    agent.env.trial_over = True
 
 
 def expert_transitions(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -105,13 +105,23 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "(Ross et al. 2011), the push's sub-goal the grasp's initiation set: a named "
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": False, "curriculum": False}, settings="vgpa-dagger"),
+            "low_updates": False, "curriculum": False, "teacher": "scripted",
+            "push_finetune": ""}, settings="vgpa-dagger"),
+    Method("vgpa-ibrl", TRAINED, "vgpa-dagger whose DAgger push is fine-tuned by reward "
+           "before the grasp learns after it, IBRL-style (Hu et al. 2024: the frozen "
+           "imitation actor and the RL actor both propose, the critic picks, in acting and "
+           "in the target; the actor anchored to its start), the RL actor kept: a named "
+           "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
+           {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
+            "low_updates": False, "curriculum": False, "teacher": "scripted",
+            "push_finetune": "ibrl"}, settings="vgpa-dagger"),
     Method("vgpa-dagger-ft", TRAINED, "vgpa-dagger whose DAgger low level Algorithm 1 goes "
            "on training by DDPG + HER with the expert's transitions in every batch and a "
            "Q-filtered BC loss (DDPGfD: Vecerik et al. 2017, Nair et al. 2018): a named "
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": True, "curriculum": False}, settings="vgpa-dagger"),
+            "low_updates": True, "curriculum": False, "teacher": "scripted",
+            "push_finetune": ""}, settings="vgpa-dagger"),
     Method("hac", TRAINED, "two-level Hierarchical Actor-Critic (Levy et al.)",
            "vgpa_cli.training.hac_loop:train_hac", "vgpa_cli.agents.hac:load_hac_controller",
            _PLAIN),

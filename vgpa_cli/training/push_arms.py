@@ -33,6 +33,7 @@ Arms (c) and (d) use demonstrations: what comes of them is a named method, never
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -348,3 +349,21 @@ def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
                   validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
                   log=lambda **row: bench.note(**row, **(
                       {"teacher_rollouts": teacher.rollouts} if teacher else {})))
+
+
+def finetune_push(agent, labels: LabelSet, log: Callable[..., None] | None = None) -> None:
+    """`push_finetune`: the push bench's fine-tuning arm on the run's own training scenes,
+    validation scenes and env, for `finetune_trials` trials from the DAgger push (its actor
+    and its expert's transitions); the RL actor replaces the DAgger actor (IBRL's critic
+    choice is for training: the actor alone is what acts, measured on the bench)."""
+    cfg = agent.cfg
+    model = agent.low[R.PUSH]
+    bench = Bench(cfg, agent.env.base.cfg, agent.train_scenes, agent.val_scenes,
+                  agent.env.base, np.random.default_rng(cfg.seed + 11),
+                  log=lambda line: log(line=line.strip()) if log else None,
+                  start={"actor": copy.deepcopy(model.actor.state_dict()),
+                         "labels": labels.arrays()})
+    tuned = fine_tune_push(cfg.push_finetune, bench, cfg.finetune_trials)
+    model.actor.load_state_dict(tuned.actor.state_dict())
+    model.actor_target.load_state_dict(tuned.actor.state_dict())
+    agent.env.trial_over = True
