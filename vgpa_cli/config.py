@@ -188,6 +188,28 @@ class TaskConfig:
     """A fruit faster than this is `unstable` (m/s)."""
 
 
+CALIBRATIONS = ("none", "cup")
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    calibrate: str = "none"
+    """How the camera knows where it is: `none` — it back-projects through its nominal
+    (calibrated-once) pose; `cup` — it calibrates itself at the start of every trial from
+    the robot's own cup and the gutter, whose poses it knows (`perception.extrinsics`),
+    and back-projects through the corrected pose (the nominal one, recorded why, when the
+    fit is poor)."""
+    calibrate_every: int = 0
+    """With `cup`: calibrate again every this many control steps (0: at the trial's start
+    only). A refit that fails keeps the last good pose."""
+
+    def label(self) -> str:
+        """What an evaluation records and Table I names: `none`, `cup`, `cup/every 50`."""
+        if self.calibrate == "none" or not self.calibrate_every:
+            return self.calibrate
+        return f"{self.calibrate}/every {self.calibrate_every}"
+
+
 @dataclass(frozen=True)
 class WorldConfig:
     """Everything the simulated world needs; one object, stored with every run."""
@@ -199,6 +221,7 @@ class WorldConfig:
     action: ActionConfig = field(default_factory=ActionConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     task: TaskConfig = field(default_factory=TaskConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
 
     def __post_init__(self) -> None:
         g = self.gripper
@@ -222,9 +245,23 @@ class WorldConfig:
                 and self.task.chain_clear > 0):
             raise ConfigError("task.chain_offset and task.chain_along must be (low, high) with "
                               "low < high, chain_across and chain_clear > 0")
+        if self.perception.calibrate not in CALIBRATIONS:
+            raise ConfigError(f"perception.calibrate must be one of {', '.join(CALIBRATIONS)}, "
+                              f"not '{self.perception.calibrate}'")
+        if self.perception.calibrate_every < 0:
+            raise ConfigError("perception.calibrate_every must be ≥ 0 (0: at a trial's start "
+                              "only)")
         if self.task.push_offset not in ("lateral", "x"):
             raise ConfigError(f"task.push_offset must be 'lateral' or 'x', "
                               f"not '{self.task.push_offset}'")
+
+    def with_calibration(self, calibrate: str | None) -> WorldConfig:
+        """This world with the camera's self-calibration set (`perception.calibrate`; None
+        keeps the world's own)."""
+        if calibrate is None:
+            return self
+        return dataclasses.replace(
+            self, perception=dataclasses.replace(self.perception, calibrate=calibrate))
 
     @property
     def control_dt(self) -> float:

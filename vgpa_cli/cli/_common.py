@@ -65,6 +65,11 @@ WorldOption = Annotated[str | None, typer.Option(
     "--world", help="The world to run in: a JSON/TOML file whose [world] table overrides "
     "WorldConfig fields, or 'default'. Default: a run's own world (the one it trained in); "
     "the default world for a baseline.")]
+CalibrateOption = Annotated[str | None, typer.Option(
+    "--calibrate", help="How the camera knows its pose: none (the nominal calibration) or "
+    "cup (it calibrates itself from the robot's cup and the gutter at each trial's start; "
+    "needs --perception camera). Default: the world's own perception.calibrate (none unless "
+    "a run trained with it).")]
 ShiftOption = Annotated[str | None, typer.Option(
     "--shift", help="A domain shift every trial's world is drawn from: a built-in name "
     "(fruit-size, fruit-mass, stem, camera-pose, depth-noise, lighting, all; `vgpa shifts "

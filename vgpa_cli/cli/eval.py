@@ -7,6 +7,7 @@ Examples:
     vgpa eval --run 3 --world default          # not the run's own world: the default one
     vgpa eval --baseline direct --perception camera --shift camera-pose
     vgpa eval --run 3 --perception camera --shift my-shift.toml   # a shift file of your own
+    vgpa eval --pretrained --perception camera --shift camera-pose --calibrate cup
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from rich.table import Table
 from rich.markup import escape
 
 from vgpa_cli.cli._common import (
-    BaselineOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
+    BaselineOption, CalibrateOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
     WeightsOption, WorldOption, console, fail, is_tty,
 )
 from vgpa_cli.paths import check_in_file
@@ -27,12 +28,8 @@ from vgpa_cli.training.methods import (
     BASELINE, BASELINE_NAMES, controller_for_run, method, run_label,
 )
 
-__all__ = ["BASELINE_NAMES", "check_choices", "eval_command", "make_controller"]
-
-
-PRETRAINED = "pretrained"
-"""How a shipped policy's evaluations are named: `<method>[pretrained]`, its own Table I row
-(the privilege label and method record follow the part before the bracket)."""
+__all__ = ["BASELINE_NAMES", "check_calibrate", "check_choices", "eval_command",
+           "make_controller"]
 
 
 def check_choices(baseline: str | None, run: int | None, perception: str,
@@ -73,10 +70,11 @@ def make_controller(store, baseline: str | None, run: int | None, world: str | N
                 chosen or WorldConfig.from_dict(record.world_config))
     if pretrained:
         from vgpa_cli.agents.pretrained import load_pretrained
+        from vgpa_cli.evaluation.protocol import pretrained_name
 
         shipped = load_pretrained()
         controller = shipped.controller()
-        controller.name = f"{shipped.method}[{PRETRAINED}]"
+        controller.name = pretrained_name(shipped.method)
         return controller, controller.name, chosen or shipped.world
     return method(baseline, BASELINE).controller(), baseline, chosen or WorldConfig()
 
@@ -94,6 +92,7 @@ def eval_command(
     weights: WeightsOption = None,
     world: WorldOption = None,
     shift: ShiftOption = None,
+    calibrate: CalibrateOption = None,
     db: DbOption = None,
 ) -> None:
     """Evaluate a baseline (or a trained run) on a suite: every scene × trial, one row each.
@@ -107,13 +106,20 @@ def eval_command(
     digest of its ranges) and its resolved ranges, each trial its draw, and Table I gives it
     a row of its own.
 
+    --calibrate cup makes the camera calibrate itself at every trial's start: the cup's
+    pose is known from the arm, the gutter's as built, and their depth points are registered
+    against that geometry; perception then back-projects through the corrected pose. A fit
+    that is poor (the cup out of view, too few points agree) keeps the nominal pose; each
+    trial records what its calibration found, and the summary counts the fallbacks.
+
     --pretrained evaluates the policy shipped with the package (its meta.json says which run;
     today vgpa-dagger seed 2) exactly like a run, in the world it trained in, as
     `<method>[pretrained]`.
 
     Examples: vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera;
     vgpa eval --baseline scripted-push --perception camera --shift lighting;
-    vgpa eval --pretrained --perception camera
+    vgpa eval --pretrained --perception camera;
+    vgpa eval --pretrained --perception camera --shift camera-pose --calibrate cup
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate
@@ -122,6 +128,7 @@ def eval_command(
     from vgpa_cli.scenarios.io import load_suite
 
     check_choices(baseline, run, perception, detector, pretrained)
+    check_calibrate(calibrate, perception)
     if weights is not None:
         check_in_file(weights, "--weights")
     if world not in (None, "default"):
@@ -134,6 +141,7 @@ def eval_command(
     scenarios = load_suite(suite)
     store = Store(db)
     controller, name, run_world = make_controller(store, baseline, run, world, pretrained)
+    run_world = run_world.with_calibration(calibrate)
     from vgpa_cli.evaluation.perception import make_env
 
     env = make_env(scenarios, perception, detector, weights, run_world, spec.shift)
@@ -151,6 +159,8 @@ def eval_command(
         env.close()
     summary = level_summary(store.trials_frame([eval_id]))
     shifted = f", shift {spec.name}" if spec.name else ""
+    if perception == "camera" and run_world.perception.calibrate != "none":
+        shifted += f", calibrate {run_world.perception.label()}"
     table = Table(title=f"evaluation {eval_id}: {escape(name)} on {escape(str(suite))} "
                         f"({perception}{shifted}, "
                         f"{trials} trials/scene)")
@@ -162,6 +172,46 @@ def eval_command(
         table.add_row(r.level, str(r.trials), f"{100 * r.success_rate:.1f}",
                       f"[{100 * r.ci_low:.1f}, {100 * r.ci_high:.1f}]", time_s)
     console.print(table)
-    reasons = store.trials_frame([eval_id])["failure_reason"].dropna().value_counts()
+    trials_frame = store.trials_frame([eval_id])
+    reasons = trials_frame["failure_reason"].dropna().value_counts()
     if len(reasons):
         console.print("failures: " + ", ".join(f"{k} {v}" for k, v in reasons.items()))
+    if perception == "camera" and run_world.perception.calibrate != "none":
+        console.print(calibration_summary(trials_frame["calibration"]), markup=False,
+                      highlight=False)
+
+
+def check_calibrate(calibrate: str | None, perception: str) -> None:
+    """One-line errors for a bad --calibrate."""
+    from vgpa_cli.config import CALIBRATIONS
+
+    if calibrate is None:
+        return
+    if calibrate not in CALIBRATIONS:
+        fail(f"unknown --calibrate '{calibrate}' (choose from {', '.join(CALIBRATIONS)})")
+    if calibrate != "none" and perception != "camera":
+        fail(f"--calibrate {calibrate} calibrates the camera: it needs --perception camera")
+
+
+def calibration_summary(records) -> str:
+    """`calibration: 180 trials, 178 fitted (median residual 0.08 mm, correction 21.3 mm /
+    2.6°), 2 kept the nominal pose (cup_out_of_view 2)`."""
+    import json
+    import statistics
+
+    recs = [json.loads(r) for r in records if isinstance(r, str)]
+    ok = [r for r in recs if r.get("ok")]
+    line = f"calibration: {len(recs)} trials, {len(ok)} fitted"
+    if ok:
+        med = {k: statistics.median(r[k] for r in ok if r.get(k) is not None)
+               for k in ("rms_mm", "correction_mm", "correction_deg", "ms")}
+        line += (f" (median residual {med['rms_mm']:.2f} mm, correction {med['correction_mm']:.1f}"
+                 f" mm / {med['correction_deg']:.2f}°, {med['ms']:.0f} ms)")
+    failed = [r for r in recs if not r.get("ok")]
+    if failed:
+        why: dict[str, int] = {}
+        for r in failed:
+            why[r.get("reason") or "?"] = why.get(r.get("reason") or "?", 0) + 1
+        line += (f", {len(failed)} kept the nominal pose ("
+                 + ", ".join(f"{k} {v}" for k, v in sorted(why.items())) + ")")
+    return line

@@ -24,6 +24,9 @@ COLUMN`; `MIGRATIONS` lists what each version added):
   version 1 have NULL there (unknown), and `shift` ''.
 - 3 (issue 15): `trials.shift_sample`, the trial's draw of its evaluation's domain shift
   (NULL: no shift, or a trial written before version 3).
+- 4 (issue 27): `evaluations.calibrate`, the camera's self-calibration (`none`, `cup`;
+  'none' for every evaluation before it, which had none), and `trials.calibration`, what
+  the trial's calibration found (NULL without one).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Bump when a table or column changes (and add the change to `MIGRATIONS`); a database of
 a version that cannot be migrated is refused with one line."""
 
@@ -175,6 +178,9 @@ class Evaluation(Base):
     """The shift's parameters, JSON text."""
     world_config: Mapped[str | None] = mapped_column(Text, nullable=True)
     """The `WorldConfig` the evaluation ran in, JSON text."""
+    calibrate: Mapped[str] = mapped_column(String(32), default="none", server_default="none")
+    """How the camera knew its pose (`PerceptionConfig.label()`: `none`, `cup`): a key of
+    Table I's rows of its own. 'none' under state perception, where no camera is used."""
     trials_per_scene: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished: Mapped[bool] = mapped_column(Boolean, default=False)
@@ -207,6 +213,10 @@ class Trial(Base):
     factors and offsets this trial's world had); NULL without a shift. Reproducible from the
     trial seed and `evaluations.shift_params`, stored so a report can bin trials by it
     without the suite's files or this build's sampling code."""
+    calibration: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """What the camera's self-calibration found at the trial's start (`Calibration.record()`
+    as JSON text: ok, the reason it kept the nominal pose if not, residual, points, the
+    correction; `refits`/`refits_failed` with `calibrate_every`); NULL without one."""
 
 
 MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
@@ -219,6 +229,8 @@ MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
         ("evaluations", "world_config", "TEXT"),
         ("trials", "search_time_s", "FLOAT")],
     3: [("trials", "shift_sample", "TEXT")],
+    4: [("evaluations", "calibrate", "VARCHAR(32) NOT NULL DEFAULT 'none'"),
+        ("trials", "calibration", "TEXT")],
 }
 """What each schema version added: (table, column, portable SQL type) for `ALTER TABLE ADD
 COLUMN`, from the previous version."""

@@ -38,7 +38,7 @@ from vgpa_cli.errors import NotFoundError, VgpaError
 EPOCH_COLUMNS = [c.name for c in Epoch.__table__.columns if c.name not in ("id",)]
 TRIAL_COLUMNS = [c.name for c in Trial.__table__.columns if c.name not in ("id",)]
 EVAL_COLUMNS = ["method", "run_id", "suite", "suite_hash", "suite_split", "perception",
-                "detector", "weights", "shift", "shift_params", "world_config",
+                "detector", "weights", "shift", "shift_params", "world_config", "calibrate",
                 "trials_per_scene", "created_at", "finished"]
 
 
@@ -77,6 +77,7 @@ class EvaluationRecord:
     shift: str
     shift_params: dict[str, Any] | None
     world_config: dict[str, Any] | None
+    calibrate: str
     trials_per_scene: int
     created_at: datetime | None
     finished: bool
@@ -240,10 +241,12 @@ class Store:
                           detector: str | None = None, *, suite_hash: str | None = None,
                           suite_split: str | None = None, weights: str | None = None,
                           shift: str = "", shift_params: dict[str, Any] | None = None,
-                          world_config: dict[str, Any] | None = None) -> int:
+                          world_config: dict[str, Any] | None = None,
+                          calibrate: str = "none") -> int:
         """One evaluation (unfinished until `finish_evaluation`). What Table I keys its rows
         by: `suite_hash` (the suite's content), perception, detector and `weights` (their
-        content hash), `shift` ('' for none) and the world it ran in."""
+        content hash), `shift` ('' for none), the world it ran in and the camera's
+        `calibrate`."""
         if perception not in ("state", "camera"):
             raise VgpaError(f"unknown perception '{perception}' (state or camera)")
         with self._sessions.begin() as s:
@@ -253,7 +256,7 @@ class Store:
                             suite_hash=suite_hash, suite_split=suite_split,
                             perception=perception, detector=detector, weights=weights,
                             shift=str(shift or ""), shift_params=_json(shift_params),
-                            world_config=_json(world_config),
+                            world_config=_json(world_config), calibrate=str(calibrate),
                             trials_per_scene=int(trials_per_scene), created_at=utcnow(),
                             finished=False)
             s.add(ev)
@@ -267,8 +270,9 @@ class Store:
             if s.get(Evaluation, int(evaluation_id)) is None:
                 raise NotFoundError(f"unknown evaluation id {evaluation_id}")
             row.pop("evaluation_id", None)
-            if isinstance(row.get("shift_sample"), dict):
-                row["shift_sample"] = _json(row["shift_sample"])
+            for key in ("shift_sample", "calibration"):
+                if isinstance(row.get(key), dict):
+                    row[key] = _json(row[key])
             s.add(Trial(evaluation_id=int(evaluation_id), **row))
 
     def finish_evaluation(self, evaluation_id: int) -> None:
@@ -298,6 +302,7 @@ class Store:
                                      weights=e.weights, shift=e.shift or "",
                                      shift_params=_parse(e.shift_params),
                                      world_config=_parse(e.world_config),
+                                     calibrate=e.calibrate or "none",
                                      trials_per_scene=e.trials_per_scene,
                                      created_at=e.created_at, finished=bool(e.finished),
                                      n_trials=int(k))

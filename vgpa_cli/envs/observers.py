@@ -8,6 +8,7 @@ two methods, so the env, the agents and the baselines never ask where the number
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -16,6 +17,7 @@ import numpy as np
 
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.perception.detectors import Detector, make_detector
+from vgpa_cli.perception.extrinsics import Calibration, calibrate
 from vgpa_cli.perception.noise import NoiseModel
 from vgpa_cli.perception.pipeline import FramePerception, LocaliseConfig, perceive_frame, track
 from vgpa_cli.perception.visibility import ray_visibility
@@ -118,7 +120,13 @@ class CameraObserver:
     camera is aimed at, which is all the robot knows); an obstacle not detected is kept while
     something nearer covers where it was (`pipeline.track`). `compute_time` counts detection
     and localisation only; rendering stands in for the camera's exposure and is timed apart
-    in `render_time`."""
+    in `render_time`.
+
+    With the world's `perception.calibrate = "cup"` the first frame of a trial (and every
+    `calibrate_every` steps) also calibrates the camera from the cup and the gutter
+    (`perception.extrinsics`): every frame is then back-projected through the corrected view,
+    or through the nominal one when the fit was poor (`calibration` says which and why). The
+    fit's time is compute time."""
 
     name = "camera"
 
@@ -134,8 +142,14 @@ class CameraObserver:
         self.last: Perceived | None = None
         self.last_frame: FramePerception | None = None
         self.frame: Frame | None = None
-        """The last rendered frame (for pictures and checks)."""
+        """The last rendered frame (for pictures and checks), as perceived: its `view` the
+        one back-projected through (the corrected view when calibrated)."""
         self.render_time = 0.0
+        self.calibration: Calibration | None = None
+        """The trial's first calibration (None without `calibrate = "cup"`)."""
+        self.view: tuple[float, ...] | None = None
+        """The view every frame is back-projected through: the last good calibration's."""
+        self.refits = self.refits_failed = 0
 
     def reset(self, world: World, rng: np.random.Generator) -> None:
         if isinstance(self._spec, str) and self.detector is None:
@@ -145,16 +159,25 @@ class CameraObserver:
         self.last_frame = None
         self.frame = None
         self.render_time = 0.0
+        self.calibration = None
+        self.view = None
+        self.refits = self.refits_failed = 0
 
     def perceive(self, world: World, state: WorldState) -> Perceived:
         if self.last is not None and self.steps % self.every != 0:
             self.steps += 1
             return Perceived(target=self.last.target, obstacles=list(self.last.obstacles))
+        step = self.steps
         self.steps += 1
         assert self.detector is not None, "call reset() first"
         t0 = time.perf_counter()
         frame = world.render_camera()
         self.render_time += time.perf_counter() - t0
+        spent = self._calibrate(world, frame, step)
+        if self.view is not None:
+            # the image is what it is; only the view it is back-projected through changes
+            # (ground-truth measures keep projecting through the one that rendered it)
+            frame = dataclasses.replace(frame, view=self.view, true_view=frame.render_view)
         self.frame = frame
         prev_target = None if self.last is None else self.last.target
         fp = perceive_frame(frame, self.detector, world.cfg.task, previous_target=prev_target)
@@ -170,8 +193,36 @@ class CameraObserver:
                           LocaliseConfig().radius["unripe"])
         self.last_frame = fp
         self.last = Perceived(target=target, obstacles=obstacles,
-                              compute_time=fp.timings["total_s"] + time.perf_counter() - t1)
+                              compute_time=spent + fp.timings["total_s"]
+                              + time.perf_counter() - t1)
         return self.last
+
+    def _calibrate(self, world: World, frame: Frame, step: int) -> float:
+        """Calibrate on this frame when the world asks for it now; the seconds it took."""
+        p = world.cfg.perception
+        if p.calibrate != "cup":
+            return 0.0
+        first = self.calibration is None
+        if not first and not (p.calibrate_every and step % p.calibrate_every == 0):
+            return 0.0
+        cal = calibrate(frame, world.known_boxes(), step=world.step_count)
+        if first:
+            self.calibration = cal
+        else:
+            self.refits += 1
+            self.refits_failed += not cal.ok
+        if cal.ok:
+            self.view = cal.view  # a refit that fails keeps the last good view
+        return cal.seconds
+
+    def calibration_record(self) -> dict | None:
+        """What a trial stores of its calibration (None when it did not calibrate)."""
+        if self.calibration is None:
+            return None
+        out = self.calibration.record()
+        if self.refits:
+            out |= {"refits": self.refits, "refits_failed": self.refits_failed}
+        return out
 
 
 OBSERVERS = ("state", "noisy", "camera")

@@ -71,6 +71,8 @@ class TrialResult:
     without one."""
     shift_sample: dict[str, Any] | None = None
     """The trial's draw of the domain shift (`ShiftSample.to_dict()`); None without one."""
+    calibration: dict[str, Any] | None = None
+    """What the camera's self-calibration found (`Calibration.record()`); None without."""
 
     @property
     def harvest_time_s(self) -> float:
@@ -81,7 +83,17 @@ class TrialResult:
                 "success": self.success, "failure_reason": self.failure_reason,
                 "harvest_time_s": self.harvest_time_s, "sim_time_s": self.sim_time_s,
                 "compute_time_s": self.compute_time_s, "steps": self.steps,
-                "search_time_s": self.search_time_s, "shift_sample": self.shift_sample}
+                "search_time_s": self.search_time_s, "shift_sample": self.shift_sample,
+                "calibration": self.calibration}
+
+
+PRETRAINED = "pretrained"
+"""How a shipped policy's evaluations are named: `<method>[pretrained]`, its own Table I row
+(the privilege label and method record follow the part before the bracket)."""
+
+
+def pretrained_name(method: str) -> str:
+    return f"{method}[{PRETRAINED}]"
 
 
 def trial_seed(scenario: Scenario, trial: int) -> int:
@@ -121,6 +133,7 @@ def run_trial(env, controller: Controller, scenario: Scenario, trial: int,
     search = getattr(controller, "search_time", None)
     search_s = None if search is None else float(search)
     drawn = getattr(base, "shift_sample", None) if getattr(base, "shift", None) else None
+    calibrated = getattr(base.observer, "calibration_record", None)
     return TrialResult(scenario_id=scenario.id, level=scenario.level, trial=trial,
                        success=int(success),
                        failure_reason=None if success else (info["failure_reason"] or "timeout"),
@@ -128,7 +141,8 @@ def run_trial(env, controller: Controller, scenario: Scenario, trial: int,
                        compute_time_s=float(base.compute_time) + max(0.0,
                                                                      act_time - (search_s or 0.0)),
                        steps=steps, search_time_s=search_s,
-                       shift_sample=None if drawn is None else drawn.to_dict())
+                       shift_sample=None if drawn is None else drawn.to_dict(),
+                       calibration=None if calibrated is None else calibrated())
 
 
 def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
@@ -155,7 +169,8 @@ def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
         run_id=run_id, detector=detector if camera else None,
         weights=weights_hash(weights) if camera else None, suite_hash=suite_hash(scenarios),
         suite_split=suite_split(scenarios), shift=spec.name, shift_params=spec.params,
-        world_config=env.unwrapped.cfg.to_dict())
+        world_config=env.unwrapped.cfg.to_dict(),
+        calibrate=env.unwrapped.cfg.perception.label() if camera else "none")
     jobs = [(s, k) for s in scenarios for k in range(trials)]
     try:
         with _progress(progress, f"{method} · {perception}", len(jobs)) as advance:
@@ -217,14 +232,17 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
                      perception: str, run_ids: Sequence[int] = (),
                      baselines: Sequence[str] = (), detector: str | None = "color",
                      progress: bool = True,
-                     shift: ShiftSpec | Shift | str | Path | None = None) -> list[int]:
-    """Evaluate every finished run of `run_ids` and every baseline of `baselines` that has no
-    finished evaluation of its own on this suite yet — the same content (`suite_hash`),
-    perception, detector, trials per scene, domain `shift` (by name and distribution; None
-    for none), and its own world (a run's: the one it trained in; a baseline's: the
-    default) — and return the new evaluation ids. What is already evaluated is left alone,
-    so a sweep's Table I step (and the robustness benchmark) resumes like training does; an
-    evaluation killed half-way stays unfinished and is done again."""
+                     shift: ShiftSpec | Shift | str | Path | None = None,
+                     calibrate: str | None = None, pretrained: bool = False) -> list[int]:
+    """Evaluate every finished run of `run_ids`, every baseline of `baselines` and, with
+    `pretrained`, the policy shipped with the package, where it has no finished evaluation
+    of its own on this suite yet — the same content (`suite_hash`), perception, detector,
+    trials per scene, domain `shift` (by name and distribution; None for none), and its own
+    world (a run's: the one it trained in; a baseline's: the default; the shipped policy's:
+    the one it trained in) with the camera's self-calibration `calibrate` (None: the
+    world's own) — and return the new evaluation ids. What is already evaluated is left
+    alone, so a sweep's Table I step (and the robustness benchmark) resumes like training
+    does; an evaluation killed half-way stays unfinished and is done again."""
     from vgpa_cli.evaluation.perception import make_env
     from vgpa_cli.training.methods import BASELINE, method, run_label
 
@@ -238,13 +256,22 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     todo: list[tuple[str, Any, WorldConfig]] = []
     for b in baselines:
         method(b, BASELINE)  # an unknown name fails before anything runs
-        if (b, None, WorldConfig()) not in have:
-            todo.append((b, None, WorldConfig()))
+        world = WorldConfig().with_calibration(calibrate)
+        if (b, None, world) not in have:
+            todo.append((b, None, world))
     for run_id in run_ids:
         record = store.get_run(run_id)
-        world = WorldConfig.from_dict(record.world_config)
+        world = WorldConfig.from_dict(record.world_config).with_calibration(calibrate)
         if record.status == "FINISHED" and (run_label(record), run_id, world) not in have:
             todo.append((run_label(record), record, world))
+    if pretrained:
+        from vgpa_cli.agents.pretrained import load_pretrained
+
+        shipped = load_pretrained()
+        name = pretrained_name(shipped.method)
+        world = shipped.world.with_calibration(calibrate)
+        if (name, None, world) not in have:
+            todo.append((name, shipped, world))
     new: list[int] = []
     for world in dict.fromkeys(w for _, _, w in todo):  # one env per world, in order
         env = make_env(scenarios, perception, detector, world=world, shift=spec.shift)
@@ -252,14 +279,28 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
             for name, record, w in todo:
                 if w != world:
                     continue
-                controller = method(name if record is None else record.method).controller(record)
-                new.append(evaluate(controller, scenarios, trials, perception, store, name,
-                                    run_id=None if record is None else record.id,
+                is_run = record is not None and not hasattr(record, "controller")
+                new.append(evaluate(_controller(name, record), scenarios, trials, perception,
+                                    store, name, run_id=record.id if is_run else None,
                                     suite=str(suite), detector=detector, progress=progress,
                                     env=env, shift=spec))
         finally:
             env.close()
     return new
+
+
+def _controller(name: str, record):
+    """The controller of a baseline (record None), a run (its record) or the shipped policy
+    (its `Pretrained`, which makes its own)."""
+    from vgpa_cli.training.methods import method
+
+    if record is None:
+        return method(name).controller(None)
+    if hasattr(record, "controller"):
+        controller = record.controller()
+        controller.name = name
+        return controller
+    return method(record.method).controller(record)
 
 
 def _world_of(stored: dict[str, Any] | None) -> WorldConfig | None:

@@ -33,12 +33,12 @@ from vgpa_cli.reports.table1 import (
 from vgpa_cli.sim.shift import BUILT_IN
 
 COLUMNS = ["suite", "suite_path", "method", "privileged", "perception", "detector", "weights",
-           "world", "shift", "runs", "trials", "successes", "success_rate", "ci_low", "ci_high",
+           "world", "calibrate", "shift", "runs", "trials", "successes", "success_rate", "ci_low", "ci_high",
            "seed_ci_low", "seed_ci_high", "unshifted_rate", "drop_points", "drop_runs",
            "drop_seed_ci_low", "drop_seed_ci_high"]
-ROW = ["method", "detector", "weights", "world"]
+ROW = ["method", "detector", "weights", "world", "calibrate"]
 """What a shifted row is compared by with its unshifted row (the suite and perception are
-fixed for the table)."""
+fixed for the table): a cup-calibrated row's drop is from its own unshifted row."""
 NONE = "none"
 
 NOTE = ("Success over every trial of the suite (all levels). Drop = the method's unshifted "
@@ -93,15 +93,17 @@ def robustness_table(trials: pd.DataFrame, suite_hash: str | None = None,
     table = pd.DataFrame(out, columns=COLUMNS)
     rank = {s: i for i, s in enumerate((NONE, *BUILT_IN))}
     table = table.assign(_s=[rank.get(s, len(rank)) for s in table["shift"]])
-    return (table.sort_values(["privileged", "method", "detector", "world", "_s", "shift"],
-                              kind="stable")
+    return (table.sort_values(["privileged", "method", "detector", "world", "calibrate", "_s",
+                               "shift"], kind="stable")
             .drop(columns=["_s"]).reset_index(drop=True))
 
 
 def _mine(t: pd.DataFrame, row: dict) -> pd.DataFrame:
-    """The trials of `row`'s method, world, detector and weights (every shift)."""
+    """The trials of `row`'s method, world, detector, weights and calibration (every
+    shift)."""
     return t[(t["method"] == row["method"]) & (t["world"] == row["world"])
-             & (t["detector"] == row["detector"]) & (t["weights"] == row["weights"])]
+             & (t["detector"] == row["detector"]) & (t["weights"] == row["weights"])
+             & (t["calibrate"] == row["calibrate"])]
 
 
 def _paired_unshifted(t: pd.DataFrame, row: dict, pooled: float) -> float:

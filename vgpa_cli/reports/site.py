@@ -44,7 +44,7 @@ INDEX = "index.html"
 PAGES = "pages"
 """The folder (under OUT) of the run and suite pages."""
 KEY_ATTRS = ["suite", "split", "suite_path", "method", "privileged", "perception", "detector",
-             "weights", "shift", "world", "level", "trials", "successes"]
+             "weights", "shift", "world", "calibrate", "level", "trials", "successes"]
 """The columns of `table1.csv` every HTML row of Table I carries as `data-*` attributes."""
 FIGURES = ((FIG2, "Fig. 2 — VGPA vs HAC: validation success, mean and 95 % CI over seeds"),
            (FIG3, "Fig. 3 — ablations of vision guidance (NO-VG) and PAES (NO-PAES)"))

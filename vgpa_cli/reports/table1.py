@@ -1,11 +1,15 @@
 """Table I: success rate (with its 95 % interval) and mean harvest time per method × level.
 
 What a row is (DESIGN §6): one method × perception × suite × detector (and weights) × shift
-× world. Rows of different suites, detectors, weights, shifts or worlds are never pooled:
+× world × camera calibration. Rows of different suites, detectors, weights, shifts, worlds
+or calibrations are never pooled:
 - the suite is known by its content (`suite_hash`): a regenerated suite is a new suite, and an
   evaluation on the training suite never stands in for one on the held-out suite;
 - a shifted evaluation never enters its method's unshifted row;
-- the world is the `WorldConfig` the evaluation ran in (`default`, or a short hash).
+- the world is the `WorldConfig` the evaluation ran in (`default`, or a short hash), its
+  perception switches apart: the camera's self-calibration (`evaluations.calibrate`,
+  `perception.calibrate`) is a key of its own, named after the method when it is not
+  `none` (`scripted-push [calibrate cup]`).
 An evaluation written before schema 2 has no content hash: its suite is known only by its
 folder (`unhashed`), and it never pools with hashed evaluations of the same folder.
 
@@ -38,22 +42,26 @@ from pathlib import Path
 
 import pandas as pd
 
-from vgpa_cli.config import WorldConfig
+from vgpa_cli.config import PerceptionConfig, WorldConfig
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.suites import HELD_OUT, short
 from vgpa_cli.training.methods import is_privileged
 
 Z95 = 1.959963984540054
-KEY = ["suite_key", "method", "perception", "detector", "weights", "shift_key", "world"]
+KEY = ["suite_key", "method", "perception", "detector", "weights", "shift_key", "world",
+       "calibrate"]
 """What one row of Table I is (with the level); rows of different keys are never pooled.
 `shift_key` is the shift's name and the digest of its ranges (`evaluation.shifts`)."""
-SHOWN_KEY = ["method", "perception", "detector", "weights", "shift", "world"]
+SHOWN_KEY = ["method", "perception", "detector", "weights", "shift", "world", "calibrate"]
 """The same within one suite, in the table's own columns (a shown shift name is unique per
 `shift_key`)."""
 COLUMNS = ["suite", "split", "suite_path", "method", "privileged", "perception", "detector",
-           "weights", "shift", "world", "level", "trials", "successes", "success_rate",
+           "weights", "shift", "world", "calibrate", "level", "trials", "successes", "success_rate",
            "ci_low", "ci_high", "runs", "seed_ci_low", "seed_ci_high", "mean_harvest_time_s",
            "mean_search_time_s"]
+NO_CALIBRATION = "none"
+"""`evaluations.calibrate` of an evaluation without self-calibration (and of every one
+written before schema 4)."""
 UNHASHED = "unhashed"
 """The `suite` of an evaluation written before schema 2 (its content was not recorded)."""
 
@@ -80,12 +88,15 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
 # ---------------------------------------------------------------------------- the row key
 def world_label(world_config) -> str:
     """`default` for the default world (and for a schema-1 evaluation, which ran in it),
-    else the first 8 hex digits of the SHA-256 of the world's canonical JSON."""
+    else the first 8 hex digits of the SHA-256 of the world's canonical JSON. The perception
+    switches are not part of it (the calibration is a key of its own), and the hash is of
+    the world without them, as before they existed, so a stored world keeps its label."""
     data = json.loads(world_config) if isinstance(world_config, str) else world_config
     try:
         world = WorldConfig.from_dict(data or {})
     except Exception:  # noqa: BLE001 - a world of other code: keep it apart, by its text
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:8]
+    world = dataclasses.replace(world, perception=PerceptionConfig())
     if world == WorldConfig():
         return "default"
     # a world that differs only in the push's sub-goal is named by it (issue 20)
@@ -93,7 +104,9 @@ def world_label(world_config) -> str:
     if world.task.push_goal != base.task.push_goal and dataclasses.replace(
             world, task=dataclasses.replace(world.task, push_goal=base.task.push_goal)) == base:
         return f"push_goal={world.task.push_goal}"
-    text = json.dumps(world.to_dict(), sort_keys=True, default=str)
+    fields = world.to_dict()
+    del fields["perception"]
+    text = json.dumps(fields, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:8]
 
 
@@ -122,6 +135,7 @@ def keyed(trials: pd.DataFrame) -> pd.DataFrame:
     worlds = col("world_config", "")
     labels = {w: world_label(w or None) for w in set(worlds)}
     t["world"] = [labels[w] for w in worlds]
+    t["calibrate"] = col("calibrate", NO_CALIBRATION).replace("", NO_CALIBRATION)
     t["privileged"] = [is_privileged(m) for m in t["method"]]
     return t
 
@@ -194,7 +208,8 @@ def level_summary(trials: pd.DataFrame) -> pd.DataFrame:
             search = sub["search_time_s"].dropna() if "search_time_s" in sub else ()
             rows.append({**{c: first[c] for c in ("suite", "split", "suite_path", "method",
                                                   "privileged", "perception", "detector",
-                                                  "weights", "shift", "world", "suite_key")},
+                                                  "weights", "shift", "world", "calibrate",
+                                                  "suite_key")},
                          "level": level, "trials": n, "successes": k, "success_rate": k / n,
                          "ci_low": lo, "ci_high": hi, "runs": runs, "seed_ci_low": s_lo,
                          "seed_ci_high": s_hi,
@@ -238,7 +253,11 @@ def seconds_text(x: float) -> str:
 
 
 def method_label(r) -> str:
-    return f"{r.method} (privileged)" if r.privileged else str(r.method)
+    """The method, "(privileged)" for the oracle, and its camera calibration when it is not
+    the default: `scripted-push [calibrate cup]`."""
+    name = f"{r.method} (privileged)" if r.privileged else str(r.method)
+    calibrate = getattr(r, "calibrate", NO_CALIBRATION) or NO_CALIBRATION
+    return name if calibrate == NO_CALIBRATION else f"{name} [calibrate {calibrate}]"
 
 
 def detector_label(r) -> str:

@@ -28,7 +28,11 @@ class Gripper:
     target_pitch: float
 
 
-def build_gripper(client, cfg: GripperConfig, position, roll: float, pitch: float) -> Gripper:
+def cup_boxes(cfg: GripperConfig) -> list[tuple[tuple[float, float, float],
+                                                  tuple[float, float, float], float]]:
+    """The cup's pieces in its own frame (origin at the end-effector point, z up the axis):
+    (half extents, centre, yaw about z) of each wall box and of the floor. The body is built
+    of exactly these, and self-calibration registers the camera against exactly these."""
     n = cfg.wall_pieces
     wall_t = cfg.outer_radius - cfg.cavity_radius
     r_mid = cfg.cavity_radius + wall_t / 2.0
@@ -37,18 +41,23 @@ def build_gripper(client, cfg: GripperConfig, position, roll: float, pitch: floa
     bottom = -(cfg.height - cfg.ee_below_rim)
     wall_hz = cfg.height / 2.0
     wall_cz = bottom + wall_hz
-    shapes, half_extents, positions, orientations = [], [], [], []
+    out = []
     for k in range(n):
         a = 2.0 * math.pi * k / n
-        shapes.append(client.GEOM_BOX)
-        half_extents.append([wall_t / 2.0, half_len, wall_hz])
-        positions.append([r_mid * math.cos(a), r_mid * math.sin(a), wall_cz])
-        orientations.append(client.getQuaternionFromEuler([0.0, 0.0, a]))
+        out.append(((wall_t / 2.0, half_len, wall_hz),
+                    (r_mid * math.cos(a), r_mid * math.sin(a), wall_cz), a))
     floor_hz = cfg.floor_thickness / 2.0
-    shapes.append(client.GEOM_BOX)
-    half_extents.append([cfg.cavity_radius, cfg.cavity_radius, floor_hz])
-    positions.append([0.0, 0.0, bottom + floor_hz])
-    orientations.append([0.0, 0.0, 0.0, 1.0])
+    out.append(((cfg.cavity_radius, cfg.cavity_radius, floor_hz),
+                (0.0, 0.0, bottom + floor_hz), 0.0))
+    return out
+
+
+def build_gripper(client, cfg: GripperConfig, position, roll: float, pitch: float) -> Gripper:
+    pieces = cup_boxes(cfg)
+    shapes = [client.GEOM_BOX] * len(pieces)
+    half_extents = [list(h) for h, _, _ in pieces]
+    positions = [list(c) for _, c, _ in pieces]
+    orientations = [client.getQuaternionFromEuler([0.0, 0.0, a]) for _, _, a in pieces]
     col = client.createCollisionShapeArray(
         shapeTypes=shapes, halfExtents=half_extents,
         collisionFramePositions=positions, collisionFrameOrientations=orientations,

@@ -21,11 +21,11 @@ from vgpa_cli.sim.bullet import make_client
 from vgpa_cli.sim.camera import CameraPose, CameraShift, Frame, camera_pose_for, render
 from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle, stem_reaction
 from vgpa_cli.sim.gripper import (
-    Gripper, build_gripper, cup_axis, drive, in_cavity,
+    Gripper, build_gripper, cup_axis, cup_boxes, drive, in_cavity,
 )
 from vgpa_cli.sim.outcome import FAILURE_REASONS, Outcome, judge
 
-__all__ = ["World", "WorldState", "FruitState", "Outcome", "FAILURE_REASONS"]
+__all__ = ["World", "WorldState", "FruitState", "KnownBox", "Outcome", "FAILURE_REASONS"]
 
 
 @dataclass(slots=True)
@@ -60,6 +60,21 @@ class WorldState:
     @property
     def fruits(self) -> tuple[FruitState, ...]:
         return (self.target, *self.obstacles)
+
+
+@dataclass(frozen=True)
+class KnownBox:
+    """A box of the world whose pose the robot knows without looking: a piece of its own cup
+    (the arm's kinematics) or the gutter (fixed structure, where it was built)."""
+
+    centre: np.ndarray
+    """(3,), world frame (m)."""
+    rotation: np.ndarray
+    """3×3: the box's axes in the world, as columns."""
+    half_extents: np.ndarray
+    """(3,), along the box's own axes (m)."""
+    part: str
+    """`cup` or `gutter`."""
 
 
 _NEAR_MARGIN = 0.05
@@ -383,6 +398,25 @@ class World:
         pose = CameraPose(eye=tuple(t + np.array([0.32, 0.0, -0.05])),
                           target=tuple(t + np.array([0.0, 0.0, -0.04])))
         return render(self.client, self.cfg.camera, pose)
+
+    def known_boxes(self) -> list[KnownBox]:
+        """The cup's pieces at its current pose (what the arm's kinematics report) and the
+        gutter: the geometry the camera can calibrate itself against."""
+        assert self.gripper is not None
+        c = self.client
+        out = []
+        pos, orn = c.getBasePositionAndOrientation(self._gripper_uid)
+        rot = np.asarray(c.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+        for half, centre, yaw in cup_boxes(self.cfg.gripper):
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            local = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+            out.append(KnownBox(np.asarray(pos) + rot @ np.asarray(centre), rot @ local,
+                                np.asarray(half, dtype=float), "cup"))
+        pos, orn = c.getBasePositionAndOrientation(self.gutter)
+        rot = np.asarray(c.getMatrixFromQuaternion(orn), dtype=float).reshape(3, 3)
+        out.append(KnownBox(np.asarray(pos, dtype=float), rot,
+                            np.asarray(self.cfg.gutter.half_extents, dtype=float), "gutter"))
+        return out
 
     def fruit_uid_labels(self) -> dict[int, str]:
         """Body uid → 'ripe' / 'unripe', for the segmentation-mask detector."""
