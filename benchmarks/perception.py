@@ -3,15 +3,23 @@
 For every scenario of DIR/train and DIR/test (as `vgpa scenarios gen --out DIR` writes them)
 the camera observer perceives the scene at rest, then after each of `--pushes` random gripper
 pushes (the cup driven up into the cluster at a random offset and swept sideways: the cup in
-view, fruit displaced) and again after the cup drew back (fruit swinging). Each frame is
-scored against the simulator:
+view, fruit displaced) and again after the cup drew back (fruit swinging). The observer
+perceives every control step in between, as it does in the harvest env (its memory of what
+the cup hides is only as good as its last look); those frames are not scored. Each scored
+frame is scored against the simulator:
 
 - recall: detected fruit / fruit with ≥ 20 % of their silhouette visible (segmentation mask);
 - precision: detections matching a true fruit of their class (within 20 mm) / detections;
 - mean / p95 3-D error of matched detections (mm);
-- target_found / target_error_mm: frames with a target estimate, and its mean distance from
-  the true target with no match gate (what a policy is handed; a knocked camera moves every
-  estimate by about the knock, past the 20 mm gate that recall uses);
+- target_found: frames in which the target the observer hands the policy — detected in the
+  frame, or remembered, or carried by the cup that swallowed it — lies within the 20 mm gate
+  recall uses of the true target (by level in `target_found_by_level`);
+- target_detected: frames in which this frame's detections hold the target (issue 15 called
+  this target_found), also among frames where it is ≥ 20 % visible
+  (`target_detected_visible`) and by level among those (`target_recall_by_level`): a target
+  inside the cup or behind its wall is in no image, and no detector finds it;
+- target_error_mm: the detected target's mean distance from the true target with no match
+  gate (a knocked camera moves every estimate by about the knock, past the 20 mm gate);
 - vg_accuracy: frames where the observer's vision-guided option (push iff an obstacle centre
   is in the ROI) equals the one from ground truth;
 - ms_per_frame: detection + localisation (+ ROI) per frame; rendering is timed apart.
@@ -31,9 +39,13 @@ unshifted pass always runs first: the targets, the noise model and the top-level
 its own; `by_shift` holds each pass's recall, precision, 3-D error and VG accuracy and the
 markdown table beside `--out` (same name, `.md`) sets them side by side.
 
+With `--calibrate cup` the camera calibrates itself from the cup at each scene's first frame
+(`perception.calibrate`, issue 27), as `vgpa eval --calibrate cup` does: under
+`--shift camera-pose` that is what puts the knocked camera's fruit back where they are.
+
     python benchmarks/perception.py --suite scenarios [--detector color|mask|yolo]
         [--weights FILE] [--out reports/perception.json] [--pushes 2] [--split both|train|test]
-        [--shift camera-pose,depth-noise,lighting]
+        [--shift camera-pose,depth-noise,lighting] [--calibrate none|cup]
         [--noise-out FILE] [--noise-split train|test|both]
 """
 
@@ -51,7 +63,7 @@ import numpy as np
 from rich.progress import track as progress
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.config import WorldConfig
+from vgpa_cli.config import CALIBRATIONS, WorldConfig
 from vgpa_cli.envs.observers import CameraObserver
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.protocol import trial_seed
@@ -66,7 +78,8 @@ from vgpa_cli.sim.world import World
 MIN_VISIBLE = 0.2
 MATCH_GATE = 0.020
 TARGETS = {"recall": (">=", 0.98), "mean_error_mm": ("<=", 5.0), "p95_error_mm": ("<=", 10.0),
-           "vg_accuracy": (">=", 0.98), "ms_per_frame": ("<=", 10.0)}
+           "vg_accuracy": (">=", 0.98), "vg_accuracy_pushed": (">=", 0.97),
+           "target_found": (">=", 0.98), "ms_per_frame": ("<=", 10.0)}
 
 
 def match(truth: list[tuple[np.ndarray, str]], ests: list[tuple[np.ndarray, str]]
@@ -123,6 +136,9 @@ def main() -> None:
                     help="which measured split the noise model is fitted on (default train: "
                          "training never sees the test suite; a model fitted on test scenes "
                          "is for comparing detectors, never for training)")
+    ap.add_argument("--calibrate", default="none", choices=list(CALIBRATIONS),
+                    help="the camera's self-calibration (perception.calibrate): none, or cup "
+                         "(from the cup and the gutter at each scene's first frame)")
     ap.add_argument("--shift", action="append", default=[],
                     help="also measure under this domain shift (a name or a TOML file; "
                          "repeat, or a comma list), e.g. camera-pose,depth-noise,lighting")
@@ -153,7 +169,7 @@ def run(args: argparse.Namespace) -> None:
         scenarios = scenarios[: args.limit]
     shifts = [load_shift(name) for spec in getattr(args, "shift", []) for name in
               str(spec).split(",") if name.strip() and name.strip() != NO_SHIFT]
-    cfg = WorldConfig()
+    cfg = WorldConfig().with_calibration(getattr(args, "calibrate", "none"))
     world = World(cfg)
     detector = make_detector(args.detector, world=world, weights=args.weights)
     result, records = measure(world, detector, scenarios, args, None, split_of)
@@ -181,7 +197,7 @@ def run(args: argparse.Namespace) -> None:
         "code": _git_version(), "date": time.strftime("%Y-%m-%d")})
     model.save(args.noise_out)
     for k in ("recall", "precision", "mean_error_mm", "p95_error_mm", "vg_accuracy",
-              "ms_per_frame"):
+              "vg_accuracy_pushed", "target_found", "target_detected", "ms_per_frame"):
         flag = "" if k not in TARGETS else ("  ok" if result["targets_met"][k] else "  MISSED")
         print(f"{k:>16}: {result[k]}{flag}")
     print(f"{'render ms':>16}: {result['render_ms_per_frame']} (excluded)  "
@@ -192,7 +208,8 @@ def run(args: argparse.Namespace) -> None:
 
 
 SUMMARY = ("frames", "recall", "precision", "mean_error_mm", "p95_error_mm", "target_found",
-           "target_error_mm", "vg_accuracy", "ms_per_frame")
+           "target_detected", "target_error_mm", "vg_accuracy", "vg_accuracy_pushed",
+           "ms_per_frame")
 
 
 def _summary(result: dict) -> dict:
@@ -204,16 +221,20 @@ def shift_table(by_shift: dict[str, dict], detector: str, scenes: int) -> str:
     lines = [f"Perception under domain shift ({detector} detector, {scenes} scenes; "
              "ms on a shared 2-core machine: noisy)", "",
              "| shift | frames | recall | precision | mean 3-D error (mm) | p95 (mm) | "
-             "target found | target error (mm) | VG accuracy | ms/frame |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "target found | target detected | target error (mm) | VG accuracy | "
+             "VG accuracy (pushed) | ms/frame |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in by_shift.items():
         lines.append(f"| {name} | {r['frames']} | {r['recall']:.3f} | {r['precision']:.3f} | "
                      f"{r['mean_error_mm']:.2f} | {r['p95_error_mm']:.2f} | "
-                     f"{r['target_found']:.3f} | {r['target_error_mm']:.2f} | "
-                     f"{r['vg_accuracy']:.3f} | {r['ms_per_frame']:.1f} |")
+                     f"{r['target_found']:.3f} | {r['target_detected']:.3f} | "
+                     f"{r['target_error_mm']:.2f} | {r['vg_accuracy']:.3f} | "
+                     f"{r['vg_accuracy_pushed']:.3f} | {r['ms_per_frame']:.1f} |")
     lines += ["", "recall and the 3-D errors count a detection within 20 mm of a fruit of its "
-              "class; target error: the perceived target's distance from the true one in "
-              "every frame it was found, ungated."]
+              "class; target found: the target handed to the policy (detected, remembered or "
+              "carried by the cup) within 20 mm of the true one; target detected: in the "
+              "frame's own detections; target error: the detected target's distance from the "
+              "true one, ungated."]
     return "\n".join(lines) + "\n"
 
 
@@ -235,6 +256,8 @@ def measure(world: World, detector, scenarios, args: argparse.Namespace, shift: 
     vg_kind = {"rest": [0, 0], "pushed": [0, 0], "withdrawn": [0, 0]}
     rng = np.random.default_rng(args.seed)
     label = args.detector if shift is None else f"{args.detector}, {shift.name}"
+    target_handed = 0
+    level_counts: dict[str, list[int]] = {}  # level → [frames, found, visible, detected]
     for s in progress(scenarios, description=f"perception ({label})"):
         if shift is None:
             world.load(s)
@@ -250,6 +273,7 @@ def measure(world: World, detector, scenarios, args: argparse.Namespace, shift: 
         for kind, moves in sequence:
             for a in moves:
                 world.step(a)
+                obs.perceive(world, world.state())  # as the env does: every control step
             if kind == "withdrawn":
                 world.settle(0.3)
             state = world.state()
@@ -289,9 +313,17 @@ def measure(world: World, detector, scenarios, args: argparse.Namespace, shift: 
                                 "error": None if err is None else [float(v) for v in err]})
             n_est += len(ests)
             n_correct += len(m)
-            if fp.target is not None:  # what the policy is handed, with no match gate
+            if fp.target is not None:  # this frame's detection, with no match gate
                 target_err.append(float(np.linalg.norm(fp.target.position
                                                        - state.target.position)) * 1e3)
+            handed = float(np.linalg.norm(perceived.target - state.target.position)) < MATCH_GATE
+            target_handed += handed
+            lv = level_counts.setdefault(s.level, [0, 0, 0, 0])
+            lv[0] += 1
+            lv[1] += handed
+            if vis_mask[0] >= MIN_VISIBLE:
+                lv[2] += 1
+                lv[3] += fp.target is not None
             true_vg = vision_guided_option(state.target.position,
                                            [o.position for o in state.obstacles], cfg.task)
             agree = vision_guided_option(perceived.target, perceived.obstacles, cfg.task) == true_vg
@@ -315,7 +347,14 @@ def measure(world: World, detector, scenarios, args: argparse.Namespace, shift: 
         "scenarios": len(scenarios),
         "fruit_visible_20pct": visible,
         "max_error_mm": round(float(err.max()), 3),
-        "target_found": round(len(target_err) / max(frames, 1), 4),
+        "target_found": round(target_handed / max(frames, 1), 4),
+        "target_detected": round(len(target_err) / max(frames, 1), 4),
+        "target_detected_visible": round(sum(v[3] for v in level_counts.values())
+                                         / max(sum(v[2] for v in level_counts.values()), 1), 4),
+        "target_found_by_level": {k: round(v[1] / max(v[0], 1), 4)
+                                  for k, v in level_counts.items()},
+        "target_recall_by_level": {k: round(v[3] / max(v[2], 1), 4)
+                                   for k, v in level_counts.items()},
         "target_error_mm": round(float(np.mean(target_err)) if target_err else float("nan"), 3),
         "p95_ms_per_frame": round(float(np.percentile(det_ms, 95)), 3),
         "render_ms_per_frame": round(float(np.mean(render_ms)), 3),
@@ -323,6 +362,8 @@ def measure(world: World, detector, scenarios, args: argparse.Namespace, shift: 
         "level_accuracy_at_rest": round(level_ok / max(len(scenarios), 1), 4),
         "recall_by_frame": {k: round(v[1] / max(v[0], 1), 4) for k, v in by_kind.items()},
         "vg_accuracy_by_frame": {k: round(v[1] / max(v[0], 1), 4) for k, v in vg_kind.items()},
+        "vg_accuracy_pushed": round(vg_kind["pushed"][1] / max(vg_kind["pushed"][0], 1), 4),
+        "calibrate": cfg.perception.label(),
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
         "note": "ms on a shared 2-core machine: noisy; rendering excluded from ms_per_frame",
     }

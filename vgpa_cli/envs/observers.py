@@ -19,7 +19,9 @@ from vgpa_cli.errors import VgpaError
 from vgpa_cli.perception.detectors import Detector, make_detector
 from vgpa_cli.perception.extrinsics import Calibration, calibrate
 from vgpa_cli.perception.noise import NoiseModel
-from vgpa_cli.perception.pipeline import FramePerception, LocaliseConfig, perceive_frame, track
+from vgpa_cli.perception.pipeline import (
+    Cup, FramePerception, LocaliseConfig, in_cup, perceive_frame, track,
+)
 from vgpa_cli.perception.visibility import ray_visibility
 from vgpa_cli.sim.camera import Frame
 from vgpa_cli.sim.world import World, WorldState
@@ -117,7 +119,8 @@ class CameraObserver:
 
     Renders the camera every `every` control steps and in between keeps the last estimate.
     A target not detected keeps its last estimate (before the first sighting: the point the
-    camera is aimed at, which is all the robot knows); an obstacle not detected is kept while
+    camera is aimed at, which is all the robot knows), moved where the cup's wall carried it
+    when it is in the cup; an obstacle not detected is kept while it is in the cup or
     something nearer covers where it was (`pipeline.track`). `compute_time` counts detection
     and localisation only; rendering stands in for the camera's exposure and is timed apart
     in `render_time`.
@@ -150,6 +153,8 @@ class CameraObserver:
         self.view: tuple[float, ...] | None = None
         """The view every frame is back-projected through: the last good calibration's."""
         self.refits = self.refits_failed = 0
+        self._cup: Cup | None = None
+        """The cup at the last rendered frame (`pipeline.in_cup`)."""
 
     def reset(self, world: World, rng: np.random.Generator) -> None:
         if isinstance(self._spec, str) and self.detector is None:
@@ -162,6 +167,7 @@ class CameraObserver:
         self.calibration = None
         self.view = None
         self.refits = self.refits_failed = 0
+        self._cup = None
 
     def perceive(self, world: World, state: WorldState) -> Perceived:
         if self.last is not None and self.steps % self.every != 0:
@@ -182,15 +188,19 @@ class CameraObserver:
         prev_target = None if self.last is None else self.last.target
         fp = perceive_frame(frame, self.detector, world.cfg.task, previous_target=prev_target)
         t1 = time.perf_counter()
+        sizes = LocaliseConfig().radius
+        cup = Cup.of(state.ee, state.axis, world.cfg.gripper)
         if fp.target is not None:
             target = fp.target.position
-        elif prev_target is not None:
-            target = prev_target
+        elif prev_target is not None:  # unseen: where it was, or where the cup carried it
+            carried = in_cup(prev_target, sizes["ripe"], cup, self._cup)
+            target = prev_target if carried is None else carried
         else:
             target = np.asarray(world.camera_pose().target, dtype=float)
         previous = [] if self.last is None else self.last.obstacles
         obstacles = track(previous, [o.position for o in fp.obstacles], frame,
-                          LocaliseConfig().radius["unripe"])
+                          sizes["unripe"], cup=cup, cup_before=self._cup)
+        self._cup = cup
         self.last_frame = fp
         self.last = Perceived(target=target, obstacles=obstacles,
                               compute_time=spent + fp.timings["total_s"]

@@ -6,8 +6,10 @@ that surface (sphere fit, or the nearest visible point pushed back along its ray
 radius), merge pieces of one fruit split by an occluder, pick the target (the ripe fruit),
 and reason about occlusion: the obstacles in the ROI, the vision-guided option and an
 occlusion level. `track` carries estimates across frames for an observer: a target that is
-not seen keeps its last estimate, and an obstacle that is not seen is kept while something
-nearer (the rising cup, another fruit) stands where it was.
+not seen keeps its last estimate, an obstacle that is not seen is kept while something
+nearer (the rising cup, another fruit) stands where it was, and a fruit last seen inside
+the cup's cavity is in the cup (`in_cup`): the robot knows where its cup is, and the wall
+carries what the cup swallowed.
 """
 
 from __future__ import annotations
@@ -206,11 +208,91 @@ def hidden_behind(point: np.ndarray, radius: float, frame: Frame, reach: float =
     return bool((seen < along - radius - margin).any())
 
 
+@dataclass(frozen=True)
+class Cup:
+    """The robot's own cup as the robot knows it: its pose from the arm's kinematics and its
+    cavity from its geometry (`GripperConfig`)."""
+
+    ee: np.ndarray
+    """The end-effector point, the cavity's centre (3,), world frame (m)."""
+    axis: np.ndarray
+    """The cup's axis, unit (3,)."""
+    cavity_radius: float
+    floor: float
+    """How far below `ee` along the axis the cavity's floor is (m)."""
+    rim: float
+    """How far above `ee` the rim is (m)."""
+    outer_radius: float
+    bottom: float
+    """How far below `ee` the cup's outside bottom is (m)."""
+
+    @classmethod
+    def of(cls, ee, axis, gripper) -> Cup:
+        """From the cup's pose and a `GripperConfig`."""
+        bottom = gripper.height - gripper.ee_below_rim
+        return cls(np.asarray(ee, dtype=float), np.asarray(axis, dtype=float),
+                   gripper.cavity_radius, bottom - gripper.floor_thickness,
+                   gripper.ee_below_rim, gripper.outer_radius, bottom)
+
+
+    def lateral(self, point: np.ndarray) -> tuple[float, np.ndarray]:
+        """(height along the axis above `ee`, the offset across it) of a point."""
+        rel = np.asarray(point, dtype=float) - self.ee
+        h = float(rel @ self.axis)
+        return h, rel - h * self.axis
+
+
+def in_cup(point: np.ndarray, radius: float, cup: Cup, before: Cup | None = None,
+           margin: float = 0.003) -> np.ndarray | None:
+    """Where a fruit of `radius` last seen at `point` is now if it is in the cup: its centre
+    lies in the cavity (up to `margin` beyond the wall, for a fruit seen as it went in) below
+    the rim, and it lay within the wall already at the cup's pose `before` (the last frame's):
+    a fruit enters only through the open top, so one the cup has since come at from the side
+    was pushed aside by the wall, not swallowed. It is where it was, unless the wall or the
+    floor has since carried it: then it is just inside them. None if it is not in the cup.
+    A camera in front of the cluster cannot see into a cup rising under it, so this is all it
+    can know of a fruit the cup swallowed, and it is a great deal more than where it last
+    saw it."""
+    h, lateral = cup.lateral(point)
+    dist = float(np.linalg.norm(lateral))
+    if not (dist < cup.cavity_radius + margin and -cup.floor <= h <= cup.rim):
+        return None
+    if before is not None and float(np.linalg.norm(before.lateral(point)[1])) >= \
+            before.cavity_radius + margin:
+        return None
+    room = max(cup.cavity_radius - radius, 0.0)
+    if dist > room:
+        lateral = lateral * (room / dist)
+    h = max(h, -cup.floor + radius)
+    return cup.ee + h * cup.axis + lateral
+
+
+def pushed_by_cup(point: np.ndarray, radius: float, cup: Cup) -> np.ndarray | None:
+    """Where a fruit of `radius` last seen at `point` is now if the cup's wall has come
+    where it was (and it is not in the cup, `in_cup`): it cannot be inside the wall, so it
+    has been pushed out, and the least it can have moved is to just outside the wall,
+    straight away from the axis. None when the cup does not overlap it."""
+    h, lateral = cup.lateral(point)
+    dist = float(np.linalg.norm(lateral))
+    clear = cup.outer_radius + radius
+    if dist >= clear or not -cup.bottom <= h <= cup.rim:
+        return None
+    way = lateral / dist if dist > 1e-6 else np.cross(cup.axis, [0.0, 0.0, 1.0])
+    if np.linalg.norm(way) < 1e-6:  # the cup upright and the fruit on its axis: no way out
+        return None
+    way = way / np.linalg.norm(way)
+    return cup.ee + h * cup.axis + clear * way
+
+
 def track(previous: list[np.ndarray], seen: list[np.ndarray], frame: Frame, radius: float,
-          gate: float = 0.02, reach: float = 0.03) -> list[np.ndarray]:
+          gate: float = 0.02, reach: float = 0.03, cup: Cup | None = None,
+          cup_before: Cup | None = None) -> list[np.ndarray]:
     """Obstacles now: every one seen, plus each earlier one that is not seen again but that
-    something nearer may hide — within `reach` of where it was, since the cup that hides a
-    fruit is usually also pushing it — so it is most likely still there.
+    is in the cup (`in_cup`: moved to where the cup's wall has carried it), or that —
+    pushed out of the wall's way first if the cup now stands where it was
+    (`pushed_by_cup`) — something nearer may hide — within `reach` of where it was, since the cup that hides a
+    fruit is usually also pushing it — so it is most likely still there. `cup_before` is the
+    cup at the last frame (`in_cup`).
 
     An earlier obstacle is seen again when a detection lies within `gate` (m) of it, or, one
     to one and nearest first, when a detection no earlier obstacle explains lies within
@@ -226,6 +308,15 @@ def track(previous: list[np.ndarray], seen: list[np.ndarray], frame: Frame, radi
             found.add(i)
             fresh.discard(j)
     for i, p in enumerate(prev):
-        if i not in found and hidden_behind(p, radius, frame, reach):
+        if i in found:
+            continue
+        swallowed = None if cup is None else in_cup(p, radius, cup, cup_before)
+        if swallowed is not None:
+            out.append(swallowed)
+            continue
+        pushed = None if cup is None else pushed_by_cup(p, radius, cup)
+        if pushed is not None:
+            p = pushed  # then kept only if it may be hidden there, as any other
+        if hidden_behind(p, radius, frame, reach):
             out.append(p)
     return out
