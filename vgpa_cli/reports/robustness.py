@@ -92,10 +92,11 @@ def robustness_table(trials: pd.DataFrame, suite_hash: str | None = None,
                     "drop_runs": drop_runs, "drop_seed_ci_low": lo, "drop_seed_ci_high": hi})
     table = pd.DataFrame(out, columns=COLUMNS)
     rank = {s: i for i, s in enumerate((NONE, *BUILT_IN))}
-    table = table.assign(_s=[rank.get(s, len(rank)) for s in table["shift"]])
-    return (table.sort_values(["privileged", "method", "detector", "world", "calibrate", "_s",
-                               "shift"], kind="stable")
-            .drop(columns=["_s"]).reset_index(drop=True))
+    table = table.assign(_s=[rank.get(s, len(rank)) for s in table["shift"]],
+                         _c=table["calibrate"] != "none")  # the uncalibrated row first
+    return (table.sort_values(["privileged", "method", "detector", "world", "_c", "calibrate",
+                               "_s", "shift"], kind="stable")
+            .drop(columns=["_s", "_c"]).reset_index(drop=True))
 
 
 def _mine(t: pd.DataFrame, row: dict) -> pd.DataFrame:
