@@ -94,6 +94,29 @@ def test_the_observer_calibrates_once_and_records_a_fallback():
         env.close()
 
 
+def test_calibrate_every_refits_and_a_failed_refit_keeps_the_last_good_view():
+    cfg = WorldConfig(perception=PerceptionConfig(calibrate="cup", calibrate_every=2))
+    obs = CameraObserver()
+    env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle()])],
+                               world_config=cfg, observer=obs)
+    try:
+        env.reset(seed=0)
+        good = obs.view
+        for _ in range(2):
+            env.step(np.zeros(5, dtype=np.float32))
+        assert obs.calibration_record()["refits"] == 1  # at step 2 (the reset's frame is 0)
+        w = env.world  # the arm takes the cup down out of the image
+        w.client.resetBasePositionAndOrientation(w.gripper.uid, [0.0, 0.0, 0.70], [0, 0, 0, 1])
+        w.gripper.target_position = np.array([0.0, 0.0, 0.70])
+        for _ in range(2):
+            env.step(np.zeros(5, dtype=np.float32))
+        rec = obs.calibration_record()
+        assert rec["ok"] and rec["refits"] == 2 and rec["refits_failed"] == 1
+        assert obs.view is not None and pose_error(obs.view, good)[0] < 0.01
+    finally:
+        env.close()
+
+
 def test_calibrate_is_a_checked_world_key():
     assert WorldConfig.from_dict({"perception": {"calibrate": "cup"}}).perception.label() == "cup"
     assert PerceptionConfig("cup", 50).label() == "cup/every 50"
