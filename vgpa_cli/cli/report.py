@@ -36,7 +36,8 @@ def report_command(
     training-curve PNG per run (and with --html the results page, OUT/index.html).
 
     A Table I row is one method × perception × suite × detector (and weights) × shift ×
-    world, per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
+    world × camera calibration (named after the method when not none: `scripted-push
+    [calibrate cup]`), per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
     harvest time of the successful trials, from the latest finished evaluation of each key
     and run. Suites are known by their content: a regenerated suite is a new suite, and rows
     of different suites, detectors or shifts are never pooled. Fig. 2, Fig. 3 and the

@@ -3,21 +3,23 @@
 The cup's pose is known from the arm's kinematics and the gutter is fixed structure whose
 pose is known as built (`World.known_boxes`): both are exact unions of boxes. The frame's
 depth pixels are back-projected through the view the robot believes in (`Frame.view`, the
-nominal calibration) and registered against that geometry by point-to-plane ICP:
-Gauss–Newton on the signed distance of each point to the nearest box surface, with a
-Cauchy loss (iteratively reweighted) whose scale shrinks as the fit converges, so fruit,
-stems and depth noise count for little. Closest points are exact and analytic (a clamp in
-each box's frame), not a sampled model, so a point on a face has a zero residual at the
-true pose whatever the sampling would have been.
+nominal calibration), and those near either part are registered against the faces of those
+boxes the camera can see, in three stages:
 
-The gutter's underside and front face fix the three rotations and the two translations
-across the gutter; only the cup fixes the translation along it. So a fit needs the cup in
-view: without it, or when the fit is poor, the nominal view is kept and the reason said
-(`Calibration.reason`, a fixed set `FAILURES`).
+1. the gutter's underside and front face are found as the two largest planes among its
+   points (RANSAC) and turned and moved onto their faces: the three rotations and the two
+   translations across the gutter, with no point correspondences, which a knock of
+   several centimetres confuses;
+2. the cup's points fix the one translation the gutter leaves open, along it;
+3. all points refine all six directions: Gauss–Newton on each point's distance to its
+   nearest visible face (exact and analytic: a clamp in the face's frame, not a sampled
+   model), a Cauchy loss whose scale shrinks as the fit converges (fruit, stems and depth
+   noise count for little), each step inside a trust region.
 
-The result is a rigid motion T of the world that carries each point back-projected through
-the nominal view to where it really is; the corrected view is V·T⁻¹, and every
-back-projection after it goes through that view.
+Without the cup in view, or when the fit is poor, the nominal view is kept and the reason
+said (`Calibration.reason`, one of `FAILURES`). The result is a rigid motion T of the world
+that carries each point back-projected through the nominal view to where it really is; the
+corrected view is V·T⁻¹, and every back-projection after it goes through that view.
 
 Why numpy and not Open3D: `open3d-cpu` installs from PyPI here (a 105 MB wheel, 321 MB
 unpacked, and it pulls dash, flask and ipywidgets), and its point-to-plane ICP wants a
@@ -55,10 +57,13 @@ class CalibrationConfig:
     stride: int = 2
     """Use every `stride`-th pixel in rows and columns (the fit has thousands of points)."""
     reach: float = 0.08
-    """Points farther than this from every known box, at the nominal pose, are not used (m):
-    the knock is at most ~5 cm there (2 cm per axis and 3° at 0.3–0.5 m)."""
+    """Points farther than this from every known part (its bounding box, then its visible
+    faces), at the nominal pose, are not used (m): the knock moves points by at most ~5 cm
+    there (2 cm per axis and 3° at 0.3–0.5 m)."""
     scales: tuple[float, ...] = (0.02, 0.01, 0.005, 0.0025, 0.0012, 0.0012, 0.0012)
-    """The Cauchy loss's scale per stage (m); each stage iterates until the step is small."""
+    """The Cauchy loss's scales (m), one round of Gauss–Newton steps each: the cup's stage
+    runs the first three, the joint refinement the third on (all of them when the gutter's
+    faces are not both in view)."""
     max_gutter_points: int = 600
     """At most about this many gutter points go into the fit (a regular share of them)."""
     ransac_trials: int = 40
