@@ -8,6 +8,7 @@ two methods, so the env, the agents and the baselines never ask where the number
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -16,8 +17,11 @@ import numpy as np
 
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.perception.detectors import Detector, make_detector
+from vgpa_cli.perception.extrinsics import Calibration, calibrate
 from vgpa_cli.perception.noise import NoiseModel
-from vgpa_cli.perception.pipeline import FramePerception, LocaliseConfig, perceive_frame, track
+from vgpa_cli.perception.pipeline import (
+    Cup, FramePerception, LocaliseConfig, in_cup, perceive_frame, track,
+)
 from vgpa_cli.perception.visibility import ray_visibility
 from vgpa_cli.sim.camera import Frame
 from vgpa_cli.sim.world import World, WorldState
@@ -115,10 +119,17 @@ class CameraObserver:
 
     Renders the camera every `every` control steps and in between keeps the last estimate.
     A target not detected keeps its last estimate (before the first sighting: the point the
-    camera is aimed at, which is all the robot knows); an obstacle not detected is kept while
+    camera is aimed at, which is all the robot knows), moved where the cup's wall carried it
+    when it is in the cup; an obstacle not detected is kept while it is in the cup or
     something nearer covers where it was (`pipeline.track`). `compute_time` counts detection
     and localisation only; rendering stands in for the camera's exposure and is timed apart
-    in `render_time`."""
+    in `render_time`.
+
+    With the world's `perception.calibrate = "cup"` the first frame of a trial (and every
+    `calibrate_every` steps) also calibrates the camera from the cup and the gutter
+    (`perception.extrinsics`): every frame is then back-projected through the corrected view,
+    or through the nominal one when the fit was poor (`calibration` says which and why). The
+    fit's time is compute time."""
 
     name = "camera"
 
@@ -134,8 +145,16 @@ class CameraObserver:
         self.last: Perceived | None = None
         self.last_frame: FramePerception | None = None
         self.frame: Frame | None = None
-        """The last rendered frame (for pictures and checks)."""
+        """The last rendered frame (for pictures and checks), as perceived: its `view` the
+        one back-projected through (the corrected view when calibrated)."""
         self.render_time = 0.0
+        self.calibration: Calibration | None = None
+        """The trial's first calibration (None without `calibrate = "cup"`)."""
+        self.view: tuple[float, ...] | None = None
+        """The view every frame is back-projected through: the last good calibration's."""
+        self.refits = self.refits_failed = 0
+        self._cup: Cup | None = None
+        """The cup at the last rendered frame (`pipeline.in_cup`)."""
 
     def reset(self, world: World, rng: np.random.Generator) -> None:
         if isinstance(self._spec, str) and self.detector is None:
@@ -145,33 +164,75 @@ class CameraObserver:
         self.last_frame = None
         self.frame = None
         self.render_time = 0.0
+        self.calibration = None
+        self.view = None
+        self.refits = self.refits_failed = 0
+        self._cup = None
 
     def perceive(self, world: World, state: WorldState) -> Perceived:
         if self.last is not None and self.steps % self.every != 0:
             self.steps += 1
             return Perceived(target=self.last.target, obstacles=list(self.last.obstacles))
+        step = self.steps
         self.steps += 1
         assert self.detector is not None, "call reset() first"
         t0 = time.perf_counter()
         frame = world.render_camera()
         self.render_time += time.perf_counter() - t0
+        spent = self._calibrate(world, frame, step)
+        if self.view is not None:
+            # the image is what it is; only the view it is back-projected through changes
+            # (ground-truth measures keep projecting through the one that rendered it)
+            frame = dataclasses.replace(frame, view=self.view, true_view=frame.render_view)
         self.frame = frame
         prev_target = None if self.last is None else self.last.target
         fp = perceive_frame(frame, self.detector, world.cfg.task, previous_target=prev_target)
         t1 = time.perf_counter()
+        sizes = LocaliseConfig().radius
+        cup = Cup.of(state.ee, state.axis, world.cfg.gripper)
         if fp.target is not None:
             target = fp.target.position
-        elif prev_target is not None:
-            target = prev_target
+        elif prev_target is not None:  # unseen: where it was, or where the cup carried it
+            carried = in_cup(prev_target, sizes["ripe"], cup, self._cup)
+            target = prev_target if carried is None else carried
         else:
             target = np.asarray(world.camera_pose().target, dtype=float)
         previous = [] if self.last is None else self.last.obstacles
         obstacles = track(previous, [o.position for o in fp.obstacles], frame,
-                          LocaliseConfig().radius["unripe"])
+                          sizes["unripe"], cup=cup, cup_before=self._cup)
+        self._cup = cup
         self.last_frame = fp
         self.last = Perceived(target=target, obstacles=obstacles,
-                              compute_time=fp.timings["total_s"] + time.perf_counter() - t1)
+                              compute_time=spent + fp.timings["total_s"]
+                              + time.perf_counter() - t1)
         return self.last
+
+    def _calibrate(self, world: World, frame: Frame, step: int) -> float:
+        """Calibrate on this frame when the world asks for it now; the seconds it took."""
+        p = world.cfg.perception
+        if p.calibrate != "cup":
+            return 0.0
+        first = self.calibration is None
+        if not first and not (p.calibrate_every and step % p.calibrate_every == 0):
+            return 0.0
+        cal = calibrate(frame, world.known_boxes(), step=world.step_count)
+        if first:
+            self.calibration = cal
+        else:
+            self.refits += 1
+            self.refits_failed += not cal.ok
+        if cal.ok:
+            self.view = cal.view  # a refit that fails keeps the last good view
+        return cal.seconds
+
+    def calibration_record(self) -> dict | None:
+        """What a trial stores of its calibration (None when it did not calibrate)."""
+        if self.calibration is None:
+            return None
+        out = self.calibration.record()
+        if self.refits:
+            out |= {"refits": self.refits, "refits_failed": self.refits_failed}
+        return out
 
 
 OBSERVERS = ("state", "noisy", "camera")
