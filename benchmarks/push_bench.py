@@ -51,7 +51,11 @@ from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.training.config import preset_config, resolve_world
 from vgpa_cli.training.dagger import load_labels
-from vgpa_cli.training.push_arms import ARMS, FINE_TUNE, Bench, start_policy, train_arm
+from vgpa_cli.agents.bench_trial import actor_policy
+from vgpa_cli.agents.imitation import actor_fn
+from vgpa_cli.training.push_arms import (
+    ANCHOR, ARMS, FINE_TUNE, Bench, start_policy, train_arm,
+)
 
 OUT = Path("reports/push_bench")
 REFERENCE = ("expert", "teacher", "none")
@@ -107,20 +111,39 @@ def run_one(arm: str, seed: int, args) -> dict:
         bench = Bench.make(cfg, world)
         if arm in FINE_TUNE:
             bench.start = load_start(args.start, seed)
+            bench.anchor = args.anchor
             start = start_policy(bench)
         policy, model, info = train_arm(arm, bench, args.minutes * 60)
         save_arm(name, model, bench, cfg)
         bench.env.close()
     result = {**info, "push_goal": goal, "seed": seed, "minutes": args.minutes,
+              "anchor": args.anchor if arm in FINE_TUNE else None,
               "config": overrides, "tag": args.tag, "start_from": args.start if start else "",
               "load": os.getloadavg()[0]}
     result.update(both(policy, world, args, per_trial))
     if start is not None:
         result["start"] = both(start, world, args)
+    if arm in FINE_TUNE and FINE_TUNE[arm].get("ibrl"):  # what would ship: the RL actor
+        result["actor"] = both(actor_policy(actor_fn(model)), world, args)
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
     show(result)
     return result
+
+
+def evaluate_saved(name: str, args) -> None:
+    """Score a saved IBRL arm's RL actor alone (without the critic's choice) into its
+    result file (`actor`), as a run of the arm now does."""
+    path = OUT / f"{name}.json"
+    result = json.loads(path.read_text())
+    world = resolve_world({"task": {"push_goal": result["push_goal"]}})
+    cfg = preset_config("default", seed=result["seed"], **result["config"])
+    bench = Bench.make(cfg, world, log=lambda *_: None)
+    bench.start = {"actor": th.load(OUT / f"{name}.pt", weights_only=False)["actor"]}
+    result["actor"] = both(start_policy(bench), world, args)
+    bench.env.close()
+    path.write_text(json.dumps(result, indent=1) + "\n")
+    print(f"   {name} RL actor alone: {_cells(result['actor']['summary'])}", flush=True)
 
 
 def save_arm(name: str, model, bench: Bench, cfg) -> None:
@@ -167,6 +190,9 @@ def show(r: dict) -> None:
     if "start" in r:
         print(f"   start ({r['start_from']}): {r['start']['suite']} "
               f"{_cells(r['start']['summary'])}", flush=True)
+    if "actor" in r:
+        print(f"   RL actor alone: {r['actor']['suite']} {_cells(r['actor']['summary'])}",
+              flush=True)
 
 
 def table() -> None:
@@ -176,6 +202,9 @@ def table() -> None:
         if "report" not in r:  # issue 20's results (judged on the test suite): not comparable
             continue
         groups.setdefault((r["arm"], r["push_goal"], r.get("tag", "")), []).append(r)
+        if "actor" in r:  # an IBRL arm's RL actor alone (what the pipeline ships)
+            groups.setdefault((r["arm"], r["push_goal"], (r.get("tag", "") + " actor").strip()),
+                              []).append({**r, **r["actor"], "report": r["actor"]["report"]})
 
     def mean(rs, part, level, key="harvest"):
         v = [(r[part] if part == "summary" else r[part]["summary"])[level][key] for r in rs]
@@ -227,6 +256,8 @@ def main() -> None:
                     help="DAgger's push expert (TrainConfig.teacher)")
     ap.add_argument("--start", default="", help="a fine-tuning arm's saved imitation start: "
                     "the result name without -sSEED (e.g. dagger-chain-privileged)")
+    ap.add_argument("--anchor", type=float, default=ANCHOR,
+                    help="a fine-tuning arm's TD3+BC weight on its start (0: none)")
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--minutes", type=float, default=12.0)
     ap.add_argument("--config", default="{}", help="TrainConfig overrides as JSON")
@@ -238,9 +269,14 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--perception", default="state")
     ap.add_argument("--table", action="store_true")
+    ap.add_argument("--evaluate-saved", default="", metavar="NAME",
+                    help="score a saved IBRL arm's RL actor alone (e.g. ibrl-chain-s0)")
     args = ap.parse_args()
     if args.table:
         table()
+        return
+    if args.evaluate_saved:
+        evaluate_saved(args.evaluate_saved, args)
         return
     if not args.arm:
         ap.error("--arm is required (or --table)")

@@ -163,7 +163,12 @@ def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPol
     return rollout
 
 
-def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None = None) -> None:
+PushTuner = Callable[[Any, LabelSet, Callable[..., None] | None], None]
+"""Fine-tunes the agent's DAgger push from its labels (`push_arms.finetune_push`)."""
+
+
+def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None = None,
+                         tune_push: PushTuner | None = None) -> None:
     """`imitation = "dagger"`: π_push, then π_grasp after it, learnt by DAgger on the run's
     training scenes in its world through its training observer (module doc)."""
     cfg = agent.cfg
@@ -183,6 +188,8 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
         iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
         log=note("push"))}
     _save(labels[R.PUSH], Path(run_dir) / "dagger_push.npz")
+    if cfg.push_finetune and tune_push is not None:  # reward fine-tuning, anchored to it
+        tune_push(agent, labels[R.PUSH], note("push-finetune"))
     push = actor_policy(actor_fn(push_model))
     labels[R.GRASP] = dagger(
         grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng,

@@ -33,6 +33,7 @@ Arms (c) and (d) use demonstrations: what comes of them is a named method, never
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -69,6 +70,10 @@ FINE_TUNE: dict[str, dict[str, bool]] = {
 """Reward fine-tuning from a saved imitation start (`agents.finetune`): which of IBRL's
 actor choice, RLPD's recipe and a residual policy each arm uses."""
 ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc", *FINE_TUNE)
+ANCHOR = 2.5
+"""Every fine-tuning arm's actor is anchored to its start (TD3+BC's λ = 2.5): unanchored,
+IBRL's and RLPD's greedy pushes collapsed within 25 trials of the actor's first update
+(docs/decisions.md)."""
 RLPD_CRITICS = 5
 """RLPD's critic ensemble here (theirs: 10) ..."""
 RLPD_UPDATE_RATIO = 2.0
@@ -104,6 +109,8 @@ class Bench:
     labels: LabelSet | None = None
     """What an imitation arm learnt from (DAgger's aggregated labels), for a fine-tuning
     start."""
+    anchor: float = ANCHOR
+    """A fine-tuning arm's TD3+BC weight λ (`agents.finetune.anchor_loss`); 0: plain −Q."""
     start: dict[str, Any] | None = None
     """A fine-tuning arm's imitation start: `actor` (its state dict) and `labels` (the
     expert-labelled steps it was learnt from, `LabelSet.arrays()`)."""
@@ -220,7 +227,7 @@ def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
                            n_critics=RLPD_CRITICS if rlpd else 2),
         seed=cfg.seed, verbose=0, device="cpu", stage=R.PUSH, paes=cfg.paes,
         schedule=schedule_for(cfg, [0.0, 0.0]), kappa=cfg.kappa, plain_sigma=cfg.plain_sigma,
-        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2)
+        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2, anchor=bench.anchor)
     model = sb3.silence(model)
     model.start_from(bench.start["actor"], ibrl=spec.get("ibrl", False),
                      residual=spec.get("residual", False))
@@ -247,7 +254,15 @@ def _greedy(arm: str, model) -> PushPolicy:
     return actor_policy(actor_fn(model))
 
 
-def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
+def fine_tune_push(arm: str, bench: Bench, trials: int):
+    """A fine-tuning arm for a fixed number of training trials (a run's reproducible budget,
+    where the bench gives wall time): the fine-tuned model (`bench.start` is its start)."""
+    if arm not in FINE_TUNE:
+        raise VgpaError(f"unknown push fine-tuning '{arm}' ({', '.join(FINE_TUNE)})")
+    return _rl(arm, bench, float("inf"), max_trials=bench.trials + trials)
+
+
+def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
     cfg = bench.cfg
     vec_env = _option_vec_env(bench)
     model = _rl_model(arm, bench, vec_env)
@@ -258,7 +273,7 @@ def _rl(arm: str, bench: Bench, deadline: float) -> PushPolicy:
     if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
         success = bench.validate(_greedy(arm, model))["reached"]
         model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
-    while time.perf_counter() < deadline:
+    while time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials):
         steps = 0
 
         def store(ps: PushStep) -> None:
@@ -334,3 +349,21 @@ def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
                   validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
                   log=lambda **row: bench.note(**row, **(
                       {"teacher_rollouts": teacher.rollouts} if teacher else {})))
+
+
+def finetune_push(agent, labels: LabelSet, log: Callable[..., None] | None = None) -> None:
+    """`push_finetune`: the push bench's fine-tuning arm on the run's own training scenes,
+    validation scenes and env, for `finetune_trials` trials from the DAgger push (its actor
+    and its expert's transitions); the RL actor replaces the DAgger actor (IBRL's critic
+    choice is for training: the actor alone is what acts, measured on the bench)."""
+    cfg = agent.cfg
+    model = agent.low[R.PUSH]
+    bench = Bench(cfg, agent.env.base.cfg, agent.train_scenes, agent.val_scenes,
+                  agent.env.base, np.random.default_rng(cfg.seed + 11),
+                  log=lambda line: log(line=line.strip()) if log else None,
+                  start={"actor": copy.deepcopy(model.actor.state_dict()),
+                         "labels": labels.arrays()})
+    tuned = fine_tune_push(cfg.push_finetune, bench, cfg.finetune_trials)
+    model.actor.load_state_dict(tuned.actor.state_dict())
+    model.actor_target.load_state_dict(tuned.actor.state_dict())
+    agent.env.trial_over = True
