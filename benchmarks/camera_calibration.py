@@ -13,6 +13,14 @@ with that pose's error and listed by reason.
 
     python benchmarks/camera_calibration.py --suite scenarios/test
         [--trials 3] [--shift camera-pose|all|FILE] [--out reports/camera_calibration.json]
+        [--cost 20]
+
+`--cost N` also measures what the calibration costs a robot per control step: trial 0 of
+the first N scenes, unshifted, camera perception, the tuned `scripted-push`, run once with
+`calibrate = "none"` and once with `"cup"`, interleaved scene by scene in this one process
+so that the shared machine's load falls on both alike; compute time (perception +
+decision) per step of each, their difference and ratio, and the successes of each
+(`cost` in the output).
 
 Writes `median_mm`, `p95_mm`, `median_deg`, `p95_deg`, `frames` (and the nominal pose's,
 the fallbacks by reason, ms per calibration) to `--out`. Must hold on the test suite under
@@ -51,6 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--shift", default="camera-pose",
                     help="the shift drawn (a name or TOML file; it must knock the camera)")
     ap.add_argument("--limit", type=int, default=0, help="use only the first N scenes")
+    ap.add_argument("--cost", type=int, default=0, metavar="N",
+                    help="also time none against cup on trial 0 of the first N scenes")
     ap.add_argument("--out", default="reports/camera_calibration.json")
     args = ap.parse_args(argv)
     try:
@@ -90,6 +100,13 @@ def run(args) -> int:
     finally:
         env.close()
     result = summarise(rows, args, time.perf_counter() - t0)
+    if args.cost:
+        result["cost"] = cost(scenarios[: args.cost])
+        c = result["cost"]
+        print(f"{'cost':>12}: {c['cup_ms_per_step']:.2f} ms per step with cup, "
+              f"{c['none_ms_per_step']:.2f} without: +{c['extra_ms_per_step']:.2f} ms "
+              f"(× {c['ratio']:.2f}); successes {c['cup_successes']} vs {c['none_successes']} "
+              f"of {c['trials']}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     for k in ("median_mm", "p95_mm", "median_deg", "p95_deg"):
@@ -99,6 +116,36 @@ def run(args) -> int:
           f"{result['fallbacks'] or 0}; {result['ms_per_calibration']:.1f} ms per calibration")
     print(f"wrote {args.out}")
     return 0
+
+
+def cost(scenarios) -> dict:
+    """Compute ms per control step of the scripted push with and without the cup
+    calibration, trial by trial interleaved (see the module docstring)."""
+    from vgpa_cli.envs.observers import CameraObserver
+    from vgpa_cli.evaluation.protocol import run_trial
+    from vgpa_cli.training.methods import method
+
+    envs = {c: StrawberryHarvestEnv(scenarios=scenarios,
+                                    world_config=WorldConfig().with_calibration(c),
+                                    observer=CameraObserver("color")) for c in ("none", "cup")}
+    total = {c: [0.0, 0, 0] for c in envs}  # compute s, steps, successes
+    try:
+        for s in scenarios:
+            for c, env in envs.items():
+                r = run_trial(env, method("scripted-push").controller(None), s, 0)
+                total[c][0] += r.compute_time_s
+                total[c][1] += r.steps
+                total[c][2] += r.success
+    finally:
+        for env in envs.values():
+            env.close()
+    ms = {c: 1e3 * v[0] / max(v[1], 1) for c, v in total.items()}
+    return {"trials": len(scenarios), "method": "scripted-push",
+            "none_ms_per_step": round(ms["none"], 3), "cup_ms_per_step": round(ms["cup"], 3),
+            "extra_ms_per_step": round(ms["cup"] - ms["none"], 3),
+            "ratio": round(ms["cup"] / max(ms["none"], 1e-9), 3),
+            "none_successes": total["none"][2], "cup_successes": total["cup"][2],
+            "steps": {c: v[1] for c, v in total.items()}}
 
 
 def summarise(rows: list[dict], args, wall: float) -> dict:

@@ -19,9 +19,10 @@ stopped, and a trained run added later is evaluated alone.
 `--pretrained` adds the policy shipped with the package (`vgpa eval --pretrained`), in the
 world it trained in. `--calibrate none,cup` evaluates every cell once per camera
 calibration (`perception.calibrate`; default: none only): a cup-calibrated row is a row of
-its own, its drop taken from its own unshifted row. The calibration's cost is measured in
-the same run: compute time per control step (perception + decision) of each unshifted
-evaluation, cup beside none, in `reports/robustness.json` (`cost`).
+its own, its drop taken from its own unshifted row. `reports/robustness.json` gives each
+evaluation's compute time per control step (perception + decision, wall clock: comparable
+only between cells run under the same load of the shared machine; what the calibration
+costs is measured interleaved by `benchmarks/camera_calibration.py --cost`).
 
 It then writes `reports/robustness.{md,csv,png}` (as `vgpa report` does: success per method
 × shift, the drop from the method's unshifted row, seed intervals for trained methods) and
@@ -164,7 +165,6 @@ def run(args) -> int:
               "baselines": baselines, "runs": [r.id for r in runs],
               "calibrate": calibrations, "pretrained": bool(args.pretrained),
               "wall_s": round(time.perf_counter() - t0, 1), "evaluations": timings,
-              "cost": calibration_cost(store.trials_frame(), digest, args.perception),
               "table": table.to_dict("records"),
               "files": [str(p) for p in paths]}
     (out / "robustness.json").write_text(json.dumps(report, indent=2, default=str) + "\n")
@@ -176,31 +176,6 @@ def compute_ms_per_step(trials) -> float:
     """Compute time (perception + decision, wall clock) per control step of an evaluation."""
     return round(1e3 * float(trials["compute_time_s"].sum()) / max(int(trials["steps"].sum()),
                                                                     1), 3)
-
-
-def calibration_cost(trials, digest: str, perception: str) -> list[dict]:
-    """Per method, compute time per step of its latest finished unshifted evaluations with
-    each calibration, and cup's against none (extra ms per step, ratio, and the success
-    points it costs). The benchmark runs the two back to back, so they are measured under
-    the same load of the shared machine."""
-    from vgpa_cli.reports.table1 import select_trials
-
-    t = select_trials(trials)
-    t = t[(t["suite_key"] == digest) & (t["perception"] == perception) & (t["shift"] == "")]
-    rows = {}
-    for (m, c, w), g in t.groupby(["method", "calibrate", "world"]):
-        rows[(m, w, c)] = (compute_ms_per_step(g), float(g["success"].mean()), len(g))
-    out = []
-    for (m, w, c), (ms, rate, n) in rows.items():
-        base = rows.get((m, w, "none"))
-        if c == "none" or base is None:
-            continue
-        out.append({"method": m, "world": w, "calibrate": c, "trials": n,
-                    "ms_per_step": ms, "none_ms_per_step": base[0],
-                    "extra_ms_per_step": round(ms - base[0], 3),
-                    "ratio": round(ms / max(base[0], 1e-9), 3),
-                    "success_points": round(100 * (rate - base[1]), 1)})
-    return out
 
 
 if __name__ == "__main__":
