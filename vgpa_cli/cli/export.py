@@ -42,7 +42,8 @@ def export_command(
     export is checked against torch with onnxruntime on 1,000 random inputs: every output
     within |a − b| ≤ atol + rtol·|b| (float32's rounding, both in interface.json) and π^H's
     option the same on every one (needs the `export` extra of the package). Only VGPA's
-    hierarchy (vgpa, no-vg, no-paes, vgpa-demo, vgpa-dagger, vgpa-dagger-ft) is exportable.
+    hierarchy (vgpa, no-vg, no-paes, vgpa-demo, vgpa-dagger, vgpa-dagger-ft, vgpa-ibrl) is
+    exportable.
 
     Example: vgpa export --run 3 --out exports/run3
 
