@@ -41,13 +41,16 @@ def run_figures(store: Store, run_id: int) -> dict[str, Any]:
     success rate of each finished evaluation (with what its Table I row is keyed by)."""
     epochs = store.epochs_frame([run_id])
     tail = epochs.tail(LAST_EPOCHS)
+    source = "training scenes"  # before the val split (issue 25) validation ran on these
+    if len(tail) and isinstance(tail["extra"].iloc[-1], str):
+        source = json.loads(tail["extra"].iloc[-1]).get("val_source") or source
     figures: dict[str, Any] = {
         "validation": {"epochs": int(len(tail)),
                        "last_epoch": int(tail["epoch"].max()) if len(tail) else 0,
                        "high_success": float(tail["high_success"].mean()) if len(tail) else None,
                        "low_success": float(tail["low_success"].mean()) if len(tail) else None,
                        "text": f"mean greedy validation success of the last {LAST_EPOCHS} "
-                               "epochs (training scenes)"},
+                               f"epochs ({source})"},
         "evaluations": []}
     evaluations = [e for e in store.list_evaluations(run_id) if e.finished]
     trials = store.trials_frame([e.id for e in evaluations]) if evaluations else None
