@@ -577,16 +577,10 @@ def test_the_interface_schema_names_every_exportable_method():
         EXPORTABLE)
 
 
-SHIPPED_BEFORE_ISSUE_26 = "vgpa-dagger-default-s2-20261217T213351"
-"""Issue 20's shipped run, trained from a dirty tree before `--ship` refused one; the
-policy issue 25 ships (chosen on val, from a committed tree) replaces it."""
-
-
 def test_the_shipped_policy_was_trained_from_a_committed_tree():
+    """`--ship` refuses a dirty tree, and the shipped policy (issue 25's vgpa-ibrl seed 2,
+    chosen on val) was trained from a commit: its code version names one, with no .dirty."""
     meta = load_pretrained().meta
-    if meta["run"] == SHIPPED_BEFORE_ISSUE_26:
-        pytest.xfail(f"the shipped policy is still issue 20's {SHIPPED_BEFORE_ISSUE_26}, "
-                     f"code version {meta['code_version']}")
     assert "+g" in meta["code_version"] and not meta["code_version"].endswith(".dirty")
 
 
