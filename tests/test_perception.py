@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,14 +14,16 @@ from vgpa_cli.cli.app import app
 from vgpa_cli.config import CameraConfig, TaskConfig
 from vgpa_cli.envs.observers import CameraObserver, GroundTruth, NoisyState, make_observer
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.perception.detectors import ColorDetector, MaskDetector, make_detector
+from vgpa_cli.perception.detectors import (
+    ColorDetector, MaskDetector, depth_edges, depth_noise, make_detector,
+)
 from vgpa_cli.perception.geometry import metric_depth, pixels_to_world, world_to_pixels
 from vgpa_cli.perception.noise import NoiseModel
 from vgpa_cli.perception.pipeline import perceive_frame
 from vgpa_cli.perception.roi import GRASP, PUSH, in_roi, occlusion_level, vision_guided_option
 from vgpa_cli.perception.visibility import ray_visibility
 from vgpa_cli.scenarios.model import FruitSpec
-from vgpa_cli.sim.camera import CameraPose, Frame
+from vgpa_cli.sim.camera import NO_RETURN, CameraPose, Frame, noisy_depth
 from vgpa_cli.sim.world import World
 
 TASK = TaskConfig()
@@ -95,6 +98,41 @@ def test_detectors_find_each_fruit_with_its_class_and_centre(world, kind):
         nearest = min(np.linalg.norm(e.position - o.position) for e in fp.obstacles)
         assert nearest < 2e-3
     assert all(d.label in ("ripe", "unripe") and 0 < d.score <= 1 for d in det.detect(frame))
+
+
+def test_color_detector_allows_for_the_frames_depth_noise(world):
+    """Depth noise (the depth-noise shift's worst σ, 3 mm, and 1 % dropout) used to shred the
+    masks at the 3 mm depth-edge cut. The detector measures σ̂ from the frame itself (≈ 0 on
+    a clean one, ≈ σ on a noisy one) and cuts a median-filtered depth: the target's mask
+    stays whole and every fruit is found. A clean frame's edges are exactly the raw cut's."""
+    obstacles = [beneath_obstacle(), side_obstacle(0.032), side_obstacle(-0.033, white=True)]
+    state, frame = _scene(world, obstacles)
+    clean = ColorDetector().masks(frame)
+    fruit = clean["ripe"] | clean["unripe"]
+    z = metric_depth(frame.depth, frame.near, frame.far)
+    assert depth_noise(z, fruit) < 0.3e-3  # the fruit's own curvature, ~0.1 mm
+    assert np.array_equal(depth_edges(frame.depth, frame.near, frame.far, 0.003, fruit),
+                          depth_edges(frame.depth, frame.near, frame.far, 0.003))
+    for sigma in (0.001, 0.003):
+        depth = noisy_depth(frame.depth, frame.near, frame.far, sigma, 0.01,
+                            np.random.default_rng(0))
+        noisy = dataclasses.replace(frame, depth=depth)
+        zn = metric_depth(depth, frame.near, frame.far)
+        assert depth_noise(zn, fruit & (depth < NO_RETURN)) == pytest.approx(sigma, rel=0.1)
+        raw = depth_edges(depth, frame.near, frame.far, 0.003)
+        aware = depth_edges(depth, frame.near, frame.far, 0.003, fruit & (depth < NO_RETURN))
+        if sigma == 0.003:  # the raw cut: 54 % of the target's pixels are "edges"
+            assert (raw & clean["ripe"]).sum() > 0.3 * clean["ripe"].sum()
+        assert (aware & clean["ripe"]).sum() < 0.05 * clean["ripe"].sum()  # dropout, ~2 %
+        ripe = [d for d in ColorDetector().detect(noisy) if d.label == "ripe"]
+        assert max(d.n_pixels for d in ripe) >= 0.9 * clean["ripe"].sum()  # one piece
+        fp = perceive_frame(noisy, ColorDetector(), TASK)
+        assert fp.target is not None and fp.option == PUSH  # the beneath obstacle is in the ROI
+        # the sphere fit sees the noise itself: measured 1.1 mm at σ = 1 mm, 4.0 at 3 mm
+        assert np.linalg.norm(fp.target.position - state.target.position) < 2.0 * sigma + 1e-3
+        # every obstacle found (the sphere fit may split a few-pixel piece off a noisy one)
+        for o in state.obstacles:
+            assert min(np.linalg.norm(e.position - o.position) for e in fp.obstacles) < 0.010
 
 
 def test_color_detector_sees_nothing_in_an_empty_frame(world):

@@ -7,7 +7,8 @@ pipeline finds the surface inside the box from depth).
 
 - `ColorDetector` (the default, no training): HSV thresholds (the peduncles, green like an
   unripe fruit, are cut out by their own darker, more saturated colour), depth edges that
-  split fruit of one colour overlapping in the image, and connected components.
+  split fruit of one colour overlapping in the image (allowing for the depth noise the frame
+  itself shows), and connected components.
 - `MaskDetector`: the simulator's segmentation mask, i.e. ground truth — for calibration and
   tests only, never for a reported result of the camera pipeline.
 - `yolo`: another detector behind the same interface (`vgpa_cli.perception.yolo`, optional).
@@ -24,7 +25,7 @@ from scipy import ndimage
 
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.perception.geometry import metric_depth
-from vgpa_cli.sim.camera import Frame
+from vgpa_cli.sim.camera import NO_RETURN, Frame
 
 LABELS = ("ripe", "unripe")
 _SQUARE = np.ones((3, 3), dtype=bool)
@@ -103,10 +104,43 @@ def remove_stems(mask: np.ndarray) -> np.ndarray:
     return ndimage.binary_opening(mask, structure=_STEM_CUT)
 
 
-def depth_edges(depth: np.ndarray, near: float, far: float, jump: float) -> np.ndarray:
+def depth_noise(z: np.ndarray, valid: np.ndarray) -> float:
+    """The std (m) of a metric depth image's pixel noise, from the image itself: the median
+    absolute second difference along rows and columns over `valid` pixel triples, scaled to a
+    Gaussian σ (a second difference of white noise has std σ√6; 1.4826·MAD is a Gaussian's
+    σ). A fruit's own curvature adds ~0.1 mm at this camera's 1.4 mm pixels, and the triples
+    that straddle an outline are outliers the median ignores. 0 with too few triples."""
+    d2 = []
+    for a, v in ((z, valid), (z.T, valid.T)):
+        ok = v[:-2] & v[1:-1] & v[2:]
+        d2.append((a[:-2] - 2.0 * a[1:-1] + a[2:])[ok])
+    s = np.concatenate(d2)
+    if len(s) < 50:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(s - np.median(s))) / np.sqrt(6.0))
+
+
+def depth_edges(depth: np.ndarray, near: float, far: float, jump: float,
+                valid: np.ndarray | None = None, k: float = 3.0, window: int = 5
+                ) -> np.ndarray:
     """Pixels where the metric depth jumps by more than `jump` (m) to a 4-neighbour: the
-    outline of a nearer fruit over a farther one of the same colour."""
+    outline of a nearer fruit over a farther one of the same colour.
+
+    With `valid` (the pixels that may be fruit and returned depth) the cut allows for the
+    frame's depth noise σ̂ measured over them (`depth_noise`). Noise makes neighbours on one
+    smooth surface differ by σ̂√2, so when k·σ̂√2 exceeds `jump` the raw cut shreds every
+    fruit (σ = 2 mm: 70 % of targets found, 3 mm: none). Then the depth is median-filtered
+    first (`window`², which keeps steps; pixels outside `valid` — background, dropout — are
+    filled from the nearest valid one so they do not drag a fruit's outline) and the cut is
+    max(jump, k·σ_m√2), σ_m = 1.2533·σ̂/window being the median's std. Below that the depth
+    and the cut are the raw ones: a clean frame (σ̂ ≈ 0.13 mm, its fruit's curvature) gets
+    exactly the edges it got before."""
     z = metric_depth(depth, near, far)
+    sigma = 0.0 if valid is None else depth_noise(z, valid)
+    if k * sigma * np.sqrt(2.0) > jump and valid is not None and valid.any():
+        idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+        z = ndimage.median_filter(z[idx[0], idx[1]], size=window, mode="nearest")
+        jump = max(jump, k * 1.2533 * sigma / window * np.sqrt(2.0))
     e = np.zeros(z.shape, dtype=bool)
     dx = np.abs(np.diff(z, axis=1)) > jump
     dy = np.abs(np.diff(z, axis=0)) > jump
@@ -164,6 +198,11 @@ class ColorDetector:
     """Components smaller than this are noise (a fruit 20 % visible covers ≥ 20 px here)."""
     depth_jump: float = 0.003
     """A depth step above this (m) between neighbours separates two fruit of one colour."""
+    noise_k: float = 3.0
+    """The cut is at least this many σ of the neighbour difference of the depth noise
+    measured in the frame (`depth_edges`)."""
+    smooth_window: int = 5
+    """Median window (px) over a depth too noisy for the raw cut."""
 
     def masks(self, frame: Frame) -> dict[str, np.ndarray]:
         """Per-class full-frame pixel masks, after stem cuts and depth-edge cuts."""
@@ -204,7 +243,12 @@ class ColorDetector:
         c0 = max(int(cols[fruit].min()) - pad, 0)
         r1 = min(int(rows[fruit].max()) + pad + 1, rgb.shape[0])
         c1 = min(int(cols[fruit].max()) + pad + 1, rgb.shape[1])
-        edges = depth_edges(frame.depth[r0:r1, c0:c1], frame.near, frame.far, self.depth_jump)
+        crop = frame.depth[r0:r1, c0:c1]
+        valid = np.zeros(crop.shape, dtype=bool)
+        valid[rows[fruit] - r0, cols[fruit] - c0] = True
+        valid &= crop < NO_RETURN
+        edges = depth_edges(crop, frame.near, frame.far, self.depth_jump, valid, self.noise_k,
+                            self.smooth_window)
         out = {}
         for label, sel in (("ripe", ripe), ("unripe", unripe)):
             m = np.zeros((r1 - r0, c1 - c0), dtype=bool)
