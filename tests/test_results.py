@@ -121,7 +121,7 @@ def test_results_add_copies_runs_and_evaluations_once(tmp_path):
 def test_the_readme_is_a_reference_under_300_lines():
     text = README.read_text(encoding="utf-8")
     assert len(text.splitlines()) < 300
-    for part in ("make demo", "make test", "vgpa train --method vgpa-dagger", "index.html",
+    for part in ("make demo", "make test", "vgpa train --method vgpa-ibrl", "index.html",
                  BEGIN, END):
         assert part in text, part
 
