@@ -15,7 +15,7 @@ from vgpa_cli.config import CameraConfig, TaskConfig
 from vgpa_cli.envs.observers import CameraObserver, GroundTruth, NoisyState, make_observer
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.perception.detectors import (
-    ColorDetector, MaskDetector, depth_edges, depth_noise, make_detector,
+    ColorDetector, MaskDetector, depth_edges, depth_noise, light_gains, make_detector,
 )
 from vgpa_cli.perception.geometry import metric_depth, pixels_to_world, world_to_pixels
 from vgpa_cli.perception.noise import NoiseModel
@@ -133,6 +133,42 @@ def test_color_detector_allows_for_the_frames_depth_noise(world):
         # every obstacle found (the sphere fit may split a few-pixel piece off a noisy one)
         for o in state.obstacles:
             assert min(np.linalg.norm(e.position - o.position) for e in fp.obstacles) < 0.010
+
+
+def test_color_detector_balances_a_tinted_light(world):
+    """The lighting shift scales the light's channels by 0.7-1.3. TinyRenderer's ambient
+    part (0.6 of a lit pixel) stays white, so the image moves by k·(L_c − 1) with k the lit
+    share (≈ 0.3 on the cup): the gains the cup gives are 1 / (1 + k(L_c − 1)), one k for
+    every channel. Light (1.3, 0.7, 1.0): measured gains 0.921, 1.093, 0.998 (k = 0.29).
+    Balanced, the tinted frame's detections are the white frame's; raw, the stems and the
+    cup turn into unripe blobs. A white frame takes the raw path, untouched."""
+    obstacles = [beneath_obstacle(), side_obstacle(0.032), side_obstacle(-0.033, white=True)]
+    state, white = _scene(world, obstacles)
+    light = np.array([1.3, 0.7, 1.0])
+    tinted = world.render_camera(light_color=tuple(light))
+    g = light_gains(tinted.rgb)
+    k = np.mean([(1.0 / g[c] - 1.0) / (light[c] - 1.0) for c in (0, 1)])
+    assert 0.2 < k < 0.4
+    assert 1.0 / g == pytest.approx(1.0 + k * (light - 1.0), abs=0.01)
+    assert g[0] < 0.95 and g[1] > 1.05 and abs(g[2] - 1.0) < 0.01
+
+    def found(frame, det):
+        return sorted((d.label, d.centre_px) for d in det.detect(frame))
+
+    ref = found(white, ColorDetector())
+    assert len(ref) == 4
+    got = found(tinted, ColorDetector())
+    assert [lab for lab, _ in got] == [lab for lab, _ in ref]  # no extra unripe blob
+    assert all(np.hypot(a[0] - b[0], a[1] - b[1]) < 1.5 for (_, a), (_, b) in zip(got, ref))
+    fp = perceive_frame(tinted, ColorDetector(), TASK)
+    assert fp.target is not None
+    assert np.linalg.norm(fp.target.position - state.target.position) < 2e-3
+    assert len(found(tinted, ColorDetector(white_balance=False))) > len(ref)  # the failure
+    # the white light: gains within 0.002 of 1 (tolerance 0.01), raw path, the same masks
+    assert np.abs(light_gains(white.rgb) - 1.0).max() < 0.002
+    assert ColorDetector().balanced(white) is white.rgb
+    a, b = ColorDetector().masks(white), ColorDetector(white_balance=False).masks(white)
+    assert all(np.array_equal(a[lab], b[lab]) for lab in a)
 
 
 def test_color_detector_sees_nothing_in_an_empty_frame(world):

@@ -9,6 +9,8 @@ pipeline finds the surface inside the box from depth).
   unripe fruit, are cut out by their own darker, more saturated colour), depth edges that
   split fruit of one colour overlapping in the image (allowing for the depth noise the frame
   itself shows), and connected components.
+  Before the thresholds it balances the frame's white (`light_gains`): a tinted light moves
+  every hue, and the robot's own grey cup, in view in every frame, tells by how much.
 - `MaskDetector`: the simulator's segmentation mask, i.e. ground truth — for calibration and
   tests only, never for a reported result of the camera pipeline.
 - `yolo`: another detector behind the same interface (`vgpa_cli.perception.yolo`, optional).
@@ -169,6 +171,61 @@ def hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return h, s, mx
 
 
+CUP_CHROMA = (0.3202, 0.3301, 0.3494)
+"""The cup's median r, g, b chromaticity (each channel / their sum) as rendered under the
+white light: the same to 4 digits on every unshifted frame measured (its albedo
+GripperConfig.rgba = (0.62, 0.64, 0.68) gives 0.3196, 0.3299, 0.3505; uint8 rounding)."""
+
+
+def light_gains(rgb: np.ndarray, reference=CUP_CHROMA, min_v: int = 70,
+                max_chroma: tuple[float, ...] = (0.30, 0.12), min_pixels: int = 100,
+                stride: int = 2) -> np.ndarray | None:
+    """Per-channel gains that undo the light's tint, from the frame's neutral pixels (white
+    patch on a known grey: the cup), or None when too few of them are seen.
+
+    Neutral pixels are those lit (max ≥ `min_v`; the near-black gutter stays below it), not
+    the white background (255, 255, 255 whatever the light) and of low chroma (max − min
+    ≤ `max_chroma`·max). Their median chromaticity against `reference` gives the gains
+    g_c = reference_c / median_c (chromaticities: the brightness is about kept). A second
+    pass, on the balanced colours with the tighter chroma bound, drops what the first let
+    in (the yellowish-white unripe fruit, S ≈ 0.18). It looks at every `stride`-th row and
+    column only, which gives the same gains to 3 digits at a quarter of the cost.
+
+    TinyRenderer's `lightColor` scales its diffuse and specular terms only, not the ambient
+    one: measured, a lit pixel moves by about 0.3·(L_c − 1) (L_R = 1.3: ×1.07-1.10) and a
+    shadowed one not at all. So the gains are 1 / (1 + k(L_c − 1)), k ≈ 0.3 the cup's lit
+    share — the inverse of the image's tint, not of the light's scales — and one gain per
+    channel is exact for pixels lit as the cup is on average, approximate for the rest."""
+    sub = rgb[::stride, ::stride]  # every 2nd row and column: the cup still gives ~700 px
+    r, g, b = (sub[..., c].astype(np.int16) for c in range(3))
+    # elementwise over the three planes (a reduction over the last axis is ~30× slower)
+    mx = np.maximum(np.maximum(r, g), b)
+    mn = np.minimum(np.minimum(r, g), b)
+    # candidates, loose enough for any gain in [0.7, 1.3]; the passes below decide
+    cand = (mn < 255) & (mx >= int(0.7 * min_v)) & ((mx - mn) * 2 <= mx)
+    p = np.stack([r[cand], g[cand], b[cand]], axis=1).astype(np.float32)
+    gains = np.ones(3, dtype=np.float32)
+    for bound in max_chroma:
+        q = p * gains
+        qmx, qmn = q.max(axis=1), q.min(axis=1)
+        neutral = (qmx >= min_v) & ((qmx - qmn) <= bound * qmx)
+        if neutral.sum() < min_pixels:
+            return None
+        n = p[neutral]
+        med = np.median(n / n.sum(axis=1, keepdims=True), axis=0)
+        gains = np.asarray(reference, dtype=np.float32) / med
+    return gains
+
+
+def white_balance(rgb: np.ndarray, gains: np.ndarray) -> np.ndarray:
+    """`rgb` with each channel scaled by its gain (rounded, clipped to uint8), but for the
+    background: the renderer's clear colour, white under any light, stays white."""
+    out = np.clip(np.rint(rgb.astype(np.float32) * gains), 0, 255).astype(np.uint8)
+    bg = (rgb == 255).all(axis=-1)
+    out[bg] = 255
+    return out
+
+
 @dataclass
 class ColorDetector:
     """HSV thresholds + connected components; no training.
@@ -203,6 +260,22 @@ class ColorDetector:
     measured in the frame (`depth_edges`)."""
     smooth_window: int = 5
     """Median window (px) over a depth too noisy for the raw cut."""
+    white_balance: bool = True
+    """Balance the light's tint before the thresholds (`light_gains`)."""
+    gain_tolerance: float = 0.01
+    """Gains within this of 1 are the white light: the frame is classified raw. 310
+    unshifted frames (at rest, pushed and in between) gave gains within 0.0015 of 1; a light
+    direction shift alone within 0.004."""
+
+    def balanced(self, frame: Frame) -> np.ndarray:
+        """The frame's RGB white-balanced, or the very array itself when the light is white
+        (within `gain_tolerance`), the cup is out of view or balancing is off."""
+        if not self.white_balance:
+            return frame.rgb
+        gains = light_gains(frame.rgb)
+        if gains is None or np.abs(gains - 1.0).max() <= self.gain_tolerance:
+            return frame.rgb
+        return white_balance(frame.rgb, gains)
 
     def masks(self, frame: Frame) -> dict[str, np.ndarray]:
         """Per-class full-frame pixel masks, after stem cuts and depth-edge cuts."""
@@ -215,7 +288,7 @@ class ColorDetector:
         return out
 
     def _cropped_masks(self, frame: Frame) -> tuple[tuple[int, int], dict[str, np.ndarray]]:
-        rgb = frame.rgb
+        rgb = self.balanced(frame)
         # cheap gate first: only tinted, lit pixels can be fruit (background, gutter and most
         # of the grey cup drop out here, so the hue work runs on a few thousand pixels)
         r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
@@ -230,9 +303,12 @@ class ColorDetector:
         ripe = ((h >= lo) | (h <= hi)) & (s >= self.ripe_min_s)
         ulo, uhi = self.unripe_hue
         unripe = (h >= ulo) & (h <= uhi) & (s >= self.unripe_min_s)
-        slo, shi = self.stem_hue
-        stem = ((h >= slo) & (h <= shi) & (s >= self.stem_s[0]) & (s <= self.stem_s[1])
-                & (v <= self.stem_max_v))
+        stem = self._stem(h, s, v)
+        if rgb is not frame.rgb:
+            # the balance is right for pixels lit like the cup, the raw colour for those in
+            # shadow (the ambient light is white, `light_gains`); the stem box is narrow
+            # (S 0.65-0.70), so a peduncle pixel is a stem when either colour says so
+            stem |= self._stem(*(a[0] for a in hsv(frame.rgb[rows, cols][None])))
         unripe &= ~stem
         fruit = ripe | unripe
         if not fruit.any():
@@ -256,6 +332,11 @@ class ColorDetector:
             # the 3×3 opening drops anti-aliased stem edges and specks
             out[label] = ndimage.binary_opening(m & ~edges, structure=_SQUARE)
         return (r0, c0), out
+
+    def _stem(self, h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+        slo, shi = self.stem_hue
+        return ((h >= slo) & (h <= shi) & (s >= self.stem_s[0]) & (s <= self.stem_s[1])
+                & (v <= self.stem_max_v))
 
     def detect(self, frame: Frame) -> list[Detection]:
         (r0, c0), crop = self._cropped_masks(frame)
