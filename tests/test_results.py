@@ -187,3 +187,20 @@ def test_the_demo_page_shows_the_records_figures_and_a_decided_claim(record_copy
                      "`vgpa results add`, and then its Fig. 2 is theirs")
     assert curve[curve["method"].isin(["vgpa", "hac"])]["epoch"].max() > 2
     assert 'src="record/fig2_vgpa_vs_hac.png"' in html
+
+
+def test_the_headline_keeps_each_camera_calibration_on_its_own_row(tmp_path):
+    """A cup-calibrated evaluation is a row of its own, beside the uncalibrated one, and a
+    shifted evaluation of the same method is in neither (the headline is unshifted)."""
+    from vgpa_cli.reports.headline import headline
+
+    store = Store(f"sqlite:///{tmp_path / 'h.db'}")
+    scen = load_suite(copy_scenes(tmp_path / "scenarios" / "test", THREE))
+    hand_eval(store, "scripted-push", scen, None, (1, 0, 1))
+    hand_eval(store, "scripted-push", scen, None, (1, 1, 1), calibrate="cup")
+    hand_eval(store, "scripted-push", scen, "camera-pose", (0, 0, 0), calibrate="cup")
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in
+            headline(store.trials_frame()).splitlines() if line.startswith("| scripted")}
+    assert set(rows) == {"scripted-push", "scripted-push [calibrate cup]"}, rows
+    assert rows["scripted-push"].endswith("**66.7** |")
+    assert rows["scripted-push [calibrate cup]"].endswith("**100.0** |")

@@ -4,7 +4,8 @@ per method, state and camera side by side, generated from a results database.
     text = headline(store.trials_frame(), seeds={run.id: run.seed for run in store.list_runs()})
     new_readme = with_section(readme_text, text)
 
-One row per method × world on each held-out suite (by content), unshifted; `state` is the
+One row per method × world × camera calibration on each held-out suite (by content),
+unshifted; `state` is the
 ground-truth observer, `camera` the colour detector (other detectors, shifts and suites are
 in Table I itself, `table1.md`). The cells are Table I's success rates (`table1.table1`:
 the latest finished evaluation per key and run, a method's runs pooled); a method with
@@ -66,7 +67,8 @@ def _suite_table(g: pd.DataFrame, trials: pd.DataFrame, seeds: dict[int, int]) -
     first = g.iloc[0]
     per_run = _per_run(trials, first["suite"])
     rows = []
-    for (method, world), m in g.groupby(["method", "world"], sort=False):
+    for (method, world, calibrate), m in g.groupby(["method", "world", "calibrate"],
+                                                   sort=False):
         label = method_label(m.iloc[0]) + ("" if world == own_world(method) else f" [{world}]")
         cells = {p: _levels(m[m["perception"] == p]) for p in COLUMNS}
         runs = int(m["runs"].max())
@@ -74,7 +76,7 @@ def _suite_table(g: pd.DataFrame, trials: pd.DataFrame, seeds: dict[int, int]) -
                -_all(m, "state"), -_all(m, "camera"), label)
         lines = [f"| {label} | {runs or '–'} | {cells['state']} | {cells['camera']} |"]
         if runs >= 2:
-            by_seed = {p: per_run.get((method, world, p), {}) for p in COLUMNS}
+            by_seed = {p: per_run.get((method, world, calibrate, p), {}) for p in COLUMNS}
             order = sorted({r for d in by_seed.values() for r in d},
                            key=lambda r: (seeds.get(r, r), r))
             names = " / ".join(str(seeds.get(r, f"run {r}")) for r in order)
@@ -111,16 +113,19 @@ def _all(m: pd.DataFrame, perception: str) -> float:
 
 
 def _per_run(trials: pd.DataFrame, suite: str) -> dict[tuple, dict[int, float]]:
-    """(method, world, perception) → run id → its success over the suite (Table I's
-    trials)."""
+    """(method, world, calibration, perception) → run id → its success over the suite,
+    unshifted, the camera being the colour detector (the rows' own trials, Table I's)."""
     from vgpa_cli.reports.table1 import select_trials
 
     t = select_trials(trials)
-    t = t[(t["suite"] == suite) & t["run_id"].notna()]
+    t = t[(t["suite"] == suite) & t["run_id"].notna() & (t["shift"].fillna("") == "")
+          & (t["weights"].fillna("") == "")
+          & ((t["perception"] == "state") | (t["detector"] == CAMERA_DETECTOR))]
     out: dict[tuple, dict[int, float]] = {}
-    for (method, world, perception, run), g in t.groupby(
-            ["method", "world", "perception", "run_id"]):
-        out.setdefault((method, world, perception), {})[int(run)] = float(g["success"].mean())
+    for (method, world, calibrate, perception, run), g in t.groupby(
+            ["method", "world", "calibrate", "perception", "run_id"]):
+        out.setdefault((method, world, calibrate, perception), {})[int(run)] = float(
+            g["success"].mean())
     return out
 
 
