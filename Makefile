@@ -106,6 +106,8 @@ bench-push: setup
 	$(PY) benchmarks/push_bench.py --arm dagger --push-goal chain --seeds 0,1 --minutes 11 --tag 3x256 --config '{"low_net": [256, 256, 256]}'
 	$(PY) benchmarks/push_bench.py --arm dagger-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256, 256]}'
 	$(PY) benchmarks/push_bench.py --arm tqc --push-goal chain --seeds 0,1 --minutes 12
+	# issue 25: the winning fine-tuning arm from the pipeline's own DAgger start (3x256 above)
+	$(PY) benchmarks/push_bench.py --arm ibrl --start dagger-chain-3x256 --seeds 0,1 --minutes 15 --config '{"low_net": [256, 256, 256]}'
 	$(PY) benchmarks/push_bench.py --table
 
 # issue 16: VGPA, NO-VG, NO-PAES and vgpa-demo at seeds 0-4, HAC and flat at 0-2, on the
