@@ -139,7 +139,7 @@ def depth_edges(depth: np.ndarray, near: float, far: float, jump: float,
     exactly the edges it got before."""
     z = metric_depth(depth, near, far)
     sigma = 0.0 if valid is None else depth_noise(z, valid)
-    if k * sigma * np.sqrt(2.0) > jump and valid is not None and valid.any():
+    if k * sigma * np.sqrt(2.0) > jump:  # σ̂ > 0 only with `valid` pixels to measure
         idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
         z = ndimage.median_filter(z[idx[0], idx[1]], size=window, mode="nearest")
         jump = max(jump, k * 1.2533 * sigma / window * np.sqrt(2.0))

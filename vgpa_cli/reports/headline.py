@@ -5,9 +5,8 @@ per method, state and camera side by side, generated from a results database.
     new_readme = with_section(readme_text, text)
 
 One row per method × world × camera calibration on each held-out suite (by content),
-unshifted; `state` is the
-ground-truth observer, `camera` the colour detector (other detectors, shifts and suites are
-in Table I itself, `table1.md`). The cells are Table I's success rates (`table1.table1`:
+unshifted; `state` is the ground-truth observer, `camera` the colour detector (other
+detectors, shifts and suites are in Table I itself, `table1.md`). The cells are Table I's success rates (`table1.table1`:
 the latest finished evaluation per key and run, a method's runs pooled); a method with
 several runs gets a line of each run's `all` beneath it, by seed. A world is named after the
 method only where it is not the method's own (`training.methods.resolve_settings`): a
@@ -57,10 +56,16 @@ def headline(trials: pd.DataFrame, seeds: dict[int, int] | None = None) -> str:
     t = table1(trials)
     if t.empty:
         return ""
-    t = t[(t["split"] == HELD_OUT) & (t["shift"] == "") & (t["weights"].fillna("") == "")
-          & ((t["perception"] == "state") | (t["detector"] == CAMERA_DETECTOR))]
+    t = t[(t["split"] == HELD_OUT) & _shown(t)]
     parts = [_suite_table(g, trials, seeds or {}) for g in by_suite(t) if not g.empty]
     return "\n".join(parts)
+
+
+def _shown(t: pd.DataFrame) -> pd.Series:
+    """The evaluations the headline shows, of Table I's rows or of trials alike: unshifted,
+    state perception or the camera through the colour detector with no weights."""
+    return ((t["shift"].fillna("") == "") & (t["weights"].fillna("") == "")
+            & ((t["perception"] == "state") | (t["detector"] == CAMERA_DETECTOR)))
 
 
 def _suite_table(g: pd.DataFrame, trials: pd.DataFrame, seeds: dict[int, int]) -> str:
@@ -118,9 +123,7 @@ def _per_run(trials: pd.DataFrame, suite: str) -> dict[tuple, dict[int, float]]:
     from vgpa_cli.reports.table1 import select_trials
 
     t = select_trials(trials)
-    t = t[(t["suite"] == suite) & t["run_id"].notna() & (t["shift"].fillna("") == "")
-          & (t["weights"].fillna("") == "")
-          & ((t["perception"] == "state") | (t["detector"] == CAMERA_DETECTOR))]
+    t = t[(t["suite"] == suite) & t["run_id"].notna() & _shown(t)]
     out: dict[tuple, dict[int, float]] = {}
     for (method, world, calibrate, perception, run), g in t.groupby(
             ["method", "world", "calibrate", "perception", "run_id"]):
