@@ -58,7 +58,7 @@ demo: setup
 	$(VGPA) eval --baseline scripted-push --suite scenarios/test --trials 3 --perception camera
 	# the suite's ceiling: the privileged oracle (true world, plan search in a copy of it)
 	$(VGPA) eval --baseline oracle --suite scenarios/test --trials 3 --perception camera
-	# the trained policy shipped with the package (issue 20's vgpa-dagger seed 2: learnt π^H, push, grasp)
+	# the trained policy shipped with the package (issue 25's vgpa-ibrl seed 2, chosen on val: learnt π^H, push, grasp)
 	$(VGPA) eval --pretrained --suite scenarios/test --trials 3 --perception camera
 	# a short VGPA run (smoke preset), evaluated beside the baselines, then Table I
 	$(VGPA) train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
