@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.baselines import make_baseline
+from vgpa_cli.teachers.baselines import make_baseline
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.generator import generate_suite

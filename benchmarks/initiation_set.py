@@ -2,7 +2,7 @@
 
 Samples hand-over states from the scripted push family on the training suite (the tuned
 push's own hand-overs, random cuts of every plan's push, cuts followed by random actions),
-runs the tuned scripted swallow replanned at every step (`agents.experts.SwallowExpert`: the
+runs the tuned scripted swallow replanned at every step (`teachers.experts.SwallowExpert`: the
 push bench's swallow and the expert π_grasp imitates), the tuned plan's swallow as planned once
 (`ScriptedSwallow`) and the shipped policy's learnt π_grasp from each, and
 fits the `chain` box (`envs.chaining`) to them: the box reaching 95 % scripted-swallow
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.scripted import ScriptedSwallow
+from vgpa_cli.teachers.scripted import ScriptedSwallow
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.evaluation.initiation import (
@@ -48,17 +48,17 @@ class ActorGrasp:
         pass
 
     def act(self, env, obs):
-        from vgpa_cli.agents.low_level import scale_obs
+        from vgpa_cli.policy.observation import scale_obs
 
         return self.actor({k: v[None] for k, v in scale_obs(obs).items()})
 
 
 def grasps(with_learnt: bool) -> dict:
-    from vgpa_cli.agents.experts import ExpertController, SwallowExpert
+    from vgpa_cli.teachers.experts import ExpertController, SwallowExpert
 
     out = {"scripted": lambda: ExpertController(SwallowExpert), "planned": ScriptedSwallow}
     if with_learnt:
-        from vgpa_cli.agents.pretrained import load_pretrained_controller
+        from vgpa_cli.methods.vgpa.pretrained import load_pretrained_controller
         from vgpa_cli.envs import rewards as R
 
         actor = load_pretrained_controller().actors[R.GRASP]

@@ -1,6 +1,6 @@
 """The push bench (issues 20, 25): π_push alone, the scripted swallow after it, minutes per arm.
 
-Trains the push by one arm (`vgpa_cli.training.push_arms`) on the training suite for a fixed
+Trains the push by one arm (`vgpa_cli.methods.imitation.push_arms`) on the training suite for a fixed
 wall-clock budget, under the vision-guided schedule, then evaluates it with the tuned
 scripted swallow replanned at every step after its pushes, on the validation split (where
 every choice is made: `--suite`, default `scenarios/val`) and on the held-out suite for the
@@ -41,8 +41,8 @@ import numpy as np
 import torch as th
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.experts import PushExpert
-from vgpa_cli.agents.teacher import PrivilegedTeacher
+from vgpa_cli.teachers.experts import PushExpert
+from vgpa_cli.teachers.privileged import PrivilegedTeacher
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.envs.observers import make_observer
@@ -50,10 +50,10 @@ from vgpa_cli.evaluation.push_bench import evaluate_push, summarise
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.training.config import preset_config, resolve_world
-from vgpa_cli.training.dagger import load_labels
-from vgpa_cli.agents.bench_trial import actor_policy
-from vgpa_cli.agents.imitation import actor_fn
-from vgpa_cli.training.push_arms import (
+from vgpa_cli.methods.imitation.dagger import load_labels
+from vgpa_cli.teachers.bench_trial import actor_policy
+from vgpa_cli.methods.imitation.bc import actor_fn
+from vgpa_cli.methods.imitation.push_arms import (
     ANCHOR, ARMS, FINE_TUNE, Bench, start_policy, train_arm,
 )
 

@@ -104,7 +104,7 @@ def run(args) -> int:
     if not calibrations:
         raise VgpaError("--calibrate: give at least one of none, cup")
     if args.pretrained:
-        from vgpa_cli.agents.pretrained import load_pretrained
+        from vgpa_cli.methods.vgpa.pretrained import load_pretrained
 
         load_pretrained()  # a missing or broken shipped policy fails before any trial
     store = Store(args.db)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.baselines import make_baseline
+from vgpa_cli.teachers.baselines import make_baseline
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.evaluation.perception import make_env
@@ -39,9 +39,9 @@ from vgpa_cli.evaluation.protocol import evaluate
 from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way
 from vgpa_cli.reports.table1 import level_summary, wilson_interval
 from vgpa_cli.scenarios.io import load_suite
-from vgpa_cli.training.build import build_agent
+from vgpa_cli.methods.vgpa.build import build_agent
 from vgpa_cli.training.config import config_from_dict
-from vgpa_cli.training.episode import optimise, run_episode
+from vgpa_cli.methods.vgpa.episode import optimise, run_episode
 from vgpa_cli.training.methods import controller_for_run, resolve_settings
 from vgpa_cli.training.runner import run_world, start_run
 

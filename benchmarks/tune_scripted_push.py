@@ -3,7 +3,7 @@
 Every plan of a grid over push axis, rim height, overshoot, how far off-axis an obstacle may
 hang and still be pushed, and which obstacles count, on every training scene × 3 trials with
 state perception; plans ranked by success. The winner's parameters are what
-`vgpa_cli.agents.scripted.TUNED_PUSH_PLAN` holds (by hand, with this report beside it).
+`vgpa_cli.teachers.scripted.TUNED_PUSH_PLAN` holds (by hand, with this report beside it).
 Writes `reports/tune_scripted_push.{json,md}`.
 
     python benchmarks/tune_scripted_push.py [--suite scenarios/train] [--trials 3]
@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import vgpa_cli  # noqa: F401
-from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN
+from vgpa_cli.teachers.scripted import TUNED_PUSH_PLAN
 from vgpa_cli.evaluation.tuning import push_grid, tune_push_plan
 from vgpa_cli.scenarios.io import load_suite
 

@@ -11,16 +11,17 @@ import torch as th
 
 import vgpa_cli  # noqa: F401
 from tests.conftest import beneath_obstacle, make_scenario
-from vgpa_cli.agents import paes as P
-from vgpa_cli.agents.diol import DIOL, diol_target
-from vgpa_cli.agents.low_level import (
-    GOAL_SCALE, HIGH_OBS_DIM, OptionEnv, high_level_obs, scale_obs,
+from vgpa_cli.methods.vgpa import paes as P
+from vgpa_cli.methods.vgpa.diol import DIOL, diol_target
+from vgpa_cli.envs.options import OptionEnv
+from vgpa_cli.policy.observation import GOAL_SCALE, HIGH_OBS_DIM, high_level_obs, scale_obs
+from vgpa_cli.methods.vgpa.vision_guidance import (
+    pick_guided_episodes, sigmoid, vision_guided_episodes,
 )
-from vgpa_cli.agents.vision_guidance import (
-    ema, pick_guided_episodes, sigmoid, vision_guided_episodes,
-)
+from vgpa_cli.training.contract import ema
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT
 
 th.set_num_threads(1)  # as training does: the machine's 2 cores are shared
 VG = dict(alpha_max=0.9, alpha_min=0.1, k=0.5, tau0=10.0, lam=1.0)
@@ -201,8 +202,8 @@ def test_scaling_and_high_level_state():
 
 # ---------------------------------------------------------------------------- PAES in SB3
 def test_paes_ddpg_samples_through_its_schedule():
-    from vgpa_cli.agents.sb3_adapter import batch, behaviour_action
-    from vgpa_cli.training.build import build_agent
+    from vgpa_cli.rl.sb3_adapter import batch, behaviour_action
+    from vgpa_cli.methods.vgpa.build import build_agent
     from vgpa_cli.training.config import preset_config
 
     agent = build_agent(preset_config("smoke"))
@@ -228,7 +229,7 @@ def test_paes_ddpg_samples_through_its_schedule():
     a, _ = behaviour_action(low, obs, learning_starts=10)
     np.testing.assert_allclose(a, 0.25)
     # the `other` guide's observation asks for the other stage's goal and flag
-    from vgpa_cli.envs.harvest_env import OBS_LAYOUT as L
+    from vgpa_cli.policy.observation import OBS_LAYOUT as L
 
     g = P.as_stage(batch(obs), R.desired_goal(R.GRASP, agent.env.base.cfg.task), L["option"],
                    R.GRASP)
@@ -257,7 +258,7 @@ def test_paes_guides_best_other_and_none():
 def test_controller_schedules_take_options_from_vision_or_grasp_only():
     """The diagnostic schedules: same low level, options from the vision-guided module (push
     while an obstacle is in the ROI) or grasp only; π^H is not asked."""
-    from vgpa_cli.agents.controller import HierarchicalController
+    from vgpa_cli.policy.controller import HierarchicalController
 
     env = StrawberryHarvestEnv(scenarios=[make_scenario([beneath_obstacle(offset_x=0.004)])])
     still = lambda obs: np.zeros((1, 5), np.float32)  # noqa: E731 - a stub actor
@@ -281,7 +282,7 @@ def test_option_returns_by_hand_and_their_target():
     stored with their returns to the option's end (−2.71, −1.9, −1) and discounts (0.729,
     0.81, 0.9), all bootstrapping from where the option ended; the target then adds
     discount·U there."""
-    from vgpa_cli.training.episode import store_option_returns
+    from vgpa_cli.methods.vgpa.episode import store_option_returns
 
     agent = DIOL(obs_dim=1, hidden=(4,), gamma=0.9, buffer_size=10)
     goal = np.array([0.0, 1.0])
@@ -323,7 +324,7 @@ def test_initiation_sets_mask_acting_and_the_rechoice_target():
 
 def test_available_options_read_the_observation():
     from vgpa_cli.config import TaskConfig
-    from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, available_options
+    from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT, available_options
 
     o = np.zeros(OBS_DIM, np.float32)
     base = OBS_LAYOUT["obstacles_minus_target"].start
@@ -345,7 +346,8 @@ def test_a_push_with_nothing_in_the_way_handles_the_nearest_roi_obstacle():
     set) moves the ROI obstacle nearest the axis; with one in the way, that one."""
     from vgpa_cli.config import WorldConfig
     from vgpa_cli.envs import rewards as R
-    from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
+    from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+    from vgpa_cli.policy.observation import OBS_LAYOUT
     from vgpa_cli.envs.observers import GroundTruth
     from vgpa_cli.perception.roi import lateral_distance
     from vgpa_cli.scenarios.io import load_suite
@@ -376,10 +378,10 @@ def test_the_greedy_hierarchy_keeps_to_the_initiation_sets():
     a run) never chooses the push with nothing in the grasp's way, even where Q says push."""
     from types import SimpleNamespace
 
-    from vgpa_cli.agents.controller import HierarchicalController
-    from vgpa_cli.agents.low_level import HIGH_OBS_DIM
+    from vgpa_cli.policy.controller import HierarchicalController
+    from vgpa_cli.policy.observation import HIGH_OBS_DIM
     from vgpa_cli.config import TaskConfig
-    from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT
+    from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT
 
     high = DIOL(obs_dim=HIGH_OBS_DIM, hidden=(8,), seed=0)
     with th.no_grad():  # Q(push) = 0 > Q(grasp) = −10 everywhere

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vgpa_cli.agents.scripted import DIRECT_PLAN, TUNED_PUSH_PLAN, PlanController
+from vgpa_cli.teachers.scripted import DIRECT_PLAN, TUNED_PUSH_PLAN, PlanController
 from vgpa_cli.config import ConfigError, TaskConfig, WorldConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.chaining import initiation_test, push_frame
@@ -143,7 +143,7 @@ def test_chain_push_ends_in_the_grasps_initiation_set():
     world = WorldConfig.from_dict({"task": {"push_goal": "chain"}})
     suite = load_suite("scenarios/train")
     env = StrawberryHarvestEnv(scenarios=suite, world_config=world)
-    from vgpa_cli.agents.experts import PushExpert
+    from vgpa_cli.teachers.experts import PushExpert
 
     expert = PushExpert(world)
     reached = 0
@@ -152,9 +152,8 @@ def test_chain_push_ends_in_the_grasps_initiation_set():
         if env.vision_guided_option() != R.PUSH:
             continue
         env.set_option(R.PUSH)
-        from vgpa_cli.agents.low_level import current_obs
 
-        obs = current_obs(env)
+        obs = env.current_observation()
         for _ in range(60):
             obs, r, te, tr, info = env.step(expert(obs["observation"]))
             if env.perceived_reached() or te or tr:
@@ -177,8 +176,8 @@ def test_table1_names_a_chain_world_by_its_push_goal():
 
 
 def test_expert_labels_never_come_from_the_test_split():
-    from vgpa_cli.agents.imitation import LabelSet
-    from vgpa_cli.training.dagger import push_rollout
+    from vgpa_cli.methods.imitation.bc import LabelSet
+    from vgpa_cli.methods.imitation.dagger import push_rollout
 
     test = load_suite("scenarios/test")[:2]
     env = StrawberryHarvestEnv(scenarios=test, world_config=WorldConfig.from_dict(
@@ -197,11 +196,11 @@ def test_behaviour_cloning_fits_the_expert_and_dagger_is_deterministic():
     import torch as th
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from vgpa_cli.agents.imitation import LabelSet, actor_fn, bc_fit
-    from vgpa_cli.agents.low_level import OptionEnv
-    from vgpa_cli.training.build import build_low, schedule_for
+    from vgpa_cli.methods.imitation.bc import LabelSet, actor_fn, bc_fit
+    from vgpa_cli.envs.options import OptionEnv
+    from vgpa_cli.methods.vgpa.build import build_low, schedule_for
     from vgpa_cli.training.config import preset_config
-    from vgpa_cli.training.dagger import dagger, push_rollout
+    from vgpa_cli.methods.imitation.dagger import dagger, push_rollout
 
     world = WorldConfig.from_dict({"task": {"push_goal": "chain"}})
     scenes = [s for s in load_suite("scenarios/train") if s.id == "train-moderate-014"]

@@ -15,7 +15,8 @@ import vgpa_cli  # noqa: F401
 from tests.conftest import beneath_obstacle, make_scenario
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT
 
 TASK = TaskConfig()
 

@@ -116,7 +116,7 @@ def test_evaluate_missing_does_only_what_is_not_there(suite3, tmp_path):
 def test_a_planners_search_time_is_recorded_apart_from_compute(suite3, tmp_path):
     """The oracle's planning search is not harvest time: `evaluate` records a controller's
     `search_time` as the trial's `search_time_s` and leaves it out of compute time."""
-    from vgpa_cli.agents.baselines import make_baseline
+    from vgpa_cli.teachers.baselines import make_baseline
     from vgpa_cli.evaluation.protocol import evaluate
 
     class Searching:

@@ -23,23 +23,24 @@ ort = pytest.importorskip(
 from typer.testing import CliRunner  # noqa: E402
 
 from tests.conftest import beneath_obstacle, make_scenario  # noqa: E402
-from vgpa_cli.agents.baselines import make_baseline  # noqa: E402
-from vgpa_cli.agents.low_level import (  # noqa: E402
+from vgpa_cli.teachers.baselines import make_baseline  # noqa: E402
+from vgpa_cli.policy.observation import (  # noqa: E402
     GOAL_SCALE, OBS_SCALE, high_level_obs, scale_obs,
 )
-from vgpa_cli.agents.pretrained import (  # noqa: E402
+from vgpa_cli.methods.vgpa.pretrained import (  # noqa: E402
     SHIPPED_FILES, load_pretrained, load_pretrained_controller,
 )
 from vgpa_cli.cli.app import app  # noqa: E402
 from vgpa_cli.config import WorldConfig  # noqa: E402
 from vgpa_cli.db.store import Store  # noqa: E402
 from vgpa_cli.envs import rewards as R  # noqa: E402
-from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, StrawberryHarvestEnv  # noqa: E402
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv  # noqa: E402
+from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT  # noqa: E402
 from vgpa_cli.evaluation.protocol import run_trial, trial_seed  # noqa: E402
 from vgpa_cli.export import interface as I  # noqa: E402
 from vgpa_cli.export import networks as N  # noqa: E402
 from vgpa_cli.export.bundle import export_policy, policy_of_run  # noqa: E402
-from vgpa_cli.export.runtime import OnnxController, option_reached  # noqa: E402
+from vgpa_cli.policy.onnx_runtime import OnnxController, option_reached  # noqa: E402
 from vgpa_cli.export.ship import portable_path, row_summary, ship_run  # noqa: E402
 from vgpa_cli.scenarios.io import write_scenario  # noqa: E402
 from vgpa_cli.training.methods import method_config  # noqa: E402
@@ -256,8 +257,8 @@ def test_initiation_sets_in_the_interface_equal_the_envs(rise, push_goal):
     valid), and the interface's test equals `available_options` on random observations
     (obstacles scattered about the ROI's edges) and at hand-worked edges; without it the key
     is absent and π^H's argmax is the choice."""
-    from vgpa_cli.envs.harvest_env import available_options
-    from vgpa_cli.export.runtime import _initiation_holds
+    from vgpa_cli.policy.observation import available_options
+    from vgpa_cli.policy.onnx_runtime import _initiation_holds
     _, record, _ = rise
     world = WorldConfig.from_dict({"task": {"push_goal": push_goal}})
     base = policy_of_run(record)
@@ -421,7 +422,7 @@ def test_ship_then_pretrained(shippable, tmp_path, monkeypatch):
     """A run shipped as package data holds only the policy files, config, world and meta;
     it loads back as the same controller, `--pretrained` exports it, and an absent one is a
     one-line error."""
-    import vgpa_cli.agents.pretrained as P
+    import vgpa_cli.methods.vgpa.pretrained as P
 
     store, record, scene, _ = shippable
     dest = tmp_path / "pretrained"
@@ -508,7 +509,7 @@ def test_a_shipped_config_carries_no_absolute_path_of_the_training_machine(tmp_p
 def test_eval_and_render_pretrained(shippable, tmp_path, monkeypatch):
     """`vgpa eval --pretrained` evaluates the shipped policy like a run, in the world it
     trained in, as its own Table I row `vgpa[pretrained]`; `vgpa render --pretrained` too."""
-    import vgpa_cli.agents.pretrained as P
+    import vgpa_cli.methods.vgpa.pretrained as P
 
     store, record, scene, _ = shippable
     dest = tmp_path / "pretrained"

@@ -8,7 +8,7 @@ import pytest
 import torch as th
 from torch import nn
 
-from vgpa_cli.agents.finetune import (
+from vgpa_cli.methods.imitation.finetune import (
     RESIDUAL_SCALE, ResidualMu, ibrl_choice, pair_min, residual_action,
 )
 
@@ -52,7 +52,7 @@ def test_ibrl_acts_and_bootstraps_with_the_better_actor():
     """A FineTuneDDPG with hand-made actors and critics: its greedy action is the imitation
     actor's where that is nearer the critic's best, the RL actor's otherwise; its TD target
     at s′ takes the better of the two (each by the minimum over the critic pair)."""
-    from vgpa_cli.agents.finetune import FineTuneDDPG
+    from vgpa_cli.methods.imitation.finetune import FineTuneDDPG
 
     model = FineTuneDDPG.__new__(FineTuneDDPG)  # only the parts the rules read
     obs = {"observation": th.zeros(1, 3)}
@@ -102,7 +102,7 @@ def test_the_ensemble_target_is_the_minimum_of_a_random_pair():
 
 
 def test_the_anchor_weighs_the_normalised_value_against_leaving_the_start():
-    from vgpa_cli.agents.finetune import anchor_loss
+    from vgpa_cli.methods.imitation.finetune import anchor_loss
 
     q = th.tensor([[-2.0], [-4.0]])            # mean −3, mean |Q| 3: normalised mean −1
     pi = th.tensor([[0.5, 0.0], [0.0, 0.0]])
@@ -116,7 +116,7 @@ def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monk
     """`push_finetune = "ibrl"`: after DAgger's push the bench's IBRL arm runs for
     `finetune_trials` trials from it, and the low level keeps the RL actor."""
     from vgpa_cli.db.store import Store
-    from vgpa_cli.training import push_arms
+    from vgpa_cli.methods.imitation import push_arms
     from vgpa_cli.training.methods import run_settings
     from vgpa_cli.training.runner import start_run
 
@@ -134,7 +134,7 @@ def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monk
     store = Store(f"sqlite:///{tmp_path / 'v.db'}")
     run = store.get_run(start_run(cfg, store, runs_dir=tmp_path / "runs", world=world))
     assert run.status == "FINISHED" and seen["arm"] == "ibrl" and seen["trials"] == 4
-    from vgpa_cli.training.build import build_agent
+    from vgpa_cli.methods.vgpa.build import build_agent
 
     agent = build_agent(cfg, world)
     agent.load_parts(tmp_path / "runs" / run.name / "checkpoint")

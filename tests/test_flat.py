@@ -28,7 +28,7 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
     from vgpa_cli.training.methods import controller_for_run
     ctl = controller_for_run(run)
     assert ctl.name == "flat"
-    from vgpa_cli.envs.harvest_env import OBS_DIM
+    from vgpa_cli.policy.observation import OBS_DIM
     from vgpa_cli.envs.rewards import GOAL_DIM
 
     obs = {"observation": np.zeros(OBS_DIM, np.float32),
@@ -39,7 +39,7 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
 
 
 def test_flat_explores_with_plain_gaussian_only(tmp_path):
-    from vgpa_cli.training.flat_loop import build_flat_agent, run_flat_episode
+    from vgpa_cli.methods.flat.loop import build_flat_agent, run_flat_episode
     cfg = smoke_cfg("flat", learning_starts=0)
     agent = build_flat_agent(cfg)
     assert agent.low.paes is False
@@ -52,9 +52,9 @@ def test_flat_explores_with_plain_gaussian_only(tmp_path):
 
 
 def test_flat_controller_runs_an_evaluation_trial():
-    from vgpa_cli.agents.flat import FlatController
+    from vgpa_cli.methods.flat.agent import FlatController
     from vgpa_cli.evaluation.protocol import run_trial
-    from vgpa_cli.training.flat_loop import build_flat_agent
+    from vgpa_cli.methods.flat.loop import build_flat_agent
     agent = build_flat_agent(smoke_cfg("flat"))
     env = agent.env
     r = run_trial(env, FlatController(agent.low), agent.val_scenes[0], trial=0)

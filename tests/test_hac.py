@@ -7,12 +7,12 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from vgpa_cli.agents.hac import (
+from vgpa_cli.methods.hac.agent import (
     CLEAR, GOAL_DIM, BoundedCritic, HACAgent, HACConfig, achieved_subgoal, goal_reached,
     goal_reward, hindsight_goal_indices, task_goal,
 )
 from vgpa_cli.config import TaskConfig
-from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT
+from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT
 
 TASK = TaskConfig()
 
@@ -203,7 +203,7 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
 def test_checkpoint_keeps_only_the_filled_buffer_and_restores_it(tmp_path):
     from vgpa_cli.training.checkpoint import load_checkpoint, save_checkpoint
     from vgpa_cli.training.contract import LoopState
-    from vgpa_cli.training.hac_loop import load_hac_parts, save_hac_parts
+    from vgpa_cli.methods.hac.loop import load_hac_parts, save_hac_parts
     cfg = HACConfig(horizon_low=4, horizon_high=3, buffer_size=100_000, net_arch=(8,))
     agent = HACAgent(cfg, TASK, seed=0)
     env = PointEnv(max_steps=12)

@@ -9,7 +9,7 @@ import torch as th
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.training.build import build_agent
+from vgpa_cli.methods.vgpa.build import build_agent
 from vgpa_cli.training.config import preset_config
 from vgpa_cli.training.runner import start_run
 
@@ -48,7 +48,7 @@ def test_a_low_level_of_another_shape_is_refused(tmp_path):
 
 
 def test_the_large_margin_loss_on_hand_worked_values():
-    from vgpa_cli.agents.diol import margin_loss
+    from vgpa_cli.methods.vgpa.diol import margin_loss
 
     q = th.tensor([[-10.0, -12.0], [-10.0, -9.0], [-10.0, -30.0]])
     option = th.tensor([0, 0, 1])  # the rule chose push, push, grasp
@@ -66,7 +66,7 @@ def test_vision_guided_decisions_are_stored_as_the_margins_demonstrations():
     no other row is (so the margin teaches the rule's choices at its decision states only)."""
     import numpy as np
 
-    from vgpa_cli.training.episode import run_episode
+    from vgpa_cli.methods.vgpa.episode import run_episode
 
     agent = build_agent(preset_config("smoke", high_margin=2.0, high_returns="option",
                                       curriculum=False))

@@ -135,7 +135,7 @@ def test_a_consistent_config_is_stored_under_its_method(tmp_path):
 
 
 def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch):
-    from vgpa_cli.agents import baselines
+    from vgpa_cli.teachers import baselines
     from vgpa_cli.cli import eval as eval_cli
     from vgpa_cli.training import methods
 
@@ -192,30 +192,6 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-def test_the_training_package_has_no_import_loop():
-    """Every import inside training/ (at the top or in a function) points one way."""
-    mods = {f"vgpa_cli.training.{p.stem}": p for p in (PACKAGE / "training").glob("*.py")}
-    graph = {m: {i for i in _imports(p) if i in mods} for m, p in mods.items()}
-    state: dict[str, int] = {}
-
-    def visit(m: str, path: list[str]) -> None:
-        state[m] = 1
-        for n in graph[m]:
-            assert state.get(n) != 1, "import loop: " + " -> ".join(path + [m, n])
-            if n not in state:
-                visit(n, path + [m])
-        state[m] = 2
-
-    for m in mods:
-        if m not in state:
-            visit(m, [])
-    # the loop contract imports no loop; the loops do not import each other
-    loops = {"algorithm1", "hac_loop", "flat_loop"}
-    for name in ("contract", *loops):
-        imported = {i.rsplit(".", 1)[-1] for i in graph[f"vgpa_cli.training.{name}"]}
-        assert not imported & (loops - {name}), name
-
-
 def test_sb3_private_members_and_checkpoint_mechanics_live_in_one_place_each():
     private = ("_last_obs", "_sample_action(", "_compute_episode_length", "_current_ep_start")
     mechanics = (".rename(", "rng.pkl", "random.setstate")
@@ -225,7 +201,7 @@ def test_sb3_private_members_and_checkpoint_mechanics_live_in_one_place_each():
         for word in found:
             if word in text:
                 found[word].add(path.relative_to(PACKAGE).as_posix())
-    adapter, paes = "agents/sb3_adapter.py", "agents/paes.py"  # paes: the override itself
+    adapter, paes = "rl/sb3_adapter.py", "methods/vgpa/paes.py"  # paes: the override itself
     for word in private:
         assert found[word] <= {adapter, paes}, (word, found[word])
     assert found["rng.pkl"] == {"training/checkpoint.py"}

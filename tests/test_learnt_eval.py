@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.fixture
 def counted(monkeypatch):
     """Every way a scripted or privileged controller can act, wrapped to count its calls."""
-    from vgpa_cli.agents import experts, oracle, scripted, teacher
+    from vgpa_cli.teachers import experts, oracle, scripted
+    from vgpa_cli.teachers import privileged as teacher
 
     calls = {"n": 0}
 

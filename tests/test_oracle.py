@@ -13,10 +13,10 @@ import pytest
 from typer.testing import CliRunner
 
 import vgpa_cli.sim.world as world_module
-from vgpa_cli.agents.oracle import Oracle, plan_family
+from vgpa_cli.teachers.oracle import Oracle, plan_family
 from tests.conftest import copy_scenes
-from vgpa_cli.agents.baselines import make_baseline
-from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
+from vgpa_cli.teachers.baselines import make_baseline
+from vgpa_cli.teachers.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
 from vgpa_cli.cli.app import app
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.errors import VgpaError

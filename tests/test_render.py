@@ -8,7 +8,7 @@ import pytest
 from PIL import Image
 from typer.testing import CliRunner
 
-from vgpa_cli.agents.baselines import make_baseline
+from vgpa_cli.teachers.baselines import make_baseline
 from vgpa_cli.cli.app import app
 from vgpa_cli.db import Store
 from vgpa_cli.evaluation.perception import make_env

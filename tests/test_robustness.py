@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from tests.conftest import THREE, hand_eval
 
-from vgpa_cli.agents.baselines import make_baseline
+from vgpa_cli.teachers.baselines import make_baseline
 from vgpa_cli.cli.app import app
 from vgpa_cli.db import SCHEMA_VERSION, Store
 from vgpa_cli.errors import VgpaError

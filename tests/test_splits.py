@@ -62,7 +62,7 @@ def test_training_refuses_a_relabelled_test_scene(tmp_path):
 
 
 def test_expert_labels_and_demonstrations_refuse_it():
-    from vgpa_cli.agents.imitation import LabelSet
+    from vgpa_cli.methods.imitation.bc import LabelSet
     from vgpa_cli.evaluation.demos import record_demos
 
     obs = {k: np.zeros(3, np.float32) for k in ("observation", "achieved_goal", "desired_goal")}
@@ -79,7 +79,7 @@ def test_expert_labels_and_demonstrations_refuse_it():
 def test_the_push_bench_chooses_on_val_and_refuses_held_out_content(tmp_path):
     from vgpa_cli.config import WorldConfig
     from vgpa_cli.training.config import preset_config
-    from vgpa_cli.training.push_arms import Bench
+    from vgpa_cli.methods.imitation.push_arms import Bench
 
     cfg = preset_config("smoke")
     bench = Bench.make(cfg, WorldConfig(), log=lambda *_: None)

@@ -12,7 +12,7 @@ import vgpa_cli  # noqa: F401
 from vgpa_cli.cli.app import app
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import ConfigError, VgpaError
-from vgpa_cli.training.algorithm1 import epsilon_at
+from vgpa_cli.methods.vgpa.algorithm1 import epsilon_at
 from vgpa_cli.training.config import preset_config, read_config
 from vgpa_cli.training.contract import Hooks
 from vgpa_cli.training.methods import METHODS, TRAINED_NAMES, check_consistent
@@ -72,7 +72,7 @@ def test_killed_mid_epoch_then_resumed_continues_without_duplicates(tmp_path):
     rec = store.get_run(run_id)
     assert rec.status == "KILLED" and rec.episodes_done == 4
     assert len(store.episodes_frame(run_id)) == 4  # epoch 2's first episode was written
-    from vgpa_cli.training.build import build_agent
+    from vgpa_cli.methods.vgpa.build import build_agent
     from vgpa_cli.training.checkpoint import load_checkpoint
     saved = build_agent(cfg)
     state, _ = load_checkpoint(Path(rec.run_dir), saved.env_rng, saved.load_parts)
@@ -147,7 +147,7 @@ def test_cli_user_errors_are_one_line(tmp_path):
 
 
 def test_controller_for_run_acts_greedily_from_the_checkpoint(tmp_path, suites):
-    from vgpa_cli.agents.controller import run_greedy_trial
+    from vgpa_cli.evaluation.measure import run_greedy_trial
     from vgpa_cli.training.methods import controller_for_run
     from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 
@@ -317,7 +317,7 @@ def test_dagger_rolls_out_again_until_its_first_labels_and_then_says_so_in_one_l
     line and exit 2, the run FAILED."""
     import numpy as np
 
-    from vgpa_cli.training import dagger as D
+    from vgpa_cli.methods.imitation import dagger as D
 
     calls = []
 

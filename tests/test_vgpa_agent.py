@@ -9,16 +9,16 @@ import torch as th
 
 import vgpa_cli  # noqa: F401
 from tests.conftest import beneath_obstacle, make_scenario
-from vgpa_cli.agents.low_level import scale_obs
-from vgpa_cli.agents.sb3_adapter import batch
+from vgpa_cli.policy.observation import scale_obs
+from vgpa_cli.rl.sb3_adapter import batch
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.envs.observers import CameraObserver
 from vgpa_cli.sim.fruit import FRUIT_LINK
-from vgpa_cli.training.build import OPTIONS, build_agent
+from vgpa_cli.methods.vgpa.build import OPTIONS, build_agent
 from vgpa_cli.training.config import preset_config
 from vgpa_cli.training.contract import EpisodeResult
-from vgpa_cli.training.episode import optimise, run_episode
+from vgpa_cli.methods.vgpa.episode import optimise, run_episode
 
 th.set_num_threads(1)
 
@@ -90,7 +90,7 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
     """Every training episode may start from the curriculum (share 1): a recorded world or a
     moved cup. Validation and evaluation reset only to the scenario's own start (its cup
     pose within the env's start jitter), with no recorded world."""
-    import vgpa_cli.training.algorithm1 as alg
+    import vgpa_cli.methods.vgpa.algorithm1 as alg
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate
     from vgpa_cli.training.methods import controller_for_run
@@ -139,7 +139,7 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
 
 # ---------------------------------------------------------------------------- vgpa-demo
 def test_demo_actor_loss_against_hand_worked_numbers():
-    from vgpa_cli.agents.demo import AUX_LOSS_WEIGHT, PRM_LOSS_WEIGHT, demo_actor_loss
+    from vgpa_cli.methods.imitation.demo import AUX_LOSS_WEIGHT, PRM_LOSS_WEIGHT, demo_actor_loss
 
     rl = th.tensor(4.0)                                   # the RL part (−Q, action penalty)
     pi = th.tensor([[0.5, 0.0], [0.0, 0.0]])              # the policy on two demo states
@@ -196,8 +196,8 @@ def test_vgpa_demo_is_its_own_method_and_learns_from_its_options_demonstrations(
 
 
 def test_demo_buffers_hold_only_their_options_harvested_steps(tmp_path):
-    from vgpa_cli.agents.demo import load_demo_buffers
-    from vgpa_cli.envs.harvest_env import OBS_LAYOUT
+    from vgpa_cli.methods.imitation.demo import load_demo_buffers
+    from vgpa_cli.policy.observation import OBS_LAYOUT
     from vgpa_cli.evaluation.demos import record_demos, write_demos
 
     from vgpa_cli.scenarios.io import load_suite
@@ -220,7 +220,7 @@ def test_domain_randomised_training_draws_each_trial_from_the_shift(monkeypatch)
     """`randomize = "fruit-size"`: every training trial's world is drawn from the shift (from
     the trial's seed), validation keeps the run's nominal world, and a bad name is one line."""
     from vgpa_cli.errors import ConfigError
-    from vgpa_cli.training.episode import validate
+    from vgpa_cli.methods.vgpa.episode import validate
 
     cfg = preset_config("smoke", randomize="fruit-size")
     assert cfg.to_dict()["randomize"] == "fruit-size"  # the stored config says so
@@ -268,8 +268,8 @@ def test_a_randomised_run_is_its_own_row():
 def test_episodes_under_initiation_sets_store_what_is_open_at_each_next_state():
     """`initiation_sets`: every DIOL transition carries the options open at s′ (the push only
     where a perceived obstacle is in the grasp's way), and π^H never chose a closed push."""
-    from vgpa_cli.agents.low_level import HIGH_LEVEL_SLICES, unscale_obs
-    from vgpa_cli.envs.harvest_env import OBS_DIM, available_options
+    from vgpa_cli.policy.observation import HIGH_LEVEL_SLICES, unscale_obs
+    from vgpa_cli.policy.observation import OBS_DIM, available_options
 
     def full(high_obs):  # the high level's slots back in a whole (scaled) observation
         o, k = np.zeros(OBS_DIM, np.float32), 0

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
 from vgpa_cli.envs import ENV_ID, register as _register
+from vgpa_cli.version import __version__
 
 _register()
 

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import typer
 
-from vgpa_cli import __version__
+from vgpa_cli.version import __version__
 from vgpa_cli.cli import demos as demos_cli
 from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli

@@ -69,7 +69,7 @@ def make_controller(store, baseline: str | None, run: int | None, world: str | N
         return (controller_for_run(record), run_label(record),
                 chosen or WorldConfig.from_dict(record.world_config))
     if pretrained:
-        from vgpa_cli.agents.pretrained import load_pretrained
+        from vgpa_cli.methods.vgpa.pretrained import load_pretrained
         from vgpa_cli.evaluation.protocol import pretrained_name
 
         shipped = load_pretrained()

@@ -51,7 +51,7 @@ def export_command(
 
     Example: vgpa export --run 3 --ship --out vgpa_cli/data/pretrained
     """
-    from vgpa_cli.agents.pretrained import load_pretrained
+    from vgpa_cli.methods.vgpa.pretrained import load_pretrained
 
     if (run is None) == (not pretrained):
         fail("give exactly one of --run RUN_ID or --pretrained")

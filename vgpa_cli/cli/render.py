@@ -69,7 +69,7 @@ def render_command(
     from vgpa_cli.reports.episode_gif import record_episode_gif
     from vgpa_cli.scenarios.io import load_scenario
 
-    from vgpa_cli.agents.controller import SCHEDULES
+    from vgpa_cli.policy.controller import SCHEDULES
 
     check_choices(baseline, run, perception, detector, pretrained)
     if schedule not in SCHEDULES:

@@ -28,7 +28,7 @@ import pandas as pd
 from sqlalchemy import delete, func, select
 from sqlalchemy.exc import IntegrityError
 
-from vgpa_cli import __version__
+from vgpa_cli.version import __version__
 from vgpa_cli.db.engine import resolve_url, sessionmaker_for
 from vgpa_cli.db.models import (
     RUN_STATUSES, Epoch, Episode, Evaluation, OptionStep, Run, Trial, utcnow,
@@ -107,6 +107,17 @@ def _git(cwd: Path, *args: str) -> str:
         return ""
     return out.stdout.strip() if out.returncode == 0 else ""
 
+
+
+def regime_label(method_name: str, config: dict[str, Any] | None) -> str:
+    """How a run's rows are named: its method, with `[randomize NAME]` when it trained under
+    domain randomisation — another training regime, never pooled with the method's plain
+    seeds (Table I, the robustness table and the epoch frames key rows by this name; the
+    method's record and privilege follow the part before the bracket). Reads a stored config
+    of either layout (the settings' parts, or the flat fields of a run stored before them)."""
+    config = config or {}
+    shift = (config.get("run") or {}).get("randomize") or config.get("randomize") or ""
+    return f"{method_name}[randomize {Path(shift).stem}]" if shift else method_name
 
 class Store:
     """The results database at `url` (None → `VGPA_DB` or `sqlite:///runs/vgpa.db`).
@@ -208,7 +219,6 @@ class Store:
         run's label (`regime_label`, as `run_label`): a run trained under domain
         randomisation is `vgpa[randomize all]`, so Fig. 2, Fig. 3 and the final-success
         tables never pool it with the method's plain seeds, as Table I does not."""
-        from vgpa_cli.training.methods import regime_label
         stmt = (select(Epoch, Run.name, Run.method, Run.config, Run.preset, Run.seed)
                 .join(Run, Run.id == Epoch.run_id).order_by(Epoch.run_id, Epoch.epoch))
         if run_ids is not None:

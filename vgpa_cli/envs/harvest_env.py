@@ -41,27 +41,12 @@ from vgpa_cli.envs.observers import GroundTruth, Observer, Perceived
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs.chaining import initiation_test, push_frame
 from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way, vision_guided_option
+from vgpa_cli.policy.observation import MAX_OBSTACLES, OBS_DIM, OBS_LAYOUT
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.outcome import Outcome
 from vgpa_cli.sim.shift import Shift, ShiftSample, load_shift, shifted_trial
 from vgpa_cli.sim.world import World, WorldState
 
-MAX_OBSTACLES = 4
-OBS_LAYOUT = {
-    "ee_minus_target": slice(0, 3),
-    "roll_pitch": slice(3, 5),
-    "ee_velocity": slice(5, 8),
-    "target_below_gutter": slice(8, 9),
-    "target_displacement": slice(9, 12),
-    "handled_minus_target": slice(12, 15),
-    "handled_present": slice(15, 16),
-    "obstacles_minus_target": slice(16, 16 + 4 * MAX_OBSTACLES),  # (dx, dy, dz, present) × 4
-    "option": slice(16 + 4 * MAX_OBSTACLES, 18 + 4 * MAX_OBSTACLES),
-}
-"""Everything in the observation is perceived, or the robot's own cup: the perceived target's
-place (`target_displacement`: from where perception first saw it this trial), the perceived
-obstacles, the obstacle being pushed as perception tracks it."""
-OBS_DIM = 18 + 4 * MAX_OBSTACLES
 HANDLED_TRACK = 0.030
 """The pushed obstacle is followed from frame to frame as the detection nearest its last
 perceived place, within this (m); beyond it the last place is kept (the cup hides it)."""
@@ -327,6 +312,11 @@ class StrawberryHarvestEnv(gym.Env):
         if d[k] <= HANDLED_TRACK:
             self._handled_seen = np.asarray(self.perceived.obstacles[k], dtype=float).copy()
 
+    def current_observation(self) -> dict[str, np.ndarray]:
+        """The observation of the world as it is now, for the current option (after a
+        `set_option`, whose goal and flags change without a step)."""
+        return self._obs()
+
     def _obs(self) -> dict[str, np.ndarray]:
         s, p = self.world_state, self.perceived
         assert s is not None and p is not None
@@ -405,27 +395,6 @@ class StrawberryHarvestEnv(gym.Env):
             "sim_time": self.world.sim_time,
             "scenario_id": self.scenario.id if self.scenario else None,
         }
-
-
-def observed_obstacles(observation: np.ndarray) -> list[np.ndarray]:
-    """The present obstacle slots of an observation vector (env units): each obstacle's
-    centre minus the target's, nearest the target's axis first (as `_observe` wrote them)."""
-    o = np.asarray(observation, dtype=float)
-    base = OBS_LAYOUT["obstacles_minus_target"].start
-    return [o[base + 4 * k: base + 4 * k + 3] for k in range(MAX_OBSTACLES)
-            if o[base + 4 * k + 3] > 0.5]
-
-
-def available_options(observation: np.ndarray, task, push_open: str = "way") -> np.ndarray:
-    """The options whose initiation set holds this state, as a (push, grasp) 0/1 vector read
-    off the observation alone: the push needs a perceived obstacle in the grasp's way
-    (`push_open = "way"`, `obstacles_in_way` on the obstacle slots: inside the ROI under
-    `band`, nearer the axis than `task.chain_clear` under `chain`) or anywhere in the ROI
-    (`"roi"`, the paper's choice) — a push with nothing to push is no option — and the grasp
-    is always open (`TrainConfig.initiation_sets`, `TrainConfig.push_initiation`)."""
-    near = obstacles_in_way if push_open == "way" else obstacles_in_roi
-    push = bool(near(np.zeros(3), observed_obstacles(observation), task))
-    return np.array([float(push), 1.0], dtype=np.float32)
 
 
 @dataclass

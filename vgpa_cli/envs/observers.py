@@ -16,7 +16,8 @@ from typing import Protocol
 import numpy as np
 
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.perception.detectors import Detector, make_detector
+from vgpa_cli.perception.detectors import make_detector
+from vgpa_cli.perception.detection import Detector
 from vgpa_cli.perception.extrinsics import Calibration, calibrate
 from vgpa_cli.perception.noise import NoiseModel
 from vgpa_cli.perception.pipeline import (

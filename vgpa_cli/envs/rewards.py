@@ -33,17 +33,11 @@ import numpy as np
 
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs.chaining import chain_desired, in_chain_box
+# the goal vector's layout is the policy's contract; the rest of the code reads it as R.*
+from vgpa_cli.policy.observation import (  # noqa: F401
+    GOAL_DIM, GRASP, I_DELTA, I_DISP, I_OFFSET, I_OPTION, I_TILT, NO_OBSTACLE, OPTION_NAMES, PUSH,
+)
 
-GOAL_DIM = 10
-PUSH, GRASP = 0, 1
-OPTION_NAMES = ("push", "grasp")
-I_OPTION = slice(0, 2)
-I_OFFSET = 2
-I_DELTA = slice(3, 6)
-I_TILT = 6
-I_DISP = slice(7, 10)
-NO_OBSTACLE = -1.0
-"""The push offset when no obstacle is handled: never inside Eq. 8's band."""
 
 
 def push_reward(obstacle_to_target_x, band=(0.040, 0.045)):

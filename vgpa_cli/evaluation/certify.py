@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from vgpa_cli.agents.oracle import ORACLE_VERSION, Planner
+from vgpa_cli.teachers.oracle import ORACLE_VERSION, Planner
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.scenarios.model import Scenario

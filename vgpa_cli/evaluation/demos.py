@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.agents.baselines import make_baseline
+from vgpa_cli.teachers.baselines import make_baseline
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.model import Scenario
@@ -140,7 +140,7 @@ def record_demos(scenarios: Sequence[Scenario], controllers: Sequence[str], tria
 
 def write_demos(arrays: dict[str, np.ndarray], path: Path, meta: dict[str, Any]) -> Path:
     """Write the `.npz` atomically (a killed run leaves no half file)."""
-    from vgpa_cli.envs.harvest_env import OBS_LAYOUT
+    from vgpa_cli.policy.observation import OBS_LAYOUT
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

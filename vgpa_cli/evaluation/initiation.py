@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.agents.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
+from vgpa_cli.teachers.scripted import TUNED_PUSH_PLAN, PlanController, PushPlan
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.chaining import push_frame
-from vgpa_cli.envs.harvest_env import MAX_OBSTACLES, OBS_LAYOUT
+from vgpa_cli.policy.observation import MAX_OBSTACLES, OBS_LAYOUT
 from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.scenarios.model import Scenario
 

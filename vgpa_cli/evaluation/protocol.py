@@ -265,9 +265,9 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
         if record.status == "FINISHED" and (run_label(record), run_id, world) not in have:
             todo.append((run_label(record), record, world))
     if pretrained:
-        from vgpa_cli.agents.pretrained import load_pretrained
+        from vgpa_cli.training.methods import load_shipped
 
-        shipped = load_pretrained()
+        shipped = load_shipped()
         name = pretrained_name(shipped.method)
         world = shipped.world.with_calibration(calibrate)
         if (name, None, world) not in have:

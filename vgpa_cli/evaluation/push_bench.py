@@ -1,8 +1,8 @@
-"""The push bench's scores (issue 20): `agents.bench_trial` trials on a suite, per level.
+"""The push bench's scores (issue 20): `teachers.bench_trial` trials on a suite, per level.
 
 A trial's options come from the vision-guided schedule, its pushes from the policy under
 test, its grasp from the tuned scripted swallow replanned at every step — so its harvest
-measures the push alone (`agents.bench_trial`).
+measures the push alone (`teachers.bench_trial`).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from vgpa_cli.agents.bench_trial import PushPolicy, PushTrial, push_trial
+from vgpa_cli.teachers.bench_trial import PushPolicy, PushTrial, push_trial
 from vgpa_cli.evaluation.protocol import trial_seed
 from vgpa_cli.scenarios.model import LEVELS, Scenario
 

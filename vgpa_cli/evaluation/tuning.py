@@ -13,7 +13,7 @@ import itertools
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
-from vgpa_cli.agents.scripted import PlanController, PushPlan
+from vgpa_cli.teachers.scripted import PlanController, PushPlan
 from vgpa_cli.evaluation.perception import make_env
 from vgpa_cli.evaluation.protocol import run_trial
 from vgpa_cli.scenarios.model import LEVELS, Scenario

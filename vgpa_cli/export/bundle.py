@@ -6,7 +6,7 @@
     README.md                                   how a controller calls them, step by step
 
 The source is a run's checkpoint (`policy_of_run`) or the shipped policy
-(`agents.pretrained.load_pretrained`). The export checks itself before it writes the
+(`methods.vgpa.pretrained.load_pretrained`). The export checks itself before it writes the
 interface: onnxruntime against the torch controller on `CHECK_INPUTS` random inputs, every
 output within numpy's `allclose` rule at float32's tolerances (`networks.ATOL`, `RTOL`) and
 π^H's option under the initiation sets the same on every input (`networks.compare`); an
@@ -23,13 +23,13 @@ from typing import Any
 
 import jsonschema
 
-from vgpa_cli.agents.controller import load_vgpa_controller
-from vgpa_cli.agents.pretrained import TrainedPolicy
+from vgpa_cli.methods.vgpa.loaders import load_vgpa_controller
+from vgpa_cli.methods.vgpa.pretrained import TrainedPolicy
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.export import interface as I
 from vgpa_cli.export import networks as N
-from vgpa_cli.export.runtime import INTERFACE_FILE
+from vgpa_cli.policy.onnx_runtime import INTERFACE_FILE
 from vgpa_cli.training.methods import METHODS
 
 CHECK_INPUTS = 1000
@@ -195,7 +195,7 @@ rounding over 256-unit layers): max |error| π^H {err['high']:.2g}, π_push {err
 π_grasp {err['grasp']:.2g}, at most {max(used.values()):.0%} of that allowance; π^H's option
 {'among the available options ' if ver['decision']['initiation_sets'] else ''}the same as
 torch's on {ver['decision']['same_option']} of {ver['inputs']} inputs. In Python,
-`vgpa_cli.export.runtime.OnnxController` runs this loop on this folder.
+`vgpa_cli.policy.onnx_runtime.OnnxController` runs this loop on this folder.
 """
 
 

@@ -24,10 +24,11 @@ from typing import Any
 
 import jsonschema
 
-from vgpa_cli.agents.low_level import GOAL_SCALE, HIGH_LEVEL_SLICES, OBS_SCALE
-from vgpa_cli.agents.pretrained import TrainedPolicy
+from vgpa_cli.policy.observation import GOAL_SCALE, HIGH_LEVEL_SLICES, OBS_SCALE
+from vgpa_cli.methods.vgpa.pretrained import TrainedPolicy
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import HANDLED_TRACK, MAX_OBSTACLES, OBS_DIM, OBS_LAYOUT
+from vgpa_cli.envs.harvest_env import HANDLED_TRACK
+from vgpa_cli.policy.observation import MAX_OBSTACLES, OBS_DIM, OBS_LAYOUT
 from vgpa_cli.export import networks as N
 from vgpa_cli.perception.roi import way_radius
 

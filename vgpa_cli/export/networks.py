@@ -30,19 +30,17 @@ import numpy as np
 import torch as th
 from torch import nn
 
-from vgpa_cli.agents.controller import HierarchicalController
-from vgpa_cli.agents.low_level import (
+from vgpa_cli.policy.controller import HierarchicalController
+from vgpa_cli.policy.observation import (
     GOAL_SCALE, HIGH_LEVEL_SLICES, OBS_SCALE, high_level_obs, scale_obs,
 )
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_DIM, OBS_LAYOUT, available_options
-from vgpa_cli.errors import VgpaError
+from vgpa_cli.policy.observation import OBS_DIM, OBS_LAYOUT, available_options
+from vgpa_cli.policy.onnx_runtime import (  # the graphs' names are the runtime's format
+    ACTION, DESIRED_GOAL, GOAL, HIGH, NETWORKS, OBSERVATION, OPTION, OPTION_VALUES, require,
+    session,
+)
 
-HIGH = "high"
-NETWORKS = {HIGH: "pi_high.onnx", **{name: f"pi_{name}.onnx" for name in R.OPTION_NAMES}}
-"""The file of each network: π^H, then π_push and π_grasp by option name."""
-OBSERVATION, DESIRED_GOAL, GOAL = "observation", "desired_goal", "goal"
-ACTION, OPTION_VALUES, OPTION = "action", "option_values", "option"
 HIGH_GOAL_DIM = 2
 ACTION_DIM = 5
 ATOL = 2.0 ** -16
@@ -118,8 +116,8 @@ def signature(name: str) -> tuple[list[str], list[str], tuple[int, ...]]:
 def export_networks(controller: HierarchicalController, out: Path) -> dict[str, Path]:
     """Write the three ONNX files into `out` (checked by `onnx.checker`); returns their
     paths by network."""
-    onnx = _require("onnx")
-    _require("onnxscript")  # what torch.onnx's exporter builds the graph with
+    onnx = require("onnx")
+    require("onnxscript")  # what torch.onnx's exporter builds the graph with
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for name, module in modules(controller).items():
@@ -262,22 +260,6 @@ def compare(controller: HierarchicalController, paths: dict[str, Path], n: int =
     gaps = np.abs(ref[HIGH][:, 0] - ref[HIGH][:, 1])[avail.all(axis=1)]
     return Comparison(n, errors, used, int(np.sum(mine == theirs)), task is not None,
                       float(gaps.min()) if len(gaps) else float("nan"))
-
-
-def session(path: Path):
-    """An onnxruntime CPU session on one of the files."""
-    ort = _require("onnxruntime")
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 1  # the machine's two cores are shared
-    options.log_severity_level = 3
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-
-
-def _require(module: str):
-    try:
-        return __import__(module)
-    except ImportError:
-        raise VgpaError(f"vgpa export needs {module}: pip install -e '.[export]'") from None
 
 
 @contextmanager

@@ -1,6 +1,6 @@
 """Making the package's shipped policy from a trained run (`vgpa export --run ID --ship`).
 
-Writes the layout `agents.pretrained` reads: what acting reads of the checkpoint only (the
+Writes the layout `methods.vgpa.pretrained` reads: what acting reads of the checkpoint only (the
 two actors in SB3's zip format without critics, target nets or optimisers, and DIOL's two
 option-value nets — no replay buffers, PAES snapshots or curriculum pool), the run's
 resolved config (its suite path made relative) and world, and `meta.json`: where it came
@@ -18,11 +18,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-from vgpa_cli.agents.controller import load_greedy_diol
-from vgpa_cli.agents.pretrained import (
+from vgpa_cli.methods.vgpa.loaders import load_greedy_diol
+from vgpa_cli.methods.vgpa.pretrained import (
     CONFIG_FILE, DIOL_FILE, META_FILE, POLICY_FILES, WORLD_FILE, TrainedPolicy, load_pretrained,
 )
-from vgpa_cli.agents.sb3_adapter import save_actor_only
+from vgpa_cli.rl.sb3_adapter import save_actor_only
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.export.bundle import policy_of_run

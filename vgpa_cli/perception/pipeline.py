@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vgpa_cli.config import TaskConfig
-from vgpa_cli.perception.detectors import Detection, Detector
+from vgpa_cli.perception.detection import Detection, Detector
 from vgpa_cli.perception.geometry import (
     camera_eye, focal_px, gl_matrix, metric_depth, pixels_to_world, pushed_back_centre,
     spheres_from_surface, world_to_pixels,

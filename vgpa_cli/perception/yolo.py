@@ -183,7 +183,7 @@ class YoloDetector:
                                   device="cpu", verbose=False)[0]
 
     def detect(self, frame) -> list:
-        from vgpa_cli.perception.detectors import Detection
+        from vgpa_cli.perception.detection import Detection
 
         # ultralytics takes numpy images in OpenCV's BGR order (its loaders read with cv2)
         res = self._predict(np.ascontiguousarray(frame.rgb[:, :, ::-1]))

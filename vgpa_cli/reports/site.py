@@ -30,7 +30,7 @@ import pandas as pd
 from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 from markupsafe import Markup
 
-from vgpa_cli import __version__
+from vgpa_cli.version import __version__
 from vgpa_cli.reports.curves import curve_path
 from vgpa_cli.reports.figures import FIG2, FIG3
 from vgpa_cli.reports.runs import percent, run_rows, world_summary

@@ -1,164 +1,21 @@
-"""Building the pieces a run trains from its `TrainConfig` and its `WorldConfig`: the
-training scenes (never of the held-out split), the harvest env every method trains in, and
-VGPA's agent — the option env, one low-level policy per option (π_push, π_grasp: each an SB3
-DDPG with its own actor, critic, target nets, HER buffer and PAES stage), the high level
-(DIOL), the start-state curriculum — with the parts of it a checkpoint saves."""
+"""What every method's run trains on, built from its `TrainConfig` and `WorldConfig`: the
+training scenes (never of the held-out split), the validation scenes, and the harvest env
+(and the option env over it) in the run's world with its training observer."""
 
 from __future__ import annotations
 
-import copy
-import pickle
 import warnings
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import torch as th
-from stable_baselines3 import HerReplayBuffer
-from stable_baselines3.common.vec_env import DummyVecEnv
-
-from vgpa_cli.agents import sb3_adapter
-from vgpa_cli.agents.asymmetric import AsymmetricPolicy
-from vgpa_cli.agents.controller import LOW_FOLDERS, HierarchicalController
-from vgpa_cli.agents.diol import DIOL
-from vgpa_cli.agents.low_level import GOAL_SCALE, HIGH_OBS_DIM, OptionEnv
-from vgpa_cli.agents.paes import PaesDDPG, PaesSchedule, as_stage, paes_schedule
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import observers
-from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.harvest_env import OBS_LAYOUT, StrawberryHarvestEnv
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.envs.options import OptionEnv
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS, Scenario
 from vgpa_cli.suites import check_training_suite, scene_hash
 from vgpa_cli.training.config import TrainConfig
-from vgpa_cli.training.curriculum import StartCurriculum
-
-OPTIONS = (R.PUSH, R.GRASP)
-DEMO_TRIALS = 3
-"""Trials per training scene that `vgpa-demo` records demonstrations of (3: the certified
-trial starts)."""
-
-
-@dataclass
-class Agent:
-    cfg: TrainConfig
-    env: OptionEnv
-    vec_env: DummyVecEnv
-    low: dict[int, PaesDDPG]
-    """π_push and π_grasp: one SB3 model per option, each trained on its own samples only."""
-    high: DIOL
-    train_scenes: list[Scenario]
-    val_scenes: list[Scenario]
-    schedule: PaesSchedule
-    """PAES's α, σ, γ and S of both stages (Eqs. 5–6), shared by the two models."""
-    curriculum: StartCurriculum
-    best_actors: dict[int, th.nn.Module | None]
-    """Each option's actor as it was when its smoothed success last peaked (PAES's `best`
-    guide)."""
-    val_source: str = ""
-    """Where `val_scenes` come from (`validation_scenarios`)."""
-
-    @property
-    def observer_name(self) -> str:
-        """The observer training actually uses (`noisy` falls back to `state` without a
-        fitted noise model)."""
-        return getattr(self.env.base.observer, "name", "?")
-
-    def controller(self) -> HierarchicalController:
-        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets,
-                               self.cfg.push_initiation)
-
-    @property
-    def env_rng(self):
-        """The harvest env's `np_random` (a checkpoint saves and restores it)."""
-        return self.env.base.np_random
-
-    def set_schedule(self, schedule: PaesSchedule) -> None:
-        """After an epoch: the new PAES schedule, the `best` snapshots of stages at a new
-        peak, and each model's guide (`PaesSchedule.guide`; see `agents.paes`)."""
-        for j in OPTIONS:
-            if schedule.success[j] >= self.schedule.best[j] and schedule.success[j] > 0:
-                self.best_actors[j] = copy.deepcopy(self.low[j].actor)
-        self.schedule = schedule
-        for j, model in self.low.items():
-            model.schedule = schedule
-            model.guide_actor = self._guide(j, schedule.guide[j])
-
-    def _guide(self, j: int, g: int | None):
-        if g is None:
-            return None
-        if g == j:  # the stage's own best snapshot
-            actor = self.best_actors[j]
-            if actor is None:
-                return None
-            return lambda obs: _forward(actor, obs)
-        other, goal = self.low[g], R.desired_goal(g, self.env.base.cfg.task) * GOAL_SCALE
-        return lambda obs: other.actor_action(as_stage(obs, goal, OBS_LAYOUT["option"], g))
-
-    def save_parts(self, folder: Path) -> None:
-        """What a checkpoint holds of VGPA: each option's model with its HER buffer, DIOL
-        with its buffer, the `best` snapshots, the curriculum's pool."""
-        for j, sub in LOW_FOLDERS.items():
-            (folder / sub).mkdir(parents=True, exist_ok=True)
-            sb3_adapter.save_model(self.low[j], folder / sub)
-        self.high.save(folder)
-        th.save({j: None if a is None else a.state_dict() for j, a in self.best_actors.items()},
-                folder / "best_actors.pt")
-        with open(folder / "curriculum.pkl", "wb") as f:
-            pickle.dump(self.curriculum.state(), f)
-
-    def take_low_level(self, run_dir: Path) -> None:
-        """π_push's and π_grasp's actors from another run's last checkpoint
-        (`low_level_from`): their weights only (not the critics, buffers or high level)."""
-        from vgpa_cli.training.checkpoint import checkpoint_dir
-
-        folder = checkpoint_dir(Path(run_dir))
-        for j, sub in LOW_FOLDERS.items():
-            path = folder / sub / sb3_adapter.MODEL_FILE
-            if not path.is_file():
-                raise VgpaError(f"low_level_from: {run_dir} has no checkpoint of its low "
-                                f"level ({path} missing)")
-            saved = sb3_adapter.load_actor(low_class(self.cfg), path).actor.state_dict()
-            mine = self.low[j].actor.state_dict()
-            if {k: v.shape for k, v in saved.items()} != {k: v.shape for k, v in mine.items()}:
-                raise VgpaError(f"low_level_from: {run_dir}'s actors have another shape than "
-                                f"this run's low_net {list(self.cfg.low_net)}")
-            self.low[j].actor.load_state_dict(saved)
-            self.low[j].actor_target.load_state_dict(saved)
-        self.env.trial_over = True
-
-    def load_parts(self, folder: Path) -> None:
-        for j, sub in LOW_FOLDERS.items():
-            self.low[j] = sb3_adapter.load_model(low_class(self.cfg), folder / sub,  # type: ignore[assignment]
-                                                 self.vec_env)
-        self.high.load(folder)
-        saved = th.load(folder / "best_actors.pt", weights_only=False)
-        for j, state in saved.items():
-            self.best_actors[j] = None
-            if state is not None:
-                actor = copy.deepcopy(self.low[j].actor)
-                actor.load_state_dict(state)
-                self.best_actors[j] = actor
-        with open(folder / "curriculum.pkl", "rb") as f:
-            self.curriculum.load_state(pickle.load(f))
-        self.schedule = self.low[R.PUSH].schedule  # type: ignore[assignment]
-        for j, model in self.low.items():
-            model.guide_actor = self._guide(j, self.schedule.guide[j])
-
-
-def _forward(actor: th.nn.Module, obs) -> np.ndarray:
-    with th.no_grad():
-        x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
-        return actor(x).numpy().reshape(-1)
-
-
-def controller_from(high: DIOL, low: dict[int, PaesDDPG], caps: dict[int, int],
-                    initiation_sets: bool = False, push_open: str = "way"
-                    ) -> HierarchicalController:
-    return HierarchicalController(high=high, actors={j: m.actor_action for j, m in low.items()},
-                                  caps=dict(caps), initiation_sets=initiation_sets,
-                                  push_open=push_open)
 
 
 def make_training_observer(name: str):
@@ -207,13 +64,6 @@ def validation_scenarios(cfg: TrainConfig, train: list[Scenario]) -> tuple[list[
     return val, str(folder)
 
 
-def schedule_for(cfg: TrainConfig, success, best=None) -> PaesSchedule:
-    """Eqs. 5–6 from the stages' smoothed success with the run's constants and guide."""
-    return paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma, c_g=cfg.c_g,
-                         gamma_min=cfg.gamma_min, gamma_max=cfg.gamma_max, mastery=cfg.mastery,
-                         guide=cfg.paes_guide, best=best)
-
-
 def make_harvest_env(cfg: TrainConfig, scenes: list[Scenario], world: WorldConfig | None,
                      observer=None) -> StrawberryHarvestEnv:
     """The harvest env a run trains in: its scenes, its world, its training observer, its
@@ -228,101 +78,3 @@ def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None,
                     world: WorldConfig | None = None) -> OptionEnv:
     return OptionEnv(make_harvest_env(cfg, scenes, world, observer), push_cap=cfg.push_cap,
                      grasp_cap=cfg.grasp_cap)
-
-
-def learns_from_demos(cfg: TrainConfig) -> bool:
-    """Whether the low level's updates draw on a demonstration buffer: `vgpa-demo`, and an
-    imitation-started run whose low level Algorithm 1 goes on training (DDPGfD)."""
-    return cfg.demo or bool(cfg.imitation and cfg.low_updates)
-
-
-def low_class(cfg: TrainConfig) -> type[PaesDDPG]:
-    """The SB3 class of a run's low-level models (a resume must load the same)."""
-    if learns_from_demos(cfg):
-        from vgpa_cli.agents.demo import DemoDDPG
-
-        return DemoDDPG
-    return PaesDDPG
-
-
-def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
-              schedule: PaesSchedule) -> PaesDDPG:
-    """The low-level policy of option `stage`: SB3 DDPG + HER (`future`), PAES acting, an
-    asymmetric actor-critic (the actor reads only the perceived observation and the goal)."""
-    cls = low_class(cfg)
-    extra: dict = {"demo_batch": cfg.demo_batch} if learns_from_demos(cfg) else {}
-    model = cls(
-        AsymmetricPolicy, vec_env,
-        learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
-        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
-        gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
-        replay_buffer_class=HerReplayBuffer,
-        replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
-                                  goal_selection_strategy="future"),
-        policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed + 10 * stage,
-        verbose=0, device="cpu", stage=stage, paes=cfg.paes, schedule=schedule,
-        kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1 + 10 * stage,
-        **extra,
-    )
-    return sb3_adapter.silence(model)  # type: ignore[return-value]
-
-
-def attach_demos(agent: Agent, run_dir: Path) -> None:
-    """`vgpa-demo`: each option's model gets its demonstration buffer — from the config's
-    `demo_file`, or recorded once into the run's folder from the oracle and the scripted push
-    on the run's own training scenes (`DEMO_TRIALS` trials each, the protocol's trial starts;
-    successful trials only are used)."""
-    cfg = agent.cfg
-    if cfg.imitation and cfg.low_updates:  # the imitation phase's own transitions
-        from vgpa_cli.training.dagger import attach_imitation_demos
-
-        attach_imitation_demos(agent, run_dir)
-        return
-    if not cfg.demo:
-        return
-    from vgpa_cli.agents.demo import load_demo_buffers
-    from vgpa_cli.agents.low_level import scale_obs
-
-    path = Path(cfg.demo_file) if cfg.demo_file else Path(run_dir) / "demos.npz"
-    if not cfg.demo_file and not path.is_file():
-        from vgpa_cli.evaluation.demos import record_demos, write_demos
-
-        # whole trials (the world's own length), through the run's training observer
-        env = StrawberryHarvestEnv(scenarios=agent.train_scenes, world_config=agent.env.base.cfg,
-                                   observer=make_training_observer(cfg.observer))
-        try:
-            arrays = record_demos(agent.train_scenes, ["oracle", "scripted-push"],
-                                  DEMO_TRIALS, env)
-        finally:
-            env.close()
-        write_demos(arrays, path, {"suite": cfg.scenarios, "perception": cfg.observer,
-                                   "trials": DEMO_TRIALS,
-                                   "controllers": ["oracle", "scripted-push"]})
-    buffers = load_demo_buffers(path, OPTIONS, agent.env.base.compute_reward, scale_obs,
-                                OBS_LAYOUT)
-    for j, model in agent.low.items():
-        model.demos = buffers[j]  # type: ignore[attr-defined]
-        model.demo_rng = np.random.default_rng(cfg.seed + 100 + j)  # type: ignore[attr-defined]
-
-
-def build_high(cfg: TrainConfig) -> DIOL:
-    return DIOL(HIGH_OBS_DIM, hidden=tuple(cfg.high_net), lr=cfg.high_lr, gamma=cfg.high_gamma,
-                tau=cfg.high_tau, batch_size=cfg.high_batch_size,
-                buffer_size=cfg.high_buffer_size, seed=cfg.seed + 2, margin=cfg.high_margin)
-
-
-def build_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> Agent:
-    """VGPA's agent for a run of `cfg` in `world` (default: the default world)."""
-    th.set_num_threads(cfg.torch_threads)
-    scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
-    env = make_option_env(cfg, scenes, world=world)
-    env.reset(seed=cfg.seed)
-    vec_env = DummyVecEnv([lambda: env])
-    schedule = schedule_for(cfg, [0.0, 0.0])
-    low = {j: build_low(cfg, vec_env, j, schedule) for j in OPTIONS}
-    high = build_high(cfg)
-    val, val_source = validation_scenarios(cfg, scenes)
-    curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0,
-                                 push=cfg.curriculum_push, midpush=cfg.curriculum_midpush)
-    return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
-                 {j: None for j in OPTIONS}, val_source)

@@ -107,7 +107,7 @@ class TrainConfig:
     """DIOL's targets: `step` — the one-step intra-option target of the universal option
     framework (every primitive step bootstraps from the next); `option` — every step's
     discounted return to the end of its option, bootstrapping where the option ended
-    (`agents.diol`): a long push's value reaches its first state in one backup."""
+    (`methods.vgpa.diol`): a long push's value reaches its first state in one backup."""
     initiation_sets: bool = False
     """π^H chooses only among the options whose initiation set holds the state
     (`envs.harvest_env.available_options`): the push needs a perceived obstacle in the
@@ -164,12 +164,12 @@ class TrainConfig:
     mastery: float = 0.8
     """A stage is mastered when its smoothed success S reaches this."""
     paes_guide: str = "best"
-    """What guides a stage in Eq. 4's γ branch, with one policy per option (`agents.paes`):
+    """What guides a stage in Eq. 4's γ branch, with one policy per option (`methods.vgpa.paes`):
     `best` — the stage's own policy as it was at its last peak of S, once that peak reached
     `mastery`; `other` — the highest mastered other option's policy asked for this stage's
     goal (the paper's words read literally); `none`."""
 
-    # -- start-state curriculum (DESIGN §5, `training.curriculum`)
+    # -- start-state curriculum (DESIGN §5, `methods.vgpa.curriculum`)
     curriculum: bool = True
     """A share of training episodes begin where the grasp really begins: a world recorded
     after a push reached its sub-goal, or the cup beneath the target (widening with the
@@ -183,7 +183,7 @@ class TrainConfig:
     """Of the push's curriculum starts, this share begins where an earlier push had got its
     obstacle furthest (`mid-push`, once any is recorded); 0: none."""
 
-    # -- demonstrations: the `vgpa-demo` extension (`agents.demo`; never `vgpa`)
+    # -- demonstrations: the `vgpa-demo` extension (`methods.imitation.demo`; never `vgpa`)
     demo: bool = False
     """Learn the low level also from demonstrations (a demo buffer in every batch, a
     Q-filtered behaviour-cloning loss): the method `vgpa-demo`."""
@@ -194,15 +194,15 @@ class TrainConfig:
     demo_batch: int = 128
     """Demonstration transitions in each mini-batch of `low_batch_size`."""
 
-    # -- imitation: the `vgpa-dagger` method (`training.dagger`; never `vgpa`)
+    # -- imitation: the `vgpa-dagger` method (`methods.imitation.dagger`; never `vgpa`)
     imitation: str = ""
     """`dagger`: before Algorithm 1, π_push and then π_grasp are learnt by DAgger against the
-    reactive scripted push and swallow (`agents.experts`) on the run's training scenes — the
+    reactive scripted push and swallow (`teachers.experts`) on the run's training scenes — the
     method `vgpa-dagger`; empty: none."""
     teacher: str = "scripted"
     """The expert DAgger's push labels come from: `scripted` — the reactive tuned push;
     `privileged` — per trial, the member of the push family that a search in the trial's
-    world finds harvesting (learning by cheating: `agents.teacher`), carried out by the
+    world finds harvesting (learning by cheating: `teachers.privileged`), carried out by the
     reactive push with its parameters. At training only; the student reads perception."""
     dagger_iterations: int = 40
     """DAgger iterations of the push (the grasp's: half as many); 40 is what `vgpa-dagger`'s
@@ -217,10 +217,10 @@ class TrainConfig:
     """Algorithm 1 trains the low level by DDPG + HER after each episode (line 24); false
     keeps it as initialised (`vgpa-dagger`: its DAgger policies). An imitation-started low
     level that goes on training keeps the expert's own transitions in every batch with the
-    Q-filtered BC loss (DDPGfD: `agents.demo`), its critics first pretrained on them."""
+    Q-filtered BC loss (DDPGfD: `methods.imitation.demo`), its critics first pretrained on them."""
     push_finetune: str = ""
     """After DAgger's push, fine-tune it by reward before the grasp learns after it: `ibrl`,
-    `rlpd` or `ibrl-rlpd` (`agents.finetune`, the push bench's arms, `finetune_trials`
+    `rlpd` or `ibrl-rlpd` (`methods.imitation.finetune`, the push bench's arms, `finetune_trials`
     trials under the vision-guided schedule, anchored to the DAgger start); the RL actor is
     what the low level keeps. Empty: none."""
     finetune_trials: int = 2500

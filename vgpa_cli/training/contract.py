@@ -24,12 +24,17 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from vgpa_cli.agents.vision_guidance import ema
 from vgpa_cli.scenarios.model import Scenario
 
 if TYPE_CHECKING:
     from vgpa_cli.config import WorldConfig
     from vgpa_cli.training.config import TrainConfig
+
+
+def ema(previous: float, value: float, beta: float) -> float:
+    """Exponential moving average: β·previous + (1 − β)·value (β = 0 keeps only the latest):
+    EMA(sr_h) of Eq. 3 and PAES's smoothed per-stage success S."""
+    return beta * previous + (1.0 - beta) * value
 
 
 @dataclass
@@ -99,14 +104,33 @@ class Hooks:
     after_episode: Callable[[LoopState], None] | None = None
 
 
+class LowLevelStart(Protocol):
+    """How a method's low level starts, when it does not start from scratch: its method
+    record's `start` (`training.methods.Method.start`). The loop that builds the low level
+    calls it; it knows the loop's agent, the loop does not know it (so VGPA's loop imports
+    no demonstration method)."""
+
+    def model_class(self, cfg: TrainConfig) -> tuple[type, dict[str, Any]]:
+        """The SB3 class of the low-level models and its extra constructor arguments."""
+
+    def begin(self, agent: Any, run_dir: Path, log: Callable[..., None] | None) -> None:
+        """Before the first epoch of a new run: e.g. DAgger from a teacher, then a
+        fine-tuning by reward."""
+
+    def attach(self, agent: Any, run_dir: Path) -> None:
+        """After the agent is built, begun or resumed: what a checkpoint does not hold
+        (a demonstration buffer, recorded once into `run_dir`)."""
+
+
 class TrainFunction(Protocol):
     """A method's training loop: train `cfg.epochs` epochs in `world`, resuming from the
-    checkpoint in `run_dir` when asked; returns the final loop state."""
+    checkpoint in `run_dir` when asked; returns the final loop state. `start` is the
+    method's `LowLevelStart` (None: the loop's own)."""
 
     def __call__(self, cfg: TrainConfig, run_dir: Path, sink: Sink,
                  progress: Progress | None = None, resume: bool = False,
-                 hooks: Hooks | None = None, world: WorldConfig | None = None
-                 ) -> LoopState: ...
+                 hooks: Hooks | None = None, world: WorldConfig | None = None,
+                 start: LowLevelStart | None = None) -> LoopState: ...
 
 
 def validation_seed(scenario: Scenario) -> int:

@@ -17,7 +17,7 @@ A config that contradicts its method — `--method vgpa` with `paes = false` —
 (`method_config`, one line naming the method that config really is), so a stored run's
 `method` always says what it trained (DESIGN §6). Code is referred to by dotted name and
 imported only when used, so the registry can be read (CLI choices, Table I labels) without
-loading torch, and a baseline added to `agents.baselines.BASELINES` needs only its record here.
+loading torch, and a baseline added to `teachers.baselines.BASELINES` needs only its record here.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from importlib import import_module, resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from vgpa_cli.db.store import regime_label
 from vgpa_cli.errors import VgpaError
 
 if TYPE_CHECKING:
@@ -55,6 +56,13 @@ class Method:
     settings: str = ""
     """Its own settings: the stem of `vgpa_cli/data/methods/<settings>.toml`, the fields its
     reported row was trained with (budgets stay the preset's); empty: the plain defaults."""
+    start: str = ""
+    """Dotted `module:object` of how its low level starts, when not from scratch (a
+    `training.contract.LowLevelStart`, handed to its loop)."""
+
+    def low_level_start(self):
+        """The method's `LowLevelStart` (None: its loop's own start)."""
+        return _resolve(self.start) if self.start else None
 
     def own_settings(self) -> ConfigFile:
         """The method's settings file, read as a `--config` file is (empty: none)."""
@@ -73,7 +81,7 @@ class Method:
     def controller(self, record: Any = None):
         """A fresh evaluation controller: a baseline's, or a trained run's (`record`)."""
         if self.kind == BASELINE:
-            return _resolve("vgpa_cli.agents.baselines:make_baseline")(self.name)
+            return _resolve("vgpa_cli.teachers.baselines:make_baseline")(self.name)
         return _resolve(self.loader)(record)
 
     @property
@@ -82,8 +90,11 @@ class Method:
         return f"{self.name} (privileged)" if self.privileged else self.name
 
 
-_VGPA_TRAIN = "vgpa_cli.training.algorithm1:train_vgpa"
-_VGPA_LOAD = "vgpa_cli.agents.controller:load_vgpa_controller"
+_VGPA_TRAIN = "vgpa_cli.methods.vgpa.algorithm1:train_vgpa"
+_IMITATION = "vgpa_cli.methods.imitation.start:START"
+PRETRAINED = "vgpa_cli.methods.vgpa.pretrained:load_pretrained"
+"""The shipped policy's loader (`vgpa eval --pretrained`)."""
+_VGPA_LOAD = "vgpa_cli.methods.vgpa.loaders:load_vgpa_controller"
 _PLAIN = {"vision_guidance": False, "paes": False, "demo": False, "imitation": ""}
 
 METHODS: dict[str, Method] = {m.name: m for m in (
@@ -99,14 +110,15 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("vgpa-demo", TRAINED, "VGPA plus demonstrations (the oracle's and the scripted "
            "push's) in the low level's batches, with a Q-filtered behaviour-cloning loss "
            "(Nair et al. 2018): a named extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": True, "imitation": ""}),
+           {"vision_guidance": True, "paes": True, "demo": True, "imitation": ""},
+           start=_IMITATION),
     Method("vgpa-dagger", TRAINED, "VGPA's high level (DIOL, vision guidance; Algorithm 1) "
            "over a low level learnt by DAgger from the reactive scripted push and swallow "
            "(Ross et al. 2011), the push's sub-goal the grasp's initiation set: a named "
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
             "low_updates": False, "curriculum": False, "teacher": "scripted",
-            "push_finetune": ""}, settings="vgpa-dagger"),
+            "push_finetune": ""}, settings="vgpa-dagger", start=_IMITATION),
     Method("vgpa-ibrl", TRAINED, "vgpa-dagger whose DAgger push is fine-tuned by reward "
            "before the grasp learns after it, IBRL-style (Hu et al. 2024: the frozen "
            "imitation actor and the RL actor both propose, the critic picks, in acting and "
@@ -114,19 +126,19 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
             "low_updates": False, "curriculum": False, "teacher": "scripted",
-            "push_finetune": "ibrl"}, settings="vgpa-dagger"),
+            "push_finetune": "ibrl"}, settings="vgpa-dagger", start=_IMITATION),
     Method("vgpa-dagger-ft", TRAINED, "vgpa-dagger whose DAgger low level Algorithm 1 goes "
            "on training by DDPG + HER with the expert's transitions in every batch and a "
            "Q-filtered BC loss (DDPGfD: Vecerik et al. 2017, Nair et al. 2018): a named "
            "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
            {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
             "low_updates": True, "curriculum": False, "teacher": "scripted",
-            "push_finetune": ""}, settings="vgpa-dagger"),
+            "push_finetune": ""}, settings="vgpa-dagger", start=_IMITATION),
     Method("hac", TRAINED, "two-level Hierarchical Actor-Critic (Levy et al.)",
-           "vgpa_cli.training.hac_loop:train_hac", "vgpa_cli.agents.hac:load_hac_controller",
+           "vgpa_cli.methods.hac.loop:train_hac", "vgpa_cli.methods.hac.agent:load_hac_controller",
            _PLAIN),
     Method("flat", TRAINED, "one DDPG+HER policy for the whole harvest",
-           "vgpa_cli.training.flat_loop:train_flat", "vgpa_cli.agents.flat:load_flat_controller",
+           "vgpa_cli.methods.flat.loop:train_flat", "vgpa_cli.methods.flat.agent:load_flat_controller",
            _PLAIN),
     Method("direct", BASELINE, "scripted direct picking: beneath the target, rise, swallow"),
     Method("scripted-push", BASELINE, "scripted linear push of each ROI obstacle, then the "
@@ -300,10 +312,9 @@ def run_label(record: Any) -> str:
     return regime_label(record.method, record.config)
 
 
-def regime_label(method_name: str, config: dict[str, Any] | None) -> str:
-    """`run_label` from a run's method and stored config (for rows read without a record)."""
-    shift = (config or {}).get("randomize") or ""
-    return f"{method_name}[randomize {Path(shift).stem}]" if shift else method_name
+def load_shipped(folder: Path | None = None):
+    """The policy shipped with the package (`methods.vgpa.pretrained.load_pretrained`)."""
+    return _resolve(PRETRAINED)(folder)
 
 
 def controller_for_run(record: Any):

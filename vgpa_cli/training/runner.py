@@ -150,12 +150,13 @@ def terminate_as_interrupt() -> Iterator[None]:
 def _execute(rec: RunRecord, store: Store, progress: Progress | None, hooks: Hooks | None,
              resume: bool) -> None:
     cfg = config_from_dict(rec.config)
-    train = methods.method(cfg.method, methods.TRAINED).train_function()
+    m = methods.method(cfg.method, methods.TRAINED)
+    train = m.train_function()
     run_id = rec.id
     try:
         with terminate_as_interrupt():
             train(cfg, Path(rec.run_dir), StoreSink(store, run_id), progress, resume=resume,
-                  hooks=hooks, world=run_world(rec))
+                  hooks=hooks, world=run_world(rec), start=m.low_level_start())
     except KeyboardInterrupt:
         store.set_status(run_id, "KILLED")
         raise

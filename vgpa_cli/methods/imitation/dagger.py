@@ -1,0 +1,247 @@
+"""DAgger for the low level (Ross et al. 2011): the loop, the push's and the grasp's rollouts,
+and `vgpa-dagger`'s start of Algorithm 1 (DESIGN §5 "Demonstrations start a learner").
+
+`dagger` is the loop: in iteration i the option is rolled out with the expert acting with
+probability β_i = 0.5^i and the learner otherwise; the expert labels *every* state the
+option visits; the labels are aggregated and the learner's actor refitted by behaviour
+cloning (`methods.imitation.bc.bc_fit`). A fixed number of iterations (the pipeline: the same seed
+gives the same policies) or a wall-clock deadline (the push bench).
+
+The rollouts run bench trials (`evaluation.push_bench.push_trial`, the vision-guided
+schedule) on training scenes only:
+
+- the push's: pushes by the mixture, labelled by the reactive scripted push
+  (`teachers.experts.PushExpert`), or by the privileged teacher's choice of push for each
+  trial (`TrainConfig.teacher = "privileged"`, `teachers.privileged`); no grasp;
+- the grasp's: pushes by the greedy learnt π_push (the states the grasp will really be handed),
+  the grasp by the mixture, labelled by the reactive scripted swallow
+  (`teachers.experts.SwallowExpert`) — its after-push curriculum, and from the scenario's start
+  where nothing is in the way.
+
+`initialise_low_level` is what `train_vgpa` calls before epoch 1 for a run with
+`imitation = "dagger"`: the push first, then the grasp after it; the labels are kept in the
+run's folder (`dagger_push.npz`, `dagger_grasp.npz`).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vgpa_cli.teachers.experts import SwallowExpert
+from vgpa_cli.methods.imitation.bc import (
+    LabelSet, actor_fn, bc_fit, beta_schedule, pretrain_critic,
+)
+from vgpa_cli.policy.observation import scale_obs
+from vgpa_cli.teachers.privileged import PrivilegedTeacher, expert_for_trial
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.teachers.bench_trial import PUSH_CAP, PushPolicy, PushStep, actor_policy, push_trial
+from vgpa_cli.scenarios.model import Scenario
+
+FIRST_ROUNDS = 20
+"""A first iteration whose trials labelled nothing (none began the option: a few trials
+on scenes with nothing in the grasp's way, or pushes that took a short trial's every step)
+rolls out again, up to this many rounds, before DAgger gives up; an iteration that labels
+at all rolls once, so a run that labelled in its first round is unchanged by it."""
+
+Rollout = Callable[[PushPolicy | None, float, LabelSet], int]
+"""Roll trials out with the learner (None: the expert only) mixed at β, labelling into the
+set; returns the labelled steps."""
+
+
+def dagger(model, rollout: Rollout, *, epochs: int, batch_size: int,
+           rng: np.random.Generator, iterations: int | None = None,
+           deadline: float | None = None, final_epochs: int = 0,
+           validate: Callable[[PushPolicy], float] | None = None,
+           log: Callable[..., None] | None = None) -> LabelSet:
+    """The DAgger loop on `model`'s actor (module doc). With `validate`, the iteration whose
+    policy scores best is kept (ties: the later one); `final_epochs` refits once more on
+    all labels at the end. Returns the aggregated labels."""
+    labels = LabelSet()
+    best: tuple[float, Any] = (-1.0, None)
+    i = 0
+    while (iterations is None or i < iterations) and (
+            deadline is None or time.perf_counter() < deadline):
+        learner = None if i == 0 else actor_policy(actor_fn(model))
+        beta = beta_schedule(i)
+        rollout(learner, beta, labels)
+        for _ in range(FIRST_ROUNDS - 1):  # the first labels: roll on while none came
+            if len(labels):
+                break
+            rollout(learner, beta, labels)
+        if not len(labels):  # nothing to fit: a clear error, not numpy's on an empty stack
+            raise VgpaError(f"DAgger's first rollouts labelled no step in {FIRST_ROUNDS} "
+                            "rounds: every trial ended before the option began (a max_steps "
+                            "too short for the pushes before a grasp?); give the trials "
+                            "more steps or more trials")
+        loss = bc_fit(model, labels, epochs=epochs, batch_size=batch_size, rng=rng)
+        row: dict[str, Any] = {"iteration": i, "beta": beta, "labels": len(labels),
+                               "bc_loss": loss}
+        if validate is not None:
+            score = validate(actor_policy(actor_fn(model)))
+            row["val"] = score
+            if score >= best[0]:
+                best = (score, copy.deepcopy(model.actor.state_dict()))
+        if log is not None:
+            log(**row)
+        i += 1
+    if final_epochs:
+        loss = bc_fit(model, labels, epochs=final_epochs, batch_size=batch_size, rng=rng,
+                      cosine=True)
+        if log is not None:
+            log(iteration="final", labels=len(labels), bc_loss=loss)
+    elif best[1] is not None:
+        model.actor.load_state_dict(best[1])
+    return labels
+
+
+def _mixture(expert: Callable[[np.ndarray], np.ndarray], learner: PushPolicy | None,
+             beta: float, rng: np.random.Generator) -> PushPolicy:
+    def act(obs):
+        if learner is None or rng.random() < beta:
+            return expert(obs["observation"])
+        return learner(obs)
+    return act
+
+
+def _label(labels: LabelSet, scenario: Scenario, expert) -> Callable[[PushStep], None]:
+    def record(ps: PushStep) -> None:
+        labels.add(scenario, scale_obs(ps.obs), expert(ps.obs["observation"]), ps.action,
+                   scale_obs(ps.next_obs), ps.reward, bool(ps.info["harvest_success"]))
+    return record
+
+
+def push_rollout(env, world, scenes: list[Scenario], trials: int,
+                 rng: np.random.Generator, deadline: float | None = None,
+                 cap: int = PUSH_CAP, teacher: PrivilegedTeacher | None = None) -> Rollout:
+    """The push's DAgger rollouts: `trials` trials on random training scenes, each push
+    ended after `cap` steps (a run's own `push_cap`), labelled by the reactive tuned push or,
+    with `teacher`, by the member of the push family the privileged teacher chose for that
+    trial (`teachers.privileged`)."""
+    expert_of = expert_for_trial(teacher, world)
+
+    def rollout(learner, beta, labels) -> int:
+        n0 = len(labels)
+        for _ in range(trials):
+            if deadline is not None and time.perf_counter() > deadline:
+                break
+            s = scenes[int(rng.integers(len(scenes)))]
+            seed = int(rng.integers(2**31 - 1))
+            expert = expert_of(env, s, seed)
+            push_trial(env, s, seed, _mixture(expert, learner, beta, rng),
+                       swallow=False, on_push_step=_label(labels, s, expert), cap=cap)
+        return len(labels) - n0
+    return rollout
+
+
+def make_teacher(cfg, world) -> PrivilegedTeacher | None:
+    """The run's DAgger push teacher (`TrainConfig.teacher`): None for the reactive tuned
+    push (`scripted`)."""
+    return PrivilegedTeacher(world) if cfg.teacher == "privileged" else None
+
+
+def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
+                  rng: np.random.Generator, cap: int = PUSH_CAP) -> Rollout:
+    """The grasp's DAgger rollouts: the learnt push (each push ended after `cap` steps)
+    hands over, the mixture grasps."""
+    expert = SwallowExpert(world)
+
+    def rollout(learner, beta, labels) -> int:
+        n0 = len(labels)
+        for _ in range(trials):
+            s = scenes[int(rng.integers(len(scenes)))]
+            push_trial(env, s, int(rng.integers(2**31 - 1)), push,
+                       grasp=_mixture(expert, learner, beta, rng),
+                       on_grasp_step=_label(labels, s, expert), cap=cap)
+        return len(labels) - n0
+    return rollout
+
+
+PushTuner = Callable[[Any, LabelSet, Callable[..., None] | None], None]
+"""Fine-tunes the agent's DAgger push from its labels (`push_arms.finetune_push`)."""
+
+
+def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None = None,
+                         tune_push: PushTuner | None = None) -> None:
+    """`imitation = "dagger"`: π_push, then π_grasp after it, learnt by DAgger on the run's
+    training scenes in its world through its training observer (module doc)."""
+    cfg = agent.cfg
+    env = agent.env.base
+    world = env.cfg
+    rng = np.random.default_rng(cfg.seed + 7)
+    scenes = agent.train_scenes
+    push_model, grasp_model = agent.low[R.PUSH], agent.low[R.GRASP]
+
+    def note(option):
+        return (lambda **row: log(option=option, **row)) if log else None
+
+    labels = {R.PUSH: dagger(
+        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng, cap=cfg.push_cap,
+                                 teacher=make_teacher(cfg, world)),
+        epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
+        iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
+        log=note("push"))}
+    _save(labels[R.PUSH], Path(run_dir) / "dagger_push.npz")
+    if cfg.push_finetune and tune_push is not None:  # reward fine-tuning, anchored to it
+        tune_push(agent, labels[R.PUSH], note("push-finetune"))
+    push = actor_policy(actor_fn(push_model))
+    labels[R.GRASP] = dagger(
+        grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng,
+                                   cap=cfg.push_cap),
+        epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
+        iterations=max(1, cfg.dagger_iterations // 2),
+        final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
+    _save(labels[R.GRASP], Path(run_dir) / "dagger_grasp.npz")
+    if cfg.low_updates:  # fine-tuning follows: critics that rate the cloned behaviour
+        for j, option_labels in labels.items():
+            demos = LabelSet.from_arrays(expert_transitions(option_labels.arrays()))
+            pretrain_critic(agent.low[j], demos, steps=cfg.critic_pretrain_steps,
+                            batch_size=cfg.low_batch_size)
+    agent.env.trial_over = True  # the option env starts a fresh trial next
+
+
+def expert_transitions(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Of labelled steps (`LabelSet.arrays()`), those the expert itself took: its own
+    transitions (DAgger's learner steps label states; they are no transitions of the
+    expert)."""
+    own = np.all(np.isclose(data["taken"], data["actions"]), axis=1)
+    return {k: v[own] for k, v in data.items()}
+
+
+def load_labels(path: Path) -> dict[str, np.ndarray]:
+    with np.load(path) as z:
+        return {k: z[k] for k in z.files}
+
+
+def demo_buffer(data: dict[str, np.ndarray]):
+    """A `DemoBuffer` of expert transitions (`expert_transitions`' arrays)."""
+    from vgpa_cli.methods.imitation.demo import DemoBuffer
+
+    keys = ("observation", "achieved_goal", "desired_goal")
+    return DemoBuffer(obs={k: data[f"obs.{k}"] for k in keys},
+                      next_obs={k: data[f"next_obs.{k}"] for k in keys},
+                      actions=data["taken"], rewards=data["rewards"])
+
+
+def attach_imitation_demos(agent, run_dir: Path) -> None:
+    """An imitation-started run that goes on training its low level: each option's model
+    draws on the expert's own transitions of its DAgger phase (DDPGfD, `methods.imitation.demo`), read
+    from the run's folder (so a resumed run has them again)."""
+    for j, name in ((R.PUSH, "push"), (R.GRASP, "grasp")):
+        model = agent.low[j]
+        model.demos = demo_buffer(expert_transitions(
+            load_labels(Path(run_dir) / f"dagger_{name}.npz")))
+        model.demo_rng = np.random.default_rng(agent.cfg.seed + 100 + j)
+
+
+def _save(labels: LabelSet, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **labels.arrays())
+    tmp.replace(path)

@@ -1,0 +1,148 @@
+"""`vgpa-demo`: VGPA's low level learning also from demonstrations (Nair et al. 2018).
+
+The named extension of DESIGN §5 — its own method and Table I row, never reported as `vgpa`.
+Each option's DDPG gets a demonstration buffer of that option's steps from `vgpa demos` (the
+privileged oracle's and the scripted controllers' trials on the training suite, observations as
+the policy sees them). Every gradient step samples `demo_batch` of them into the batch:
+
+- the critic learns from replay and demonstration transitions alike (the same TD target);
+- the actor's loss is openai/baselines' HER-with-demonstrations loss,
+  `prm · (mean(−Q(s, π(s))) + action penalty)` over the batch `+ aux · Σ_demo 1[Q(s, a_demo)
+  > Q(s, π(s))] · ‖π(s) − a_demo‖²` — behaviour cloning kept only where the critic rates the
+  demonstrated action above the policy's own (the Q-filter), so the policy may outgrow its
+  teacher. Everything else is `PaesDDPG.train`'s (the clipped target).
+
+Demonstration rewards are the env's Eqs. 8–10 on the recorded goals (`compute_reward`); a
+demonstration step is never terminal (the option's segment ends by truncation, as an option
+episode does). At evaluation the policy acts alone: no demonstration and no scripted action.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+
+from vgpa_cli.methods.vgpa.paes import PaesDDPG
+from vgpa_cli.errors import VgpaError
+
+PRM_LOSS_WEIGHT = 0.001
+"""Weight of the policy-gradient term (openai/baselines' `prm_loss_weight`)."""
+AUX_LOSS_WEIGHT = 0.0078
+"""Weight of the Q-filtered behaviour-cloning term (baselines' `aux_loss_weight`)."""
+
+KEYS = ("observation", "achieved_goal", "desired_goal")
+
+
+@dataclass
+class DemoBuffer:
+    """One option's demonstration transitions, scaled as the networks see them."""
+
+    obs: dict[str, np.ndarray]
+    next_obs: dict[str, np.ndarray]
+    actions: np.ndarray
+    rewards: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    def sample(self, n: int, rng: np.random.Generator) -> DictReplayBufferSamples:
+        i = rng.integers(0, len(self), size=n)
+        t = lambda a: th.as_tensor(a[i], dtype=th.float32)  # noqa: E731
+        return DictReplayBufferSamples(
+            observations={k: t(v) for k, v in self.obs.items()}, actions=t(self.actions),
+            next_observations={k: t(v) for k, v in self.next_obs.items()},
+            dones=th.zeros((n, 1)), rewards=t(self.rewards)[:, None])
+
+
+def load_demo_buffers(path: str | Path, options: tuple[int, ...], compute_reward,
+                      scale, layout: dict[str, slice]) -> dict[int, DemoBuffer]:
+    """Per option, the demonstration steps of the harvested trials of the `vgpa demos` file
+    at `path` (its recorded observation layout must be this build's), scaled by `scale`,
+    with their rewards (`compute_reward`: the harvest env's, on the recorded goals)."""
+    p = Path(path)
+    if not p.is_file():
+        raise VgpaError(f"demonstrations not found: {p} (write them with `vgpa demos`)")
+    with np.load(p) as z:
+        meta = json.loads(str(z["meta"]))
+        want = {k: [v.start, v.stop] for k, v in layout.items()}
+        if meta.get("obs_layout") != want:
+            raise VgpaError(f"{p}: recorded with another observation layout; record the "
+                            "demonstrations again with this build (`vgpa demos`)")
+        if "next_observation" not in z.files:
+            raise VgpaError(f"{p}: no next observations (an older demonstrations file)")
+        data = {k: z[k] for k in z.files}
+    good = data["trial_success"][data["trial"]]  # only harvested trials demonstrate
+    out: dict[int, DemoBuffer] = {}
+    for option in options:
+        sel = (data["option"] == option) & good
+        if not sel.any():
+            raise VgpaError(f"{p}: no demonstration steps of option {option}")
+        obs = scale({k: data[k][sel] for k in KEYS})
+        nxt = scale({"observation": data["next_observation"][sel],
+                     "achieved_goal": data["next_achieved_goal"][sel],
+                     "desired_goal": data["desired_goal"][sel]})
+        rewards = np.asarray(compute_reward(data["next_achieved_goal"][sel],
+                                            data["desired_goal"][sel], {}), dtype=np.float32)
+        out[option] = DemoBuffer(obs, nxt, data["action"][sel].astype(np.float32), rewards)
+    return out
+
+
+def demo_actor_loss(rl: th.Tensor, pi_demo: th.Tensor, a_demo: th.Tensor,
+                    keep: th.Tensor) -> th.Tensor:
+    """The actor's loss with demonstrations (Nair et al.; baselines' weights):
+    `PRM · rl + AUX · Σ_demo keep · ‖π(s) − a_demo‖²`, `rl` the RL part over the whole batch
+    (mean −Q(s, π(s)) plus the action penalty), `keep` the Q-filter's 0/1 per demonstration
+    sample (shape (n_demo, 1))."""
+    bc = (keep * (pi_demo - a_demo).pow(2).sum(dim=1, keepdim=True)).sum()
+    return PRM_LOSS_WEIGHT * rl + AUX_LOSS_WEIGHT * bc
+
+
+class DemoDDPG(PaesDDPG):
+    """`PaesDDPG` whose updates also learn from a `DemoBuffer` (see the module doc)."""
+
+    def __init__(self, *args: Any, demo_batch: int = 64, **kwargs: Any) -> None:
+        self.demo_batch = int(demo_batch)
+        self.demos: DemoBuffer | None = None
+        self.demo_rng = np.random.default_rng(0)
+        self.bc_stats = [0.0, 0]
+        """(Q-filter keep share summed, updates) since the loop last read them."""
+        super().__init__(*args, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        # the demonstrations are the run's file, loaded again on resume
+        return [*super()._excluded_save_params(), "demos"]
+
+    def training_batch(self, batch_size: int):
+        """`demo_batch` demonstration transitions after the replay ones, in one batch."""
+        if self.demos is None:
+            return super().training_batch(batch_size)
+        n_demo = min(self.demo_batch, batch_size - 1)
+        rb = super().training_batch(batch_size - n_demo)
+        demo = self.demos.sample(n_demo, self.demo_rng)
+        cat = lambda a, b: {k: th.cat([a[k], b[k]]) for k in KEYS}  # noqa: E731
+        return DictReplayBufferSamples(
+            observations=cat(rb.observations, demo.observations),
+            actions=th.cat([rb.actions, demo.actions]),
+            next_observations=cat(rb.next_observations, demo.next_observations),
+            dones=th.cat([rb.dones, demo.dones]), rewards=th.cat([rb.rewards, demo.rewards]))
+
+    def actor_loss(self, rl: th.Tensor, batch, pi: th.Tensor, q_pi: th.Tensor) -> th.Tensor:
+        """Baselines' loss with demonstrations: PRM · (the RL part) + AUX · the Q-filtered
+        behaviour cloning on the batch's demonstration rows (its last `demo_batch`)."""
+        if self.demos is None:
+            return rl
+        n = len(batch.actions)
+        d = slice(n - min(self.demo_batch, n - 1), n)
+        a_demo = batch.actions[d]
+        with th.no_grad():  # the Q-filter: clone only where the demo beats the policy
+            obs_d = {k: v[d] for k, v in batch.observations.items()}
+            keep = (self.critic.q1_forward(obs_d, a_demo) > q_pi[d]).float()
+        self.bc_stats[0] += float(keep.mean())
+        self.bc_stats[1] += 1
+        return demo_actor_loss(rl, pi[d], a_demo, keep)

@@ -1,0 +1,369 @@
+"""The push bench's arms: ways to learn π_push alone within a fixed wall-clock budget (issue 20).
+
+Every arm trains the push on the training suite only, under the vision-guided schedule
+(`teachers.bench_trial.push_trial`: push while an obstacle is in the grasp's way, each push
+one option execution ended by its perceived sub-goal or its cap), through the run's training
+observer, and returns a deterministic `PushPolicy` — a network; no scripted action acts in
+it. The world's `task.push_goal` (`band` or `chain`) sets the push's sub-goal, reward and
+termination.
+
+- `ddpg` — today's learner: SB3 DDPG + HER (`future`) through PAES (`methods.vgpa.paes.PaesDDPG`,
+  the asymmetric actor-critic of `build_low`), PAES's S the greedy push success on 12
+  validation scenes every `VALIDATE_EVERY` trials (the `best` guide needs the full loop's
+  snapshots: γ = 0 here). Arms (a) `band` and (b) `chain`.
+- `bc-ddpg` — (c): demonstrations of the reactive scripted push (`teachers.experts.
+  PushExpert`) on the training scenes; the actor cloned from them and the critic pretrained
+  on them (policy evaluation of the cloned actor), then the `ddpg` loop with the
+  demonstrations kept in every batch and the Q-filtered BC loss (`methods.imitation.demo.DemoDDPG`:
+  DDPGfD, Nair et al. 2018).
+- `dagger` — (d): DAgger (Ross et al. 2011) against the reactive scripted push, which can be
+  asked at any state: iteration i rolls the push out with the expert acting with probability
+  0.5^i, labels every visited push state with the expert's action, aggregates, refits; the
+  iteration whose policy harvests most on the validation scenes (with the swallow) is kept.
+- `dagger-ddpg` — (c) and (d) combined: DAgger for `DAGGER_SECONDS` of the budget, then
+  the critic evaluated on the expert's own transitions and the `bc-ddpg` fine-tuning.
+- `tqc` — (e): sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings scaled to the budget
+  (γ 0.95, lr 1e-3, τ 0.05, 2 critics, 256×256 instead of 512×512×512, batch 256 instead of
+  2048). Its policy is sb3-contrib's own `MultiInputPolicy`, whose actor also reads the true
+  achieved goal: under the state observer that is the perceived one, which is what the bench
+  trains on for this arm.
+
+Arms (c) and (d) use demonstrations: what comes of them is a named method, never `vgpa`.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3 import HerReplayBuffer
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from vgpa_cli.rl import sb3_adapter as sb3
+from vgpa_cli.methods.imitation.bc import LabelSet, actor_fn, bc_fit, pretrain_critic
+from vgpa_cli.envs.options import OptionEnv
+from vgpa_cli.policy.observation import scale_obs
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.teachers.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
+from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
+from vgpa_cli.methods.vgpa.build import build_low, schedule_for
+from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.contract import validation_seed
+from vgpa_cli.methods.imitation.dagger import (
+    dagger, demo_buffer, expert_transitions, make_teacher, push_rollout,
+)
+
+FINE_TUNE: dict[str, dict[str, bool]] = {
+    "ibrl": {"ibrl": True},
+    "rlpd": {"rlpd": True},
+    "residual": {"residual": True},
+    "ibrl-rlpd": {"ibrl": True, "rlpd": True},
+}
+"""Reward fine-tuning from a saved imitation start (`methods.imitation.finetune`): which of IBRL's
+actor choice, RLPD's recipe and a residual policy each arm uses."""
+ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc", *FINE_TUNE)
+ANCHOR = 2.5
+"""Every fine-tuning arm's actor is anchored to its start (TD3+BC's λ = 2.5): unanchored,
+IBRL's and RLPD's greedy pushes collapsed within 25 trials of the actor's first update
+(docs/decisions.md)."""
+RLPD_CRITICS = 5
+"""RLPD's critic ensemble here (theirs: 10) ..."""
+RLPD_UPDATE_RATIO = 2.0
+"""... and its gradient steps per env step (theirs: 20; here 4× the default 0.5): two cores
+and a wall-clock budget, so more updates mean fewer trials."""
+VALIDATE_EVERY = 25
+"""Training trials between two greedy validations (PAES's S; DAgger's model selection)."""
+DAGGER_TRIALS = 60
+"""Trials rolled out per DAgger iteration."""
+DAGGER_EPOCHS = 4
+"""Epochs of behaviour cloning over the aggregated labels after each DAgger iteration..."""
+DAGGER_FINAL_EPOCHS = 60
+"""...and of the final fit on all of them, the learning rate annealed (`bc_fit`)."""
+DEMO_SECONDS = 0.15
+"""Share of the `bc-ddpg` budget spent recording the expert's demonstrations."""
+DAGGER_SECONDS = 0.4
+"""Share of the `dagger-ddpg` budget spent in DAgger before the RL fine-tuning."""
+
+
+@dataclass
+class Bench:
+    """What every arm trains in: the run's config and world, the training scenes (never the
+    test split: `pick_scenarios`), 12 scenes of the validation split (every choice an arm
+    makes: PAES's S, DAgger's kept iteration), one harvest env."""
+
+    cfg: TrainConfig
+    world: WorldConfig
+    scenes: list[Scenario]
+    val: list[Scenario]
+    env: Any
+    rng: np.random.Generator
+    log: Callable[[str], None] = print
+    labels: LabelSet | None = None
+    """What an imitation arm learnt from (DAgger's aggregated labels), for a fine-tuning
+    start."""
+    anchor: float = ANCHOR
+    """A fine-tuning arm's TD3+BC weight λ (`methods.imitation.finetune.anchor_loss`); 0: plain −Q."""
+    start: dict[str, Any] | None = None
+    """A fine-tuning arm's imitation start: `actor` (its state dict) and `labels` (the
+    expert-labelled steps it was learnt from, `LabelSet.arrays()`)."""
+    history: list[dict[str, Any]] = field(default_factory=list)
+    trials: int = 0
+    push_steps: int = 0
+
+    @classmethod
+    def make(cls, cfg: TrainConfig, world: WorldConfig,
+             log: Callable[[str], None] = print) -> Bench:
+        th.set_num_threads(cfg.torch_threads)
+        scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+        scenes = [s for s in scenes if s.obstacles]
+        env = make_harvest_env(cfg, scenes, world)
+        env.reset(seed=cfg.seed)
+        return cls(cfg, world, scenes, validation_scenarios(cfg, scenes)[0], env,
+                   np.random.default_rng(cfg.seed), log)
+
+    def scene(self) -> Scenario:
+        return self.scenes[int(self.rng.integers(len(self.scenes)))]
+
+    def seed(self) -> int:
+        return int(self.rng.integers(2**31 - 1))
+
+    def validate(self, policy: PushPolicy, swallow: bool = False) -> dict[str, float]:
+        """Greedy pushes on the validation scenes (their protocol trial 0): the share that
+        reached the sub-goal in the true world, and with `swallow` the harvest."""
+        recs = [push_trial(self.env, s, validation_seed(s), policy, swallow=swallow)
+                for s in self.val]
+        pushes = sum(r.pushes for r in recs)
+        out = {"reached": sum(r.reached_true for r in recs) / pushes if pushes else 0.0,
+               "in_set": sum(r.handover_in_set for r in recs) / max(1, sum(r.handover
+                                                                          for r in recs))}
+        if swallow:
+            out["harvest"] = sum(r.harvest for r in recs) / len(recs)
+        return out
+
+    def note(self, **row: Any) -> None:
+        row = {"trials": self.trials, "push_steps": self.push_steps, **row}
+        self.history.append(row)
+        self.log("  " + "  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
+                                  for k, v in row.items()))
+
+
+def train_arm(arm: str, bench: Bench, seconds: float) -> tuple[PushPolicy, Any, dict[str, Any]]:
+    """Train π_push by `arm` for `seconds` of wall time: its greedy policy, the SB3 model
+    behind it, and a summary."""
+    if arm not in ARMS:
+        raise VgpaError(f"unknown push-bench arm '{arm}' ({', '.join(ARMS)})")
+    if arm in FINE_TUNE and bench.start is None:
+        raise VgpaError(f"the `{arm}` arm fine-tunes a saved imitation start (--start)")
+    t0 = time.perf_counter()
+    deadline = t0 + seconds
+    model = (_dagger if arm == "dagger" else lambda b, d: _rl(arm, b, d))(bench, deadline)
+    return _greedy(arm, model), model, {
+        "arm": arm, "train_s": time.perf_counter() - t0, "trials": bench.trials,
+        "push_steps": bench.push_steps, "history": bench.history,
+        **({"ibrl_il_share": model.il_share[0] / max(1, model.il_share[1])}
+           if arm in FINE_TUNE and FINE_TUNE[arm].get("ibrl") else {})}
+
+
+def start_policy(bench: Bench) -> PushPolicy:
+    """The greedy imitation start a fine-tuning arm began from (as it was, for the table)."""
+    model = _rl_model("dagger", bench, _option_vec_env(bench))
+    model.actor.load_state_dict(bench.start["actor"])
+    return actor_policy(actor_fn(model))
+
+
+# ---------------------------------------------------------------------------- RL arms
+def _option_vec_env(bench: Bench) -> DummyVecEnv:
+    """HER computes rewards through an env: the option env's `compute_reward` (Eqs. 8–10 or
+    the chain box, on unscaled goals)."""
+    opt = OptionEnv(bench.env, push_cap=bench.cfg.push_cap, grasp_cap=bench.cfg.grasp_cap)
+    return DummyVecEnv([lambda: opt])
+
+
+def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
+    cfg = bench.cfg
+    if arm == "tqc":
+        try:
+            from sb3_contrib import TQC
+        except ImportError:
+            raise VgpaError("the `tqc` arm needs sb3-contrib (pip install -e '.[contrib]')") \
+                from None
+        model = TQC("MultiInputPolicy", vec_env, learning_rate=1e-3, buffer_size=cfg.low_buffer_size,
+                    learning_starts=cfg.learning_starts, batch_size=256, tau=0.05, gamma=0.95,
+                    replay_buffer_class=HerReplayBuffer,
+                    replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
+                    policy_kwargs=dict(net_arch=[256, 256], n_critics=2), seed=cfg.seed,
+                    verbose=0, device="cpu")
+        return sb3.silence(model)
+    cfg = cfg.replace(paes_guide="none", demo=arm in ("bc-ddpg", "dagger-ddpg"))
+    if arm in FINE_TUNE:
+        return _fine_tune_model(FINE_TUNE[arm], bench, vec_env)
+    return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
+
+
+def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
+    """A `FineTuneDDPG` on the start's actor: IBRL's frozen copy, RLPD's ensemble with
+    LayerNorm and half of each batch from the start's expert transitions, or the residual
+    head; the critics fitted to the expert's transitions first."""
+    from vgpa_cli.methods.imitation.finetune import FineTuneDDPG, FineTunePolicy
+
+    cfg = bench.cfg
+    rlpd = spec.get("rlpd", False)
+    model = FineTuneDDPG(
+        FineTunePolicy, vec_env, learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
+        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
+        gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
+                                  goal_selection_strategy="future"),
+        policy_kwargs=dict(net_arch=list(cfg.low_net), layer_norm=rlpd,
+                           n_critics=RLPD_CRITICS if rlpd else 2),
+        seed=cfg.seed, verbose=0, device="cpu", stage=R.PUSH, paes=cfg.paes,
+        schedule=schedule_for(cfg, [0.0, 0.0]), kappa=cfg.kappa, plain_sigma=cfg.plain_sigma,
+        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2, anchor=bench.anchor)
+    model = sb3.silence(model)
+    model.start_from(bench.start["actor"], ibrl=spec.get("ibrl", False),
+                     residual=spec.get("residual", False))
+    own = expert_transitions(bench.start["labels"])
+    loss = pretrain_critic(model, LabelSet.from_arrays(own), steps=2000,
+                           batch_size=cfg.low_batch_size)
+    if rlpd:  # symmetric sampling: half of every batch the expert's own transitions
+        model.demos = demo_buffer(own)
+        model.demo_rng = np.random.default_rng(cfg.seed + 100)
+    model.update_ratio = RLPD_UPDATE_RATIO if rlpd else cfg.update_ratio
+    bench.note(phase="start", demos=len(own["actions"]), critic_loss=loss)
+    return model
+
+
+def _greedy(arm: str, model) -> PushPolicy:
+    if arm == "tqc":
+        def act(obs):
+            with th.no_grad():
+                x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
+                return model.actor(x, deterministic=True).numpy().reshape(-1)
+        return actor_policy(act)
+    if arm in FINE_TUNE:  # IBRL's choice between the actors, or the (residual) actor
+        return actor_policy(model.actor_action)
+    return actor_policy(actor_fn(model))
+
+
+def fine_tune_push(arm: str, bench: Bench, trials: int):
+    """A fine-tuning arm for a fixed number of training trials (a run's reproducible budget,
+    where the bench gives wall time): the fine-tuned model (`bench.start` is its start)."""
+    if arm not in FINE_TUNE:
+        raise VgpaError(f"unknown push fine-tuning '{arm}' ({', '.join(FINE_TUNE)})")
+    return _rl(arm, bench, float("inf"), max_trials=bench.trials + trials)
+
+
+def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
+    cfg = bench.cfg
+    vec_env = _option_vec_env(bench)
+    model = _rl_model(arm, bench, vec_env)
+    if arm in ("bc-ddpg", "dagger-ddpg"):
+        _start_from_demonstrations(model, bench, deadline, dagger=arm == "dagger-ddpg")
+    success = 0.0
+    updates = getattr(model, "update_ratio", cfg.update_ratio)
+    if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
+        success = bench.validate(_greedy(arm, model))["reached"]
+        model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
+    while time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials):
+        steps = 0
+
+        def store(ps: PushStep) -> None:
+            nonlocal steps
+            steps += 1
+            sb3.store_transition(model, scale_obs(ps.obs), scale_obs(ps.next_obs),
+                                 ps.action[None], ps.reward, ps.option_over,
+                                 {"TimeLimit.truncated": not bool(ps.info["harvest_success"])})
+
+        def behave(obs):
+            return sb3.behaviour_action(model, scale_obs(obs), cfg.learning_starts)[0]
+
+        push_trial(bench.env, bench.scene(), bench.seed(), behave, swallow=False,
+                   on_push_step=store)
+        bench.trials += 1
+        bench.push_steps += steps
+        if steps:
+            sb3.train_after_episode(model, steps, updates, cfg.low_batch_size,
+                                    cfg.learning_starts)
+        if bench.trials % VALIDATE_EVERY == 0:
+            val = bench.validate(_greedy(arm, model))
+            success = cfg.ema_beta * success + (1 - cfg.ema_beta) * val["reached"]
+            if arm != "tqc":
+                model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
+            bench.note(reached=val["reached"], in_set=val["in_set"], s_push=success)
+    return model
+
+
+def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: bool) -> None:
+    """`bc-ddpg`: the expert's demonstrations (a share of the budget) and the actor cloned
+    from them; `dagger-ddpg`: DAgger instead (a larger share). Then the critic evaluated on
+    the expert's own transitions, which become the model's demo buffer (DDPGfD)."""
+    budget = deadline - time.perf_counter()
+    if dagger:
+        labels = _run_dagger(model, bench, time.perf_counter() + DAGGER_SECONDS * budget)
+        loss = float("nan")
+    else:
+        labels = LabelSet()
+        push_rollout(bench.env, bench.world, bench.scenes, 10_000, bench.rng,
+                     deadline=time.perf_counter() + DEMO_SECONDS * budget)(None, 1.0, labels)
+        bench.push_steps += len(labels)
+        loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
+    own = expert_transitions(labels.arrays())
+    demos = LabelSet.from_arrays(own)
+    closs = pretrain_critic(model, demos, steps=2000, batch_size=bench.cfg.low_batch_size)
+    model.demos = demo_buffer(own)
+    model.demo_rng = np.random.default_rng(bench.cfg.seed + 100)
+    val = bench.validate(_greedy("bc-ddpg", model))
+    bench.note(phase="demonstrations", labels=len(labels), demos=len(demos), bc_loss=loss,
+               critic_loss=closs, reached=val["reached"], in_set=val["in_set"])
+
+
+# ---------------------------------------------------------------------------- DAgger
+def _dagger(bench: Bench, deadline: float):
+    model = _rl_model("dagger", bench, _option_vec_env(bench))
+    bench.labels = _run_dagger(model, bench, deadline)
+    return model
+
+
+def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
+    teacher = make_teacher(bench.cfg, bench.world)
+    rollout = push_rollout(bench.env, bench.world, bench.scenes, DAGGER_TRIALS, bench.rng,
+                           deadline=deadline, teacher=teacher)
+
+    def counted(learner, beta, labels) -> int:
+        n = rollout(learner, beta, labels)
+        bench.trials += DAGGER_TRIALS
+        bench.push_steps += n
+        return n
+
+    return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
+                  rng=bench.rng, deadline=deadline, final_epochs=DAGGER_FINAL_EPOCHS,
+                  validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
+                  log=lambda **row: bench.note(**row, **(
+                      {"teacher_rollouts": teacher.rollouts} if teacher else {})))
+
+
+def finetune_push(agent, labels: LabelSet, log: Callable[..., None] | None = None) -> None:
+    """`push_finetune`: the push bench's fine-tuning arm on the run's own training scenes,
+    validation scenes and env, for `finetune_trials` trials from the DAgger push (its actor
+    and its expert's transitions); the RL actor replaces the DAgger actor (IBRL's critic
+    choice is for training: the actor alone is what acts, measured on the bench)."""
+    cfg = agent.cfg
+    model = agent.low[R.PUSH]
+    bench = Bench(cfg, agent.env.base.cfg, agent.train_scenes, agent.val_scenes,
+                  agent.env.base, np.random.default_rng(cfg.seed + 11),
+                  log=lambda line: log(line=line.strip()) if log else None,
+                  start={"actor": copy.deepcopy(model.actor.state_dict()),
+                         "labels": labels.arrays()})
+    tuned = fine_tune_push(cfg.push_finetune, bench, cfg.finetune_trials)
+    model.actor.load_state_dict(tuned.actor.state_dict())
+    model.actor_target.load_state_dict(tuned.actor.state_dict())
+    agent.env.trial_over = True

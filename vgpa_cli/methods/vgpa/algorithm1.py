@@ -1,0 +1,128 @@
+"""Algorithm 1 of the paper (VGPA), top to bottom in `train_vgpa`.
+
+The numbered comments are the paper's line numbers. One epoch: D of its M2 episodes are
+vision-guided (Eq. 3), each episode runs options until the trial ends (lines 3–22, in
+`episode.run_episode`), DDPG+HER then DIOL update after it (lines 24–25); after the epoch a
+greedy validation, the PAES schedule (Eqs. 5–6) and EMA(sr_h) for next epoch's D (line 27),
+the database rows and a checkpoint.
+
+The loop keeps `training.contract`: it reports through `sink` (database rows) and
+`progress` (the display), so it knows neither SQL nor rich. A `KeyboardInterrupt` propagates
+after the rows written so far; the caller marks the run KILLED, and `--resume` restarts the
+interrupted epoch from the last checkpoint. The ablations `no-vg` and `no-paes` are this
+loop with a switch off (`training.methods`).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.utils import set_random_seed
+
+from vgpa_cli.methods.vgpa.vision_guidance import pick_guided_episodes, vision_guided_episodes
+from vgpa_cli.config import WorldConfig
+from vgpa_cli.envs import rewards as R
+from vgpa_cli.methods.vgpa.build import build_agent, schedule_for
+from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
+from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.contract import (
+    Hooks, LoopState, LowLevelStart, Progress, Sink, ema, epoch_row, record_episode,
+    record_epoch,
+)
+from vgpa_cli.methods.vgpa.curriculum import KINDS
+from vgpa_cli.methods.vgpa.episode import optimise, run_episode, validate
+
+
+def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
+    """The high level's ε, linear from `epsilon[0]` at epoch 1 to `epsilon[1]` at the end."""
+    start, end = cfg.epsilon
+    frac = 0.0 if cfg.epochs <= 1 else (epoch - 1) / (cfg.epochs - 1)
+    return start + (end - start) * frac
+
+
+def demo_stats(agent) -> dict:
+    """`vgpa-demo`: per option, the share of demonstration samples the Q-filter kept for
+    behaviour cloning since the last epoch."""
+    out = {}
+    for j, m in agent.low.items():
+        stats = getattr(m, "bc_stats", None)
+        if stats and stats[1]:
+            out[f"bc_kept_{R.OPTION_NAMES[j]}"] = stats[0] / stats[1]
+            m.bc_stats = [0.0, 0]
+    return out
+
+
+def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
+               resume: bool = False, hooks: Hooks | None = None,
+               world: WorldConfig | None = None,
+               start: LowLevelStart | None = None) -> LoopState:
+    """Train VGPA (or an ablation, by the config's switches) for `cfg.epochs` epochs; a
+    method whose low level starts otherwise than from scratch brings its `start`."""
+    hooks = hooks or Hooks()
+    # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
+    set_random_seed(cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    agent = build_agent(cfg, world, start)
+    state = LoopState()
+    if resume and has_checkpoint(run_dir):
+        state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
+    elif cfg.low_level_from:  # π^H over another run's low level
+        agent.take_low_level(Path(cfg.low_level_from))
+    elif start is not None:  # e.g. vgpa-dagger: the low level learnt by DAgger first
+        start.begin(agent, run_dir, getattr(progress, "note", None))
+    if start is not None:
+        start.attach(agent, run_dir)  # what a checkpoint does not hold (demonstrations)
+    if progress:
+        progress.start(cfg, state)
+
+    for epoch in range(state.epoch + 1, cfg.epochs + 1):                    # line 1
+        t_epoch = time.perf_counter()
+        m2 = cfg.episodes_per_epoch
+        d = (vision_guided_episodes(epoch, state.ema_high, m2, alpha_max=cfg.vg_alpha_max,
+                                    alpha_min=cfg.vg_alpha_min, k=cfg.vg_k, tau0=cfg.vg_tau0,
+                                    lam=cfg.vg_lambda)
+             if cfg.vision_guidance else 0)                                 # Eq. 3
+        guided = pick_guided_episodes(d, m2, rng)
+        eps = epsilon_at(cfg, epoch)
+        tried = {R.PUSH: 0, R.GRASP: 0}
+        reached = {R.PUSH: 0, R.GRASP: 0}
+        harvests, starts = 0, {"scenario": 0, **{kind: 0 for kind in KINDS}}
+        for k in range(m2):                                                 # line 2
+            scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
+            result = run_episode(agent, scene, k in guided, eps, rng)       # lines 3–22
+            optimise(agent, result)                                         # lines 24–25
+            for o in result.options:
+                tried[o["option"]] += 1
+                reached[o["option"]] += int(o["achieved"])
+            harvests += result.success
+            starts[result.start] += 1
+            record_episode(state, epoch, k, m2, result, sink, progress, hooks)
+
+        # -- line 27: validation, then the VG and PAES parameters for the next epoch
+        val = validate(agent)
+        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+                          time.perf_counter() - t_epoch)
+        old = agent.schedule
+        stage_rate = [old.success[j] if v is None else v                    # S: greedy,
+                      for j, v in enumerate(val["stage_success"])]          # vision-guided
+        success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
+        agent.set_schedule(schedule_for(cfg, success, best=old.best))       # Eqs. 5–6
+        sch = agent.schedule
+        schedule = None if not cfg.paes else dict(  # no schedule for the plain Gaussian
+            alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
+            sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
+            gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
+            s_push=sch.success[0], s_grasp=sch.success[1])
+        row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
+            "epsilon": eps, "observer": agent.observer_name, "val_source": agent.val_source, "val_stage_rate": stage_rate,
+            "train_stage_rate": [reached[j] / tried[j] if tried[j] else None for j in (0, 1)],
+            "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
+            "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
+                           for j, m in agent.low.items()},
+            "curriculum_pool": len(agent.curriculum.pool),
+            "curriculum_widen": dict(agent.curriculum.widen), **demo_stats(agent)})
+        save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
+        record_epoch(state, row, sink, progress)
+    return state
