@@ -244,49 +244,84 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     alone, so a sweep's Table I step (and the robustness benchmark) resumes like training
     does; an evaluation killed half-way stays unfinished and is done again."""
     from vgpa_cli.evaluation.perception import make_env
-    from vgpa_cli.training.methods import BASELINE, method, run_label
 
     spec = resolve_shift(shift)
-    digest = suite_hash(scenarios)
-    have = {(e.method, e.run_id, _world_of(e.world_config)) for e in store.list_evaluations()
-            if e.finished and e.suite_hash == digest and e.perception == perception
-            and e.trials_per_scene == int(trials) and e.shift == spec.name
-            and shift_digest(e.shift_params) == spec.digest
-            and (perception != "camera" or e.detector == detector)}
+    have = finished_evaluations(store, scenarios, trials, perception, detector, spec)
     todo: list[tuple[str, Any, WorldConfig]] = []
     for b in baselines:
-        method(b, BASELINE)  # an unknown name fails before anything runs
-        world = WorldConfig().with_calibration(calibrate)
-        if (b, None, world) not in have:
-            todo.append((b, None, world))
+        todo.append(policy_target(store, baseline=b, calibrate=calibrate))
     for run_id in run_ids:
-        record = store.get_run(run_id)
-        world = WorldConfig.from_dict(record.world_config).with_calibration(calibrate)
-        if record.status == "FINISHED" and (run_label(record), run_id, world) not in have:
-            todo.append((run_label(record), record, world))
+        target = policy_target(store, run_id=run_id, calibrate=calibrate)
+        if target[1].status == "FINISHED":
+            todo.append(target)
     if pretrained:
-        from vgpa_cli.agents.pretrained import load_pretrained
-
-        shipped = load_pretrained()
-        name = pretrained_name(shipped.method)
-        world = shipped.world.with_calibration(calibrate)
-        if (name, None, world) not in have:
-            todo.append((name, shipped, world))
+        todo.append(policy_target(store, pretrained=True, calibrate=calibrate))
+    todo = [t for t in todo if target_key(t) not in have]
     new: list[int] = []
     for world in dict.fromkeys(w for _, _, w in todo):  # one env per world, in order
         env = make_env(scenarios, perception, detector, world=world, shift=spec.shift)
         try:
-            for name, record, w in todo:
+            for target in todo:
+                name, record, w = target
                 if w != world:
                     continue
-                is_run = record is not None and not hasattr(record, "controller")
                 new.append(evaluate(_controller(name, record), scenarios, trials, perception,
-                                    store, name, run_id=record.id if is_run else None,
+                                    store, name, run_id=target_key(target)[1],
                                     suite=str(suite), detector=detector, progress=progress,
                                     env=env, shift=spec))
         finally:
             env.close()
     return new
+
+
+def policy_target(store: Store, *, baseline: str | None = None, run_id: int | None = None,
+                  pretrained: bool = False, calibrate: str | None = None
+                  ) -> tuple[str, Any, WorldConfig]:
+    """(the name its evaluations are recorded under, what makes its controller, its world)
+    of one policy: a baseline (record None; the default world), a trained run (its
+    `RunRecord`; the world it trained in) or, with `pretrained`, the shipped policy (its
+    `Pretrained`; the world it trained in) — the world with the camera's self-calibration
+    `calibrate` (None: the world's own). An unknown baseline or run fails here, before
+    anything runs; no network is loaded."""
+    from vgpa_cli.training.methods import BASELINE, method, run_label
+
+    if baseline is not None:
+        method(baseline, BASELINE)
+        return baseline, None, WorldConfig().with_calibration(calibrate)
+    if run_id is not None:
+        record = store.get_run(run_id)
+        world = WorldConfig.from_dict(record.world_config).with_calibration(calibrate)
+        return run_label(record), record, world
+    if not pretrained:
+        raise ValueError("policy_target needs a baseline, a run id or pretrained")
+    from vgpa_cli.agents.pretrained import load_pretrained
+
+    shipped = load_pretrained()
+    return pretrained_name(shipped.method), shipped, shipped.world.with_calibration(calibrate)
+
+
+def target_key(target: tuple[str, Any, WorldConfig]) -> tuple[str, int | None, WorldConfig]:
+    """What one policy's evaluations are found by among `finished_evaluations`."""
+    name, record, world = target
+    is_run = record is not None and not hasattr(record, "controller")
+    return name, record.id if is_run else None, world
+
+
+def finished_evaluations(store: Store, scenarios: Sequence[Scenario], trials: int,
+                         perception: str, detector: str | None = "color",
+                         shift: ShiftSpec | Shift | str | Path | None = None
+                         ) -> dict[tuple[str, int | None, WorldConfig | None], int]:
+    """The finished evaluations of this protocol — the same suite content (`suite_hash`),
+    perception, detector (under the camera), trials per scene and domain `shift` (by name
+    and distribution) — as (method, run id, world) → the latest evaluation id."""
+    spec = resolve_shift(shift)
+    digest = suite_hash(scenarios)
+    return {(e.method, e.run_id, _world_of(e.world_config)): e.id
+            for e in store.list_evaluations()
+            if e.finished and e.suite_hash == digest and e.perception == perception
+            and e.trials_per_scene == int(trials) and e.shift == spec.name
+            and shift_digest(e.shift_params) == spec.digest
+            and (perception != "camera" or e.detector == detector)}
 
 
 def _controller(name: str, record):
