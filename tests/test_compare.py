@@ -1,0 +1,153 @@
+"""Paired comparisons (`evaluation.compare`): known answers on hand-made outcome tables, the
+refusals, rliable's across-seed estimates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy.stats import binomtest
+
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.compare import (
+    A_BETTER, B_BETTER, NO_DIFFERENCE, compare_trials, design_effect, iqm, mcnemar_exact,
+    newcombe_interval, pair_trials, paired_interval, probability_of_improvement, seed_scores,
+)
+
+
+def table(outcomes: dict[str, list[list[int]]], **columns) -> pd.DataFrame:
+    """A trial table like `Store.trials_frame([id])`: per level, per scene its trials'
+    successes (`{"dense": [[1, 1, 0], [0, 0, 0]]}`: two dense scenes of three trials)."""
+    rows = [{"scenario_id": f"{level}-{s:03d}", "level": level, "trial": k, "success": ok,
+             "failure_reason": None if ok else "timeout", **columns}
+            for level, scenes in outcomes.items() for s, trials in enumerate(scenes)
+            for k, ok in enumerate(trials)]
+    return pd.DataFrame(rows)
+
+
+PROTOCOL = {"suite_hash": "ab" * 32, "perception": "state", "shift": "", "shift_params": None}
+
+
+# ---------------------------------------------------------------------------- McNemar
+@pytest.mark.parametrize("b, c, p", [
+    (1, 0, 1.0), (0, 5, 0.0625), (2, 10, 2 * (1 + 12 + 66) / 2 ** 12), (0, 0, 1.0),
+    (5, 5, 1.0), (10, 2, 0.03857421875),
+])
+def test_mcnemar_exact_p_of_known_tables(b, c, p):
+    assert mcnemar_exact(b, c) == pytest.approx(p, abs=1e-15)
+
+
+def test_mcnemar_exact_is_scipys_two_sided_binomial_test_of_the_discordant_pairs():
+    for b in range(0, 16):
+        for c in range(0, 16):
+            if b + c:
+                want = binomtest(b, b + c, 0.5, alternative="two-sided").pvalue
+                assert mcnemar_exact(b, c) == pytest.approx(want, rel=1e-9), (b, c)
+
+
+# ---------------------------------------------------------------------------- the interval
+def test_newcombe_interval_is_the_published_one():
+    # Cavo et al. 2012 (complete response before / after consolidation), as in Fagerland,
+    # Lydersen & Laake, Statistical Analysis of Contingency Tables (2017), ch. 8:
+    # estimate -0.0621, 95 % CI -0.1186 to -0.0046
+    low, high = newcombe_interval(59, 6, 16, 80)
+    assert (round(low, 4), round(high, 4)) == (-0.1186, -0.0046)
+
+
+def test_identical_policies_differ_by_nothing():
+    t = table({"slight": [[1, 1, 1], [1, 0, 1]], "moderate": [[1, 1, 0], [0, 0, 0]],
+               "dense": [[0, 1, 0], [1, 1, 1]]}, **PROTOCOL)
+    c = compare_trials(t, t.copy())
+    assert [r.level for r in c.rows] == ["slight", "moderate", "dense", "all"]
+    for r in c.rows:
+        assert r.difference == 0 and r.low < 0 < r.high
+        assert (r.a_wins, r.b_wins, r.mcnemar_p) == (0, 0, 1.0)
+        assert r.verdict == NO_DIFFERENCE and r.mcnemar_agrees
+    assert c.overall.trials == 18 and c.overall.scenes == 6
+
+
+def test_a_winning_every_trial_of_a_level_where_b_fails_is_a_better():
+    ten = [[1, 1, 1]] * 10
+    a = table({"slight": ten, "moderate": ten, "dense": ten}, **PROTOCOL)
+    b = table({"slight": ten, "moderate": ten, "dense": [[0, 0, 0]] * 10}, **PROTOCOL)
+    c = compare_trials(a, b)
+    rows = {r.level: r for r in c.rows}
+    assert rows["dense"].verdict == A_BETTER and rows["dense"].low > 0
+    assert (rows["dense"].a_wins, rows["dense"].b_wins) == (30, 0)
+    assert rows["dense"].mcnemar_p == pytest.approx(2 / 2 ** 30) and rows["dense"].mcnemar_agrees
+    assert rows["slight"].verdict == NO_DIFFERENCE
+    assert c.overall.verdict == A_BETTER and c.overall.difference == pytest.approx(1 / 3)
+    assert compare_trials(b, a).overall.verdict == B_BETTER  # the sides swap the sign
+
+
+def test_one_discordant_trial_is_no_difference():
+    a = table({"dense": [[1]]}, **PROTOCOL)
+    b = table({"dense": [[0]]}, **PROTOCOL)
+    r = compare_trials(a, b).overall
+    assert r.difference == 1 and r.low < 0 and r.verdict == NO_DIFFERENCE
+    assert r.mcnemar_p == 1.0 and r.mcnemar_agrees
+
+
+def test_three_identical_trials_of_a_scene_weigh_as_one():
+    once = {"slight": [[1], [1], [0], [1], [1]], "dense": [[1], [0], [1], [1], [0]]}
+    other = {"slight": [[0], [1], [0], [0], [1]], "dense": [[0], [0], [0], [1], [1]]}
+    thrice = {lv: [t * 3 for t in scenes] for lv, scenes in once.items()}
+    other3 = {lv: [t * 3 for t in scenes] for lv, scenes in other.items()}
+    single = pair_trials(table(once), table(other))
+    tripled = pair_trials(table(thrice), table(other3))
+    assert design_effect(single) == pytest.approx(1.0)
+    assert design_effect(tripled) == pytest.approx(3.0)
+    assert paired_interval(tripled) == pytest.approx((*paired_interval(single)[:3], 3.0))
+
+
+def test_trials_that_disagree_within_a_scene_leave_the_trial_count_alone():
+    # every scene: A wins one trial of three, never the others — no scene is unlike another
+    a = table({"moderate": [[1, 1, 1]] * 6}, **PROTOCOL)
+    b = table({"moderate": [[0, 1, 1]] * 6}, **PROTOCOL)
+    assert design_effect(pair_trials(a, b)) == 1.0
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda b: b[b.trial != 2], "not on the same scenes and trials: 2 (scene, trial) only in "
+                                "A, 0 only in B"),
+    (lambda b: b.assign(suite_hash="cd" * 32), "different suites (by content)"),
+    (lambda b: b.assign(perception="camera"), "different perceptions"),
+    (lambda b: b.assign(shift="stem"), "different domain shifts"),
+    (lambda b: b.assign(suite_hash=None), "before suites were known by content"),
+    (lambda b: pd.concat([b, b.iloc[:1]]), "more than one trial"),
+])
+def test_trials_that_are_not_the_same_trials_are_refused(change, message):
+    a = table({"slight": [[1, 1, 1]], "dense": [[0, 1, 0]]}, **PROTOCOL)
+    b = table({"slight": [[1, 0, 1]], "dense": [[0, 1, 1]]}, **PROTOCOL)
+    with pytest.raises(VgpaError) as e:
+        compare_trials(a, change(b))
+    assert message in str(e.value)
+
+
+# ---------------------------------------------------------------------------- across seeds
+def test_iqm_of_a_known_matrix_with_a_reproducible_interval():
+    scores = np.arange(8.0).reshape(4, 2)  # 4 seeds × 2 tasks: the middle 50 % is 2…5
+    state = np.random.get_state()[1].copy()
+    first, second = iqm(scores, reps=200, seed=3), iqm(scores, reps=200, seed=3)
+    assert first.value == 3.5 and first == second
+    assert first.low <= 3.5 <= first.high and first.low < first.high
+    assert (np.random.get_state()[1] == state).all()  # the global RNG is left alone
+    assert iqm(scores, reps=200, seed=4) != first
+
+
+def test_probability_of_improvement_of_known_matrices():
+    x, y = np.array([[3.0], [1.0], [4.0]]), np.array([[2.0], [2.0]])
+    est = probability_of_improvement(x, y, reps=100)
+    assert est.value == pytest.approx(4 / 6)  # U = 2 + 0 + 2 of 3·2 pairs
+    assert est == probability_of_improvement(x, y, reps=100)
+    assert probability_of_improvement(x + 10, y, reps=50).value == 1.0
+    same = probability_of_improvement(y, y, reps=50)
+    assert (same.value, same.low, same.high) == (0.5, 0.5, 0.5)
+
+
+def test_seed_scores_are_per_seed_success_rates_by_level():
+    s0 = table({"dense": [[1, 0]], "slight": [[1, 1]]})
+    s1 = table({"slight": [[0, 1]], "dense": [[0, 0]]})
+    assert seed_scores([s0, s1]).tolist() == [[1.0, 0.5], [0.5, 0.0]]  # slight, dense
+    with pytest.raises(VgpaError, match="same levels"):
+        seed_scores([s0, table({"slight": [[1]]})])
