@@ -1,18 +1,25 @@
-"""Paired comparisons (`evaluation.compare`): known answers on hand-made outcome tables, the
-refusals, rliable's across-seed estimates."""
+"""Paired comparisons (`evaluation.compare`, `vgpa compare`): known answers on hand-made
+outcome tables, the refusals, rliable's across-seed estimates, and the command end to end."""
 
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pandas as pd
 import pytest
 from scipy.stats import binomtest
+from typer.testing import CliRunner
 
+from tests.conftest import COMMITTED, hand_eval
+from vgpa_cli.cli.app import app
+from vgpa_cli.db import Store
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.compare import (
     A_BETTER, B_BETTER, NO_DIFFERENCE, compare_trials, design_effect, iqm, mcnemar_exact,
     newcombe_interval, pair_trials, paired_interval, probability_of_improvement, seed_scores,
 )
+from vgpa_cli.scenarios.io import load_suite
 
 
 def table(outcomes: dict[str, list[list[int]]], **columns) -> pd.DataFrame:
@@ -151,3 +158,72 @@ def test_seed_scores_are_per_seed_success_rates_by_level():
     assert seed_scores([s0, s1]).tolist() == [[1.0, 0.5], [0.5, 0.0]]  # slight, dense
     with pytest.raises(VgpaError, match="same levels"):
         seed_scores([s0, table({"slight": [[1]]})])
+
+
+# ---------------------------------------------------------------------------- the command
+def run(*args: str):
+    r = CliRunner().invoke(app, ["compare", *args])
+    return r, r.output
+
+
+def test_compare_two_stored_evaluations(tmp_path):
+    url = f"sqlite:///{tmp_path / 'c.db'}"
+    store = Store(url)
+    scen = load_suite(COMMITTED / "test")
+    a = hand_eval(store, "scripted-push", scen, None, [1] * len(scen), perception="state")
+    b = hand_eval(store, "direct", scen, None, [int(s.level != "dense") for s in scen],
+                  perception="state")
+    out = tmp_path / "c.json"
+    r, text = run(f"eval:{a}", f"eval:{b}", "--db", url, "--json", str(out),
+                  "--purpose", "a test")
+    assert r.exit_code == 0, text
+    assert "A better" in text.splitlines()[-2] + text.splitlines()[-1]
+    doc = json.loads(out.read_text())
+    rows = {row["level"]: row for row in doc["rows"]}
+    assert doc["verdict"] == A_BETTER and doc["purpose"] == "a test"
+    assert rows["dense"]["a_wins"] == 20 and rows["dense"]["low"] > 0
+    assert rows["slight"]["verdict"] == NO_DIFFERENCE
+    assert rows["all"]["difference"] == pytest.approx(1 / 3)
+    assert [e["id"] for e in doc["evaluations"]] == [a, b]
+
+
+def test_compare_two_baselines_for_real_then_reuses_their_evaluations(suite3, tmp_path):
+    url = f"sqlite:///{tmp_path / 'r.db'}"
+    args = ["baseline:direct", "baseline:scripted-push", "--suite", str(suite3), "--trials",
+            "1", "--db", url]
+    r, text = run(*args)
+    assert r.exit_code == 0, text
+    evs = Store(url).list_evaluations()
+    assert [(e.method, e.n_trials, e.finished) for e in evs] == [
+        ("direct", 3, True), ("scripted-push", 3, True)]
+    assert "(new)" in text and "McNemar p" in text and "verdict" in text
+    r, text = run(*args, "--no-evaluate")
+    assert r.exit_code == 0, text
+    assert len(Store(url).list_evaluations()) == 2 and text.count("(reused)") == 2
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run:41", "baseline:direct"], "unknown run id 41"),
+    (["teleport", "baseline:direct"], "'teleport' is not a policy"),
+    (["run:x", "baseline:direct"], "run:ID takes a number"),
+    (["baseline:teleport", "baseline:direct"], "unknown baseline"),
+    (["baseline:direct", "baseline:oracle", "--no-evaluate"], "has no finished evaluation"),
+    (["baseline:direct", "baseline:direct", "--perception", "sonar"], "unknown perception"),
+])
+def test_bad_input_is_one_line_exit_2(args, message, suite3, tmp_path):
+    r, text = run(*args, "--suite", str(suite3), "--db", f"sqlite:///{tmp_path / 'x.db'}")
+    assert r.exit_code == 2, text
+    assert message in text and text.count("error:") == 1 and "Traceback" not in text
+
+
+def test_stored_evaluations_of_two_suites_are_refused(tmp_path):
+    url = f"sqlite:///{tmp_path / 'c.db'}"
+    store = Store(url)
+    scen = load_suite(COMMITTED / "test")
+    a = hand_eval(store, "direct", scen[:3], None, [1, 1, 1], perception="state")
+    b = hand_eval(store, "direct", scen[3:6], None, [1, 1, 1], perception="state")
+    for args, message in (([f"eval:{a}", f"eval:{b}"], "different suites (by content)"),
+                          ([f"eval:{a}", "eval:99"], "unknown evaluation id 99"),
+                          ([f"eval:{a}", "baseline:direct"], "--suite DIR is needed")):
+        r, text = run(*args, "--db", url)
+        assert r.exit_code == 2 and message in text and "Traceback" not in text, text

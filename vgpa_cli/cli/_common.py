@@ -98,6 +98,16 @@ def print_settings(rows: list[tuple[str, Any, str]], title: str) -> None:
     console.print(table, markup=False, highlight=False)
 
 
+def check_perception(perception: str, detector: str) -> None:
+    """One-line errors for an unknown perception or detector."""
+    from vgpa_cli.evaluation.perception import DETECTORS, PERCEPTIONS
+
+    if perception not in PERCEPTIONS:
+        fail(f"unknown perception '{perception}' (state or camera)")
+    if detector not in DETECTORS:
+        fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
+
+
 def check_config(source: str | None, what: str = "--config") -> None:
     """A config given as a file (not inline JSON) must be a readable file."""
     if source is not None and not source.lstrip().startswith("{"):

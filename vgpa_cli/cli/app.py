@@ -5,6 +5,7 @@ Examples:
     vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
     vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
+    vgpa compare run:3 baseline:scripted-push --suite scenarios/val
     vgpa render --run 2 --scenario scenarios/test/test-dense-000.json
     vgpa report --out reports/
     vgpa results add --db sqlite:///runs/vgpa.db --run 3
@@ -19,6 +20,7 @@ from __future__ import annotations
 import typer
 
 from vgpa_cli import __version__
+from vgpa_cli.cli import compare as compare_cli
 from vgpa_cli.cli import demos as demos_cli
 from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli
@@ -41,6 +43,7 @@ app = typer.Typer(
 app.add_typer(scenarios.app, name="scenarios")
 app.command("train")(train_cli.train)
 app.command("eval")(eval_cli.eval_command)
+app.command("compare")(compare_cli.compare_command)
 app.command("render")(render_cli.render_command)
 app.command("report")(report_cli.report_command)
 app.add_typer(runs_cli.app, name="runs")

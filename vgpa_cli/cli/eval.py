@@ -21,7 +21,7 @@ from rich.markup import escape
 
 from vgpa_cli.cli._common import (
     BaselineOption, CalibrateOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
-    WeightsOption, WorldOption, console, fail, is_tty,
+    WeightsOption, WorldOption, check_perception, console, fail, is_tty,
 )
 from vgpa_cli.paths import check_in_file
 from vgpa_cli.training.methods import (
@@ -35,16 +35,11 @@ __all__ = ["BASELINE_NAMES", "check_calibrate", "check_choices", "eval_command",
 def check_choices(baseline: str | None, run: int | None, perception: str,
                   detector: str, pretrained: bool = False) -> None:
     """One-line errors for a bad method choice, perception or detector."""
-    from vgpa_cli.evaluation.perception import DETECTORS, PERCEPTIONS
-
     if sum((baseline is not None, run is not None, pretrained)) != 1:
         fail("give exactly one of --baseline NAME, --run RUN_ID or --pretrained")
     if baseline is not None:
         method(baseline, BASELINE)
-    if perception not in PERCEPTIONS:
-        fail(f"unknown perception '{perception}' (state or camera)")
-    if detector not in DETECTORS:
-        fail(f"unknown detector '{detector}' ({', '.join(DETECTORS)})")
+    check_perception(perception, detector)
 
 
 def make_controller(store, baseline: str | None, run: int | None, world: str | None = None,
