@@ -11,7 +11,7 @@ import pytest
 from scipy.stats import binomtest
 from typer.testing import CliRunner
 
-from tests.conftest import COMMITTED, hand_eval
+from tests.conftest import COMMITTED, copy_scenes, hand_eval
 from vgpa_cli.cli.app import app
 from vgpa_cli.db import Store
 from vgpa_cli.errors import VgpaError
@@ -204,6 +204,7 @@ def test_compare_two_baselines_for_real_then_reuses_their_evaluations(suite3, tm
 
 @pytest.mark.parametrize("args, message", [
     (["run:41", "baseline:direct"], "unknown run id 41"),
+    (["baseline:direct", "run:41"], "unknown run id 41"),
     (["teleport", "baseline:direct"], "'teleport' is not a policy"),
     (["run:x", "baseline:direct"], "run:ID takes a number"),
     (["baseline:teleport", "baseline:direct"], "unknown baseline"),
@@ -211,9 +212,11 @@ def test_compare_two_baselines_for_real_then_reuses_their_evaluations(suite3, tm
     (["baseline:direct", "baseline:direct", "--perception", "sonar"], "unknown perception"),
 ])
 def test_bad_input_is_one_line_exit_2(args, message, suite3, tmp_path):
-    r, text = run(*args, "--suite", str(suite3), "--db", f"sqlite:///{tmp_path / 'x.db'}")
+    url = f"sqlite:///{tmp_path / 'x.db'}"
+    r, text = run(*args, "--suite", str(suite3), "--db", url)
     assert r.exit_code == 2, text
     assert message in text and text.count("error:") == 1 and "Traceback" not in text
+    assert Store(url).list_evaluations() == []  # both sides are checked before anything runs
 
 
 def test_stored_evaluations_of_two_suites_are_refused(tmp_path):
@@ -222,8 +225,14 @@ def test_stored_evaluations_of_two_suites_are_refused(tmp_path):
     scen = load_suite(COMMITTED / "test")
     a = hand_eval(store, "direct", scen[:3], None, [1, 1, 1], perception="state")
     b = hand_eval(store, "direct", scen[3:6], None, [1, 1, 1], perception="state")
+    first3 = copy_scenes(tmp_path / "first3", [s.id for s in scen[:3]])
     for args, message in (([f"eval:{a}", f"eval:{b}"], "different suites (by content)"),
                           ([f"eval:{a}", "eval:99"], "unknown evaluation id 99"),
-                          ([f"eval:{a}", "baseline:direct"], "--suite DIR is needed")):
+                          ([f"eval:{a}", "baseline:direct"], "--suite DIR is needed"),
+                          ([f"eval:{a}", f"eval:{b}", "--suite", str(first3)],
+                           f"eval:{b} is on suite"),
+                          ([f"eval:{a}", "baseline:direct", "--suite", str(first3)],
+                           "give --perception state --trials 1")):
         r, text = run(*args, "--db", url)
         assert r.exit_code == 2 and message in text and "Traceback" not in text, text
+    assert len(store.list_evaluations()) == 2

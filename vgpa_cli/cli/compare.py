@@ -5,7 +5,7 @@ A policy is `run:ID` (a trained run), `baseline:NAME` (direct, scripted-push, or
 
 Examples:
     vgpa compare run:12 baseline:scripted-push --suite scenarios/val
-    vgpa compare pretrained baseline:scripted-push --suite scenarios/test --perception camera
+    vgpa compare pretrained baseline:direct --suite scenarios/val --perception camera
     vgpa compare run:12 run:14 --suite scenarios/val --no-evaluate --json val-12-14.json
     vgpa compare eval:31 eval:40
 """
@@ -57,13 +57,12 @@ def parse_policy(text: str) -> Policy:
     return Policy(text, kind, int(value))
 
 
-def resolve(store, policy: Policy, scenarios, suite: Path | None, trials: int,
-            perception: str, detector: str, spec, evaluate: bool) -> tuple[int, bool]:
-    """(the evaluation id of `policy`, whether it was reused): a finished one of the same
-    protocol (`protocol.finished_evaluations`) or, with `evaluate`, a new one."""
-    from vgpa_cli.evaluation.protocol import (
-        evaluate_missing, finished_evaluations, policy_target, target_key,
-    )
+def find(store, policy: Policy, scenarios, suite: Path | None, trials: int, perception: str,
+         detector: str, spec, evaluate: bool) -> int | None:
+    """The finished evaluation of `policy` to use (eval:ID's own, or one of the same protocol:
+    `protocol.finished_evaluations`), or None when it is to be run; a one-line error for a
+    policy that cannot be compared — found for both sides before anything runs."""
+    from vgpa_cli.evaluation.protocol import finished_evaluations, policy_target, target_key
     from vgpa_cli.suites import short, suite_hash
 
     if policy.kind == "eval":
@@ -74,28 +73,44 @@ def resolve(store, policy: Policy, scenarios, suite: Path | None, trials: int,
         if scenarios is not None and ev.suite_hash != suite_hash(scenarios):
             fail(f"{policy.spec} is on suite {short(ev.suite_hash) or 'of unknown content'}, "
                  f"not on {suite} ({short(suite_hash(scenarios))})")
-        return ev.id, True
+        return ev.id
     target = policy_target(store, baseline=policy.value if policy.kind == "baseline" else None,
                            run_id=policy.value if policy.kind == "run" else None,
                            pretrained=policy.kind == PRETRAINED)
     if policy.kind == "run" and target[1].status != "FINISHED":
         fail(f"{policy.spec} is {target[1].status}: only a finished run is compared")
-    have = finished_evaluations(store, scenarios, trials, perception, detector, spec)
-    if target_key(target) in have:
-        return have[target_key(target)], True
-    if not evaluate:
+    found = finished_evaluations(store, scenarios, trials, perception, detector, spec).get(
+        target_key(target))
+    if found is None and not evaluate:
         fail(f"{policy.spec} has no finished evaluation on {suite} ({perception}, {trials} "
              "trials/scene): drop --no-evaluate to run one")
-    kind = {"run": {"run_ids": [policy.value]}, "baseline": {"baselines": [policy.value]},
-            PRETRAINED: {"pretrained": True}}[policy.kind]
+    return found
+
+
+def run_missing(store, policy: Policy, scenarios, suite: Path, trials: int, perception: str,
+                detector: str, spec) -> int:
+    """Evaluate `policy` by the protocol (`protocol.evaluate_missing`); its new id."""
+    from vgpa_cli.evaluation.protocol import evaluate_missing
+
+    which = {"run": {"run_ids": [policy.value]}, "baseline": {"baselines": [policy.value]},
+             PRETRAINED: {"pretrained": True}}[policy.kind]
     (new,) = evaluate_missing(store, scenarios, str(suite), trials, perception,
-                              detector=detector, progress=is_tty(), shift=spec, **kind)
-    return new, False
+                              detector=detector, progress=is_tty(), shift=spec, **which)
+    return new
+
+
+def check_like(ev, policy: Policy, trials: int, perception: str, spec) -> None:
+    """The side evaluated now must meet eval:ID's protocol: say so before it runs."""
+    if (ev.perception, ev.trials_per_scene, ev.shift) != (perception, trials, spec.name):
+        fail(f"{policy.spec} is {ev.perception}, {ev.trials_per_scene} trials/scene, shift "
+             f"{ev.shift or 'none'}: give --perception {ev.perception} --trials "
+             f"{ev.trials_per_scene}" + (f" --shift {ev.shift}" if ev.shift else "")
+             + " to evaluate the other side the same way")
 
 
 def compare_command(
-    a: Annotated[str, typer.Argument(metavar="A", help=f"Policy A: {SYNTAX}.", show_default=False)],
-    b: Annotated[str, typer.Argument(metavar="B", help="Policy B, the same way.", show_default=False)],
+    a: Annotated[str, typer.Argument(metavar="A", help=f"Policy A: {SYNTAX}.")],
+    b: Annotated[str, typer.Argument(metavar="B", help="Policy B, the same way.")],
     suite: Annotated[Path | None, typer.Option(
         "--suite", help="Folder of scenario .json files both are evaluated on (required "
         "unless A and B are both eval:ID).")] = None,
@@ -130,7 +145,7 @@ def compare_command(
 
     Example: vgpa compare run:12 baseline:scripted-push --suite scenarios/val
 
-    Example: vgpa compare pretrained baseline:scripted-push --suite scenarios/test --perception camera
+    Example: vgpa compare pretrained baseline:direct --suite scenarios/val --perception camera
 
     Example: vgpa compare run:12 run:14 --suite scenarios/val --no-evaluate --json val.json
 
@@ -151,17 +166,27 @@ def compare_command(
              "goes without)")
     scenarios = load_suite(suite) if suite is not None else None
     store = Store(db, create=not (pa.kind == pb.kind == "eval"))  # only reads then
-    ids = [resolve(store, p, scenarios, suite, trials, perception, detector, spec, evaluate)
-           for p in (pa, pb)]
-    evs = [store.get_evaluation(i) for i, _ in ids]
-    comparison = compare_trials(*(store.trials_frame([i]) for i, _ in ids),
+    policies = (pa, pb)
+    how = (scenarios, suite, trials, perception, detector, spec)
+    found = [find(store, p, *how, evaluate) for p in policies]
+    for p, f, other in zip(policies, found, found[::-1]):
+        if p.kind == "eval" and other is None:
+            check_like(store.get_evaluation(f), p, trials, perception, spec)
+    ids = []
+    for p, f in zip(policies, found):
+        if f is None:  # B may be A, which has just been evaluated
+            f = find(store, p, *how, evaluate)
+        ids.append(f if f is not None else run_missing(store, p, *how))
+    reused = [f is not None for f in found]
+    evs = [store.get_evaluation(i) for i in ids]
+    comparison = compare_trials(*(store.trials_frame([i]) for i in ids),
                                 labels=(pa.spec, pb.spec))
-    _print(comparison, evs, [reused for _, reused in ids], purpose)
+    _print(comparison, evs, reused, purpose)
     line = verdict_line(comparison)
     console.print(line, markup=False, highlight=False)
     if json_out is not None:
         doc = {**comparison.to_dict(), "purpose": purpose, "line": line,
-               "evaluations": [_evaluation(ev, reused) for ev, (_, reused) in zip(evs, ids)]}
+               "evaluations": [_evaluation(ev, r) for ev, r in zip(evs, reused)]}
         json_out.write_text(json.dumps(doc, indent=2) + "\n")
 
 
