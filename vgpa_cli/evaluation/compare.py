@@ -181,7 +181,7 @@ def _same_protocol(a: pd.DataFrame, b: pd.DataFrame, labels: tuple[str, str]) ->
     def one(frame: pd.DataFrame, col: str, label: str):
         values = [None if pd.isna(v) else v for v in frame[col].drop_duplicates()]
         if len(set(values)) != 1:
-            raise VgpaError(f"{label} mixes {len(values)} values of {col}: compare one "
+            raise VgpaError(f"{label} mixes {len(set(values))} values of {col}: compare one "
                             "evaluation with one evaluation")
         return values[0]
 
