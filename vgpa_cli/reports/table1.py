@@ -43,11 +43,11 @@ from pathlib import Path
 import pandas as pd
 
 from vgpa_cli.config import PerceptionConfig, WorldConfig
+from vgpa_cli.evaluation.compare import wilson_interval
 from vgpa_cli.scenarios.model import LEVELS
 from vgpa_cli.suites import HELD_OUT, short
 from vgpa_cli.training.methods import is_privileged
 
-Z95 = 1.959963984540054
 KEY = ["suite_key", "method", "perception", "detector", "weights", "shift_key", "world",
        "calibrate"]
 """What one row of Table I is (with the level); rows of different keys are never pooled.
@@ -72,17 +72,6 @@ NOTE = ("One table per suite (by content; the held-out suite first). A row is on
         "rates — the one to compare methods by, since it carries the seed-to-seed spread. "
         "Harvest time: successful trials only. A privileged method sees the true state: it "
         "is the suite's ceiling, not a robot's result.")
-
-
-def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
-    """The Wilson score interval of a binomial proportion successes / n."""
-    if n <= 0:
-        return (float("nan"), float("nan"))
-    p = successes / n
-    denom = 1.0 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 # ---------------------------------------------------------------------------- the row key
