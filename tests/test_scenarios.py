@@ -32,15 +32,15 @@ def generated(tmp_path_factory):
 
 def test_gen_writes_the_three_splits(generated):
     train, val, test = (load_suite(generated / n) for n in ("train", "val", "test"))
-    assert len(train) == 100 and len(val) == 30 and len(test) == 60
+    assert len(train) == 100 and len(val) == 150 and len(test) == 60
     assert all(n >= 25 for n in Counter(s.level for s in train).values())
-    assert Counter(s.level for s in val) == {"slight": 10, "moderate": 10, "dense": 10}
+    assert Counter(s.level for s in val) == {"slight": 50, "moderate": 50, "dense": 50}
     assert Counter(s.level for s in test) == {"slight": 20, "moderate": 20, "dense": 20}
     assert_disjoint(train, test)
     assert_disjoint(val, test, "val")
     assert_disjoint(train, val, "train", "val")
     content = json.loads((generated / "manifest.json").read_text())["content"]
-    assert {n: len(v) for n, v in content.items()} == {"train": 100, "val": 30, "test": 60}
+    assert {n: len(v) for n, v in content.items()} == {"train": 100, "val": 150, "test": 60}
     for f in (generated / "test").glob("*.json"):
         doc = json.loads(f.read_text())
         assert doc["id"] == f.stem and doc["level"] in ("slight", "moderate", "dense")
@@ -89,6 +89,21 @@ def test_shipped_suites_are_disjoint():
     content = json.loads((root / "manifest.json").read_text())["content"]
     for name, scenes in (("train", train), ("val", val), ("test", test)):
         assert content[name] == {s.id: scene_hash(s) for s in scenes}
+
+
+def test_val_grew_by_continuing_its_stream():
+    """Issue 31: val's 150 scenes begin with the 30 it had (each level's first 10), byte for
+    byte, so what was measured on them is a subset and per-epoch validation is unchanged."""
+    from vgpa_cli.scenarios.generator import GeneratorConfig, generate_suite
+    from vgpa_cli.scenarios.io import dumps
+
+    assert GeneratorConfig().blocks()["val"] == (30, 120)
+    grown = {s.id: s for s in generate_suite(0, "val", (30, 120))}
+    before = generate_suite(0, "val", 30)
+    assert len(grown) == 150 and all(dumps(grown[s.id]) == dumps(s) for s in before)
+    assert {s.id for s in before} == {f"val-{lvl}-{k:03d}" for lvl in ("slight", "moderate",
+                                                                        "dense")
+                                      for k in range(10)}
 
 
 def test_same_seed_writes_byte_identical_files(generated, tmp_path):

@@ -65,7 +65,7 @@ def gen(
     trials: Annotated[int, typer.Option("--trials", min=1, help="Trial starts certified per "
                                         "scene (the evaluation protocol's trial seeds).")] = 3,
 ) -> None:
-    """Write the training suite (100), the validation split (30, 10 per level) and the
+    """Write the training suite (100), the validation split (150, 50 per level) and the
     held-out test suite (60, 20 per level).
 
     Every draw is certified by the privileged oracle at each of its trial starts; a draw no

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,13 +68,25 @@ class GeneratorConfig:
     start_spread: float = 0.020
     """The end-effector starts within ± this of the target's axis in x and y (m)."""
     train_count: int = 100
-    val_count: int = 30
-    """The validation split every choice is made on (10 per level)."""
+    val_count: int = 150
+    """The validation split every choice is made on (50 per level)."""
+    val_first: int = 30
+    """val was first written with 30 scenes (10 per level); it grew to `val_count` by drawing
+    the rest after them from the same stream, as a second block (`blocks`). So those 30
+    stay byte for byte the scenes already measured, each level's first 10, and a run's
+    per-epoch validation (the first scenes of each level) is what it was."""
     test_count: int = 60
+
+    def blocks(self) -> dict[str, tuple[int, ...]]:
+        """Scenes per split, in the blocks drawn one after another from the split's stream
+        (`generate_suite`), the splits in the order they are generated."""
+        first = min(self.val_first, self.val_count)
+        val = tuple(n for n in (first, self.val_count - first) if n > 0)
+        return {"train": (self.train_count,), "val": val, "test": (self.test_count,)}
 
     def counts(self) -> dict[str, int]:
         """Scenes per split, in the order they are generated."""
-        return {"train": self.train_count, "val": self.val_count, "test": self.test_count}
+        return {name: sum(b) for name, b in self.blocks().items()}
 
 
 def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
@@ -228,31 +240,51 @@ def certified(certificate: dict) -> bool:
     return bool(trials) and all(t.get("solved") for t in trials)
 
 
-def generate_suite(seed: int, suite: str, count: int, cfg: GeneratorConfig | None = None,
+def generate_suite(seed: int, suite: str, count: int | Sequence[int],
+                   cfg: GeneratorConfig | None = None,
                    certify: Certifier | None = None,
                    manifest: dict[str, dict[str, int]] | None = None,
                    on_scene: Callable[[Scenario], None] | None = None) -> list[Scenario]:
-    """`count` scenarios named `<suite>-<level>-<k>`, levels split evenly.
+    """`count` scenarios named `<suite>-<level>-<k>`, levels split evenly; `count` may be
+    blocks (`GeneratorConfig.blocks`) drawn one after another from the suite's one stream,
+    each split evenly over the levels, the slots numbered on from the block before: a suite
+    grown by a block keeps its first scenes byte for byte.
 
-    Within a level the draws are stratified, so a 20-scene level has the composition its
-    parameters say rather than a lucky one: the first beneath obstacle's offset gets scene
-    slot k of n its own 1/n of the range (in a random order), and the level's variant
-    (slight: side or beneath; dense: one beneath or two) holds in exactly round(p·n) slots.
-    With `certify`, a draw the oracle cannot solve at every trial start is redrawn (same slot,
-    fresh numbers) and `manifest[level]` counts `drawn` and `rejected`; the kept scenario
-    carries its certificate."""
+    Within a level of a block the draws are stratified, so a 20-scene level has the
+    composition its parameters say rather than a lucky one: the first beneath obstacle's
+    offset gets scene slot k of n its own 1/n of the range (in a random order), and the
+    level's variant (slight: side or beneath; dense: one beneath or two) holds in exactly
+    round(p·n) slots. With `certify`, a draw the oracle cannot solve at every trial start is
+    redrawn (same slot, fresh numbers) and `manifest[level]` counts `drawn` and `rejected`
+    (over all blocks); the kept scenario carries its certificate."""
     cfg = cfg or GeneratorConfig()
     stream = {"train": 0, "test": 1, "val": 2}.get(suite, 3)
     rng = np.random.default_rng(np.random.SeedSequence([seed, stream]))
+    out: list[Scenario] = []
+    slots = dict.fromkeys(LEVELS, 0)  # scenes of each level drawn in the blocks before
+    tally = {lvl: {"drawn": 0, "rejected": 0} for lvl in LEVELS}
+    for block in ((count,) if isinstance(count, int) else count):
+        out += _block(rng, suite, block, cfg, certify, slots, tally, on_scene)
+    if manifest is not None:
+        manifest.update({lvl: tally[lvl] for lvl in LEVELS if slots[lvl]})
+    return out
+
+
+def _block(rng: np.random.Generator, suite: str, count: int, cfg: GeneratorConfig,
+           certify: Certifier | None, slots: dict[str, int],
+           tally: dict[str, dict[str, int]],
+           on_scene: Callable[[Scenario], None] | None) -> list[Scenario]:
+    """One block of `generate_suite`: `count` scenes, stratified within each level, numbered
+    on from `slots` (advanced), their draws and rejections added to `tally`."""
     out: list[Scenario] = []
     for level, n in level_counts(count).items():
         strata = rng.permutation(n)
         p = {"slight": cfg.slight_side_prob, "dense": cfg.dense_single_beneath}.get(level, 0.0)
         variants = rng.permutation(np.arange(n) < round(p * n))
-        counts = {"drawn": 0, "rejected": 0}
+        counts = tally[level]
         for k in range(n):
             u = (float(strata[k]) + float(rng.random())) / n
-            sid = f"{suite}-{level}-{k:03d}"
+            sid = f"{suite}-{level}-{slots[level] + k:03d}"
             for _ in range(MAX_DRAWS):
                 s = generate_scenario(rng, level, sid, suite, cfg, rho_quantile=u,
                                       variant=bool(variants[k]))
@@ -269,8 +301,7 @@ def generate_suite(seed: int, suite: str, count: int, cfg: GeneratorConfig | Non
             out.append(s)
             if on_scene is not None:
                 on_scene(s)
-        if manifest is not None:
-            manifest[level] = counts
+        slots[level] += n
     return out
 
 
@@ -279,15 +310,15 @@ def generate_suites(seed: int, cfg: GeneratorConfig | None = None,
                     manifest: dict | None = None,
                     on_scene: Callable[[Scenario], None] | None = None,
                     ) -> dict[str, list[Scenario]]:
-    """The training suite (100), the validation split (30, 10 per level) and the held-out
-    test suite (60, 20 per level), each from its own random stream (adding a split leaves
-    the others' bytes as they were), disjoint by content; `manifest` (if given) gets
-    `{"train" | "val" | "test": {level: {"drawn", "rejected"}}}`."""
+    """The training suite (100), the validation split (150, 50 per level) and the held-out
+    test suite (60, 20 per level), each from its own random stream (adding a split, or a
+    block to one, leaves the bytes already written as they were), disjoint by content;
+    `manifest` (if given) gets `{"train" | "val" | "test": {level: {"drawn", "rejected"}}}`."""
     cfg = cfg or GeneratorConfig()
     out = {}
-    for name, count in cfg.counts().items():
+    for name, blocks in cfg.blocks().items():
         counts: dict[str, dict[str, int]] = {}
-        out[name] = generate_suite(seed, name, count, cfg, certify, counts, on_scene)
+        out[name] = generate_suite(seed, name, blocks, cfg, certify, counts, on_scene)
         if manifest is not None:
             manifest[name] = counts
     return out
