@@ -106,6 +106,26 @@ def test_val_grew_by_continuing_its_stream():
                                       for k in range(10)}
 
 
+def test_gen_leaves_the_package_s_held_out_scenes_alone(generated, tmp_path, monkeypatch):
+    """A suite generated to try settings does not replace the package's held-out scenes; only
+    --package-held-out does, with its test split's scenes."""
+    import vgpa_cli.cli.scenarios as cli
+    from vgpa_cli.suites import held_out_data_path, held_out_document
+
+    shipped = held_out_data_path().read_bytes()
+    res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path / "a"), "--seed", "5",
+                              "--no-certify"])
+    assert res.exit_code == 0 and "not the package's held-out split" in " ".join(res.output.split())
+    assert held_out_data_path().read_bytes() == shipped
+    target = tmp_path / "pkg" / "held_out.json"
+    monkeypatch.setattr(cli, "held_out_data_path", lambda: target)
+    res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path / "b"), "--seed", "5",
+                              "--no-certify", "--package-held-out"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(target.read_text()) == held_out_document(load_suite(tmp_path / "b" / "test"))
+    assert held_out_data_path().read_bytes() == shipped
+
+
 def test_same_seed_writes_byte_identical_files(generated, tmp_path):
     res = runner.invoke(app, ["scenarios", "gen", "--out", str(tmp_path), "--seed", "5",
                               "--no-certify"])

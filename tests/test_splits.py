@@ -43,10 +43,13 @@ def test_the_content_hash_ignores_names_and_sees_physics():
     s = relabelled()
     original = load_scenario(ROOT / "test" / "test-dense-004.json")
     assert scene_hash(s) == scene_hash(original)
+    nudged = dataclasses.replace(s, target=dataclasses.replace(
+        s.target, diameter=s.target.diameter + 1e-6))
     moved = dataclasses.replace(s, target=dataclasses.replace(
-        s.target, diameter=s.target.diameter + 0.001))
-    assert scene_hash(moved) != scene_hash(s)
-    assert held_out([s]) == [s] and held_out([moved]) == []
+        s.target, diameter=s.target.diameter + 0.005))
+    assert scene_hash(nudged) != scene_hash(s)  # a micrometre is another hash …
+    assert held_out([s]) == [s] and held_out([nudged]) == [nudged]  # … but the same scene
+    assert held_out([moved]) == []
     assert held_out(load_suite(ROOT / "val")) == [] and held_out(load_suite(ROOT / "train")) == []
 
 
@@ -121,3 +124,126 @@ def test_another_manifest_can_be_named(tmp_path, monkeypatch):
     monkeypatch.setenv("VGPA_HELD_OUT", str(manifest))
     with pytest.raises(VgpaError, match="held-out"):
         refuse_held_out([other], "training")
+
+
+# -- issue 31: the guard travels with the package, and sees near duplicates ---------------
+
+@pytest.fixture()
+def elsewhere(tmp_path, monkeypatch):
+    """Run from a folder with no `scenarios/` and no manifest in sight: only the package's
+    own held-out scenes can guard."""
+    import vgpa_cli.suites as suites
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.delenv("VGPA_HELD_OUT", raising=False)
+    monkeypatch.setattr(suites, "_KNOWN_MANIFESTS", set())  # none read earlier this process
+    return tmp_path
+
+
+def lone_copy(tmp_path: Path, sid: str = "test-dense-004") -> Path:
+    """The committed test scene `sid`, relabelled `train` under a new id, alone in a fresh
+    folder with no manifest beside it."""
+    doc = json.loads((ROOT / "test" / f"{sid}.json").read_text())
+    doc.update(id="train-dense-777", suite="train")
+    doc.pop("certificate")
+    folder = tmp_path / "copied" / "train"
+    folder.mkdir(parents=True)
+    (folder / "train-dense-777.json").write_text(json.dumps(doc, indent=2))
+    assert not list(folder.parent.rglob("manifest.json"))
+    return folder
+
+
+def test_from_another_folder_a_relabelled_test_scene_is_refused(elsewhere):
+    from vgpa_cli.suites import check_training_suite
+
+    folder = lone_copy(elsewhere)
+    scenes = load_suite(folder)
+    with pytest.raises(VgpaError, match="train-dense-777.*test-dense-004"):
+        refuse_held_out(scenes, "training")
+    with pytest.raises(VgpaError, match="test-dense-004"):
+        check_training_suite(scenes, folder)
+
+
+def test_from_another_folder_training_on_it_exits_2_naming_the_scene(elsewhere):
+    folder = lone_copy(elsewhere)
+    r = CliRunner().invoke(app, ["train", "--preset", "smoke", "--scenarios", str(folder),
+                                 "--db", f"sqlite:///{elsewhere / 'v.db'}",
+                                 "--runs-dir", str(elsewhere / "runs")])
+    assert r.exit_code == 2, r.output
+    line = r.output.strip()
+    assert "\n" not in line and line.startswith("error:")
+    assert "train-dense-777" in line and "test-dense-004" in line
+    assert not (elsewhere / "runs").exists()
+
+
+def _moved(s, obstacle: int = 0, dx: float = 0.0, **fields):
+    o = s.obstacles[obstacle]
+    o = dataclasses.replace(o, attach=(o.attach[0] + dx, *o.attach[1:]), **fields)
+    return dataclasses.replace(s, obstacles=(*s.obstacles[:obstacle], o,
+                                             *s.obstacles[obstacle + 1:]))
+
+
+@pytest.mark.parametrize("change", [
+    lambda s: _moved(s, dx=0.0005),  # one obstacle 0.5 mm aside
+    lambda s: _moved(s, obstacle=2, peduncle_length=s.obstacles[2].peduncle_length - 0.0008),
+    lambda s: _moved(s, diameter=s.obstacles[0].diameter + 0.0005),
+    lambda s: _moved(s, mass=s.obstacles[0].mass + 0.001, color=(0.9, 0.9, 0.8)),  # 1 g heavier
+    lambda s: dataclasses.replace(s, obstacles=s.obstacles[::-1]),  # the same set, reordered
+    lambda s: dataclasses.replace(s, gripper_start=dataclasses.replace(
+        s.gripper_start, position=tuple(v + 0.0007 for v in s.gripper_start.position),
+        roll=0.01)),  # 0.7 mm and 0.57°
+], ids=["obstacle-0.5mm", "stem-0.8mm", "size-0.5mm", "mass-1g", "reordered", "start"])
+def test_a_scene_within_1mm_and_1deg_of_a_test_scene_is_refused(elsewhere, change):
+    s = change(relabelled())
+    assert scene_hash(s) != scene_hash(relabelled()) or s.obstacles != relabelled().obstacles
+    with pytest.raises(VgpaError, match="within 1 mm / 1° of held-out scene test-dense-004"):
+        refuse_held_out([s], "training")
+
+
+@pytest.mark.parametrize("change", [
+    lambda s: _moved(s, dx=0.005),  # one obstacle 5 mm aside
+    lambda s: _moved(s, diameter=s.obstacles[0].diameter + 0.002),
+    lambda s: dataclasses.replace(s, obstacles=s.obstacles[:-1]),  # one obstacle fewer
+    lambda s: dataclasses.replace(s, gripper_start=dataclasses.replace(
+        s.gripper_start, pitch=0.03)),  # 1.7°
+], ids=["obstacle-5mm", "size-2mm", "fewer", "pitch-1.7deg"])
+def test_a_scene_further_than_that_is_accepted(elsewhere, change):
+    refuse_held_out([change(relabelled())], "training")
+
+
+def test_train_and_val_are_accepted_from_another_folder(elsewhere):
+    train, val = load_suite(ROOT / "train"), load_suite(ROOT / "val")
+    assert len(val) == 150
+    refuse_held_out(train + val, "training")
+
+
+def test_the_packaged_held_out_scenes_are_the_committed_test_split():
+    """What `vgpa scenarios gen --out scenarios --seed 0 --package-held-out` writes, and
+    shipped with the wheel."""
+    import fnmatch
+    import tomllib
+
+    from vgpa_cli.suites import held_out_data_path, held_out_document
+
+    test = load_suite(ROOT / "test")
+    doc = json.loads(held_out_data_path().read_text())
+    assert {sid: d["hash"] for sid, d in doc["scenes"].items()} == {
+        s.id: scene_hash(s) for s in test}
+    assert doc == held_out_document(test)
+    pyproject = tomllib.loads((ROOT.parent / "pyproject.toml").read_text())
+    globs = pyproject["tool"]["setuptools"]["package-data"]["vgpa_cli"]
+    assert any(fnmatch.fnmatch("data/held_out.json", g) for g in globs)
+
+
+def test_the_near_rule_is_fast():
+    """Every training, bench and DAgger start checks its scenes (and DAgger every label)."""
+    import time
+
+    scenes = load_suite(ROOT / "train") + load_suite(ROOT / "val")
+    held_out(scenes)
+    t = time.perf_counter()
+    for _ in range(10):
+        held_out(scenes)
+    assert (time.perf_counter() - t) / 10 < 0.1

@@ -16,23 +16,37 @@ trials of two different sets of scenes.
 Every scenario names its split (`suite`: `train`, `val` or `test`). What learns or chooses
 — training, DAgger's labels, behaviour cloning's data, a tuning's or a bench's choices —
 refuses the held-out split (`refuse_held_out`): DESIGN §3, "training never sees the test
-suite". The refusal goes by content, not by the file's label: `scene_hash` is a scene's
-physical content (its fruit and the gripper's start; not its id, label, level, seed or
-certificate), and the generator's manifest lists the held-out split's scene hashes, so a
-test scene copied into another folder under another name and label is still refused.
+suite". The refusal goes by content, not by the file's label, and travels with the package:
+
+- `scene_hash` is a scene's physical content (its fruit and the gripper's start; not its id,
+  label, level, seed or certificate). The package's own data, `vgpa_cli/data/held_out.json`
+  (`HELD_OUT_DATA`, written by `vgpa scenarios gen --package-held-out`), holds the committed
+  test split's scenes, so a test scene copied into any folder under another name and label
+  is refused whatever the working folder and whatever manifests lie about. The manifest
+  beside a suite that is read, `scenarios/manifest.json` under the working folder and
+  those named by `VGPA_HELD_OUT` add their own held-out hashes.
+- A scene that is nearly a packaged held-out scene is refused too (`near_held_out`): within
+  `NEAR_M` (1 mm) in every position and size and `NEAR_DEG` (1°) in every angle, obstacles
+  matched as a set. A scene moved by a micrometre has another hash but is the same scene
+  to a learner.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
+import numpy as np
+
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.scenarios.model import FruitSpec, GripperStart, Scenario
 
 HELD_OUT = "test"
 """The split of the held-out suite Table I is about."""
@@ -46,6 +60,18 @@ MANIFEST = "manifest.json"
 oracle's rejections, and under `content` each split's scene hashes."""
 HELD_OUT_ENV = "VGPA_HELD_OUT"
 """More manifests whose held-out scenes are refused (paths joined by the OS's separator)."""
+HELD_OUT_DATA = "held_out.json"
+"""The package's held-out scenes, in `vgpa_cli/data/` (`held_out_document`): always refused."""
+NEAR_M = 0.001
+"""Two scenes are near (`near_held_out`) if every position and size differs by at most this
+(m): each coordinate of each attach point and of the gripper's start, each peduncle length,
+each diameter."""
+NEAR_DEG = 1.0
+"""… and every angle (the gripper start's roll and pitch) by at most this (degrees)."""
+_SLACK = 1e-9
+"""Float slack on the tolerances: files round to 1 µm, so 1.000 mm apart is within."""
+NEAR = f"within {NEAR_M * 1000:g} mm / {NEAR_DEG:g}°"
+"""How messages say `near_duplicates`."""
 NOT_CONTENT = ("certificate",)
 """Scenario keys that describe a scene without being part of it (see the module doc)."""
 SHORT = 12
@@ -102,66 +128,246 @@ def register_manifest_of(folder: str | Path) -> None:
 
 
 def held_out_hashes() -> frozenset[str]:
-    """The held-out scene hashes of every known manifest: `scenarios/manifest.json` under
-    the working folder, those beside a suite read this process (`register_manifest_of`)
-    and those named by `VGPA_HELD_OUT`."""
+    """The held-out scene hashes: the package's (`HELD_OUT_DATA`), always, and those of every
+    known manifest: `scenarios/manifest.json` under the working folder, those beside a
+    suite read this process (`register_manifest_of`) and those named by `VGPA_HELD_OUT`."""
+    return packaged_held_out().hashes | _manifest_hashes(_manifest_paths())
+
+
+def _manifest_paths() -> frozenset[Path]:
     paths = set(_KNOWN_MANIFESTS)
     default = Path("scenarios") / MANIFEST
     if default.is_file():
         paths.add(default.resolve())
     paths |= {Path(p).resolve() for p in os.environ.get(HELD_OUT_ENV, "").split(os.pathsep)
               if p}
-    return _manifest_hashes(frozenset(paths))
+    return frozenset(paths)
 
 
 def _manifest_hashes(paths: frozenset[Path]) -> frozenset[str]:
     out: set[str] = set()
     for p in paths:
-        out |= _one_manifest(p, p.stat().st_mtime_ns if p.is_file() else 0)
+        out |= set(_one_manifest(p, p.stat().st_mtime_ns if p.is_file() else 0))
     return frozenset(out)
 
 
 @lru_cache(maxsize=64)
-def _one_manifest(path: Path, mtime: int) -> frozenset[str]:
+def _one_manifest(path: Path, mtime: int) -> dict[str, str]:
+    """The manifest's held-out scenes, hash → id."""
     if not mtime:
-        return frozenset()
+        return {}
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as e:
         raise VgpaError(f"{path}: the suite manifest cannot be read ({e})") from None
-    return frozenset((doc.get("content") or {}).get(HELD_OUT, {}).values())
+    return {h: sid for sid, h in (doc.get("content") or {}).get(HELD_OUT, {}).items()}
+
+
+# -- the package's held-out scenes -------------------------------------------------------
+
+@lru_cache(maxsize=1)
+def held_out_data_path() -> Path:
+    """Where the package keeps its held-out scenes (`vgpa_cli/data/held_out.json`)."""
+    return Path(str(resources.files("vgpa_cli"))) / "data" / HELD_OUT_DATA
+
+
+def held_out_document(scenarios: Sequence[Scenario]) -> dict:
+    """The package's held-out file for the test split `scenarios`: per scene id its
+    `scene_hash` and its physical content (`PHYSICAL`, as in its file), from which the
+    near-duplicate rule reads its numbers."""
+    return {
+        "about": "The held-out test split's scenes: vgpa refuses to learn or choose on any "
+                 f"scene of the same content or {NEAR} of one, whatever its file, label or "
+                 "folder (vgpa_cli/suites.py). Written by `vgpa scenarios gen --out "
+                 "scenarios --seed 0 --package-held-out`.",
+        "split": HELD_OUT,
+        "scenes": {s.id: {"hash": scene_hash(s),
+                          **{k: s.to_json()[k] for k in PHYSICAL}}
+                   for s in sorted(scenarios, key=lambda s: s.id)},
+    }
+
+
+@dataclass(frozen=True)
+class _Shapes:
+    """Scenes as arrays, for the near-duplicate rule (`near_duplicates`)."""
+
+    ids: tuple[str, ...]
+    head: np.ndarray
+    """(N, 8), m: the target's attach x, y, z, peduncle length and diameter; the gripper
+    start's x, y, z."""
+    angles: np.ndarray
+    """(N, 2), rad: the gripper start's roll and pitch."""
+    obstacles: tuple[np.ndarray, ...]
+    """Per scene (n, 5), m: each obstacle's attach x, y, z, peduncle length, diameter."""
+
+    @classmethod
+    def of(cls, scenarios: Sequence[Scenario]) -> _Shapes:
+        return cls(
+            ids=tuple(s.id for s in scenarios),
+            head=np.array([[*_fruit(s.target), *s.gripper_start.position] for s in scenarios],
+                          dtype=float).reshape(-1, 8),
+            angles=np.array([[s.gripper_start.roll, s.gripper_start.pitch] for s in scenarios],
+                            dtype=float).reshape(-1, 2),
+            obstacles=tuple(np.array([_fruit(o) for o in s.obstacles],
+                                     dtype=float).reshape(-1, 5) for s in scenarios),
+        )
+
+    @property
+    def n_obstacles(self) -> np.ndarray:
+        return np.array([len(o) for o in self.obstacles], dtype=int)
+
+
+def _fruit(f: FruitSpec) -> tuple[float, ...]:
+    """The numbers of a fruit that the near-duplicate rule compares: where it hangs and how
+    big it is. Its mass and colour are left out: the same geometry with a heavier or paler
+    fruit is still the held-out scene to a learner."""
+    return (*f.attach, f.peduncle_length, f.diameter)
+
+
+@dataclass(frozen=True)
+class HeldOutScenes:
+    """The package's held-out scenes (`packaged_held_out`)."""
+
+    hashes: frozenset[str]
+    ids: dict[str, str]
+    """hash → scene id."""
+    shapes: _Shapes
+
+
+def packaged_held_out() -> HeldOutScenes:
+    """The package's held-out scenes (`HELD_OUT_DATA`), read once per version of the file. A
+    package without the file is an error: the guard fails closed."""
+    path = held_out_data_path()
+    if not path.is_file():
+        raise VgpaError(f"{path}: the package's held-out scenes are missing, so nothing can "
+                        "be checked against the test split (reinstall vgpa, or run `vgpa "
+                        "scenarios gen --out scenarios --seed 0 --package-held-out`)")
+    return _read_packaged(path, path.stat().st_mtime_ns)
+
+
+@lru_cache(maxsize=4)
+def _read_packaged(path: Path, mtime: int) -> HeldOutScenes:
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        scenes = [_physical(sid, d) for sid, d in doc["scenes"].items()]
+        stated = [d["hash"] for d in doc["scenes"].values()]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise VgpaError(f"{path}: the package's held-out scenes cannot be read ({e!r})") from None
+    wrong = [s.id for s, h in zip(scenes, stated) if scene_hash(s) != h]
+    if wrong:  # an edited number: the hash would no longer find the scene's copies
+        raise VgpaError(f"{path}: the hash of {wrong[0]} is not its content's")
+    return HeldOutScenes(hashes=frozenset(stated), ids=dict(zip(stated, (s.id for s in scenes))),
+                         shapes=_Shapes.of(scenes))
+
+
+def _physical(sid: str, doc: dict) -> Scenario:
+    """A held-out scene from its physical content (its level and seed are not kept: only
+    `PHYSICAL` is ever read of it)."""
+    return Scenario(id=sid, level="slight", target=FruitSpec.from_json(doc["target"]),
+                    obstacles=tuple(FruitSpec.from_json(o) for o in doc["obstacles"]),
+                    gripper_start=GripperStart.from_json(doc["gripper_start"]), seed=0,
+                    suite=HELD_OUT)
+
+
+# -- near duplicates ---------------------------------------------------------------------
+
+def near_duplicates(scenarios: Sequence[Scenario], of: Sequence[Scenario] | _Shapes
+                    ) -> list[str | None]:
+    """Per scenario, the id of a scene of `of` it is near, or None. Near: the same number of
+    obstacles; each coordinate of the target's attach point, its peduncle length and its
+    diameter, and each coordinate of the gripper's start, within `NEAR_M` (the max-norm,
+    quantity by quantity); the start's roll and pitch within `NEAR_DEG` (wrapped); and
+    the obstacles matched one to one, in any order, each pair within `NEAR_M` as the
+    target is. Masses and colours do not count (`_fruit`)."""
+    held = of if isinstance(of, _Shapes) else _Shapes.of(list(of))
+    out: list[str | None] = [None] * len(scenarios)
+    if not scenarios or not held.ids:
+        return out
+    cand = _Shapes.of(list(scenarios))
+    tol, rad = NEAR_M + _SLACK, math.radians(NEAR_DEG) + _SLACK
+    d_ang = cand.angles[:, None, :] - held.angles[None, :, :]
+    d_ang = np.abs((d_ang + math.pi) % (2 * math.pi) - math.pi)
+    close = ((np.abs(cand.head[:, None, :] - held.head[None, :, :]).max(axis=2) <= tol)
+             & (d_ang.max(axis=2) <= rad)
+             & (cand.n_obstacles[:, None] == held.n_obstacles[None, :]))
+    for i, h in zip(*np.nonzero(close)):  # few pairs get this far
+        if out[i] is None and _matched(cand.obstacles[i], held.obstacles[h], tol):
+            out[i] = held.ids[h]
+    return out
+
+
+def _matched(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    """Whether the fruit rows `a` and `b` pair up one to one, each pair within `tol`
+    (a perfect matching of the bipartite 'within' graph, by augmenting paths)."""
+    near = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2) <= tol
+    partner = [-1] * len(b)
+
+    def augment(i: int, seen: set[int]) -> bool:
+        for j in np.nonzero(near[i])[0]:
+            if j not in seen:
+                seen.add(j)
+                if partner[j] < 0 or augment(partner[j], seen):
+                    partner[j] = i
+                    return True
+        return False
+
+    return all(augment(i, set()) for i in range(len(a)))
+
+
+def near_held_out(scenarios: Sequence[Scenario]) -> list[str | None]:
+    """Per scenario, the packaged held-out scene it is near (`near_duplicates`), or None."""
+    return near_duplicates(scenarios, packaged_held_out().shapes)
+
+
+# -- the guard ---------------------------------------------------------------------------
+
+def _why_held_out(scenarios: Sequence[Scenario]) -> list[tuple[Scenario, str]]:
+    """The held-out scenarios, each with why: its label, its content's hash or its
+    nearness to a packaged held-out scene."""
+    packaged = packaged_held_out()
+    manifests = _manifest_paths()
+    hashes = packaged.hashes | _manifest_hashes(manifests)
+    near = near_duplicates(scenarios, packaged.shapes)
+    out = []
+    for s, close in zip(scenarios, near):
+        label = f"labelled '{s.suite or 'nothing'}'"
+        if s.suite == HELD_OUT:
+            out.append((s, f"labelled '{HELD_OUT}'"))
+        elif scene_hash(s) in hashes:
+            out.append((s, f"{label} but the content of held-out scene "
+                           f"{_held_out_id(scene_hash(s), packaged, manifests)}"))
+        elif close is not None:
+            out.append((s, f"{label} but {NEAR} of held-out scene {close}"))
+    return out
 
 
 def held_out(scenarios: Iterable[Scenario]) -> list[Scenario]:
     """The scenarios that are held-out scenes: labelled `test`, or whose content is a
-    held-out scene of a known manifest, whatever their label."""
-    hashes = held_out_hashes()
-    return [s for s in scenarios if s.suite == HELD_OUT or scene_hash(s) in hashes]
+    held-out scene (`held_out_hashes`) or near a packaged one (`near_held_out`), whatever
+    their label."""
+    return [s for s, _ in _why_held_out(list(scenarios))]
 
 
 def refuse_held_out(scenarios: Iterable[Scenario], what: str) -> None:
     """One-line `VgpaError` if any scenario is a held-out scene (`held_out`): `what` says
     what was refused ("training", "expert labels", …)."""
     scenarios = list(scenarios)
-    held = held_out(scenarios)
+    held = _why_held_out(scenarios)
     if held:
-        s = held[0]
-        how = (f"labelled '{HELD_OUT}'" if s.suite == HELD_OUT else
-               f"labelled '{s.suite or 'nothing'}' but the content of held-out scene "
-               f"{_held_out_id(scene_hash(s))}")
+        s, how = held[0]
         raise VgpaError(f"{len(held)} of {len(scenarios)} scenarios belong to the held-out "
                         f"'{HELD_OUT}' split (e.g. {s.id}, {how}): {what} never sees the "
                         "test split")
 
 
-def _held_out_id(digest: str) -> str:
+def _held_out_id(digest: str, packaged: HeldOutScenes, manifests: frozenset[Path]) -> str:
     """The held-out scene id of a content hash (for the error message)."""
-    for p in sorted(_KNOWN_MANIFESTS | {Path("scenarios", MANIFEST).resolve()}):
-        if p.is_file():
-            content = (json.loads(p.read_text(encoding="utf-8")).get("content") or {})
-            for sid, h in content.get(HELD_OUT, {}).items():
-                if h == digest:
-                    return sid
+    if digest in packaged.ids:
+        return packaged.ids[digest]
+    for p in sorted(manifests):
+        sid = _one_manifest(p, p.stat().st_mtime_ns if p.is_file() else 0).get(digest)
+        if sid:
+            return sid
     return digest[:SHORT]
 
 

@@ -1,7 +1,7 @@
 """`vgpa scenarios`: generate, list and render scenario suites.
 
 Examples:
-    vgpa scenarios gen --out scenarios/ --seed 0
+    vgpa scenarios gen --out scenarios/ --seed 0 --package-held-out
     vgpa scenarios certify scenarios/test --trials 3
     vgpa scenarios list scenarios/test
     vgpa scenarios show scenarios/test/test-dense-000.json --png reports/dense-000.png
@@ -29,7 +29,10 @@ from vgpa_cli.scenarios.io import (
     load_scenario, load_suite, suite_files, write_scenario, write_scenario_file,
 )
 from vgpa_cli.scenarios.model import LEVELS, Scenario
-from vgpa_cli.suites import MANIFEST, content_manifest, scene_hash
+from vgpa_cli.suites import (
+    HELD_OUT, HELD_OUT_ENV, MANIFEST, NEAR, content_manifest, held_out_data_path,
+    held_out_document, near_duplicates, packaged_held_out, scene_hash,
+)
 
 app = typer.Typer(help="Generate, list and render scenario suites.", no_args_is_help=True,
                   rich_markup_mode="markdown")
@@ -64,6 +67,10 @@ def gen(
         "trying generator settings; the files carry no certificate).")] = True,
     trials: Annotated[int, typer.Option("--trials", min=1, help="Trial starts certified per "
                                         "scene (the evaluation protocol's trial seeds).")] = 3,
+    package_held_out: Annotated[bool, typer.Option(
+        "--package-held-out", help="Also make this test split the package's held-out scenes "
+        "(vgpa_cli/data/held_out.json), refused for training from any folder: for the "
+        "committed suites only (--out scenarios --seed 0).")] = False,
 ) -> None:
     """Write the training suite (100), the validation split (150, 50 per level) and the
     held-out test suite (60, 20 per level).
@@ -73,7 +80,11 @@ def gen(
     drawn and rejected, and each split's scene content hashes: what learns or chooses
     refuses a held-out scene by its content, whatever its file is called.
 
-    Example: vgpa scenarios gen --out scenarios/ --seed 0
+    The package carries the committed test split's scenes, so they are refused from any
+    folder; only --package-held-out replaces them, since a suite generated to try settings
+    must not quietly unguard the scenes the record's test rows were measured on.
+
+    Example: vgpa scenarios gen --out scenarios/ --seed 0 --package-held-out
     """
     from vgpa_cli.evaluation.certify import Certifier
 
@@ -81,6 +92,8 @@ def gen(
     for folder in (out, *(out / name for name in cfg.counts())):  # before minutes of work
         check_out_dir(folder)
     check_out_file(out / MANIFEST)
+    if package_held_out:
+        check_out_file(held_out_data_path(), "--package-held-out")
     certifier = Certifier(trials) if certify else None
     manifest: dict = {}
     try:
@@ -104,6 +117,14 @@ def gen(
     # without certificates the counts say nothing of the oracle; the content always counts
     doc = {**(manifest if certify else {}), "content": content_manifest(suites)}
     _write_json(out / MANIFEST, doc)
+    if package_held_out:
+        _write_json(held_out_data_path(), held_out_document(suites[HELD_OUT]))
+        console.print(f"the package's held-out scenes are now {out / HELD_OUT}'s "
+                      f"({held_out_data_path()})")
+    elif not _is_packaged(suites[HELD_OUT]):
+        console.print(f"note: {out / HELD_OUT} is not the package's held-out split; training "
+                      f"refuses its scenes when {out}/{MANIFEST} is known (beside the suite "
+                      f"read, or in ${HELD_OUT_ENV}), and the package's test scenes always")
     table = Table(title=f"scenarios written to {out}/ (seed {seed}"
                         f"{', certified' if certify else ', not certified'})")
     table.add_column("suite")
@@ -120,7 +141,8 @@ def gen(
 
 
 def _shared_content(suites: dict[str, list[Scenario]]) -> str:
-    """'' if no two splits hold a scene of the same content, else the first pair found."""
+    """'' if no two splits hold a scene of the same content, nor a scene near a held-out one
+    (`near_duplicates`: the guard would refuse it), else the first pair found."""
     seen: dict[str, str] = {}
     for name, scenes in suites.items():
         for s in scenes:
@@ -128,7 +150,19 @@ def _shared_content(suites: dict[str, list[Scenario]]) -> str:
             if h in seen and seen[h].split("/")[0] != name:
                 return f"{seen[h]} and {name}/{s.id}"
             seen[h] = f"{name}/{s.id}"
+    others = [s for name, scenes in suites.items() if name != HELD_OUT for s in scenes]
+    for s, near in zip(others, near_duplicates(others, suites.get(HELD_OUT, []))):
+        if near is not None:
+            return f"{s.suite}/{s.id} and {HELD_OUT}/{near}, {NEAR}"
     return ""
+
+
+def _is_packaged(test: list[Scenario]) -> bool:
+    """Whether `test` holds exactly the package's held-out scenes."""
+    try:
+        return packaged_held_out().hashes == {scene_hash(s) for s in test}
+    except VgpaError:  # no packaged file: not these scenes
+        return False
 
 
 def _write_json(path: Path, doc: dict) -> None:
