@@ -641,3 +641,78 @@ def test_the_shipped_policy_loads_and_acts():
         assert a.shape == (5,) and np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1)
         obs, *_ = env.step(a)
     env.close()
+
+
+ROBOT = r'''
+import json, sys
+import numpy as np
+
+class NoSimulatorHere:
+    """A robot's controller: PyBullet, stable-baselines3 and torch are not installed."""
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("pybullet", "pybullet_data", "stable_baselines3", "torch"):
+            raise ImportError(f"{name} is not on this robot")
+        return None
+
+sys.meta_path.insert(0, NoSimulatorHere())
+from vgpa_cli.policy.onnx_runtime import OnnxPolicy
+
+policy = OnnxPolicy(sys.argv[1])
+rec = np.load(sys.argv[2])
+out = {"choices": [policy.choose(o) for o in rec["observation"]],
+       "actions": [[policy.action(j, o).tolist() for j in (0, 1)] for o in rec["observation"]],
+       "reached": [[bool(policy.reached(j, o)) for j in (0, 1)] for o in rec["observation"]],
+       "loaded": sorted(m.split(".")[0] for m in sys.modules
+                        if m.split(".")[0] in ("pybullet", "stable_baselines3", "torch"))}
+print(json.dumps(out))
+'''
+
+
+def test_a_robot_runs_the_export_without_simulator_learner_or_torch(rise, exported, tmp_path):
+    """`policy/onnx_runtime.py` loads an exported policy in a process where importing
+    PyBullet, stable-baselines3 or torch raises, and on observations recorded from a real
+    trial its decisions are the in-process export's: the same option, actions equal to
+    onnxruntime's in this process to the bit and to torch's within the export check's
+    tolerance (`networks.ATOL`, `RTOL`), the same termination tests."""
+    import subprocess
+    import sys
+
+    from vgpa_cli.policy.onnx_runtime import OnnxPolicy
+
+    _, record, scene = rise
+    controller = policy_of_run(record).controller()
+    env = StrawberryHarvestEnv([scene], world_config=WorldConfig.from_dict(record.world_config))
+    obs, _ = env.reset(seed=trial_seed(scene, 0), options={"scenario": scene})
+    rows = []
+    baseline = make_baseline("scripted-push")
+    baseline.begin_trial(env)
+    for _ in range(40):  # a scripted trial's observations: both options' situations
+        rows.append(obs["observation"].copy())
+        obs, _, term, trunc, _ = env.step(baseline.act(env, obs))
+        if term or trunc:
+            break
+    env.close()
+    observations = np.asarray(rows, dtype=np.float32)
+    np.savez(tmp_path / "recorded.npz", observation=observations)
+    root = Path(__file__).resolve().parents[1]
+    done = subprocess.run([sys.executable, "-c", ROBOT, str(exported.folder),
+                           str(tmp_path / "recorded.npz")], capture_output=True, text=True,
+                          cwd=tmp_path, env={"PYTHONPATH": str(root), "PATH": "/usr/bin"},
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    robot = json.loads(done.stdout.strip().splitlines()[-1])
+    assert robot["loaded"] == []
+    here = OnnxPolicy(exported.folder)
+    for i, o in enumerate(observations):
+        assert robot["choices"][i] == here.choose(o)
+        for j in (0, 1):
+            assert robot["reached"][i][j] == here.reached(j, o)
+            assert np.array_equal(np.float32(robot["actions"][i][j]), here.action(j, o))
+            goal = np.asarray(here.options[j]["desired_goal"], np.float32)
+            with_option = here.with_option(o, j)
+            torch_action = controller.actors[j]({
+                "observation": (with_option * OBS_SCALE)[None].astype(np.float32),
+                "desired_goal": (goal * GOAL_SCALE)[None].astype(np.float32),
+                "achieved_goal": (goal * GOAL_SCALE)[None].astype(np.float32)})
+            np.testing.assert_allclose(robot["actions"][i][j], np.ravel(torch_action),
+                                       atol=N.ATOL, rtol=N.RTOL)
