@@ -151,7 +151,7 @@ class TaskConfig:
     (default); `lateral` — the handled obstacle's horizontal distance from the target's
     vertical axis (the ROI's own measure: the band begins at its edge). In this world x runs
     along the gutter, where the side neighbours hang, and the learned push moves obstacles
-    along y, which only `lateral` rewards (docs/decisions.md, issue 5)."""
+    along y, which only `lateral` rewards (docs/decisions/agent.md, issue 5)."""
     push_goal: str = "band"
     """The push's sub-goal, reward and termination: `band` — Eq. 8 as the paper writes it
     (the offset in `push_band`, measured by `push_offset`); `chain` — skill chaining: the
@@ -163,7 +163,7 @@ class TaskConfig:
     chain_offset: tuple[float, float] = (0.030, 0.060)
     """`chain`: the handled obstacle's horizontal distance from the target's axis at the
     hand-over (m). This and the next three are the fit of `benchmarks/initiation_set.py` on
-    the training suite (docs/decisions.md, issue 20)."""
+    the training suite (docs/decisions/agent.md, issue 20)."""
     chain_along: tuple[float, float] = (-0.008, 0.016)
     """`chain`: the cup's offset from the target's axis towards the handled obstacle (m): the
     wall holds it out from about beneath the target."""

@@ -18,7 +18,7 @@ Q(s, o) (intra-option), but a push of 40 steps bootstraps from where it ended ra
 through 40 one-step links — with γ = 0.99 a one-step chain of that length needs hundreds of
 sweeps to carry the hand-over's value back to the push's first state (measured: after 100
 epochs the push's values sat at the floor −1/(1 − γ) while pushes harvested 82 % of the
-time, docs/decisions.md).
+time, docs/decisions/agent.md).
 
 Options may have initiation sets (`TrainConfig.initiation_sets`): a transition then carries
 which options are available at s′ (`next_avail`), and the re-choice at an option's end takes

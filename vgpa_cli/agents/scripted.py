@@ -98,8 +98,8 @@ DIRECT_PLAN = PushPlan(pushes=0)
 TUNED_PUSH_PLAN = PushPlan(rim=0.0, overshoot=0.012, push_within=0.024, targets="all")
 """The `scripted-push` baseline's parameters, chosen on the training suite only: the best of
 96 plans on `scenarios/train` × 3 trials, state perception, 94.0 % (slight 100, moderate 100,
-dense 81.8; `benchmarks/tune_scripted_push.py`, docs/decisions.md). Before tuning (rim half
-a radius up, 2 mm overshoot, every ROI obstacle the rim reaches): 81.7 % there."""
+dense 81.8; `benchmarks/tune_scripted_push.py`, docs/decisions/teacher.md). Before tuning
+(rim half a radius up, 2 mm overshoot, every ROI obstacle the rim reaches): 81.7 % there."""
 
 
 @dataclass

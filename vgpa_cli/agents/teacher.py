@@ -55,7 +55,7 @@ TEACHER_FAMILY: tuple[PushPlan, ...] = (
 """The members the teacher tries, most often harvesting alone on the training suite first
 (`scenarios/train` × 3 trials, state perception, each member with the reactive swallow:
 296, 291, 290, 285, 284, 282, 258, 245 of 303; at dense 95, 90, 89, 84, 87, 88, 79, 70 of 99;
-docs/decisions.md). Chosen on training scenes only."""
+docs/decisions/teacher.md). Chosen on training scenes only."""
 
 
 class PrivilegedTeacher:

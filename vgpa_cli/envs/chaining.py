@@ -15,7 +15,7 @@ next option's initiation set), on quantities a robot perceives:
 
 The thresholds were fitted to hand-over states sampled from the scripted push family, each
 followed by the scripted swallow (`evaluation.initiation`, `benchmarks/initiation_set.py`;
-docs/decisions.md has the fit). They are a box around a desired point in the goal vector
+docs/decisions/agent.md has the fit). They are a box around a desired point in the goal vector
 (`envs.rewards`), so the reward stays sparse and HER's relabelled goals are judged by the
 same test. Other obstacles: the rising wall deflects an obstacle `task.chain_clear` or more
 off the axis (measured), so under `chain` only nearer ones are in the grasp's way and the

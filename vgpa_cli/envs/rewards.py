@@ -19,7 +19,7 @@ Goal vector (`GOAL_DIM` = 10), achieved and desired alike:
   what the universal option framework does with the positions that must stay put: a sub-goal
   reached by knocking the hanging target — a side approach that swings it off, a push that
   lifts it — is a miss, for real and for HER's relabelled goals alike. The tolerance is
-  `task.stay_put` (10 mm; clean captures measured ≤ 2.4 mm, docs/decisions.md).
+  `task.stay_put` (10 mm; clean captures measured ≤ 2.4 mm, docs/decisions/agent.md).
 
 A field an option does not use is 0 in both its achieved and its desired goal, so relabelling
 never carries it. `compute_reward` reads nothing but these vectors, batched, as HER needs.

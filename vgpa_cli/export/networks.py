@@ -8,7 +8,7 @@
 Every input is in env units (metres, radians, m/s, as `OBS_LAYOUT` and the goal vector say):
 the fixed input scales `OBS_SCALE`/`GOAL_SCALE` and the high level's choice of observation
 slots (`HIGH_LEVEL_SLICES`) are inside the graphs, so one observation vector feeds all three
-(docs/decisions.md, "Export"). The modules exported are the very ones the torch controller
+(docs/decisions/export.md). The modules exported are the very ones the torch controller
 acts with (`load_hierarchy`'s), wrapped to take plain tensors; `compare` runs both on the
 same random inputs through the torch controller's own path (`scale_obs`, `actor_action`,
 `DIOL.values`), checks every output by numpy's `allclose` rule with float32's tolerances

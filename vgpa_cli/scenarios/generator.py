@@ -47,7 +47,7 @@ class GeneratorConfig:
     reaches past the cavity's 24 mm radius to the ROI's edge, where a rising cup wall deflects
     the fruit (direct picking swallows a beneath fruit closer than ~22 mm, passes one beyond
     ~25 mm). Calibrated so that direct picking meets the paper's per-level rates
-    (docs/decisions.md). Within a level of a suite the first beneath obstacle's offset is
+    (docs/decisions/world.md). Within a level of a suite the first beneath obstacle's offset is
     stratified over this range (`generate_suite`), so 20 scenes span it evenly."""
     beneath_gap: tuple[float, float] = (0.002, 0.012)
     """Clearance between a beneath obstacle and the target (m)."""

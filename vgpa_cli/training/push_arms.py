@@ -73,7 +73,7 @@ ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc", *FINE_TUNE)
 ANCHOR = 2.5
 """Every fine-tuning arm's actor is anchored to its start (TD3+BC's λ = 2.5): unanchored,
 IBRL's and RLPD's greedy pushes collapsed within 25 trials of the actor's first update
-(docs/decisions.md)."""
+(docs/decisions/teacher.md)."""
 RLPD_CRITICS = 5
 """RLPD's critic ensemble here (theirs: 10) ..."""
 RLPD_UPDATE_RATIO = 2.0
