@@ -44,6 +44,9 @@ yolo-setup: $(YSTAMP)
 # its own PostgreSQL server with initdb/pg_ctl, and skips only where none is installed), then
 # the yolo tests for real in .venv-yolo
 test: setup yolo-setup
+	# the house's import contracts (.importlinter): layers, one folder per method, what a robot's
+	# policy may import, who may import the teachers
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q
 	$(YPY) -m pytest -q tests/test_yolo.py
 

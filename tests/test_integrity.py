@@ -161,7 +161,7 @@ def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch
 # ---------------------------------------------------------------------------- code version
 def test_code_version_says_when_the_tree_was_dirty(tmp_path):
     from vgpa_cli import __version__
-    from vgpa_cli.db.store import code_version
+    from vgpa_cli.db.records import code_version
 
     git = ["git", "-c", "user.name=t", "-c", "user.email=t@t", "-C", str(tmp_path)]
     subprocess.run([*git, "init", "-q"], check=True)
@@ -197,7 +197,8 @@ def test_sb3_private_members_and_checkpoint_mechanics_live_in_one_place_each():
     mechanics = (".rename(", "rng.pkl", "random.setstate")
     found: dict[str, set[str]] = {w: set() for w in private + mechanics}
     for path in PACKAGE.rglob("*.py"):
-        text = path.read_text()
+        # a data frame's column rename is not a file swap
+        text = path.read_text().replace(".rename(columns=", "")
         for word in found:
             if word in text:
                 found[word].add(path.relative_to(PACKAGE).as_posix())

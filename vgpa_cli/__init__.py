@@ -1,4 +1,5 @@
-"""vgpa: learning obstacle separation and harvesting of occluded strawberries (VGPA)."""
+"""vgpa: learning obstacle separation and harvesting of occluded strawberries (VGPA). Importing it
+registers the harvest env with Gymnasium (it imports only `envs/`' registration and the version)."""
 
 from __future__ import annotations
 

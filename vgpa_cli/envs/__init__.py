@@ -1,4 +1,5 @@
-"""Gymnasium environments; importing `vgpa_cli` registers `vgpa/StrawberryHarvest-v0`."""
+"""Gymnasium environments (the harvest env, the option env, rewards, observers, chaining); importing
+`vgpa_cli` registers `vgpa/StrawberryHarvest-v0`. Imports `policy/` (its contract) and below."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The evaluation protocol (DESIGN §6): controllers, per-trial seeding, timing, the eval loop."""
+"""The evaluation protocol (DESIGN §6): per-trial seeding, the eval loop, comparisons, certification,
+shifts, the true-world measurement. Imports `training/`'s registry and `teachers/` and below."""
 
 from __future__ import annotations
 

@@ -1,1 +1,2 @@
-"""TODO"""
+"""One folder per method: `vgpa/` (Algorithm 1, DIOL, PAES, vision guidance), `hac/`, `flat/`,
+`imitation/` (BC, DAgger, demonstrations, fine-tuning). May import `training/`, `evaluation/` and below."""

@@ -27,7 +27,7 @@ from importlib import import_module, resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from vgpa_cli.db.store import regime_label
+from vgpa_cli.db.records import regime_label
 from vgpa_cli.errors import VgpaError
 
 if TYPE_CHECKING:

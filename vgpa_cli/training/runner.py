@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from vgpa_cli.config import WorldConfig
-from vgpa_cli.db.store import RunRecord, Store
+from vgpa_cli.db.store import Store
+from vgpa_cli.db.records import RunRecord
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.training import methods
 from vgpa_cli.training.build import pick_scenarios
