@@ -171,3 +171,30 @@ def test_evaluate_missing_knows_a_regenerated_suite_under_the_same_folder(suite3
     again = evaluate_missing(store, load_suite(suite3), str(suite3), 1, "state",
                              baselines=["direct"], progress=False)
     assert len(again) == 1 and len({e.suite_hash for e in store.list_evaluations()}) == 2
+
+
+def test_workers_run_the_same_trials_as_one_process(suite3, tmp_path):
+    """`vgpa eval --workers 2` runs the scene × trial jobs in two forked workers: every trial
+    keeps its own seed, so each outcome — success, failure reason, steps, simulated time, the
+    shift's draw — is the one `--workers 1` gets; the trials are written in the same order,
+    and the purpose is stored with the evaluation."""
+    from typer.testing import CliRunner
+
+    from vgpa_cli.cli.app import app
+    from vgpa_cli.db.store import Store
+
+    db = f"sqlite:///{tmp_path}/w.db"
+    frames = []
+    for workers in (1, 2):
+        r = CliRunner().invoke(app, ["eval", "--baseline", "scripted-push", "--suite",
+                                     str(suite3), "--trials", "2", "--perception", "camera",
+                                     "--shift", "stem", "--workers", str(workers),
+                                     "--purpose", f"test workers={workers}", "--db", db])
+        assert r.exit_code == 0, r.output
+    store = Store(db)
+    evs = store.list_evaluations()
+    assert [e.purpose for e in evs] == ["test workers=1", "test workers=2"]
+    cols = ["scenario_id", "trial", "success", "failure_reason", "steps", "sim_time_s",
+            "shift_sample"]
+    one, two = (store.trials_frame([e.id])[cols].reset_index(drop=True) for e in evs)
+    assert one.equals(two)

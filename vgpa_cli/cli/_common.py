@@ -75,6 +75,13 @@ ShiftOption = Annotated[str | None, typer.Option(
     "(fruit-size, fruit-mass, stem, camera-pose, depth-noise, lighting, all; `vgpa shifts "
     "list`) or a TOML file of the same keys; none by default. Trial k of scene s draws the "
     "same world for every method.")]
+WorkersOption = Annotated[int, typer.Option(
+    "--workers", min=0, help="Run the trials in this many worker processes (0: one per core; "
+    "VGPA_WORKERS overrides). Every trial keeps its own seed: the outcomes are the same for "
+    "any number.")]
+PurposeOption = Annotated[str | None, typer.Option(
+    "--purpose", help="What this evaluation is made to choose (a seed, an arm, a setting), "
+    "stored with it: a choice is a record. Leave it out for an evaluation that reports.")]
 
 
 def print_settings(rows: list[tuple[str, Any, str]], title: str) -> None:

@@ -22,8 +22,8 @@ from rich.markup import escape
 from rich.table import Table
 
 from vgpa_cli.cli._common import (
-    DbOption, DetectorOption, PerceptionOption, ShiftOption, check_perception, console, fail,
-    is_tty,
+    DbOption, DetectorOption, PerceptionOption, ShiftOption, WorkersOption, check_perception,
+    console, fail, is_tty,
 )
 from vgpa_cli.paths import check_out_file
 from vgpa_cli.training.methods import BASELINE_NAMES
@@ -88,14 +88,15 @@ def find(store, policy: Policy, scenarios, suite: Path | None, trials: int, perc
 
 
 def run_missing(store, policy: Policy, scenarios, suite: Path, trials: int, perception: str,
-                detector: str, spec) -> int:
+                detector: str, spec, workers: int = 0, purpose: str | None = None) -> int:
     """Evaluate `policy` by the protocol (`protocol.evaluate_missing`); its new id."""
     from vgpa_cli.evaluation.protocol import evaluate_missing
 
     which = {"run": {"run_ids": [policy.value]}, "baseline": {"baselines": [policy.value]},
              PRETRAINED: {"pretrained": True}}[policy.kind]
     (new,) = evaluate_missing(store, scenarios, str(suite), trials, perception,
-                              detector=detector, progress=is_tty(), shift=spec, **which)
+                              detector=detector, progress=is_tty(), shift=spec,
+                              workers=workers, purpose=purpose, **which)
     return new
 
 
@@ -123,8 +124,9 @@ def compare_command(
         "of this suite (by content), perception, detector, shift and trials yet; with "
         "--no-evaluate that is an error.")] = True,
     purpose: Annotated[str | None, typer.Option(
-        "--purpose", help="What the comparison is made to decide (shown, and kept in "
-        "--json; the database has no purpose column yet).")] = None,
+        "--purpose", help="What the comparison is made to decide: stored with every "
+        "evaluation it runs (a choice is a record), shown, and kept in --json.")] = None,
+    workers: WorkersOption = 0,
     json_out: Annotated[Path | None, typer.Option(
         "--json", help="Also write the comparison to this JSON file.")] = None,
     db: DbOption = None,
@@ -176,7 +178,7 @@ def compare_command(
     for p, f in zip(policies, found):
         if f is None:  # B may be A, which has just been evaluated
             f = find(store, p, *how, evaluate)
-        ids.append(f if f is not None else run_missing(store, p, *how))
+        ids.append(f if f is not None else run_missing(store, p, *how, workers, purpose))
     reused = [f is not None for f in found]
     evs = [store.get_evaluation(i) for i in ids]
     comparison = compare_trials(*(store.trials_frame([i]) for i in ids),

@@ -20,8 +20,9 @@ from rich.table import Table
 from rich.markup import escape
 
 from vgpa_cli.cli._common import (
-    BaselineOption, CalibrateOption, DbOption, DetectorOption, PerceptionOption, PretrainedOption, ShiftOption,
-    WeightsOption, WorldOption, check_perception, console, fail, is_tty,
+    BaselineOption, CalibrateOption, DbOption, DetectorOption, PerceptionOption,
+    PretrainedOption, PurposeOption, ShiftOption, WeightsOption, WorkersOption, WorldOption,
+    check_perception, console, fail, is_tty,
 )
 from vgpa_cli.paths import check_in_file
 from vgpa_cli.training.methods import (
@@ -88,6 +89,8 @@ def eval_command(
     world: WorldOption = None,
     shift: ShiftOption = None,
     calibrate: CalibrateOption = None,
+    workers: WorkersOption = 0,
+    purpose: PurposeOption = None,
     db: DbOption = None,
 ) -> None:
     """Evaluate a baseline (or a trained run) on a suite: every scene × trial, one row each.
@@ -119,6 +122,8 @@ def eval_command(
     Example: vgpa eval --pretrained --perception camera
 
     Example: vgpa eval --pretrained --perception camera --shift camera-pose --calibrate cup
+
+    Example: vgpa eval --run 3 --suite scenarios/val --workers 2 --purpose "choose seed: vgpa-ibrl"
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate
@@ -149,7 +154,7 @@ def eval_command(
         eval_id = evaluate(controller, scenarios, trials, perception, store, name,
                            run_id=run, suite=str(suite), detector=detector, progress=is_tty(),
                            env=env, on_trial=lambda r: done.append(r.success),
-                           weights=weights, shift=spec)
+                           weights=weights, shift=spec, workers=workers, purpose=purpose)
     except KeyboardInterrupt:
         console.print(f"interrupted: the {len(done)} trials written so far are kept "
                       "(the evaluation stays unfinished and out of Table I)")

@@ -29,6 +29,8 @@ COLUMN`; `MIGRATIONS` lists what each version added):
 - 5 (issue 27): `evaluations.calibrate`, the camera's self-calibration (`none`, `cup`;
   'none' for every evaluation before it, which had none), and `trials.calibration`, what
   the trial's calibration found (NULL without one).
+- 6 (issue 31): `evaluations.purpose`, what an evaluation was made to choose (a seed, an arm,
+  a setting: `choose seed of vgpa-ibrl`, …); NULL for one that reports or was made before.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """Bump when a table or column changes (and add the change to `MIGRATIONS`); a database of
 a version that cannot be migrated is refused with one line."""
 
@@ -190,6 +192,9 @@ class Evaluation(Base):
     trials_per_scene: Mapped[int] = mapped_column(Integer)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished: Mapped[bool] = mapped_column(Boolean, default=False)
+    purpose: Mapped[str | None] = mapped_column(String(256), nullable=True)
+    """What the evaluation was made to choose (DESIGN §6, "A choice is a record"): e.g.
+    `choose seed: vgpa-ibrl`, `choose arm: push bench`; NULL for a report."""
 
 
 class Trial(Base):
@@ -238,6 +243,7 @@ MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {
     4: [("runs", "settings_from", "TEXT")],
     5: [("evaluations", "calibrate", "VARCHAR(32) NOT NULL DEFAULT 'none'"),
         ("trials", "calibration", "TEXT")],
+    6: [("evaluations", "purpose", "VARCHAR(256)")],
 }
 """What each schema version added: (table, column, portable SQL type) for `ALTER TABLE ADD
 COLUMN`, from the previous version."""

@@ -57,6 +57,8 @@ class EvaluationRecord:
     created_at: datetime | None
     finished: bool
     n_trials: int
+    purpose: str | None = None
+    """What it was made to choose (None: a report)."""
 
 
 @lru_cache(maxsize=4)

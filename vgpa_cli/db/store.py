@@ -36,7 +36,7 @@ EPOCH_COLUMNS = [c.name for c in Epoch.__table__.columns if c.name not in ("id",
 TRIAL_COLUMNS = [c.name for c in Trial.__table__.columns if c.name not in ("id",)]
 EVAL_COLUMNS = ["method", "run_id", "suite", "suite_hash", "suite_split", "perception",
                 "detector", "weights", "shift", "shift_params", "world_config", "calibrate",
-                "trials_per_scene", "created_at", "finished"]
+                "trials_per_scene", "created_at", "finished", "purpose"]
 
 
 
@@ -177,11 +177,11 @@ class Store:
                           suite_split: str | None = None, weights: str | None = None,
                           shift: str = "", shift_params: dict[str, Any] | None = None,
                           world_config: dict[str, Any] | None = None,
-                          calibrate: str = "none") -> int:
+                          calibrate: str = "none", purpose: str | None = None) -> int:
         """One evaluation (unfinished until `finish_evaluation`). What Table I keys its rows
         by: `suite_hash` (the suite's content), perception, detector and `weights` (their
         content hash), `shift` ('' for none), the world it ran in and the camera's
-        `calibrate`."""
+        `calibrate`; `purpose`, what it was made to choose (None: a report)."""
         if perception not in ("state", "camera"):
             raise VgpaError(f"unknown perception '{perception}' (state or camera)")
         with self._sessions.begin() as s:
@@ -193,7 +193,7 @@ class Store:
                             shift=str(shift or ""), shift_params=_json(shift_params),
                             world_config=_json(world_config), calibrate=str(calibrate),
                             trials_per_scene=int(trials_per_scene), created_at=utcnow(),
-                            finished=False)
+                            finished=False, purpose=purpose or None)
             s.add(ev)
             s.flush()
             return int(ev.id)
@@ -240,7 +240,7 @@ class Store:
                                      calibrate=e.calibrate or "none",
                                      trials_per_scene=e.trials_per_scene,
                                      created_at=e.created_at, finished=bool(e.finished),
-                                     n_trials=int(k))
+                                     n_trials=int(k), purpose=e.purpose)
                     for e, k in s.execute(stmt)]
 
     def trials_frame(self, evaluation_ids: Iterable[int] | None = None,

@@ -31,6 +31,7 @@ import numpy as np
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.evaluation.shifts import ShiftSpec, resolve_shift, shift_digest
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.shift import Shift
@@ -150,9 +151,13 @@ def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
              suite: str = "", detector: str | None = None, progress: bool = True,
              env=None, on_trial: Callable[[TrialResult], None] | None = None, *,
              weights: str | Path | None = None, world: WorldConfig | None = None,
-             shift: ShiftSpec | Shift | str | Path | None = None) -> int:
+             shift: ShiftSpec | Shift | str | Path | None = None, workers: int = 1,
+             purpose: str | None = None) -> int:
     """Run `controller` on every scene × `trials`, write one evaluation and its trials, and
-    return the evaluation id. `env` defaults to a harvest env on `scenarios` in `world` with
+    return the evaluation id. With `workers` > 1 the trials run in that many forked workers
+    (`evaluation.parallel`; 0: one per core) with the same outcomes, written in order as they
+    come; `on_trial` then sees each result, not the controller's state after it. `purpose`
+    says what the evaluation was made to choose, when it was (a seed, an arm, a setting). `env` defaults to a harvest env on `scenarios` in `world` with
     the observer of `perception` (and `detector`, `weights` for the camera) and the domain
     `shift` (a built-in name, a TOML file, a `Shift`; None or '' for none); a given `env`
     must draw from that same shift. The evaluation records the world of the env it ran in
@@ -170,12 +175,13 @@ def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
         weights=weights_hash(weights) if camera else None, suite_hash=suite_hash(scenarios),
         suite_split=suite_split(scenarios), shift=spec.name, shift_params=spec.params,
         world_config=env.unwrapped.cfg.to_dict(),
-        calibrate=env.unwrapped.cfg.perception.label() if camera else "none")
+        calibrate=env.unwrapped.cfg.perception.label() if camera else "none",
+        purpose=purpose)
     jobs = [(s, k) for s in scenarios for k in range(trials)]
     try:
         with _progress(progress, f"{method} · {perception}", len(jobs)) as advance:
-            for scenario, k in jobs:
-                result = run_trial(env, controller, scenario, k)
+            for result in trial_map(lambda job: run_trial(env, controller, *job), jobs,
+                                    workers):
                 store.add_trial(eval_id, **result.row())
                 if on_trial is not None:
                     on_trial(result)
@@ -233,7 +239,8 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
                      baselines: Sequence[str] = (), detector: str | None = "color",
                      progress: bool = True,
                      shift: ShiftSpec | Shift | str | Path | None = None,
-                     calibrate: str | None = None, pretrained: bool = False) -> list[int]:
+                     calibrate: str | None = None, pretrained: bool = False,
+                     workers: int = 1, purpose: str | None = None) -> list[int]:
     """Evaluate every finished run of `run_ids`, every baseline of `baselines` and, with
     `pretrained`, the policy shipped with the package, where it has no finished evaluation
     of its own on this suite yet — the same content (`suite_hash`), perception, detector,
@@ -242,7 +249,8 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
     the one it trained in) with the camera's self-calibration `calibrate` (None: the
     world's own) — and return the new evaluation ids. What is already evaluated is left
     alone, so a sweep's Table I step (and the robustness benchmark) resumes like training
-    does; an evaluation killed half-way stays unfinished and is done again."""
+    does; an evaluation killed half-way stays unfinished and is done again. `workers` and
+    `purpose` are `evaluate`'s."""
     from vgpa_cli.evaluation.perception import make_env
 
     spec = resolve_shift(shift)
@@ -268,7 +276,7 @@ def evaluate_missing(store: Store, scenarios: Sequence[Scenario], suite: str, tr
                 new.append(evaluate(_controller(name, record), scenarios, trials, perception,
                                     store, name, run_id=target_key(target)[1],
                                     suite=str(suite), detector=detector, progress=progress,
-                                    env=env, shift=spec))
+                                    env=env, shift=spec, workers=workers, purpose=purpose))
         finally:
             env.close()
     return new

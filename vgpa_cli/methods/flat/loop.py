@@ -26,6 +26,7 @@ from vgpa_cli.methods.flat.agent import FlatController, build_flat
 from vgpa_cli.policy.observation import HARVEST_GOAL
 from vgpa_cli.methods.vgpa.paes import PaesDDPG
 from vgpa_cli.config import WorldConfig
+from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
@@ -93,8 +94,8 @@ def validate_flat(agent: FlatAgent) -> dict[str, float]:
     """Greedy validation on the fixed scenes: harvests, and trials where the policy's one goal
     (the grasp pose of Eqs. 9–10) was reached at some step — the flat 'low level'."""
     env, ctl = agent.env, FlatController(agent.low)
-    wins = reached = 0
-    for s in agent.val_scenes:
+
+    def one(s) -> tuple[bool, bool]:
         obs, info = env.reset(seed=validation_seed(s), options={"scenario": s})
         ctl.begin_trial(env)
         hit = False
@@ -103,7 +104,11 @@ def validate_flat(agent: FlatAgent) -> dict[str, float]:
             hit |= reward == 0.0
             if term or trunc:
                 break
-        wins += int(bool(info["harvest_success"]))
+        return bool(info["harvest_success"]), hit
+
+    wins = reached = 0
+    for won, hit in trial_map(one, agent.val_scenes):  # in workers, as in one process
+        wins += int(won)
         reached += int(hit)
     n = len(agent.val_scenes)
     return {"high_success": wins / n, "low_success": reached / n}

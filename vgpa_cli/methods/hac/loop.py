@@ -21,6 +21,7 @@ from stable_baselines3.common.utils import set_random_seed
 
 from vgpa_cli.methods.hac.agent import HACAgent, HACConfig, horizon_for, task_goal
 from vgpa_cli.config import WorldConfig
+from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
 from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
@@ -50,8 +51,11 @@ def validate_hac(agent: HACAgent, env: StrawberryHarvestEnv, scenes) -> dict[str
     """Greedy validation on VGPA's validation scenes and seeds: harvests (high level) and
     sub-goals reached within H (low level)."""
     wins = proposed = reached = 0
-    for s in scenes:
-        ep = agent.run_episode(env, {"scenario": s}, train=False, seed=validation_seed(s))
+
+    def one(s):
+        return agent.run_episode(env, {"scenario": s}, train=False, seed=validation_seed(s))
+
+    for ep in trial_map(one, scenes):  # in workers, with the outcomes of one process
         wins += int(ep.success)
         proposed += ep.subgoals
         reached += ep.subgoals_reached

@@ -23,6 +23,7 @@ import numpy as np
 
 from vgpa_cli.rl import sb3_adapter as sb3
 from vgpa_cli.evaluation.measure import run_greedy_trial
+from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.policy.observation import HARVEST_GOAL, SEPARATE_GOAL
 from vgpa_cli.policy.observation import high_level_obs, unscale_goal, unscale_obs
 from vgpa_cli.envs import rewards as R
@@ -194,18 +195,20 @@ def validate(agent: Agent) -> dict:
     wins, options, achieved = 0, 0, 0
     tried = {j: 0 for j in OPTIONS}
     reached = {j: 0 for j in OPTIONS}
-    try:
-        for s in agent.val_scenes:
-            r = run_greedy_trial(base, controller, s, validation_seed(s))
-            wins += r["success"]
-            options += r["n_options"]
-            achieved += r["options_achieved"]
+    n = len(agent.val_scenes)
+    jobs = [(s, schedule) for schedule in ("policy", "vision") for s in agent.val_scenes]
+
+    def one(job):
+        controller.schedule = job[1]
+        return run_greedy_trial(base, controller, job[0], validation_seed(job[0]))
+
+    try:  # every trial keeps its seed, so the workers' outcomes are one process's
+        for k, r in enumerate(trial_map(one, jobs)):
+            if k < n:
+                wins += r["success"]
+                options += r["n_options"]
+                achieved += r["options_achieved"]
             for o in r["options"]:
-                tried[o.option] += 1
-                reached[o.option] += int(o.achieved)
-        controller.schedule = "vision"
-        for s in agent.val_scenes:
-            for o in run_greedy_trial(base, controller, s, validation_seed(s))["options"]:
                 tried[o.option] += 1
                 reached[o.option] += int(o.achieved)
     finally:
