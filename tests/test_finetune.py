@@ -140,3 +140,40 @@ def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monk
     agent.load_parts(tmp_path / "runs" / run.name / "checkpoint")
     for k, v in agent.low[0].actor.state_dict().items():
         assert th.equal(v, seen["tuned"][k])
+
+
+def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two():
+    """DAgger's labelling rollouts and a fine-tuning arm's training trials run in forked
+    workers (`evaluation.parallel`): each trial draws its scene and seed from the run's
+    generator before the batch and its exploration from its own generator, so one process
+    and two give the same labels, the same trials and the same fine-tuned actor, bit for
+    bit — and the behaviour's counts (PAES's modes, IBRL's choices) are counted once."""
+    import torch as th
+
+    from vgpa_cli.methods.imitation.bc import LabelSet
+    from vgpa_cli.methods.imitation.dagger import push_rollout
+    from vgpa_cli.methods.imitation.push_arms import Bench, fine_tune_push
+    from vgpa_cli.methods.vgpa.build import build_agent
+    from vgpa_cli.training.methods import run_settings
+
+    def run(workers):
+        cfg, world = run_settings("vgpa-ibrl", "smoke", None)
+        cfg = cfg.replace(learning_starts=20)
+        agent = build_agent(cfg, world)
+        labels = LabelSet()
+        env = agent.env.base
+        push_rollout(env, env.cfg, agent.train_scenes, 4, np.random.default_rng(0),
+                     workers=workers)(None, 1.0, labels)
+        bench = Bench(cfg, env.cfg, agent.train_scenes, agent.val_scenes, env,
+                      np.random.default_rng(3), log=lambda *_: None, workers=workers,
+                      start={"actor": agent.low[0].actor.state_dict(),
+                             "labels": labels.arrays()})
+        tuned = fine_tune_push("ibrl", bench, 4)
+        return (labels.arrays(), tuned.actor.state_dict(), bench.push_steps,
+                list(tuned.il_share), dict(tuned.mode_counts))
+
+    one, two = run(1), run(2)
+    assert one[0].keys() == two[0].keys() and all(
+        np.array_equal(one[0][k], two[0][k]) for k in one[0])
+    assert all(th.equal(one[1][k], two[1][k]) for k in one[1])
+    assert one[2:] == two[2:] and one[2] > 0 and one[3][1] > 0

@@ -43,12 +43,13 @@ def test_evaluating_the_shipped_policy_asks_no_expert(counted, tmp_path):
     for sid in ("test-dense-000", "test-moderate-003"):
         shutil.copy(ROOT / "scenarios" / "test" / f"{sid}.json", suite)
     db = f"sqlite:///{tmp_path / 'v.db'}"
+    # one process: the counter counts calls in this process (workers would act in theirs)
     r = CliRunner().invoke(app, ["eval", "--pretrained", "--suite", str(suite), "--trials", "1",
-                                 "--db", db])
+                                 "--workers", "1", "--db", db])
     assert r.exit_code == 0, r.output
     assert counted["n"] == 0
     # the counter does count: a scripted baseline on the same scenes calls its controller
     r = CliRunner().invoke(app, ["eval", "--baseline", "scripted-push", "--suite", str(suite),
-                                 "--trials", "1", "--db", db])
+                                 "--trials", "1", "--workers", "1", "--db", db])
     assert r.exit_code == 0, r.output
     assert counted["n"] > 0

@@ -62,6 +62,10 @@ class PushTrial:
     failure: str | None = None
     push_steps: int = 0
     options: list[int] = field(default_factory=list)
+    steps: int = 0
+    """Control steps of the whole trial (pushes and grasp)."""
+    sim_time_s: float = 0.0
+    """Simulated time to the trial's end (s)."""
 
 
 PushPolicy = Callable[[dict[str, np.ndarray]], np.ndarray]
@@ -97,6 +101,8 @@ def push_trial(env, scenario: Scenario, seed: int, push: PushPolicy, *, swallow:
             nxt, r, term, trunc, info = env.step(a)
             steps += 1
             rec.push_steps += 1
+            rec.steps += 1
+            rec.sim_time_s = float(info["sim_time"])
             perceived = env.perceived_reached()
             over = bool(perceived or steps >= cap or term or trunc)
             if on_push_step is not None:
@@ -123,6 +129,8 @@ def push_trial(env, scenario: Scenario, seed: int, push: PushPolicy, *, swallow:
     while True:
         a = np.asarray(grasp(obs), dtype=np.float32)
         nxt, r, term, trunc, info = env.step(a)
+        rec.steps += 1
+        rec.sim_time_s = float(info["sim_time"])
         if on_grasp_step is not None:
             on_grasp_step(PushStep(scenario, obs, a, nxt, float(r), bool(term or trunc), info))
         obs = nxt

@@ -64,6 +64,16 @@ class LabelSet:
         self.rewards.append(float(reward))
         self.dones.append(float(done))
 
+    def extend(self, other: LabelSet) -> None:
+        """`other`'s labels after this set's (a worker's trial, in the trials' order)."""
+        for k in KEYS:
+            self.obs[k] += other.obs[k]
+            self.next_obs[k] += other.next_obs[k]
+        self.actions += other.actions
+        self.taken += other.taken
+        self.rewards += other.rewards
+        self.dones += other.dones
+
     @classmethod
     def from_arrays(cls, data: dict[str, np.ndarray]) -> LabelSet:
         """The set `arrays()` wrote."""

@@ -41,6 +41,7 @@ from vgpa_cli.policy.observation import scale_obs
 from vgpa_cli.teachers.privileged import PrivilegedTeacher, expert_for_trial
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.teachers.bench_trial import PUSH_CAP, PushPolicy, PushStep, actor_policy, push_trial
 from vgpa_cli.scenarios.model import Scenario
 
@@ -117,25 +118,61 @@ def _label(labels: LabelSet, scenario: Scenario, expert) -> Callable[[PushStep],
     return record
 
 
+MIXTURE_STREAM = 0x4D49
+"""A DAgger trial's β-mixture draws come from its own generator, keyed by the trial's seed
+and this stream: the trial is the same wherever it runs (`evaluation.parallel`)."""
+
+
+def draw_trials(rng: np.random.Generator, scenes: list[Scenario], n: int
+                ) -> list[tuple[Scenario, int]]:
+    """`n` (scene, reset seed) pairs drawn from the run's generator before any is rolled out,
+    so a batch of trials is fixed before workers take it."""
+    return [(scenes[int(rng.integers(len(scenes)))], int(rng.integers(2**31 - 1)))
+            for _ in range(n)]
+
+
+def mixture_rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng([seed, MIXTURE_STREAM])
+
+
 def push_rollout(env, world, scenes: list[Scenario], trials: int,
                  rng: np.random.Generator, deadline: float | None = None,
-                 cap: int = PUSH_CAP, teacher: PrivilegedTeacher | None = None) -> Rollout:
+                 cap: int = PUSH_CAP, teacher: PrivilegedTeacher | None = None,
+                 workers: int | None = None) -> Rollout:
     """The push's DAgger rollouts: `trials` trials on random training scenes, each push
     ended after `cap` steps (a run's own `push_cap`), labelled by the reactive tuned push or,
     with `teacher`, by the member of the push family the privileged teacher chose for that
-    trial (`teachers.privileged`)."""
+    trial (`teachers.privileged`). The trials run in `workers` (`evaluation.parallel`; a
+    `deadline` runs them here, one by one, until it passes)."""
     expert_of = expert_for_trial(teacher, world)
+
+    def one(job: tuple[Scenario, int]) -> tuple[LabelSet, int]:
+        s, seed = job
+        labels, before = LabelSet(), teacher.rollouts if teacher else 0
+        expert = expert_of(env, s, seed)
+        push_trial(env, s, seed, _mixture(expert, learner_now[0], beta_now[0],
+                                          mixture_rng(seed)),
+                   swallow=False, on_push_step=_label(labels, s, expert), cap=cap)
+        searched = 0
+        if teacher is not None:  # the caller counts it, wherever the trial ran
+            searched, teacher.rollouts = teacher.rollouts - before, before
+        return labels, searched
+
+    learner_now: list[PushPolicy | None] = [None]
+    beta_now = [1.0]
 
     def rollout(learner, beta, labels) -> int:
         n0 = len(labels)
-        for _ in range(trials):
-            if deadline is not None and time.perf_counter() > deadline:
-                break
-            s = scenes[int(rng.integers(len(scenes)))]
-            seed = int(rng.integers(2**31 - 1))
-            expert = expert_of(env, s, seed)
-            push_trial(env, s, seed, _mixture(expert, learner, beta, rng),
-                       swallow=False, on_push_step=_label(labels, s, expert), cap=cap)
+        learner_now[0], beta_now[0] = learner, beta
+        jobs = draw_trials(rng, scenes, trials)
+        if deadline is not None:  # a wall-clock budget: trial by trial, here
+            results = (one(j) for j in jobs if time.perf_counter() <= deadline)
+        else:
+            results = trial_map(one, jobs, workers)
+        for part, searched in results:
+            labels.extend(part)
+            if teacher is not None:
+                teacher.rollouts += searched
         return len(labels) - n0
     return rollout
 
@@ -147,18 +184,25 @@ def make_teacher(cfg, world) -> PrivilegedTeacher | None:
 
 
 def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
-                  rng: np.random.Generator, cap: int = PUSH_CAP) -> Rollout:
+                  rng: np.random.Generator, cap: int = PUSH_CAP,
+                  workers: int | None = None) -> Rollout:
     """The grasp's DAgger rollouts: the learnt push (each push ended after `cap` steps)
-    hands over, the mixture grasps."""
+    hands over, the mixture grasps; the trials in `workers`."""
     expert = SwallowExpert(world)
 
     def rollout(learner, beta, labels) -> int:
         n0 = len(labels)
-        for _ in range(trials):
-            s = scenes[int(rng.integers(len(scenes)))]
-            push_trial(env, s, int(rng.integers(2**31 - 1)), push,
-                       grasp=_mixture(expert, learner, beta, rng),
-                       on_grasp_step=_label(labels, s, expert), cap=cap)
+
+        def one(job: tuple[Scenario, int]) -> LabelSet:
+            s, seed = job
+            part = LabelSet()
+            push_trial(env, s, seed, push,
+                       grasp=_mixture(expert, learner, beta, mixture_rng(seed)),
+                       on_grasp_step=_label(part, s, expert), cap=cap)
+            return part
+
+        for part in trial_map(one, draw_trials(rng, scenes, trials), workers):
+            labels.extend(part)
         return len(labels) - n0
     return rollout
 

@@ -51,6 +51,7 @@ from vgpa_cli.policy.observation import scale_obs
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.teachers.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
@@ -81,6 +82,11 @@ RLPD_UPDATE_RATIO = 2.0
 and a wall-clock budget, so more updates mean fewer trials."""
 VALIDATE_EVERY = 25
 """Training trials between two greedy validations (PAES's S; DAgger's model selection)."""
+COLLECT = 2
+"""Training trials an RL arm rolls out with one policy before its updates (one per core
+here): fixed, so the trials and updates are the same for any number of workers."""
+EXPLORE_STREAM = 0x4558
+"""A training trial's exploration draws come from its own generator (its seed, this stream)."""
 DAGGER_TRIALS = 60
 """Trials rolled out per DAgger iteration."""
 DAGGER_EPOCHS = 4
@@ -117,6 +123,8 @@ class Bench:
     history: list[dict[str, Any]] = field(default_factory=list)
     trials: int = 0
     push_steps: int = 0
+    workers: int | None = None
+    """Processes the trials run in (`evaluation.parallel`; None: one per core)."""
 
     @classmethod
     def make(cls, cfg: TrainConfig, world: WorldConfig,
@@ -138,8 +146,9 @@ class Bench:
     def validate(self, policy: PushPolicy, swallow: bool = False) -> dict[str, float]:
         """Greedy pushes on the validation scenes (their protocol trial 0): the share that
         reached the sub-goal in the true world, and with `swallow` the harvest."""
-        recs = [push_trial(self.env, s, validation_seed(s), policy, swallow=swallow)
-                for s in self.val]
+        recs = list(trial_map(
+            lambda s: push_trial(self.env, s, validation_seed(s), policy, swallow=swallow),
+            self.val, self.workers))
         pushes = sum(r.pushes for r in recs)
         out = {"reached": sum(r.reached_true for r in recs) / pushes if pushes else 0.0,
                "in_set": sum(r.handover_in_set for r in recs) / max(1, sum(r.handover
@@ -274,32 +283,72 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
         success = bench.validate(_greedy(arm, model))["reached"]
         model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
     while time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials):
-        steps = 0
-
-        def store(ps: PushStep) -> None:
-            nonlocal steps
-            steps += 1
-            sb3.store_transition(model, scale_obs(ps.obs), scale_obs(ps.next_obs),
-                                 ps.action[None], ps.reward, ps.option_over,
-                                 {"TimeLimit.truncated": not bool(ps.info["harvest_success"])})
-
-        def behave(obs):
-            return sb3.behaviour_action(model, scale_obs(obs), cfg.learning_starts)[0]
-
-        push_trial(bench.env, bench.scene(), bench.seed(), behave, swallow=False,
-                   on_push_step=store)
-        bench.trials += 1
-        bench.push_steps += steps
-        if steps:
-            sb3.train_after_episode(model, steps, updates, cfg.low_batch_size,
-                                    cfg.learning_starts)
-        if bench.trials % VALIDATE_EVERY == 0:
+        n = COLLECT if max_trials is None else min(COLLECT, max_trials - bench.trials)
+        jobs = [(bench.scene(), bench.seed()) for _ in range(n)]
+        before = bench.trials
+        for trial in trial_map(lambda job: _explore(bench, model, *job), jobs, bench.workers):
+            for obs, next_obs, action, reward, over, timeout in trial.steps:
+                sb3.store_transition(model, obs, next_obs, action[None], reward, over,
+                                     {"TimeLimit.truncated": timeout})
+            trial.add_counts(model)
+            bench.trials += 1
+            bench.push_steps += len(trial.steps)
+            if trial.steps:
+                sb3.train_after_episode(model, len(trial.steps), updates, cfg.low_batch_size,
+                                        cfg.learning_starts)
+        if bench.trials // VALIDATE_EVERY > before // VALIDATE_EVERY:
             val = bench.validate(_greedy(arm, model))
             success = cfg.ema_beta * success + (1 - cfg.ema_beta) * val["reached"]
             if arm != "tqc":
                 model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
             bench.note(reached=val["reached"], in_set=val["in_set"], s_push=success)
     return model
+
+
+@dataclass
+class Explored:
+    """One exploring training trial's push steps, scaled as the networks see them
+    (obs, next obs, action, reward, option over, truncated), and what its behaviour counted."""
+
+    steps: list[tuple] = field(default_factory=list)
+    modes: dict[str, int] = field(default_factory=dict)
+    il_share: tuple[int, int] = (0, 0)
+
+    def add_counts(self, model) -> None:
+        """The trial's counts into the model's own (wherever the trial ran)."""
+        for mode, n in self.modes.items():
+            model.mode_counts[mode] += n
+        if hasattr(model, "il_share"):
+            model.il_share[0] += self.il_share[0]
+            model.il_share[1] += self.il_share[1]
+
+
+def _explore(bench: Bench, model, scenario: Scenario, seed: int) -> Explored:
+    """One training trial of the model's behaviour policy, its exploration drawn from the
+    trial's own generators (keyed by its seed: the same trial in any worker); the model is
+    left as it was — its transitions and counts come back in the result."""
+    model.explore_rng = np.random.default_rng([seed, EXPLORE_STREAM])
+    model.action_space.seed(seed)  # SB3's uniform warm-up
+    th.manual_seed(seed)  # a stochastic actor's own sampling (TQC)
+    modes0 = dict(getattr(model, "mode_counts", {}))
+    il0 = tuple(getattr(model, "il_share", (0, 0)))
+    out = Explored()
+
+    def behave(obs):
+        return sb3.behaviour_action(model, scale_obs(obs), bench.cfg.learning_starts)[0]
+
+    def keep(ps: PushStep) -> None:
+        out.steps.append((scale_obs(ps.obs), scale_obs(ps.next_obs), ps.action, ps.reward,
+                          ps.option_over, not bool(ps.info["harvest_success"])))
+
+    push_trial(bench.env, scenario, seed, behave, swallow=False, on_push_step=keep)
+    if hasattr(model, "mode_counts"):
+        out.modes = {m: model.mode_counts[m] - modes0.get(m, 0) for m in model.mode_counts}
+        model.mode_counts.update(modes0)
+    if hasattr(model, "il_share"):
+        out.il_share = (model.il_share[0] - il0[0], model.il_share[1] - il0[1])
+        model.il_share[:] = list(il0)
+    return out
 
 
 def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: bool) -> None:
