@@ -64,7 +64,7 @@ def trainer_rate(cfg, steps: int, world=None) -> float:
             done += r.steps
         return done
 
-    run(cfg.learning_starts)
+    run(cfg.low.learning_starts)
     t0 = time.perf_counter()
     n = run(steps)
     return n / (time.perf_counter() - t0)
@@ -78,19 +78,19 @@ def sb3_rate(cfg, steps: int, world=None) -> float:
 
     from vgpa_cli.training.build import make_option_env, pick_scenarios
 
-    agent_env = make_option_env(cfg, pick_scenarios(cfg.scenarios, cfg.n_scenarios),
+    agent_env = make_option_env(cfg, pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios),
                                 world=world)
     freq = 4
-    model = DDPG("MultiInputPolicy", agent_env, learning_rate=cfg.low_lr,
-                 buffer_size=cfg.low_buffer_size, learning_starts=cfg.learning_starts,
-                 batch_size=cfg.low_batch_size, tau=cfg.low_tau, gamma=cfg.low_gamma,
-                 train_freq=freq, gradient_steps=max(1, round(freq * cfg.update_ratio)),
-                 action_noise=NormalActionNoise(np.zeros(5), np.full(5, cfg.plain_sigma)),
+    model = DDPG("MultiInputPolicy", agent_env, learning_rate=cfg.low.lr,
+                 buffer_size=cfg.low.buffer_size, learning_starts=cfg.low.learning_starts,
+                 batch_size=cfg.low.batch_size, tau=cfg.low.tau, gamma=cfg.low.gamma,
+                 train_freq=freq, gradient_steps=max(1, round(freq * cfg.low.update_ratio)),
+                 action_noise=NormalActionNoise(np.zeros(5), np.full(5, cfg.low.gaussian_sigma)),
                  replay_buffer_class=HerReplayBuffer,
-                 replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal),
-                 policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=0, verbose=0,
+                 replay_buffer_kwargs=dict(n_sampled_goal=cfg.low.n_sampled_goal),
+                 policy_kwargs=dict(net_arch=list(cfg.low.net)), seed=0, verbose=0,
                  device="cpu")
-    model.learn(cfg.learning_starts)
+    model.learn(cfg.low.learning_starts)
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
     return steps / (time.perf_counter() - t0)
@@ -98,7 +98,7 @@ def sb3_rate(cfg, steps: int, world=None) -> float:
 
 def throughput(cfg, steps: int, rounds: int = 2, world=None) -> dict:
     # a smaller buffer for both (same for both): a 1e6 HER buffer is ~0.5 GB per build
-    cfg = cfg.replace(low_buffer_size=100_000)
+    cfg = cfg.replace(low={"buffer_size": 100_000})
     ours, theirs = [], []
     for _ in range(rounds):  # interleaved, so the machine's noise hits both alike
         ours.append(trainer_rate(cfg, steps, world))
@@ -106,7 +106,7 @@ def throughput(cfg, steps: int, rounds: int = 2, world=None) -> dict:
     o, t = float(np.median(ours)), float(np.median(theirs))
     return {"trainer_steps_per_s": round(o, 1), "sb3_learn_steps_per_s": round(t, 1),
             "ratio": round(o / t, 3), "steps_per_round": steps, "rounds": rounds,
-            "update_ratio": cfg.update_ratio, "trainer_rounds": [round(x, 1) for x in ours],
+            "update_ratio": cfg.low.update_ratio, "trainer_rounds": [round(x, 1) for x in ours],
             "sb3_rounds": [round(x, 1) for x in theirs]}
 
 

@@ -6,6 +6,9 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("VGPA_DEBUG", "0")
+# trials in this process by default, so a test that watches them (a patched reset, a
+# counter) sees them; the workers have tests of their own, which ask for them by number
+os.environ.setdefault("VGPA_WORKERS", "1")
 
 from vgpa_cli.scenarios.generator import generate_suites  # noqa: E402
 from vgpa_cli.scenarios.model import FruitSpec, GripperStart, Scenario  # noqa: E402

@@ -39,8 +39,16 @@ def smoke_rows(method: str, tmp: Path) -> list[dict]:
         "--runs-dir", str(tmp / "runs")])
     assert result.exit_code == 0, result.output
     rows = Store(db).epochs_frame([Store(db).list_runs()[-1].id]).to_dict(orient="records")
-    return [{k: (json.loads(v) if k == "extra" else v) for k, v in r.items()
+    return [{k: (_portable(json.loads(v)) if k == "extra" else v) for k, v in r.items()
              if k not in UNTIMED} for r in rows]
+
+
+def _portable(extra: dict) -> dict:
+    """The epoch's counters, the validation folder named relative to the checkout (CI's
+    clean clone lives elsewhere)."""
+    if isinstance(extra.get("val_source"), str):
+        extra["val_source"] = extra["val_source"].replace(str(ROOT) + "/", "")
+    return extra
 
 
 @pytest.mark.parametrize("method", METHODS)

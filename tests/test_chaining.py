@@ -204,7 +204,7 @@ def test_behaviour_cloning_fits_the_expert_and_dagger_is_deterministic():
 
     world = WorldConfig.from_dict({"task": {"push_goal": "chain"}})
     scenes = [s for s in load_suite("scenarios/train") if s.id == "train-moderate-014"]
-    cfg = preset_config("smoke", low_net=[64, 64])
+    cfg = preset_config('smoke', low={"net": [64, 64]})
     keys = ("observation", "achieved_goal", "desired_goal")
 
     def model_and_env():

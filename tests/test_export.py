@@ -49,10 +49,11 @@ from vgpa_cli.training.runner import start_run  # noqa: E402
 RISE_START_Z = 0.86
 """The cup starts 4.5 cm beneath the target's centre (at z ≈ 0.905), centred under it: the
 policy must rise straight, stay upright and stop with the target in the cup."""
-RISE_TRAINING = dict(epochs=20, episodes_per_epoch=10, max_steps=30, grasp_cap=30,
-                     update_ratio=2.0, high_update_ratio=0.5, low_net=[64, 64],
-                     observer="state", curriculum_share=0.8, n_scenarios=1,
-                     validation_scenes=1)
+RISE_TRAINING = dict(
+    run={"epochs": 20, "episodes_per_epoch": 10, "max_steps": 30, "observer": "state",
+         "n_scenarios": 1, "validation_scenes": 1},
+    low={"grasp_cap": 30, "update_ratio": 2.0, "net": [64, 64]},
+    high={"update_ratio": 0.5}, curriculum={"share": 0.8})
 """A smoke run trained on that one scene for ~30 s: enough for a greedy harvest there
 (measured 6 of 6 trials), so the round trip is a real harvest, not a fixed-point check."""
 
@@ -70,7 +71,8 @@ def rise(tmp_path_factory):
                                 suite="train")
     write_scenario(scene, root / "suite")
     store = Store(f"sqlite:///{root / 'runs.db'}")
-    cfg = method_config("vgpa", "smoke", scenarios=str(root / "suite"), **RISE_TRAINING)
+    cfg = method_config("vgpa", "smoke", **{
+        **RISE_TRAINING, "run": {**RISE_TRAINING["run"], "scenarios": str(root / "suite")}})
     run_id = start_run(cfg, store, root / "runs")
     return store, store.get_run(run_id), scene
 
@@ -209,8 +211,8 @@ def test_interface_is_schema_valid_and_derived_from_the_code(rise, exported):
     assert doc["control"]["substeps"] == 10
     assert doc["control"]["physics_time_step_s"] == pytest.approx(1 / 240)
     push, grasp = doc["options"]
-    assert (push["name"], push["cap_steps"]) == ("push", record.config["push_cap"])
-    assert (grasp["name"], grasp["cap_steps"]) == ("grasp", record.config["grasp_cap"])
+    assert (push["name"], push["cap_steps"]) == ("push", record.config["low"]["push_cap"])
+    assert (grasp["name"], grasp["cap_steps"]) == ("grasp", record.config["low"]["grasp_cap"])
     eq8 = push["termination"]["all"][0]
     assert (eq8["measure"], eq8["min"], eq8["max"]) == ("abs_x", 0.040, 0.045)
     assert eq8["requires"] == "handled_present"
@@ -266,7 +268,8 @@ def test_initiation_sets_in_the_interface_equal_the_envs(rise, push_goal):
     plain = I.build_interface(base, NO_CHECK, {})
     assert "initiation" not in plain["high_level"] and "initiation sets" not in readme(plain)
     policy = dataclasses.replace(base, world=world,
-                                 config={**base.config, "initiation_sets": True})
+                                 config={**base.config, "high": {**base.config["high"],
+                                                                 "initiation_sets": True}})
     doc = I.build_interface(policy, NO_CHECK, {})
     I.validate_interface(doc)
     assert "initiation sets: push is available when" in readme(doc)

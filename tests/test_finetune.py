@@ -158,17 +158,17 @@ def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two():
 
     def run(workers):
         cfg, world = run_settings("vgpa-ibrl", "smoke", None)
-        cfg = cfg.replace(learning_starts=20)
+        cfg = cfg.replace(low={"learning_starts": 20})
         agent = build_agent(cfg, world)
         labels = LabelSet()
         env = agent.env.base
-        push_rollout(env, env.cfg, agent.train_scenes, 4, np.random.default_rng(0),
+        push_rollout(env, env.cfg, agent.train_scenes, 6, np.random.default_rng(0),
                      workers=workers)(None, 1.0, labels)
         bench = Bench(cfg, env.cfg, agent.train_scenes, agent.val_scenes, env,
                       np.random.default_rng(3), log=lambda *_: None, workers=workers,
                       start={"actor": agent.low[0].actor.state_dict(),
                              "labels": labels.arrays()})
-        tuned = fine_tune_push("ibrl", bench, 4)
+        tuned = fine_tune_push("ibrl", bench, 8)
         return (labels.arrays(), tuned.actor.state_dict(), bench.push_steps,
                 list(tuned.il_share), dict(tuned.mode_counts))
 

@@ -14,7 +14,7 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
     store = Store(f"sqlite:///{tmp_path / 'r.db'}")
     cfg = smoke_cfg("flat")
     with pytest.raises(KeyboardInterrupt):
-        start_run(cfg, store, tmp_path / "runs", hooks=interrupt_at(cfg.episodes_per_epoch + 2))
+        start_run(cfg, store, tmp_path / "runs", hooks=interrupt_at(cfg.run.episodes_per_epoch + 2))
     rid = store.list_runs()[0].id
     resume_run(rid, store)
     run = store.get_run(rid)
@@ -40,7 +40,7 @@ def test_flat_smoke_run_writes_rows_and_resumes(tmp_path):
 
 def test_flat_explores_with_plain_gaussian_only(tmp_path):
     from vgpa_cli.methods.flat.loop import build_flat_agent, run_flat_episode
-    cfg = smoke_cfg("flat", learning_starts=0)
+    cfg = smoke_cfg('flat', low={"learning_starts": 0})
     agent = build_flat_agent(cfg)
     assert agent.low.paes is False
     success, reason, steps, _ = run_flat_episode(agent, agent.train_scenes[0], seed=3)
@@ -58,7 +58,7 @@ def test_flat_controller_runs_an_evaluation_trial():
     agent = build_flat_agent(smoke_cfg("flat"))
     env = agent.env
     r = run_trial(env, FlatController(agent.low), agent.val_scenes[0], trial=0)
-    assert_judged_trial(r, agent.cfg.max_steps)
+    assert_judged_trial(r, agent.cfg.run.max_steps)
     assert np.isfinite(r.harvest_time_s) and r.harvest_time_s >= r.sim_time_s
     # the trial is a function of scene and trial index: the greedy policy repeats it exactly
     again = run_trial(env, FlatController(agent.low), agent.val_scenes[0], trial=0)

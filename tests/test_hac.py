@@ -150,7 +150,8 @@ def test_state_dict_round_trip_gives_identical_actions():
 def smoke_cfg(method, **kw):
     """The smoke preset on ground-truth state (the noise model is perception's to test)."""
     from vgpa_cli.training.methods import method_config
-    return method_config(method, "smoke", **{"observer": "state", **kw})
+    return method_config(method, "smoke", **{**kw, "run": {"observer": "state",
+                                                            **kw.get("run", {})}})
 
 
 def interrupt_at(n):
@@ -168,12 +169,14 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
     from vgpa_cli.training.runner import resume_run, start_run
     store = Store(f"sqlite:///{tmp_path / 'r.db'}")
     cfg = smoke_cfg("hac")
-    assert cfg.vision_guidance is False and cfg.paes is False
+    from vgpa_cli.training.methods import method
+
+    assert method("hac").vision_guidance is False and method("hac").paes is False
     with pytest.raises(KeyboardInterrupt):  # killed in epoch 2, after its first episode
-        start_run(cfg, store, tmp_path / "runs", hooks=interrupt_at(cfg.episodes_per_epoch + 1))
+        start_run(cfg, store, tmp_path / "runs", hooks=interrupt_at(cfg.run.episodes_per_epoch + 1))
     rid = store.list_runs()[0].id
     assert store.get_run(rid).status == "KILLED"
-    assert len(store.episodes_frame(rid)) == cfg.episodes_per_epoch + 1
+    assert len(store.episodes_frame(rid)) == cfg.run.episodes_per_epoch + 1
     resume_run(rid, store)
     run = store.get_run(rid)
     ep = store.epochs_frame([rid])
@@ -193,11 +196,11 @@ def test_hac_smoke_run_writes_rows_and_resumes(tmp_path):
     from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
     ctl = controller_for_run(run)
     assert ctl.name == "hac" and ctl.agent.cfg.horizon_high == 2  # ⌈30 smoke steps / 20⌉
-    env = StrawberryHarvestEnv("scenarios/train", max_steps=cfg.max_steps)
+    env = StrawberryHarvestEnv("scenarios/train", max_steps=cfg.run.max_steps)
     scen = env.scenarios[0]
     r = run_trial(env, ctl, scen, trial=0)
     from test_flat import assert_judged_trial
-    assert_judged_trial(r, cfg.max_steps)
+    assert_judged_trial(r, cfg.run.max_steps)
 
 
 def test_checkpoint_keeps_only_the_filled_buffer_and_restores_it(tmp_path):

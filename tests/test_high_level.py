@@ -19,10 +19,10 @@ def test_a_run_trains_its_high_level_over_another_runs_low_level(tmp_path):
     runs = tmp_path / "runs"
     first = store.get_run(start_run(preset_config("smoke", seed=3), store, runs_dir=runs))
     donor = runs / first.name
-    cfg = preset_config("smoke", seed=4, low_level_from=str(donor), low_updates=False,
-                        push_initiation="roi", initiation_sets=True)
+    cfg = preset_config("smoke", seed=4, start={"from_run": str(donor)}, low={"learns": False},
+                        high={"push_initiation": "roi", "initiation_sets": True})
     second = store.get_run(start_run(cfg, store, runs_dir=runs))
-    assert second.status == "FINISHED" and second.config["low_level_from"] == str(donor)
+    assert second.status == "FINISHED" and second.config["start"]["from_run"] == str(donor)
     # its actors are the donor's, untouched by its own training
     a, b = build_agent(preset_config("smoke", seed=3)), build_agent(preset_config("smoke"))
     a.load_parts(runs / first.name / "checkpoint")
@@ -38,8 +38,8 @@ def test_a_low_level_of_another_shape_is_refused(tmp_path):
     store = Store(f"sqlite:///{tmp_path / 'v.db'}")
     runs = tmp_path / "runs"
     first = store.get_run(start_run(preset_config("smoke"), store, runs_dir=runs))
-    cfg = preset_config("smoke", low_level_from=str(runs / first.name), low_updates=False,
-                        low_net=(8, 8))
+    cfg = preset_config("smoke", start={"from_run": str(runs / first.name)},
+                        low={"learns": False, "net": (8, 8)})
     agent = build_agent(cfg)
     with pytest.raises(VgpaError, match="another shape"):
         agent.take_low_level(runs / first.name)
@@ -68,8 +68,7 @@ def test_vision_guided_decisions_are_stored_as_the_margins_demonstrations():
 
     from vgpa_cli.methods.vgpa.episode import run_episode
 
-    agent = build_agent(preset_config("smoke", high_margin=2.0, high_returns="option",
-                                      curriculum=False))
+    agent = build_agent(preset_config('smoke', high={"margin": 2.0, "returns": 'option'}, curriculum={"enabled": False}))
     assert agent.high.margin == 2.0
     rng = np.random.default_rng(0)
     result = run_episode(agent, agent.train_scenes[2], True, 0.5, rng)

@@ -99,7 +99,11 @@ def test_a_config_contradicting_its_method_is_a_one_line_error(tmp_path):
     cases = [(["--method", "vgpa", "--config", '{"paes": false}'], "method 'no-paes'"),
              (["--method", "no-vg", "--config", '{"vision_guidance": true}'], "method 'vgpa'"),
              (["--method", "hac", "--config", '{"paes": true}'], "no registered method"),
-             (["--method", "vgpa", "--config", '{"method": "flat"}'], "config says method")]
+             (["--method", "vgpa", "--config", '{"method": "flat"}'], "config says method"),
+             (["--method", "vgpa-dagger", "--config",
+               '{"start": {"finetune": {"arm": "ibrl"}}}'], "method 'vgpa-ibrl'"),
+             (["--method", "vgpa-ibrl", "--config", '{"low": {"learns": true}}'],
+              "no registered method")]
     for args, message in cases:
         r = CliRunner().invoke(app, ["train", "--preset", "smoke", "--scenarios", str(TRAIN),
                                      "--db", db, "--runs-dir", str(tmp_path / "runs"), *args])
@@ -127,11 +131,12 @@ def test_a_stored_run_whose_config_contradicts_its_method_is_not_resumed(tmp_pat
 def test_a_consistent_config_is_stored_under_its_method(tmp_path):
     from vgpa_cli.training.methods import run_settings
 
+    from vgpa_cli.training.methods import method
+
     cfg, world = run_settings("no-paes", "smoke", '{"paes": false, "epochs": 3}', seed=4)
-    assert (cfg.method, cfg.paes, cfg.vision_guidance, cfg.epochs, cfg.seed) == (
-        "no-paes", False, True, 3, 4)
-    hac, _ = run_settings("hac", "smoke")  # the name forces its switches
-    assert (hac.paes, hac.vision_guidance) == (False, False)
+    assert (cfg.method, cfg.run.epochs, cfg.seed) == ("no-paes", 3, 4)
+    assert (method("no-paes").paes, method("no-paes").vision_guidance) == (False, True)
+    assert (method("hac").paes, method("hac").vision_guidance) == (False, False)
 
 
 def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch):

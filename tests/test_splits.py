@@ -96,9 +96,9 @@ def test_the_push_bench_chooses_on_val_and_refuses_held_out_content(tmp_path):
     val.mkdir()
     write_scenario(dataclasses.replace(relabelled(), id="val-slight-777", suite="val"), val)
     with pytest.raises(VgpaError, match="held-out"):
-        Bench.make(cfg.replace(val_scenarios=str(val)), WorldConfig(), log=lambda *_: None)
+        Bench.make(cfg.replace(run={"val_scenarios": str(val)}), WorldConfig(), log=lambda *_: None)
     with pytest.raises(VgpaError, match="held-out"):
-        Bench.make(cfg.replace(scenarios=str(disguised_suite(tmp_path / "t"))), WorldConfig(),
+        Bench.make(cfg.replace(run={"scenarios": str(disguised_suite(tmp_path / 't'))}), WorldConfig(),
                    log=lambda *_: None)
 
 
@@ -110,9 +110,9 @@ def test_a_validation_split_sharing_training_scenes_is_refused(tmp_path):
     val.mkdir()
     for s in load_suite(ROOT / "train")[:3]:
         write_scenario(s, val)
-    cfg = preset_config("smoke", val_scenarios=str(val))
+    cfg = preset_config('smoke', run={"val_scenarios": str(val)})
     with pytest.raises(VgpaError, match="disjoint"):
-        validation_scenarios(cfg, pick_scenarios(cfg.scenarios, cfg.n_scenarios))
+        validation_scenarios(cfg, pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios))
 
 
 def test_another_manifest_can_be_named(tmp_path, monkeypatch):

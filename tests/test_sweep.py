@@ -18,8 +18,8 @@ from vgpa_cli.training.sweep import (
 )
 from test_hac import interrupt_at  # tests/ is on sys.path under pytest
 
-ONE_EPOCH = {"observer": "state", "epochs": 1}
-TWO_EPOCHS = {"observer": "state", "epochs": 2}
+ONE_EPOCH = {"run": {"observer": "state", "epochs": 1}}
+TWO_EPOCHS = {"run": {"observer": "state", "epochs": 2}}
 
 
 def db(tmp_path):
@@ -40,7 +40,7 @@ def test_plan_puts_seeds_outermost_and_paths_absolute(tmp_path):
     jobs = plan_sweep(["vgpa", "hac"], [0, 1], "smoke", "sqlite:///rel/x.db", tmp_path / "r",
                       ONE_EPOCH)
     assert [j.label for j in jobs] == ["vgpa s0", "hac s0", "vgpa s1", "hac s1"]
-    assert jobs[0].db_url.startswith("sqlite:////") and jobs[0].overrides["scenarios"][0] == "/"
+    assert jobs[0].db_url.startswith("sqlite:////") and jobs[0].overrides["run"]["scenarios"][0] == "/"
 
 
 def test_every_method_trains_one_smoke_epoch_and_writes_rows(tmp_path):
@@ -63,11 +63,12 @@ def test_every_method_trains_one_smoke_epoch_and_writes_rows(tmp_path):
     assert not pd.isna(ep.loc["vgpa", "alpha_push"])
     for option, modes in json.loads(ep.loc["no-paes", "extra"])["paes_modes"].items():
         assert modes["uniform"] == 0 and modes["guide"] == 0, option  # policy + N(0, σ²)
+    # what the ablations do without is their name's, not a switch of their configs: the
+    # stored configs differ in the method's name alone
     cfgs = {r.method: r.config for r in store.list_runs()}
-    assert cfgs["no-vg"]["vision_guidance"] is False and cfgs["no-vg"]["paes"] is True
-    assert cfgs["no-paes"]["paes"] is False and cfgs["no-paes"]["vision_guidance"] is True
     same = {k for k in cfgs["vgpa"] if cfgs["vgpa"][k] == cfgs["no-vg"][k]}
-    assert set(cfgs["vgpa"]) - same == {"method", "vision_guidance"}
+    assert set(cfgs["vgpa"]) - same == {"method"}
+    assert {k for k in cfgs["vgpa"] if cfgs["vgpa"][k] != cfgs["no-paes"][k]} == {"method"}
 
 
 def test_interrupted_sweep_restarted_runs_only_what_is_missing(tmp_path):
@@ -105,7 +106,7 @@ def test_a_changed_config_is_not_mistaken_for_a_finished_run(tmp_path):
     [job] = plan_sweep(["hac"], [0], "smoke", url, tmp_path / "runs", ONE_EPOCH)
     run_job(job)
     [other] = plan_sweep(["hac"], [0], "smoke", url, tmp_path / "runs",
-                         {**ONE_EPOCH, "low_lr": 5e-4})
+                         {**ONE_EPOCH, "low": {"lr": 5e-4}})
     assert find_existing(Store(url), job_config(other)) is None
 
 
@@ -155,8 +156,8 @@ def test_a_stored_config_without_a_newer_field_counts_as_its_default(tmp_path):
     [job] = plan_sweep(["vgpa"], [0], "smoke", url, tmp_path / "runs", ONE_EPOCH)
     cfg = job_config(job)
     old = json.loads(json.dumps(cfg.to_dict(), default=str))
-    del old["curriculum_share"]  # as if stored before the field existed (its default)
+    del old["curriculum"]["share"]  # as if stored before the field existed (its default)
     store = Store(url)
     rid = store.create_run("old", cfg.method, cfg.preset, old, cfg.seed, str(tmp_path))
     assert find_existing(store, cfg).id == rid
-    assert find_existing(store, cfg.replace(curriculum_share=0.5)) is None
+    assert find_existing(store, cfg.replace(curriculum={"share": 0.5})) is None

@@ -22,8 +22,8 @@ pytestmark = pytest.mark.filterwarnings("ignore:observer 'noisy' unavailable")
 SUITE = str(Path(__file__).resolve().parents[1] / "scenarios" / "train")
 
 
-def smoke(**over):
-    return preset_config("smoke", scenarios=SUITE, **over)
+def smoke(epochs: int = 2, **over):
+    return preset_config("smoke", **over, run={"scenarios": SUITE, "epochs": epochs})
 
 
 def test_smoke_run_from_the_cli_writes_run_epochs_episodes(tmp_path):
@@ -111,12 +111,22 @@ def resolve_config(preset, file, **overrides):
 
 
 def test_config_file_overrides_and_errors(tmp_path):
+    from vgpa_cli.training.methods import resolve_settings
+
     toml = tmp_path / "c.toml"
-    toml.write_text("[train]\nepochs = 7\nlow_net = [64, 64]\npaes = false\n")
+    toml.write_text("[train.run]\nepochs = 7\n[train.low]\nnet = [64, 64]\n")
     cfg = resolve_config("smoke", toml, seed=2)
-    assert (cfg.epochs, cfg.low_net, cfg.paes, cfg.seed) == (7, (64, 64), False, 2)
+    assert (cfg.run.epochs, cfg.low.net, cfg.seed) == (7, (64, 64), 2)
+    # a file of the flat fields before the parts reads the same; its `paes = false` is what
+    # the method `no-paes` stands for, so it trains that method and refuses `vgpa`
+    old = tmp_path / "old.toml"
+    old.write_text("[train]\nepochs = 7\nlow_net = [64, 64]\npaes = false\n")
+    assert resolve_config("smoke", old, seed=2) == cfg
+    assert resolve_settings("no-paes", "smoke", old).train.run.epochs == 7
+    with pytest.raises(VgpaError, match="that is method 'no-paes'"):
+        resolve_settings("vgpa", "smoke", old)
     inline = resolve_config("smoke", '{"epochs": 4}')
-    assert inline.epochs == 4
+    assert inline.run.epochs == 4
     js = tmp_path / "c.json"
     js.write_text(json.dumps({"epochs": 0}))
     with pytest.raises(ConfigError, match="epochs"):
@@ -130,7 +140,7 @@ def test_config_file_overrides_and_errors(tmp_path):
     with pytest.raises(ConfigError, match="unknown preset"):
         preset_config("huge")
     assert epsilon_at(preset_config("default"), 1) == pytest.approx(0.5)
-    assert epsilon_at(preset_config("default"), preset_config("default").epochs) == \
+    assert epsilon_at(preset_config("default"), preset_config("default").run.epochs) == \
         pytest.approx(0.05)
 
 
@@ -216,7 +226,8 @@ def test_the_committed_configs_resolve(name, method, push_goal):
     cfg, world = run_settings(method, "default", path, seed=0)
     assert cfg.method == method and world.task.push_goal == push_goal
     if method == "vgpa-dagger":
-        assert cfg.initiation_sets and cfg.high_returns == "option" and cfg.imitation == "dagger"
+        assert cfg.high.initiation_sets and cfg.high.returns == "option"
+        assert cfg.start.imitation.teacher == "scripted"
 
 
 ROW_CONFIGS = {"vgpa-dagger": "configs/vgpa-dagger.toml"}
@@ -229,62 +240,62 @@ method's rows trained on the plain defaults (and the preset)."""
 def test_a_methods_name_alone_resolves_as_its_rows_config(name, preset):
     """`vgpa train --method M` and `vgpa train --method M --config <the file M's row trained
     with>` resolve to the same TrainConfig and world, compared as data, with the same
-    sources; a method without such a file adds nothing but the switches it stands for."""
-    from vgpa_cli.training.methods import resolve_settings
+    sources; every setting the bare name changes is one its packaged file names."""
+    from vgpa_cli.config import flatten
+    from vgpa_cli.training.methods import _flat, resolve_settings
 
     bare = resolve_settings(name, preset, seed=0)
     root = Path(__file__).resolve().parents[1]
-    # a method trained with another's settings (vgpa-dagger-ft, vgpa-ibrl: vgpa-dagger's)
-    # trained with that method's file
-    row = ROW_CONFIGS.get(name) or ROW_CONFIGS.get(METHODS[name].settings)
+    row = ROW_CONFIGS.get(name)
     if row:
         filed = resolve_settings(name, preset, root / row, seed=0)
         assert filed.train.to_dict() == bare.train.to_dict()
         assert filed.world.to_dict() == bare.world.to_dict()
         assert filed.sources == bare.sources
-    else:
-        assert METHODS[name].settings == ""
-        assert {k for k, v in bare.sources.items() if v == "method"} <= set(
-            METHODS[name].forces)
+    own = set(_flat(METHODS[name].train)) | {f"world.{k}" for k in flatten(METHODS[name].world)}
+    assert {k for k, v in bare.sources.items() if v == "method"} <= own
 
 
 def test_vgpa_daggers_settings_are_its_rows():
     """The bare name trains issue 20's row: three 256-unit layers, option returns, γ 0.99,
     initiation sets, the `chain` sub-goal, 40 DAgger iterations of 60 trials; a config file
-    and the flags go on top, each named as the source of what it changed."""
+    and the flags go on top, each named (by its part) as the source of what it changed."""
     from vgpa_cli.training.methods import differences, resolve_settings
 
     s = resolve_settings("vgpa-dagger", "default", seed=2)
     t = s.train
-    assert (t.low_net, t.high_gamma, t.high_returns, t.initiation_sets) == (
+    assert (t.low.net, t.high.gamma, t.high.returns, t.high.initiation_sets) == (
         (256, 256, 256), 0.99, "option", True)
-    assert (t.dagger_iterations, t.dagger_trials, t.epochs) == (40, 60, 100)
+    im = t.start.imitation
+    assert (im.teacher, im.iterations, im.trials, t.run.epochs) == ("scripted", 40, 60, 100)
     assert s.world.task.push_goal == "chain"
-    assert s.sources == {"seed": "flag", "low_net": "method", "high_gamma": "method",
-                         "high_returns": "method", "initiation_sets": "method",
-                         "imitation": "method", "low_updates": "method",
-                         "curriculum": "method", "world.task.push_goal": "method"}
+    assert s.sources == {"seed": "flag", "low.net": "method", "high.gamma": "method",
+                         "high.returns": "method", "high.initiation_sets": "method",
+                         "start.imitation.teacher": "method", "low.learns": "method",
+                         "curriculum.enabled": "method", "world.task.push_goal": "method"}
     o = resolve_settings("vgpa-dagger", "smoke",
-                         '{"high_gamma": 0.95, "epochs": 3, "world": {"task": {"push_goal": '
-                         '"band"}}}', seed=0)
-    assert o.sources["epochs"] == "file" and o.sources["low_net"] == "method"
-    assert o.sources["max_steps"] == "preset" and "high_gamma" not in o.sources
+                         '{"high": {"gamma": 0.95}, "run": {"epochs": 3}, "world": {"task": '
+                         '{"push_goal": "band"}}}', seed=0)
+    assert o.sources["run.epochs"] == "file" and o.sources["low.net"] == "method"
+    assert o.sources["run.max_steps"] == "preset" and "high.gamma" not in o.sources
     assert o.world.task.push_goal == "band" and "world.task.push_goal" not in o.sources
     rows = differences(o.train.to_dict(), o.world.to_dict(), o.sources)
-    assert [r[0] for r in rows][:2] == ["n_scenarios", "epochs"]  # in the config's order
-    assert ("low_net", (256, 256, 256), "method") in rows
+    assert [r[0] for r in rows][:2] == ["run.n_scenarios", "run.validation_scenes"]
+    assert ("low.net", (256, 256, 256), "method") in rows
 
 
-def test_every_packaged_method_settings_file_belongs_to_a_method():
-    from vgpa_cli.training.methods import settings_path
+def test_every_packaged_method_file_is_a_method_and_consistent_with_itself():
+    """One file per method (`vgpa_cli/data/methods/`), each the record of the method of its
+    name: a trained method's own settings resolve without contradicting what its name stands
+    for, on every preset."""
+    from vgpa_cli.training.methods import ORDER, method_path, resolve_settings
 
-    named = {m.settings for m in METHODS.values() if m.settings}
-    files = {p.stem for p in settings_path("x").parent.glob("*.toml")}
-    assert named == files
+    files = {p.stem for p in method_path("x").parent.glob("*.toml")}
+    assert files == set(ORDER) == set(METHODS)
     for m in METHODS.values():
-        if m.settings:  # readable, and no contradiction of the switches the name forces
-            m.own_settings()
-            check_consistent(m.name, m.own_settings().train)
+        if m.kind == "trained":
+            for preset in ("smoke", "default", "paper"):
+                check_consistent(resolve_settings(m.name, preset, seed=0).train)
 
 
 @pytest.mark.parametrize("name", TRAINED_NAMES)
@@ -299,7 +310,7 @@ def test_every_trained_method_trains_on_the_smoke_preset(tmp_path, name):
     assert res.exit_code == 0, res.output
     (rec,) = Store(db).list_runs()
     assert rec.status == "FINISHED" and rec.method == name
-    assert rec.settings_from["epochs"] == "preset"
+    assert rec.settings_from["run.epochs"] == "preset"
     assert res.output.index("settings that differ") < res.output.index(f"run {rec.id}:")
     shown = CliRunner().invoke(app, ["runs", "show", str(rec.id), "--db", db]).output
     for key, source in rec.settings_from.items():

@@ -25,7 +25,7 @@ th.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def agent():
-    return build_agent(preset_config("smoke", learning_starts=0))
+    return build_agent(preset_config('smoke', low={"learning_starts": 0}))
 
 
 def test_with_the_camera_an_unseen_change_of_the_true_world_leaves_the_actors_unchanged(agent):
@@ -91,6 +91,8 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
     moved cup. Validation and evaluation reset only to the scenario's own start (its cup
     pose within the env's start jitter), with no recorded world."""
     import vgpa_cli.methods.vgpa.algorithm1 as alg
+
+    monkeypatch.setenv("VGPA_WORKERS", "1")  # the resets are watched in this process
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate
     from vgpa_cli.training.methods import controller_for_run
@@ -121,7 +123,7 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
     monkeypatch.setattr(StrawberryHarvestEnv, "reset", reset)
     monkeypatch.setattr(alg, "validate", validate)
     store = Store(f"sqlite:///{tmp_path / 'c.db'}")
-    cfg = preset_config("smoke", epochs=2, episodes_per_epoch=6, curriculum_share=1.0)
+    cfg = preset_config('smoke', run={"epochs": 2, "episodes_per_epoch": 6}, curriculum={"share": 1.0})
     rid = start_run(cfg, store, tmp_path / "runs")
     jitter = 0.005 + 1e-9
     train = [r for r in resets if r[0] == "train"]
@@ -153,7 +155,7 @@ def test_ddpg_update_clips_its_target_to_the_value_range_and_penalises_actions()
     """HER's DDPG recipe: targets clipped to [−1/(1 − γ), 0] (0/−1 rewards), an L2 penalty
     on the actions in the actor's loss. A batch whose every reward is −1 and whose critic
     target says +5 trains the critic towards 0 (the clip), never towards +5 − 1."""
-    agent = build_agent(preset_config("smoke", learning_starts=0))
+    agent = build_agent(preset_config('smoke', low={"learning_starts": 0}))
     model = agent.low[R.PUSH]
     rng = np.random.default_rng(0)
     for _ in range(2):
@@ -182,12 +184,12 @@ def test_vgpa_demo_is_its_own_method_and_learns_from_its_options_demonstrations(
     from vgpa_cli.training.runner import start_run
 
     with pytest.raises(VgpaError, match="vgpa-demo"):  # a vgpa run that learns from demos
-        method_config("vgpa", "smoke", demo=True)
+        method_config("vgpa", "smoke", start={"demonstrations": {}})
     store = Store(f"sqlite:///{tmp_path / 'd.db'}")
-    cfg = method_config("vgpa-demo", "smoke", epochs=1)
+    cfg = method_config('vgpa-demo', 'smoke', run={"epochs": 1})
     rid = start_run(cfg, store, tmp_path / "runs")
     run = store.get_run(rid)
-    assert run.method == "vgpa-demo" and run.config["demo"] is True
+    assert run.method == "vgpa-demo" and run.config["start"]["demonstrations"] is not None
     demos = np.load(f"{run.run_dir}/demos.npz")
     assert set(np.unique(demos["trial_controller"])) == {"oracle", "scripted-push"}
     extra = json.loads(store.epochs_frame([rid]).iloc[0]["extra"])
@@ -222,8 +224,8 @@ def test_domain_randomised_training_draws_each_trial_from_the_shift(monkeypatch)
     from vgpa_cli.errors import ConfigError
     from vgpa_cli.methods.vgpa.episode import validate
 
-    cfg = preset_config("smoke", randomize="fruit-size")
-    assert cfg.to_dict()["randomize"] == "fruit-size"  # the stored config says so
+    cfg = preset_config('smoke', run={"randomize": 'fruit-size'})
+    assert cfg.to_dict()["run"]["randomize"] == "fruit-size"  # the stored config says so
     agent = build_agent(cfg)
     rng = np.random.default_rng(0)
     scene = agent.train_scenes[0]
@@ -247,7 +249,7 @@ def test_domain_randomised_training_draws_each_trial_from_the_shift(monkeypatch)
     assert seen and all(shift is None and r == round(nominal, 6) for shift, r, nominal in seen)
     assert agent.env.base.shift is not None  # back on for training
     with pytest.raises(ConfigError):
-        preset_config("smoke", randomize="no-such-shift")
+        preset_config('smoke', run={"randomize": 'no-such-shift'})
 
 
 def test_a_randomised_run_is_its_own_row():
@@ -280,7 +282,7 @@ def test_episodes_under_initiation_sets_store_what_is_open_at_each_next_state():
 
     # one-step rows (the default `high_returns`), stored in order: an option starts after
     # a row that ended one
-    agent = build_agent(preset_config("smoke", learning_starts=0, initiation_sets=True))
+    agent = build_agent(preset_config('smoke', low={"learning_starts": 0}, high={"initiation_sets": True}))
     scenes = [make_scenario(obstacles=[beneath_obstacle()]), make_scenario()]
     for k in range(4):
         run_episode(agent, scenes[k % 2], vision_guided=False, epsilon=1.0,

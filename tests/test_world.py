@@ -61,7 +61,7 @@ def test_eval_of_a_run_uses_its_world_unless_told_otherwise(easy, tmp_path):
         shutil.copy(ROOT / "scenarios" / "test" / f"{sid}.json", suite)
     db = f"sqlite:///{tmp_path / 'w.db'}"
     store = Store(db)
-    cfg, world = run_settings("vgpa", "smoke", easy, epochs=1)
+    cfg, world = run_settings('vgpa', 'smoke', easy, run={"epochs": 1})
     rid = start_run(cfg, store, tmp_path / "runs", world=world)
     other = tmp_path / "other.toml"
     other.write_text("[world.task]\ncapture_distance = 0.002\n")

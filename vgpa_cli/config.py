@@ -313,7 +313,15 @@ def from_dict(cls: type[T], data: dict[str, Any], path: str = "") -> T:
         if key not in fields:
             raise ConfigError(f"config: unknown field '{where}'")
         default = getattr(cls(), key)  # type: ignore[call-arg]
-        if dataclasses.is_dataclass(default):
+        meta = fields[key].metadata
+        if "part" in meta:  # an optional part: absent (None) or a table of its fields
+            kwargs[key] = None if value is None else from_dict(meta["part"], value, where)
+        elif default is None and "kind" in meta:  # an optional value
+            if value is not None and not isinstance(value, meta["kind"]):
+                raise ConfigError(f"config: '{where}' must be a "
+                                  f"{meta['kind'].__name__}, got {value!r}")
+            kwargs[key] = value
+        elif dataclasses.is_dataclass(default):
             kwargs[key] = from_dict(type(default), value, where)
         elif isinstance(default, tuple) and "..." in str(fields[key].type):
             kwargs[key] = _coerce_variadic(value, default, where)

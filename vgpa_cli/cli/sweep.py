@@ -70,16 +70,16 @@ def sweep_command(
     if scenarios is not None:
         if not scenarios.is_dir():
             raise VgpaError(f"scenario folder not found: {scenarios}")
-        overrides["scenarios"] = str(scenarios)
+        overrides["run"] = {**overrides.get("run", {}), "scenarios": str(scenarios)}
     for key in ("seed", "method", "preset"):
         if key in overrides:
             raise VgpaError(f"config file: '{key}' is set by the sweep itself")
     url = resolve_url(db)
     store = Store(url)  # check the database (schema version) before starting anything
     jobs = plan_sweep(parse_methods(methods), parse_seeds(seeds), preset, url, runs_dir,
-                      overrides, world=file.world)
+                      overrides, world=file.world, claims=file.claims)
     configs = [(job_config(j), job_world(j)) for j in jobs]
-    total_epochs = sum(c.epochs for c, _ in configs)
+    total_epochs = sum(c.run.epochs for c, _ in configs)
     console.print(f"sweep: {len(jobs)} runs ({methods} × seeds {seeds}, preset {preset}) on "
                   f"{backend} with {workers} worker(s) → {url}")
 

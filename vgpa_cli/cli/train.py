@@ -40,9 +40,9 @@ class RichProgress:
 
     def start(self, cfg, state) -> None:
         self.bar.start()
-        self.epochs = self.bar.add_task("epochs", total=cfg.epochs, completed=state.epoch,
+        self.epochs = self.bar.add_task("epochs", total=cfg.run.epochs, completed=state.epoch,
                                         note="")
-        self.episodes = self.bar.add_task("episodes", total=cfg.episodes_per_epoch, note="")
+        self.episodes = self.bar.add_task("episodes", total=cfg.run.episodes_per_epoch, note="")
         self.wins = 0
 
     def episode(self, epoch: int, k: int, m2: int, result) -> None:
@@ -127,11 +127,11 @@ def train(
             if scenarios is not None:
                 if not scenarios.is_dir():
                     raise VgpaError(f"scenario folder not found: {scenarios}")
-                overrides["scenarios"] = str(scenarios)
+                overrides["run.scenarios"] = str(scenarios)
             settings = resolve_settings(method, preset, config, **overrides)
             cfg, world = settings.train, settings.world
-            if not Path(cfg.scenarios).is_dir():
-                raise VgpaError(f"scenario folder not found: {cfg.scenarios} "
+            if not Path(cfg.run.scenarios).is_dir():
+                raise VgpaError(f"scenario folder not found: {cfg.run.scenarios} "
                                 "(run `vgpa scenarios gen` first)")
             run_id = create_run(cfg, store, runs_dir, world, settings.sources)
             print_settings(differences(cfg.to_dict(), world.to_dict(), settings.sources),

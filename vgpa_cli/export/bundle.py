@@ -83,7 +83,7 @@ def export_policy(policy: TrainedPolicy, out: Path, check_inputs: int = CHECK_IN
     out = Path(out)
     paths = N.export_networks(controller, out)
     check = N.compare(controller, paths, n=check_inputs,
-                      task=policy.world.task if policy.config.get("initiation_sets") else None)
+                      task=policy.world.task if policy.settings.high.initiation_sets else None)
     if not check.ok:
         raise VgpaError(f"{policy.what}: {check.failure()} (no interface.json written)")
     doc = I.build_interface(policy, check, _versions())

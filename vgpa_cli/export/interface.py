@@ -104,8 +104,8 @@ def build_interface(policy: TrainedPolicy, check: N.Comparison,
                     versions: dict[str, str]) -> dict[str, Any]:
     """The interface document of `policy`'s export (`check`: onnxruntime against torch on
     the check inputs, `networks.compare`; `versions`: of the libraries used)."""
-    world, task, cfg = policy.world, policy.world.task, policy.config
-    caps = {R.PUSH: int(cfg["push_cap"]), R.GRASP: int(cfg["grasp_cap"])}
+    world, task, cfg = policy.world, policy.world.task, policy.settings
+    caps = {R.PUSH: cfg.low.push_cap, R.GRASP: cfg.low.grasp_cap}
     return {
         "format": FORMAT,
         "version": VERSION,
@@ -125,8 +125,7 @@ def build_interface(policy: TrainedPolicy, check: N.Comparison,
         "goal": _goal(task),
         "action": _action(world),
         "networks": _networks(),
-        "high_level": _high_level(task, bool(cfg.get("initiation_sets", False)),
-                                  str(cfg.get("push_initiation", "way"))),
+        "high_level": _high_level(task, cfg.high.initiation_sets, cfg.high.push_initiation),
         "options": [_option(o, task, caps[o]) for o in (R.PUSH, R.GRASP)],
         "perception": _perception(task),
         "verification": {**check.to_dict(), "versions": versions,

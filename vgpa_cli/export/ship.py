@@ -153,7 +153,8 @@ def ship_policy(policy: TrainedPolicy, dest: Path, figures: dict[str, Any] | Non
         written.append(target)
     meta = {**policy.meta, "method": policy.method, "figures": figures or {},
             **({"test_row": row} if row is not None else {})}
-    config = {**policy.config, "scenarios": portable_path(policy.config.get("scenarios", ""))}
+    settings = policy.settings
+    config = settings.replace(run={"scenarios": portable_path(settings.run.scenarios)}).to_dict()
     for name, doc in ((CONFIG_FILE, config), (WORLD_FILE, policy.world.to_dict()),
                       (META_FILE, meta)):
         (dest / name).write_text(json.dumps(doc, indent=2, ensure_ascii=False) + "\n")

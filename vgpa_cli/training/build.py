@@ -53,14 +53,14 @@ def validation_scenarios(cfg: TrainConfig, train: list[Scenario]) -> tuple[list[
     the first `validation_scenes` of the validation split, interleaved over the levels, or
     of the training scenes for a suite without a split. A validation split that shares a
     scene with the training scenes is refused."""
-    folder = Path(cfg.val_scenarios) if cfg.val_scenarios else Path(cfg.scenarios).parent / "val"
-    if not cfg.val_scenarios and not folder.is_dir():
-        return train[: cfg.validation_scenes], "train"
-    val = pick_scenarios(folder, cfg.validation_scenes)
+    folder = Path(cfg.run.val_scenarios) if cfg.run.val_scenarios else Path(cfg.run.scenarios).parent / "val"
+    if not cfg.run.val_scenarios and not folder.is_dir():
+        return train[: cfg.run.validation_scenes], "train"
+    val = pick_scenarios(folder, cfg.run.validation_scenes)
     shared = {scene_hash(s) for s in val} & {scene_hash(s) for s in train}
     if shared:
         raise VgpaError(f"{folder}: the validation split shares {len(shared)} scenes with "
-                        f"the training scenes ({cfg.scenarios}); they must be disjoint")
+                        f"the training scenes ({cfg.run.scenarios}); they must be disjoint")
     return val, str(folder)
 
 
@@ -70,11 +70,11 @@ def make_harvest_env(cfg: TrainConfig, scenes: list[Scenario], world: WorldConfi
     trial length, and its domain randomisation (`cfg.randomize`, drawn per trial from the
     trial's reset seed)."""
     return StrawberryHarvestEnv(scenarios=scenes, world_config=world or WorldConfig(),
-                                observer=observer or make_training_observer(cfg.observer),
-                                max_steps=cfg.max_steps, shift=cfg.randomize or None)
+                                observer=observer or make_training_observer(cfg.run.observer),
+                                max_steps=cfg.run.max_steps, shift=cfg.run.randomize or None)
 
 
 def make_option_env(cfg: TrainConfig, scenes: list[Scenario], observer=None,
                     world: WorldConfig | None = None) -> OptionEnv:
-    return OptionEnv(make_harvest_env(cfg, scenes, world, observer), push_cap=cfg.push_cap,
-                     grasp_cap=cfg.grasp_cap)
+    return OptionEnv(make_harvest_env(cfg, scenes, world, observer), push_cap=cfg.low.push_cap,
+                     grasp_cap=cfg.low.grasp_cap)

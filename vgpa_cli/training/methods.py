@@ -1,27 +1,26 @@
 """Every method vgpa can train or evaluate, one record each: the method registry.
 
-A `Method` is the whole identity of a Table I row's method: how it trains (its loop, a
-`training.contract.TrainFunction`), how a trained run becomes an evaluation controller (its
-loader), the config switches the name stands for (`forces`), and whether it is privileged
-(it sees what a robot cannot: the `oracle`'s true state and planning in a copy of the
-world). Baselines are methods too: nothing to train, a factory instead of a loader.
+A method is one packaged file, `vgpa_cli/data/methods/<name>.toml`. Its `[method]` table is
+who the method is — its training loop and loader (dotted `module:function`, imported only
+when used, so the registry reads without torch), whether it is guided by vision and how it
+explores, how its low level starts (`start`: `scratch`, `demonstrations`, `imitation`,
+`imitation+finetune`, with the `hook` that does it), what else its name stands for
+(`stands_for`: dotted settings a config may not set otherwise), whether it is privileged.
+Its `[train]` (parts) and `[world]` tables are the settings its reported Table I row was
+trained with. Baselines are methods too: nothing to train, a factory instead of a loader.
 
-A method also carries its own settings (`settings`): the TrainConfig and WorldConfig fields
-its reported Table I row was trained with, a packaged file `vgpa_cli/data/methods/<name>.toml`
-in `--config`'s format. A run's settings are resolved in layers (`resolve_settings`): the
-plain defaults, the preset, the method's settings, the `--config` file, the command's flags,
-and last the switches the name stands for — so `vgpa train --method M` alone trains row M, and
-each setting that differs from the defaults is known with the layer it came from.
-
-A config that contradicts its method — `--method vgpa` with `paes = false` — is refused
-(`method_config`, one line naming the method that config really is), so a stored run's
-`method` always says what it trained (DESIGN §6). Code is referred to by dotted name and
-imported only when used, so the registry can be read (CLI choices, Table I labels) without
-loading torch, and a baseline added to `teachers.baselines.BASELINES` needs only its record here.
+A run's settings resolve in layers (`resolve_settings`): the plain defaults, the preset, the
+method's settings, the `--config` file, the command's flags — so `vgpa train --method M`
+alone trains row M, and each setting that differs from the defaults is known with the layer
+it came from. A config that contradicts its method (`--method vgpa-dagger` with
+`start.finetune.arm = "ibrl"`, or an old file's `paes = false` under `--method vgpa`) is
+refused in one line naming the method that config really is, so a stored run's method
+always says what it trained (DESIGN §6).
 """
 
 from __future__ import annotations
 
+import tomllib
 from dataclasses import dataclass, field
 from importlib import import_module, resources
 from pathlib import Path
@@ -37,6 +36,12 @@ if TYPE_CHECKING:
 TRAINED, BASELINE = "trained", "baseline"
 LAYERS = ("preset", "method", "file", "flag")
 """Where a run's setting can come from, lowest first (`resolve_settings`)."""
+ORDER = ("vgpa", "no-vg", "no-paes", "vgpa-demo", "vgpa-dagger", "vgpa-ibrl", "vgpa-dagger-ft",
+         "hac", "flat", "direct", "scripted-push", "oracle")
+"""The methods, in the order tables and help list them (each a packaged file)."""
+START_KINDS = ("scratch", "demonstrations", "imitation", "imitation+finetune")
+PRETRAINED = "vgpa_cli.methods.vgpa.pretrained:load_pretrained"
+"""The shipped policy's loader (`vgpa eval --pretrained`)."""
 
 
 @dataclass(frozen=True)
@@ -45,38 +50,36 @@ class Method:
     kind: str
     """`trained` (vgpa train --method) or `baseline` (vgpa eval --baseline)."""
     summary: str
-    train: str = ""
+    loop: str = ""
     """Dotted `module:function` of its training loop (trained methods)."""
     loader: str = ""
     """Dotted `module:function` turning a run record into an evaluation controller."""
-    forces: dict[str, Any] = field(default_factory=dict)
-    """TrainConfig fields the name stands for; a config may not set them otherwise."""
+    vision_guidance: bool = False
+    """D of each epoch's episodes take their options from perception (Eq. 3)."""
+    exploration: str = "gaussian"
+    """`paes` (Eqs. 4–6) or `gaussian` (the policy plus N(0, low.gaussian_sigma²))."""
+    start: str = "scratch"
+    """How its low level starts (`START_KINDS`)."""
+    hook: str = ""
+    """Dotted `module:object`: the `training.contract.LowLevelStart` that starts it."""
+    stands_for: dict[str, Any] = field(default_factory=dict)
+    """Dotted settings its name fixes (`start.imitation.teacher`, `low.learns`, …)."""
     privileged: bool = False
     """Sees what a robot cannot (Table I labels its rows so)."""
-    settings: str = ""
-    """Its own settings: the stem of `vgpa_cli/data/methods/<settings>.toml`, the fields its
-    reported row was trained with (budgets stay the preset's); empty: the plain defaults."""
-    start: str = ""
-    """Dotted `module:object` of how its low level starts, when not from scratch (a
-    `training.contract.LowLevelStart`, handed to its loop)."""
-
-    def low_level_start(self):
-        """The method's `LowLevelStart` (None: its loop's own start)."""
-        return _resolve(self.start) if self.start else None
-
-    def own_settings(self) -> ConfigFile:
-        """The method's settings file, read as a `--config` file is (empty: none)."""
-        from vgpa_cli.training.config import ConfigFile, read_config
-
-        if not self.settings:
-            return ConfigFile()
-        return read_config(settings_path(self.settings))
+    train: dict[str, Any] = field(default_factory=dict)
+    """Its own settings (parts), layered on the preset."""
+    world: dict[str, Any] = field(default_factory=dict)
+    """Its own world settings."""
 
     def train_function(self):
         if self.kind != TRAINED:
             raise VgpaError(f"'{self.name}' is a baseline: nothing to train "
                             f"(vgpa eval --baseline {self.name})")
-        return _resolve(self.train)
+        return _resolve(self.loop)
+
+    def low_level_start(self):
+        """The method's `LowLevelStart` (None: its loop's own start)."""
+        return _resolve(self.hook) if self.hook else None
 
     def controller(self, record: Any = None):
         """A fresh evaluation controller: a baseline's, or a trained run's (`record`)."""
@@ -89,64 +92,23 @@ class Method:
         """The name as Table I shows it."""
         return f"{self.name} (privileged)" if self.privileged else self.name
 
+    @property
+    def paes(self) -> bool:
+        return self.exploration == "paes"
 
-_VGPA_TRAIN = "vgpa_cli.methods.vgpa.algorithm1:train_vgpa"
-_IMITATION = "vgpa_cli.methods.imitation.start:START"
-PRETRAINED = "vgpa_cli.methods.vgpa.pretrained:load_pretrained"
-"""The shipped policy's loader (`vgpa eval --pretrained`)."""
-_VGPA_LOAD = "vgpa_cli.methods.vgpa.loaders:load_vgpa_controller"
-_PLAIN = {"vision_guidance": False, "paes": False, "demo": False, "imitation": ""}
 
-METHODS: dict[str, Method] = {m.name: m for m in (
-    Method("vgpa", TRAINED, "VGPA: DIOL high level, DDPG+HER low level with PAES, vision "
-           "guidance (Algorithm 1)", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": False, "imitation": ""}),
-    Method("no-vg", TRAINED, "VGPA without vision guidance (ablation)", _VGPA_TRAIN,
-           _VGPA_LOAD,
-           {"vision_guidance": False, "paes": True, "demo": False, "imitation": ""}),
-    Method("no-paes", TRAINED, "VGPA without PAES: plain Gaussian exploration (ablation)",
-           _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": False, "demo": False, "imitation": ""}),
-    Method("vgpa-demo", TRAINED, "VGPA plus demonstrations (the oracle's and the scripted "
-           "push's) in the low level's batches, with a Q-filtered behaviour-cloning loss "
-           "(Nair et al. 2018): a named extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": True, "imitation": ""},
-           start=_IMITATION),
-    Method("vgpa-dagger", TRAINED, "VGPA's high level (DIOL, vision guidance; Algorithm 1) "
-           "over a low level learnt by DAgger from the reactive scripted push and swallow "
-           "(Ross et al. 2011), the push's sub-goal the grasp's initiation set: a named "
-           "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": False, "curriculum": False, "teacher": "scripted",
-            "push_finetune": ""}, settings="vgpa-dagger", start=_IMITATION),
-    Method("vgpa-ibrl", TRAINED, "vgpa-dagger whose DAgger push is fine-tuned by reward "
-           "before the grasp learns after it, IBRL-style (Hu et al. 2024: the frozen "
-           "imitation actor and the RL actor both propose, the critic picks, in acting and "
-           "in the target; the actor anchored to its start), the RL actor kept: a named "
-           "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": False, "curriculum": False, "teacher": "scripted",
-            "push_finetune": "ibrl"}, settings="vgpa-dagger", start=_IMITATION),
-    Method("vgpa-dagger-ft", TRAINED, "vgpa-dagger whose DAgger low level Algorithm 1 goes "
-           "on training by DDPG + HER with the expert's transitions in every batch and a "
-           "Q-filtered BC loss (DDPGfD: Vecerik et al. 2017, Nair et al. 2018): a named "
-           "extension, never `vgpa`", _VGPA_TRAIN, _VGPA_LOAD,
-           {"vision_guidance": True, "paes": True, "demo": False, "imitation": "dagger",
-            "low_updates": True, "curriculum": False, "teacher": "scripted",
-            "push_finetune": ""}, settings="vgpa-dagger", start=_IMITATION),
-    Method("hac", TRAINED, "two-level Hierarchical Actor-Critic (Levy et al.)",
-           "vgpa_cli.methods.hac.loop:train_hac", "vgpa_cli.methods.hac.agent:load_hac_controller",
-           _PLAIN),
-    Method("flat", TRAINED, "one DDPG+HER policy for the whole harvest",
-           "vgpa_cli.methods.flat.loop:train_flat", "vgpa_cli.methods.flat.agent:load_flat_controller",
-           _PLAIN),
-    Method("direct", BASELINE, "scripted direct picking: beneath the target, rise, swallow"),
-    Method("scripted-push", BASELINE, "scripted linear push of each ROI obstacle, then the "
-           "swallow"),
-    Method("oracle", BASELINE, "privileged planner: true state, plans searched in a copy of "
-           "the world — the suite's ceiling, never a robot's method", privileged=True),
-)}
+def method_path(name: str) -> Path:
+    """The packaged file of method `name`."""
+    return Path(str(resources.files("vgpa_cli"))) / "data" / "methods" / f"{name}.toml"
 
+
+def _read(name: str) -> Method:
+    doc = tomllib.loads(method_path(name).read_text(encoding="utf-8"))
+    head = dict(doc.get("method", {}))
+    return Method(name=name, train=doc.get("train", {}), world=doc.get("world", {}), **head)
+
+
+METHODS: dict[str, Method] = {name: _read(name) for name in ORDER}
 TRAINED_NAMES = tuple(n for n, m in METHODS.items() if m.kind == TRAINED)
 BASELINE_NAMES = tuple(n for n, m in METHODS.items() if m.kind == BASELINE)
 PRIVILEGED = frozenset(n for n, m in METHODS.items() if m.privileged)
@@ -168,22 +130,68 @@ def is_privileged(name: str) -> bool:
     return name.split("[", 1)[0].split(" ", 1)[0] in PRIVILEGED
 
 
-def method_of(config: dict[str, Any]) -> str | None:
-    """The trained method whose forced switches a config's values match, among those with
-    the config's training loop; None when no record fits (used in error messages)."""
-    loop = METHODS[config["method"]].train if config.get("method") in METHODS else _VGPA_TRAIN
+# ---------------------------------------------------------------------------- what a name stands for
+def start_kind(cfg: TrainConfig) -> str:
+    """How a config's low level starts, as a method's `start` names it."""
+    s = cfg.start
+    parts = [] if s is None else [p for p in ("demonstrations", "imitation", "finetune")
+                                  if getattr(s, p) is not None]
+    return "+".join(parts) or "scratch"
+
+
+def setting(cfg: TrainConfig, dotted: str) -> Any:
+    """A config's setting by its dotted name (None where a part of `start` is absent)."""
+    value: Any = cfg
+    for name in dotted.split("."):
+        value = getattr(value, name, None) if value is not None else None
+    return value
+
+
+def identity(m: Method, cfg: TrainConfig) -> dict[str, Any]:
+    """What of `cfg` method `m`'s name stands for, as `cfg` has it."""
+    return {"start": start_kind(cfg), **{k: setting(cfg, k) for k in m.stands_for}}
+
+
+def method_of(cfg: TrainConfig, claims: dict[str, Any] | None = None) -> str | None:
+    """The trained method, of `cfg`'s loop, whose name stands for what `cfg` (and an old
+    file's identity `claims`: `vision_guidance`, `paes`) is; None when none does."""
+    claims = claims or {}
+    loop = METHODS[cfg.method].loop if cfg.method in METHODS else ""
     for m in METHODS.values():
-        if m.kind == TRAINED and m.train == loop and all(
-                config.get(k) == v for k, v in m.forces.items()):
+        if (m.kind == TRAINED and m.loop == loop
+                and all(_same(identity(m, cfg)[k], v) for k, v in _stands(m).items())
+                and claims.get("vision_guidance", m.vision_guidance) == m.vision_guidance
+                and claims.get("paes", m.paes) == m.paes):
             return m.name
     return None
 
 
-def settings_path(stem: str) -> Path:
-    """The packaged settings file `stem` (`Method.settings`)."""
-    return Path(str(resources.files("vgpa_cli"))) / "data" / "methods" / f"{stem}.toml"
+def _stands(m: Method) -> dict[str, Any]:
+    return {"start": m.start, **m.stands_for}
 
 
+def check_consistent(cfg: TrainConfig, claims: dict[str, Any] | None = None) -> None:
+    """Refuse a resolved config that contradicts its method: the run would be stored as
+    `cfg.method` while training something else. What a file cannot say — that its start's
+    kind, its `stands_for` settings and an old file's identity claims are the name's."""
+    m = method(cfg.method, TRAINED)
+    claims = claims or {}
+    have = identity(m, cfg)
+    clash = {k: have[k] for k, v in _stands(m).items() if not _same(have[k], v)}
+    clash |= {k: v for k, v in claims.items()
+              if k in ("vision_guidance", "paes") and v != getattr(m, k)}
+    if not clash:
+        return
+    said = ", ".join(f"{k} = {_toml(v)}" for k, v in sorted(clash.items()))
+    really = method_of(cfg, claims)
+    hint = (f": that is method '{really}' (--method {really})" if really else
+            ": no registered method trains that")
+    means = ", ".join(f"{k} = {_toml(v)}" for k, v in sorted(
+        {**_stands(m), "vision_guidance": m.vision_guidance, "paes": m.paes}.items()))
+    raise VgpaError(f"method '{m.name}' stands for {means}, but the config has {said}{hint}")
+
+
+# ---------------------------------------------------------------------------- settings in layers
 @dataclass(frozen=True)
 class RunSettings:
     """A new run's resolved settings and where each one that is not a plain default came
@@ -192,46 +200,61 @@ class RunSettings:
     train: TrainConfig
     world: WorldConfig
     sources: dict[str, str]
-    """Setting → layer (`LAYERS`) for every TrainConfig field (but `method` and `preset`)
-    and every world field (`world.task.push_goal`) whose value differs from the plain
-    defaults: the last layer that changed it."""
+    """Setting → layer (`LAYERS`) for every TrainConfig setting (dotted: `low.net`, but not
+    `method` and `preset`) and world field (`world.task.push_goal`) whose value differs from
+    the plain defaults: the last layer that changed it."""
 
 
 def resolve_settings(name: str, preset: str, config: str | Path | ConfigFile | None = None,
                      **flags: Any) -> RunSettings:
     """The settings of a new run of method `name` (module doc): the plain defaults, then
     preset `preset`, the method's own settings, the config file (a path, inline JSON or a
-    read `ConfigFile`), `flags` (the command's --seed, --scenarios), and last the switches
-    the method forces — after refusing any given field that contradicts them. A layer that
-    restates the value below it does not become its source, so a config file repeating the
-    method's settings resolves, and reports, exactly as the bare method."""
+    read `ConfigFile`), `flags` (the command's --seed, --scenarios as `run.scenarios`); then
+    refuse a result that contradicts the method. A layer that restates the value below it
+    does not become its source, so a config file repeating the method's settings resolves,
+    and reports, exactly as the bare method. A preset's budgets of a part of `start` apply
+    where the method's start has that part."""
     from vgpa_cli.config import WorldConfig, flatten, unflatten
     from vgpa_cli.training.config import (
-        PRESETS, ConfigFile, TrainConfig, preset_config, read_config, resolve_world,
+        ConfigFile,
+        TrainConfig,
+        preset_config,
+        preset_overrides,
+        read_config,
+        resolve_world,
     )
 
     m = method(name, TRAINED)
-    if preset not in PRESETS:
-        preset_config(preset)  # the one-line error naming the presets
     file = config if isinstance(config, ConfigFile) else read_config(config)
-    own = m.own_settings()
-    check_consistent(name, {**own.train, **file.train, **flags})
-    train, sources = _layered(flatten(TrainConfig().to_dict()), [
-        ("preset", {**PRESETS[preset], "preset": preset}), ("method", own.train),
-        ("file", file.train), ("flag", flags), ("method", {"method": name, **m.forces})])
+    if "method" in file.train and file.train["method"] != name:
+        raise VgpaError(f"the config says method '{file.train['method']}' but --method is "
+                        f"'{name}'")
+    budgets = preset_overrides(preset)
+    start_budgets = _flat({"start": budgets.pop("start", {})})
+    layers = [("preset", {**_flat(budgets), "preset": preset}), ("method", _flat(m.train)),
+              ("file", _flat(file.train)), ("flag", _flat(unflatten(flags)))]
+    owned = {k.split(".")[1] for _, fields in layers for k in fields if k.startswith("start.")}
+    layers[0][1].update({k: v for k, v in start_budgets.items() if owned and k != "start" and (
+        len(k.split(".")) < 3 or k.split(".")[1] in owned)})
+    base = flatten({k: v for k, v in TrainConfig().to_dict().items() if k != "start"})
+    train, sources = _layered(base, layers + [("method", {"method": name})])
     world, world_sources = _layered(flatten(WorldConfig().to_dict()), [
-        ("method", flatten(own.world)), ("file", flatten(file.world))])
-    cfg = preset_config(preset, **{k: v for k, v in train.items() if k != "preset"})
+        ("method", flatten(m.world)), ("file", flatten(file.world))])
+    nested = unflatten({k: v for k, v in train.items() if k != "preset"})
+    cfg = preset_config(preset, **nested)
+    check_consistent(cfg, file.claims)
     resolved_world = resolve_world(unflatten({k: world[k] for k in world_sources}))
     sources.pop("method", None)
     sources.pop("preset", None)
+    sources = {k: v for k, v in sources.items() if train.get(k) != {}}  # a part's presence
+    # is what the method's name stands for (`start`), not a setting of its own
     return RunSettings(cfg, resolved_world,
                        {**sources, **{f"world.{k}": v for k, v in world_sources.items()}})
 
 
 def method_config(name: str, preset: str, **explicit: Any) -> TrainConfig:
-    """The resolved `TrainConfig` of a run of method `name` with `explicit` fields (a config
-    file's, --seed, --scenarios) on its settings (`resolve_settings`)."""
+    """The resolved `TrainConfig` of a run of method `name` with `explicit` settings (parts
+    as dicts, `seed`) on its own (`resolve_settings`)."""
     from vgpa_cli.training.config import ConfigFile
 
     return resolve_settings(name, preset, ConfigFile(train=explicit)).train
@@ -239,8 +262,8 @@ def method_config(name: str, preset: str, **explicit: Any) -> TrainConfig:
 
 def run_settings(name: str, preset: str, config: str | Path | None = None,
                  **overrides: Any) -> tuple[TrainConfig, WorldConfig]:
-    """(TrainConfig, WorldConfig) of a new run: `resolve_settings` of the config file's
-    fields and `overrides` (the CLI's --seed, --scenarios)."""
+    """(TrainConfig, WorldConfig) of a new run: `resolve_settings` of the config file and
+    `overrides` (the CLI's --seed, and `run.scenarios` for --scenarios)."""
     s = resolve_settings(name, preset, config, **overrides)
     return s.train, s.world
 
@@ -248,22 +271,39 @@ def run_settings(name: str, preset: str, config: str | Path | None = None,
 def differences(config: dict[str, Any], world: dict[str, Any] | None,
                 sources: dict[str, str] | None = None) -> list[tuple[str, Any, str]]:
     """(setting, value, source) of every setting of a (stored) config and world that differs
-    from the plain defaults, in field order; the source from `sources` ("–": not recorded,
-    a run stored before its sources were)."""
+    from the plain defaults, in field order, by today's dotted names (a run stored before the
+    parts is read through `training.migrate`); the source from `sources` ("–": not
+    recorded)."""
     from vgpa_cli.config import WorldConfig, flatten
-    from vgpa_cli.training.config import TrainConfig
+    from vgpa_cli.training.config import TrainConfig, config_from_dict
+    from vgpa_cli.training.migrate import new_name
 
-    sources = sources or {}
+    sources = {new_name(k) if not k.startswith("world.") else k: v
+               for k, v in (sources or {}).items()}
     rows = []
-    for prefix, values, plain in (("", config, TrainConfig().to_dict()),
-                                  ("world.", world or {}, WorldConfig().to_dict())):
-        values, plain = flatten(values), flatten(plain)
-        for k in [*(k for k in plain if k in values), *(k for k in values if k not in plain)]:
+    values = flatten(config_from_dict(config).to_dict())
+    plain = flatten(TrainConfig().to_dict())
+    for prefix, have, default in (("", values, plain),
+                                  ("world.", flatten(world or {}),
+                                   flatten(WorldConfig().to_dict()))):
+        for k in [*(k for k in default if k in have), *(k for k in have if k not in default)]:
             if (k in ("method", "preset") and not prefix) or (
-                    k in plain and _same(values[k], plain[k])):
+                    k in default and _same(have[k], default[k])):
                 continue
-            rows.append((prefix + k, values[k], sources.get(prefix + k, "–")))
+            rows.append((prefix + k, have[k], sources.get(prefix + k, "–")))
     return rows
+
+
+def _flat(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """`config.flatten`, keeping an empty table as a value: `[start.demonstrations]` with no
+    fields still says the part is there."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
 
 
 def _layered(base: dict[str, Any], layers: list[tuple[str, dict[str, Any]]]
@@ -286,29 +326,10 @@ def _same(a: Any, b: Any) -> bool:
     return plain(a) == plain(b)
 
 
-def check_consistent(name: str, explicit: dict[str, Any]) -> None:
-    """Refuse explicitly given TrainConfig fields that contradict method `name`: the run
-    would be stored as `name` while training something else."""
-    m = method(name, TRAINED)
-    if "method" in explicit and explicit["method"] != name:
-        raise VgpaError(f"the config says method '{explicit['method']}' but --method is "
-                        f"'{name}'")
-    clash = {k: v for k, v in explicit.items() if k in m.forces and v != m.forces[k]}
-    if clash:
-        said = ", ".join(f"{k} = {_toml(v)}" for k, v in sorted(clash.items()))
-        really = method_of({**m.forces, **clash, "method": name})
-        hint = (f": that is method '{really}' (--method {really})" if really else
-                ": no registered method trains that")
-        means = ", ".join(f"{k} = {_toml(v)}" for k, v in sorted(m.forces.items()))
-        raise VgpaError(f"method '{name}' stands for {means}, but the config sets "
-                        f"{said}{hint}")
-
-
+# ---------------------------------------------------------------------------- runs
 def run_label(record: Any) -> str:
     """How a trained run's evaluations are named: its method, with `[randomize NAME]` when it
-    trained under domain randomisation — another training regime, never pooled with the
-    method's plain seeds (Table I and the robustness table key rows by this name; the
-    method's record and privilege follow the part before the bracket)."""
+    trained under domain randomisation (`db.records.regime_label`)."""
     return regime_label(record.method, record.config)
 
 

@@ -19,14 +19,15 @@ from pathlib import Path
 from typing import Any
 
 from vgpa_cli.config import WorldConfig
-from vgpa_cli.db.store import Store
 from vgpa_cli.db.records import RunRecord
+from vgpa_cli.db.store import Store
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.training import methods
 from vgpa_cli.training.build import pick_scenarios
 from vgpa_cli.training.checkpoint import saved_epoch
 from vgpa_cli.training.config import TrainConfig, config_from_dict, resolve_world
 from vgpa_cli.training.contract import EpisodeResult, Hooks, LoopState, Progress
+from vgpa_cli.training.migrate import claims_of
 
 
 @dataclass
@@ -78,7 +79,7 @@ def create_run(cfg: TrainConfig, store: Store, runs_dir: Path = Path("runs"),
     id. Refuses, before writing anything, a method that contradicts its config and a
     training suite holding held-out test scenarios."""
     _check_trainable(cfg)
-    pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios)
     world = world or WorldConfig()
     name = run_name(cfg)
     run_dir = Path(runs_dir) / name
@@ -105,7 +106,7 @@ def resume_run(run_id: int, store: Store, progress: Progress | None = None,
     rec = store.get_run(run_id)
     if rec.status == "FINISHED":
         raise VgpaError(f"run {run_id} has finished ({rec.epochs_done} epochs): nothing to resume")
-    _check_trainable(config_from_dict(rec.config), f"run {run_id}: ")
+    _check_trainable(config_from_dict(rec.config), f"run {run_id}: ", claims_of(rec.config))
     store.delete_after(run_id, saved_epoch(Path(rec.run_dir)))
     store.set_status(run_id, "RUNNING")
     _execute(store.get_run(run_id), store, progress, hooks, resume=True)
@@ -118,11 +119,12 @@ def run_world(rec: RunRecord) -> WorldConfig:
     return resolve_world(rec.world_config)
 
 
-def _check_trainable(cfg: TrainConfig, where: str = "") -> None:
-    """The config's method is a trained method and its switches are the method's own."""
+def _check_trainable(cfg: TrainConfig, where: str = "",
+                     claims: dict[str, Any] | None = None) -> None:
+    """The config's method is a trained method and the config (with what an old stored
+    config claimed of it: `training.migrate`) is what its name stands for."""
     try:
-        methods.check_consistent(cfg.method, {k: getattr(cfg, k)
-                                              for k in methods.method(cfg.method).forces})
+        methods.check_consistent(cfg, claims)
     except VgpaError as e:
         raise VgpaError(f"{where}{e}") from None
 

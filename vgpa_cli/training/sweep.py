@@ -99,25 +99,28 @@ def parse_methods(text: str) -> list[str]:
 
 def plan_sweep(methods: Sequence[str], seeds: Sequence[int], preset: str, db_url: str,
                runs_dir: str | Path = "runs", overrides: dict[str, Any] | None = None,
-               world: dict[str, Any] | None = None) -> list[SweepJob]:
+               world: dict[str, Any] | None = None,
+               claims: dict[str, Any] | None = None) -> list[SweepJob]:
     """The jobs of a sweep, seeds outermost, so an interrupted sweep has every method at the
     first seeds rather than every seed of the first method. Paths are made absolute: a worker
     may start in another directory (Ray). A bad override, a config contradicting a method,
     a missing folder or one holding test scenarios fails here, once, before any job."""
     from vgpa_cli.training.build import pick_scenarios
-    from vgpa_cli.training.config import resolve_world
-    from vgpa_cli.training.methods import method_config
-    overrides = dict(overrides or {})
-    if "scenarios" in overrides:
-        overrides["scenarios"] = str(Path(overrides["scenarios"]).resolve())
-    cfgs = [method_config(m, preset, **overrides) for m in methods]
+    from vgpa_cli.training.config import ConfigFile, resolve_world
+    from vgpa_cli.training.methods import resolve_settings
+    overrides = {k: dict(v) if isinstance(v, dict) else v for k, v in (overrides or {}).items()}
+    run = overrides.setdefault("run", {})
+    if "scenarios" in run:
+        run["scenarios"] = str(Path(run["scenarios"]).resolve())
+    cfgs = [resolve_settings(m, preset, ConfigFile(train=overrides, claims=claims or {})).train
+            for m in methods]
     resolve_world(world)
-    folder = cfgs[0].scenarios if cfgs else overrides.get("scenarios", "scenarios/train")
+    folder = cfgs[0].run.scenarios if cfgs else run.get("scenarios", "scenarios/train")
     if not Path(folder).is_dir():
         raise VgpaError(f"scenario folder not found: {folder} "
                         "(run `vgpa scenarios gen` first)")
     pick_scenarios(folder, 1)
-    overrides.setdefault("scenarios", str(Path(folder).resolve()))
+    run.setdefault("scenarios", str(Path(folder).resolve()))
     url = absolute_sqlite(db_url)
     return [SweepJob(m, int(s), preset, url, str(Path(runs_dir).resolve()), overrides,
                      dict(world or {}))
@@ -156,12 +159,18 @@ def find_existing(store, cfg, world=None) -> Any | None:
     existed, so adding a knob does not orphan every stored run of a sweep. The same holds for
     the world, and a run stored before worlds were (schema 1) trained in the default one."""
     from vgpa_cli.config import WorldConfig
-    from vgpa_cli.training.config import TrainConfig
+    from vgpa_cli.training.config import config_from_dict
 
     def plain(d: dict) -> dict:
         return json.loads(json.dumps(d, default=str))
 
-    wanted, defaults = plain(cfg.to_dict()), plain(TrainConfig().to_dict())
+    def stored(config: dict) -> dict | None:  # either layout; a field it lacks: the default
+        try:
+            return plain(config_from_dict(config).to_dict())
+        except VgpaError:
+            return None
+
+    wanted = plain(cfg.to_dict())
     wanted_world = plain((world or WorldConfig()).to_dict())
 
     def same_world(stored: dict | None) -> bool:
@@ -171,7 +180,7 @@ def find_existing(store, cfg, world=None) -> Any | None:
             return False
 
     same = [r for r in store.list_runs() if r.method == cfg.method and r.preset == cfg.preset
-            and r.seed == cfg.seed and {**defaults, **r.config} == wanted
+            and r.seed == cfg.seed and stored(r.config) == wanted
             and same_world(r.world_config)]
     return same[-1] if same else None
 

@@ -58,15 +58,15 @@ class FlatAgent:
 
 
 def build_flat_agent(cfg: TrainConfig, world: WorldConfig | None = None) -> FlatAgent:
-    th.set_num_threads(cfg.torch_threads)
-    scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    th.set_num_threads(cfg.run.torch_threads)
+    scenes = pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios)
     env = make_harvest_env(cfg, scenes, world)
     env.reset(seed=cfg.seed)
     model, vec_env = build_flat(
-        env, lr=cfg.low_lr, buffer_size=cfg.low_buffer_size,
-        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
-        gamma=cfg.low_gamma, net=tuple(cfg.low_net), n_sampled_goal=cfg.n_sampled_goal,
-        sigma=cfg.plain_sigma, seed=cfg.seed)
+        env, lr=cfg.low.lr, buffer_size=cfg.low.buffer_size,
+        learning_starts=cfg.low.learning_starts, batch_size=cfg.low.batch_size, tau=cfg.low.tau,
+        gamma=cfg.low.gamma, net=tuple(cfg.low.net), n_sampled_goal=cfg.low.n_sampled_goal,
+        sigma=cfg.low.gaussian_sigma, seed=cfg.seed)
     return FlatAgent(cfg, env, vec_env, model, scenes, validation_scenarios(cfg, scenes)[0])
 
 
@@ -78,7 +78,7 @@ def run_flat_episode(agent: FlatAgent, scenario: Scenario, seed: int) -> tuple[i
     obs, info = env.reset(seed=seed, options={"scenario": scenario})
     steps, reached = 0, False
     while True:
-        action, buffer_action = sb3.behaviour_action(model, obs, cfg.learning_starts)
+        action, buffer_action = sb3.behaviour_action(model, obs, cfg.low.learning_starts)
         next_obs, reward, term, trunc, info = env.step(action)
         steps += 1
         reached |= reward == 0.0
@@ -127,22 +127,22 @@ def train_flat(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
         state, rng = load_checkpoint(run_dir, agent.env.np_random, agent.load_parts)
     if progress:
         progress.start(cfg, state)
-    for epoch in range(state.epoch + 1, cfg.epochs + 1):
+    for epoch in range(state.epoch + 1, cfg.run.epochs + 1):
         t_epoch = time.perf_counter()
-        m2 = cfg.episodes_per_epoch
+        m2 = cfg.run.episodes_per_epoch
         harvests = reached = 0
         for k in range(m2):
             scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
             success, reason, steps, hit = run_flat_episode(agent, scene,
                                                            int(rng.integers(2**31 - 1)))
-            sb3.train_after_episode(agent.low, steps, cfg.update_ratio, cfg.low_batch_size,
-                                    cfg.learning_starts)
+            sb3.train_after_episode(agent.low, steps, cfg.low.update_ratio, cfg.low.batch_size,
+                                    cfg.low.learning_starts)
             harvests += success
             reached += int(hit)
             result = EpisodeResult(scene, False, HARVEST_GOAL.copy(), success, reason, steps, [])
             record_episode(state, epoch, k, m2, result, sink, progress, hooks)
         val = validate_flat(agent)
-        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+        state.close_epoch(epoch, val["high_success"], cfg.run.ema_beta,
                           time.perf_counter() - t_epoch)
         row = epoch_row(epoch, val, state, {
             "train_success": harvests / m2, "train_goal_reached": reached / m2, "levels": 1})

@@ -36,15 +36,15 @@ def hac_config(cfg: TrainConfig) -> HACConfig:
     """HAC's hyper-parameters for a run: the knobs VGPA's low level also has, taken from the
     run's config so both meet one budget; HAC's own at their defaults."""
     base = HACConfig()
-    h_low = min(base.horizon_low, cfg.max_steps)
+    h_low = min(base.horizon_low, cfg.run.max_steps)
     return HACConfig(
-        horizon_low=h_low, horizon_high=horizon_for(cfg.max_steps, h_low),
-        net_arch=tuple(cfg.low_net), lr=cfg.low_lr, batch_size=cfg.low_batch_size,
-        buffer_size=min(cfg.low_buffer_size, cfg.high_buffer_size * 4),
-        gamma=cfg.low_gamma, tau=cfg.low_tau,
+        horizon_low=h_low, horizon_high=horizon_for(cfg.run.max_steps, h_low),
+        net_arch=tuple(cfg.low.net), lr=cfg.low.lr, batch_size=cfg.low.batch_size,
+        buffer_size=min(cfg.low.buffer_size, cfg.high.buffer_size * 4),
+        gamma=cfg.low.gamma, tau=cfg.low.tau,
         # the same gradient steps per env step as VGPA's low level, per level, per episode
-        gradient_steps=max(1, math.ceil(cfg.update_ratio * cfg.max_steps)),
-        noise_low=cfg.plain_sigma, noise_high=cfg.plain_sigma)
+        gradient_steps=max(1, math.ceil(cfg.low.update_ratio * cfg.run.max_steps)),
+        noise_low=cfg.low.gaussian_sigma, noise_high=cfg.low.gaussian_sigma)
 
 
 def validate_hac(agent: HACAgent, env: StrawberryHarvestEnv, scenes) -> dict[str, float]:
@@ -70,9 +70,9 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
     hooks = hooks or Hooks()
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
     set_random_seed(cfg.seed)
-    th.set_num_threads(cfg.torch_threads)
+    th.set_num_threads(cfg.run.torch_threads)
     rng = np.random.default_rng(cfg.seed)
-    scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    scenes = pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios)
     val_scenes, _ = validation_scenarios(cfg, scenes)
     env = make_harvest_env(cfg, scenes, world)
     env.reset(seed=cfg.seed)
@@ -84,9 +84,9 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
     if progress:
         progress.start(cfg, state)
 
-    for epoch in range(state.epoch + 1, cfg.epochs + 1):
+    for epoch in range(state.epoch + 1, cfg.run.epochs + 1):
         t_epoch = time.perf_counter()
-        m2 = cfg.episodes_per_epoch
+        m2 = cfg.run.episodes_per_epoch
         harvests = subgoals = reached = tested = penalties = 0
         for k in range(m2):
             scene = scenes[int(rng.integers(len(scenes)))]
@@ -102,7 +102,7 @@ def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | 
             record_episode(state, epoch, k, m2, result, sink, progress, hooks)
 
         val = validate_hac(agent, env, val_scenes)
-        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+        state.close_epoch(epoch, val["high_success"], cfg.run.ema_beta,
                           time.perf_counter() - t_epoch)
         row = epoch_row(epoch, val, state, {
             "train_success": harvests / m2,

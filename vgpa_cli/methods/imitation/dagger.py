@@ -33,17 +33,27 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.teachers.experts import SwallowExpert
-from vgpa_cli.methods.imitation.bc import (
-    LabelSet, actor_fn, bc_fit, beta_schedule, pretrain_critic,
-)
-from vgpa_cli.policy.observation import scale_obs
-from vgpa_cli.teachers.privileged import PrivilegedTeacher, expert_for_trial
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.parallel import trial_map
-from vgpa_cli.teachers.bench_trial import PUSH_CAP, PushPolicy, PushStep, actor_policy, push_trial
+from vgpa_cli.methods.imitation.bc import (
+    LabelSet,
+    actor_fn,
+    bc_fit,
+    beta_schedule,
+    pretrain_critic,
+)
+from vgpa_cli.policy.observation import scale_obs
 from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.teachers.bench_trial import (
+    PUSH_CAP,
+    PushPolicy,
+    PushStep,
+    actor_policy,
+    push_trial,
+)
+from vgpa_cli.teachers.experts import SwallowExpert
+from vgpa_cli.teachers.privileged import PrivilegedTeacher, expert_for_trial
 
 FIRST_ROUNDS = 20
 """A first iteration whose trials labelled nothing (none began the option: a few trials
@@ -180,7 +190,8 @@ def push_rollout(env, world, scenes: list[Scenario], trials: int,
 def make_teacher(cfg, world) -> PrivilegedTeacher | None:
     """The run's DAgger push teacher (`TrainConfig.teacher`): None for the reactive tuned
     push (`scripted`)."""
-    return PrivilegedTeacher(world) if cfg.teacher == "privileged" else None
+    im = cfg.start.imitation if cfg.start is not None else None
+    return PrivilegedTeacher(world) if im is not None and im.teacher == "privileged" else None
 
 
 def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
@@ -216,6 +227,7 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
     """`imitation = "dagger"`: π_push, then π_grasp after it, learnt by DAgger on the run's
     training scenes in its world through its training observer (module doc)."""
     cfg = agent.cfg
+    im = cfg.start.imitation
     env = agent.env.base
     world = env.cfg
     rng = np.random.default_rng(cfg.seed + 7)
@@ -226,27 +238,27 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
         return (lambda **row: log(option=option, **row)) if log else None
 
     labels = {R.PUSH: dagger(
-        push_model, push_rollout(env, world, scenes, cfg.dagger_trials, rng, cap=cfg.push_cap,
+        push_model, push_rollout(env, world, scenes, im.trials, rng, cap=cfg.low.push_cap,
                                  teacher=make_teacher(cfg, world)),
-        epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
-        iterations=cfg.dagger_iterations, final_epochs=cfg.dagger_final_epochs,
+        epochs=im.epochs, batch_size=cfg.low.batch_size, rng=rng,
+        iterations=im.iterations, final_epochs=im.final_epochs,
         log=note("push"))}
     _save(labels[R.PUSH], Path(run_dir) / "dagger_push.npz")
-    if cfg.push_finetune and tune_push is not None:  # reward fine-tuning, anchored to it
+    if cfg.start.finetune is not None and tune_push is not None:  # reward fine-tuning, anchored to it
         tune_push(agent, labels[R.PUSH], note("push-finetune"))
     push = actor_policy(actor_fn(push_model))
     labels[R.GRASP] = dagger(
-        grasp_model, grasp_rollout(env, world, scenes, cfg.dagger_trials, push, rng,
-                                   cap=cfg.push_cap),
-        epochs=cfg.dagger_epochs, batch_size=cfg.low_batch_size, rng=rng,
-        iterations=max(1, cfg.dagger_iterations // 2),
-        final_epochs=cfg.dagger_final_epochs, log=note("grasp"))
+        grasp_model, grasp_rollout(env, world, scenes, im.trials, push, rng,
+                                   cap=cfg.low.push_cap),
+        epochs=im.epochs, batch_size=cfg.low.batch_size, rng=rng,
+        iterations=max(1, im.iterations // 2),
+        final_epochs=im.final_epochs, log=note("grasp"))
     _save(labels[R.GRASP], Path(run_dir) / "dagger_grasp.npz")
-    if cfg.low_updates:  # fine-tuning follows: critics that rate the cloned behaviour
+    if cfg.low.learns:  # fine-tuning follows: critics that rate the cloned behaviour
         for j, option_labels in labels.items():
             demos = LabelSet.from_arrays(expert_transitions(option_labels.arrays()))
-            pretrain_critic(agent.low[j], demos, steps=cfg.critic_pretrain_steps,
-                            batch_size=cfg.low_batch_size)
+            pretrain_critic(agent.low[j], demos, steps=cfg.start.critic_pretrain_steps,
+                            batch_size=cfg.low.batch_size)
     agent.env.trial_over = True  # the option env starts a fresh trial next
 
 

@@ -28,8 +28,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
-from vgpa_cli.methods.vgpa.paes import PaesDDPG
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.methods.vgpa.paes import PaesDDPG
 
 PRM_LOSS_WEIGHT = 0.001
 """Weight of the policy-gradient term (openai/baselines' `prm_loss_weight`)."""

@@ -35,8 +35,8 @@ from stable_baselines3.common.utils import polyak_update
 from torch import nn
 from torch.nn import functional as F
 
-from vgpa_cli.rl.asymmetric import AsymmetricPolicy
 from vgpa_cli.methods.imitation.demo import DemoDDPG
+from vgpa_cli.rl.asymmetric import AsymmetricPolicy
 
 RESIDUAL_SCALE = 0.5
 """The residual's largest correction of an action component in [−1, 1]."""

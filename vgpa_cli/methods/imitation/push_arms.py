@@ -44,23 +44,36 @@ import torch as th
 from stable_baselines3 import HerReplayBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from vgpa_cli.rl import sb3_adapter as sb3
-from vgpa_cli.methods.imitation.bc import LabelSet, actor_fn, bc_fit, pretrain_critic
-from vgpa_cli.envs.options import OptionEnv
-from vgpa_cli.policy.observation import scale_obs
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
+from vgpa_cli.envs.options import OptionEnv
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.parallel import trial_map
-from vgpa_cli.teachers.bench_trial import PushPolicy, PushStep, actor_policy, push_trial
-from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.training.build import make_harvest_env, pick_scenarios, validation_scenarios
-from vgpa_cli.methods.vgpa.build import build_low, schedule_for
-from vgpa_cli.training.config import TrainConfig
-from vgpa_cli.training.contract import validation_seed
+from vgpa_cli.methods.imitation.bc import LabelSet, actor_fn, bc_fit, pretrain_critic
+from vgpa_cli.methods.imitation.collect import explore as _explore
 from vgpa_cli.methods.imitation.dagger import (
-    dagger, demo_buffer, expert_transitions, make_teacher, push_rollout,
+    dagger,
+    demo_buffer,
+    expert_transitions,
+    make_teacher,
+    push_rollout,
 )
+from vgpa_cli.methods.vgpa.build import build_low, schedule_for
+from vgpa_cli.rl import sb3_adapter as sb3
+from vgpa_cli.scenarios.model import Scenario
+from vgpa_cli.teachers.bench_trial import PushPolicy, actor_policy, push_trial
+from vgpa_cli.training.build import (
+    make_harvest_env,
+    pick_scenarios,
+    validation_scenarios,
+)
+from vgpa_cli.training.config import (
+    FinetunePart,
+    ImitationPart,
+    TrainConfig,
+)
+from vgpa_cli.training.contract import ema, validation_seed
+from vgpa_cli.training.methods import method
 
 FINE_TUNE: dict[str, dict[str, bool]] = {
     "ibrl": {"ibrl": True},
@@ -85,8 +98,6 @@ VALIDATE_EVERY = 25
 COLLECT = 2
 """Training trials an RL arm rolls out with one policy before its updates (one per core
 here): fixed, so the trials and updates are the same for any number of workers."""
-EXPLORE_STREAM = 0x4558
-"""A training trial's exploration draws come from its own generator (its seed, this stream)."""
 DAGGER_TRIALS = 60
 """Trials rolled out per DAgger iteration."""
 DAGGER_EPOCHS = 4
@@ -129,8 +140,8 @@ class Bench:
     @classmethod
     def make(cls, cfg: TrainConfig, world: WorldConfig,
              log: Callable[[str], None] = print) -> Bench:
-        th.set_num_threads(cfg.torch_threads)
-        scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+        th.set_num_threads(cfg.run.torch_threads)
+        scenes = pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios)
         scenes = [s for s in scenes if s.obstacles]
         env = make_harvest_env(cfg, scenes, world)
         env.reset(seed=cfg.seed)
@@ -164,21 +175,44 @@ class Bench:
                                   for k, v in row.items()))
 
 
-def train_arm(arm: str, bench: Bench, seconds: float) -> tuple[PushPolicy, Any, dict[str, Any]]:
-    """Train π_push by `arm` for `seconds` of wall time: its greedy policy, the SB3 model
-    behind it, and a summary."""
+PIPELINE_BUDGET = ("dagger", *FINE_TUNE)
+"""The arms that can train on the pipeline's own budget (`train_arm` with no `seconds`):
+DAgger's `dagger_iterations` × `dagger_trials`, a fine-tuning's `finetune_trials`."""
+
+
+def train_arm(arm: str, bench: Bench, seconds: float | None = None
+              ) -> tuple[PushPolicy, Any, dict[str, Any]]:
+    """Train π_push by `arm` for `seconds` of wall time, or (None) on the pipeline's own
+    trial budget (`PIPELINE_BUDGET`: reproducible, whatever the machine's load): its greedy
+    policy, the SB3 model behind it, and a summary."""
     if arm not in ARMS:
         raise VgpaError(f"unknown push-bench arm '{arm}' ({', '.join(ARMS)})")
     if arm in FINE_TUNE and bench.start is None:
         raise VgpaError(f"the `{arm}` arm fine-tunes a saved imitation start (--start)")
+    if seconds is None and arm not in PIPELINE_BUDGET:
+        raise VgpaError(f"the `{arm}` arm has no trial budget: give it minutes")
     t0 = time.perf_counter()
-    deadline = t0 + seconds
-    model = (_dagger if arm == "dagger" else lambda b, d: _rl(arm, b, d))(bench, deadline)
+    if seconds is None and arm == "dagger":
+        model = _dagger(bench, None, iterations=_imitation(bench.cfg).iterations)
+    elif seconds is None:
+        model = fine_tune_push(arm, bench, _finetune(bench.cfg).trials)
+    else:
+        deadline = t0 + seconds
+        model = (_dagger if arm == "dagger" else lambda b, d: _rl(arm, b, d))(bench, deadline)
     return _greedy(arm, model), model, {
         "arm": arm, "train_s": time.perf_counter() - t0, "trials": bench.trials,
         "push_steps": bench.push_steps, "history": bench.history,
         **({"ibrl_il_share": model.il_share[0] / max(1, model.il_share[1])}
            if arm in FINE_TUNE and FINE_TUNE[arm].get("ibrl") else {})}
+
+
+def _imitation(cfg: TrainConfig) -> ImitationPart:
+    """The config's DAgger settings (a bench config of a method without them: the defaults)."""
+    return cfg.start.imitation if cfg.start and cfg.start.imitation else ImitationPart()
+
+
+def _finetune(cfg: TrainConfig) -> FinetunePart:
+    return cfg.start.finetune if cfg.start and cfg.start.finetune else FinetunePart()
 
 
 def start_policy(bench: Bench) -> PushPolicy:
@@ -192,7 +226,7 @@ def start_policy(bench: Bench) -> PushPolicy:
 def _option_vec_env(bench: Bench) -> DummyVecEnv:
     """HER computes rewards through an env: the option env's `compute_reward` (Eqs. 8–10 or
     the chain box, on unscaled goals)."""
-    opt = OptionEnv(bench.env, push_cap=bench.cfg.push_cap, grasp_cap=bench.cfg.grasp_cap)
+    opt = OptionEnv(bench.env, push_cap=bench.cfg.low.push_cap, grasp_cap=bench.cfg.low.grasp_cap)
     return DummyVecEnv([lambda: opt])
 
 
@@ -204,16 +238,21 @@ def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
         except ImportError:
             raise VgpaError("the `tqc` arm needs sb3-contrib (pip install -e '.[contrib]')") \
                 from None
-        model = TQC("MultiInputPolicy", vec_env, learning_rate=1e-3, buffer_size=cfg.low_buffer_size,
-                    learning_starts=cfg.learning_starts, batch_size=256, tau=0.05, gamma=0.95,
+        model = TQC("MultiInputPolicy", vec_env, learning_rate=1e-3, buffer_size=cfg.low.buffer_size,
+                    learning_starts=cfg.low.learning_starts, batch_size=256, tau=0.05, gamma=0.95,
                     replay_buffer_class=HerReplayBuffer,
                     replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
                     policy_kwargs=dict(net_arch=[256, 256], n_critics=2), seed=cfg.seed,
                     verbose=0, device="cpu")
         return sb3.silence(model)
-    cfg = cfg.replace(paes_guide="none", demo=arm in ("bc-ddpg", "dagger-ddpg"))
+    cfg = cfg.replace(paes={"guide": "none"})
     if arm in FINE_TUNE:
         return _fine_tune_model(FINE_TUNE[arm], bench, vec_env)
+    if arm in ("bc-ddpg", "dagger-ddpg"):  # DDPGfD: the expert's transitions in every batch
+        from vgpa_cli.methods.imitation.demo import DemoDDPG
+
+        return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]), DemoDDPG,
+                         demo_batch=cfg.low.demo_batch)
     return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
 
 
@@ -226,27 +265,27 @@ def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
     cfg = bench.cfg
     rlpd = spec.get("rlpd", False)
     model = FineTuneDDPG(
-        FineTunePolicy, vec_env, learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
-        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
-        gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
+        FineTunePolicy, vec_env, learning_rate=cfg.low.lr, buffer_size=cfg.low.buffer_size,
+        learning_starts=cfg.low.learning_starts, batch_size=cfg.low.batch_size, tau=cfg.low.tau,
+        gamma=cfg.low.gamma, train_freq=1, gradient_steps=1,
         replay_buffer_class=HerReplayBuffer,
-        replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
+        replay_buffer_kwargs=dict(n_sampled_goal=cfg.low.n_sampled_goal,
                                   goal_selection_strategy="future"),
-        policy_kwargs=dict(net_arch=list(cfg.low_net), layer_norm=rlpd,
+        policy_kwargs=dict(net_arch=list(cfg.low.net), layer_norm=rlpd,
                            n_critics=RLPD_CRITICS if rlpd else 2),
-        seed=cfg.seed, verbose=0, device="cpu", stage=R.PUSH, paes=cfg.paes,
-        schedule=schedule_for(cfg, [0.0, 0.0]), kappa=cfg.kappa, plain_sigma=cfg.plain_sigma,
-        explore_seed=cfg.seed + 1, demo_batch=cfg.low_batch_size // 2, anchor=bench.anchor)
+        seed=cfg.seed, verbose=0, device="cpu", stage=R.PUSH, paes=method(cfg.method).paes,
+        schedule=schedule_for(cfg, [0.0, 0.0]), kappa=cfg.paes.kappa, plain_sigma=cfg.low.gaussian_sigma,
+        explore_seed=cfg.seed + 1, demo_batch=cfg.low.batch_size // 2, anchor=bench.anchor)
     model = sb3.silence(model)
     model.start_from(bench.start["actor"], ibrl=spec.get("ibrl", False),
                      residual=spec.get("residual", False))
     own = expert_transitions(bench.start["labels"])
     loss = pretrain_critic(model, LabelSet.from_arrays(own), steps=2000,
-                           batch_size=cfg.low_batch_size)
+                           batch_size=cfg.low.batch_size)
     if rlpd:  # symmetric sampling: half of every batch the expert's own transitions
         model.demos = demo_buffer(own)
         model.demo_rng = np.random.default_rng(cfg.seed + 100)
-    model.update_ratio = RLPD_UPDATE_RATIO if rlpd else cfg.update_ratio
+    model.update_ratio = RLPD_UPDATE_RATIO if rlpd else cfg.low.update_ratio
     bench.note(phase="start", demos=len(own["actions"]), critic_loss=loss)
     return model
 
@@ -278,10 +317,10 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
     if arm in ("bc-ddpg", "dagger-ddpg"):
         _start_from_demonstrations(model, bench, deadline, dagger=arm == "dagger-ddpg")
     success = 0.0
-    updates = getattr(model, "update_ratio", cfg.update_ratio)
+    updates = getattr(model, "update_ratio", cfg.low.update_ratio)
     if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
         success = bench.validate(_greedy(arm, model))["reached"]
-        model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
+        model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}), [success, 0.0])
     while time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials):
         n = COLLECT if max_trials is None else min(COLLECT, max_trials - bench.trials)
         jobs = [(bench.scene(), bench.seed()) for _ in range(n)]
@@ -294,61 +333,16 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
             bench.trials += 1
             bench.push_steps += len(trial.steps)
             if trial.steps:
-                sb3.train_after_episode(model, len(trial.steps), updates, cfg.low_batch_size,
-                                        cfg.learning_starts)
+                sb3.train_after_episode(model, len(trial.steps), updates, cfg.low.batch_size,
+                                        cfg.low.learning_starts)
         if bench.trials // VALIDATE_EVERY > before // VALIDATE_EVERY:
             val = bench.validate(_greedy(arm, model))
-            success = cfg.ema_beta * success + (1 - cfg.ema_beta) * val["reached"]
+            success = ema(success, val["reached"], cfg.run.ema_beta)
             if arm != "tqc":
-                model.schedule = schedule_for(cfg.replace(paes_guide="none"), [success, 0.0])
+                model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}),
+                                              [success, 0.0])
             bench.note(reached=val["reached"], in_set=val["in_set"], s_push=success)
     return model
-
-
-@dataclass
-class Explored:
-    """One exploring training trial's push steps, scaled as the networks see them
-    (obs, next obs, action, reward, option over, truncated), and what its behaviour counted."""
-
-    steps: list[tuple] = field(default_factory=list)
-    modes: dict[str, int] = field(default_factory=dict)
-    il_share: tuple[int, int] = (0, 0)
-
-    def add_counts(self, model) -> None:
-        """The trial's counts into the model's own (wherever the trial ran)."""
-        for mode, n in self.modes.items():
-            model.mode_counts[mode] += n
-        if hasattr(model, "il_share"):
-            model.il_share[0] += self.il_share[0]
-            model.il_share[1] += self.il_share[1]
-
-
-def _explore(bench: Bench, model, scenario: Scenario, seed: int) -> Explored:
-    """One training trial of the model's behaviour policy, its exploration drawn from the
-    trial's own generators (keyed by its seed: the same trial in any worker); the model is
-    left as it was — its transitions and counts come back in the result."""
-    model.explore_rng = np.random.default_rng([seed, EXPLORE_STREAM])
-    model.action_space.seed(seed)  # SB3's uniform warm-up
-    th.manual_seed(seed)  # a stochastic actor's own sampling (TQC)
-    modes0 = dict(getattr(model, "mode_counts", {}))
-    il0 = tuple(getattr(model, "il_share", (0, 0)))
-    out = Explored()
-
-    def behave(obs):
-        return sb3.behaviour_action(model, scale_obs(obs), bench.cfg.learning_starts)[0]
-
-    def keep(ps: PushStep) -> None:
-        out.steps.append((scale_obs(ps.obs), scale_obs(ps.next_obs), ps.action, ps.reward,
-                          ps.option_over, not bool(ps.info["harvest_success"])))
-
-    push_trial(bench.env, scenario, seed, behave, swallow=False, on_push_step=keep)
-    if hasattr(model, "mode_counts"):
-        out.modes = {m: model.mode_counts[m] - modes0.get(m, 0) for m in model.mode_counts}
-        model.mode_counts.update(modes0)
-    if hasattr(model, "il_share"):
-        out.il_share = (model.il_share[0] - il0[0], model.il_share[1] - il0[1])
-        model.il_share[:] = list(il0)
-    return out
 
 
 def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: bool) -> None:
@@ -367,7 +361,7 @@ def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: boo
         loss = bc_fit(model, labels, epochs=30, rng=bench.rng)
     own = expert_transitions(labels.arrays())
     demos = LabelSet.from_arrays(own)
-    closs = pretrain_critic(model, demos, steps=2000, batch_size=bench.cfg.low_batch_size)
+    closs = pretrain_critic(model, demos, steps=2000, batch_size=bench.cfg.low.batch_size)
     model.demos = demo_buffer(own)
     model.demo_rng = np.random.default_rng(bench.cfg.seed + 100)
     val = bench.validate(_greedy("bc-ddpg", model))
@@ -376,25 +370,30 @@ def _start_from_demonstrations(model, bench: Bench, deadline: float, dagger: boo
 
 
 # ---------------------------------------------------------------------------- DAgger
-def _dagger(bench: Bench, deadline: float):
+def _dagger(bench: Bench, deadline: float | None, iterations: int | None = None):
     model = _rl_model("dagger", bench, _option_vec_env(bench))
-    bench.labels = _run_dagger(model, bench, deadline)
+    bench.labels = _run_dagger(model, bench, deadline, iterations)
     return model
 
 
-def _run_dagger(model, bench: Bench, deadline: float) -> LabelSet:
+def _run_dagger(model, bench: Bench, deadline: float | None,
+                iterations: int | None = None) -> LabelSet:
+    """DAgger on the bench until `deadline` (wall time) or for `iterations` of the run's
+    `dagger_trials` trials each (the pipeline's budget, the trials in workers)."""
     teacher = make_teacher(bench.cfg, bench.world)
-    rollout = push_rollout(bench.env, bench.world, bench.scenes, DAGGER_TRIALS, bench.rng,
-                           deadline=deadline, teacher=teacher)
+    per_iteration = DAGGER_TRIALS if iterations is None else _imitation(bench.cfg).trials
+    rollout = push_rollout(bench.env, bench.world, bench.scenes, per_iteration, bench.rng,
+                           deadline=deadline, teacher=teacher, workers=bench.workers)
 
     def counted(learner, beta, labels) -> int:
         n = rollout(learner, beta, labels)
-        bench.trials += DAGGER_TRIALS
+        bench.trials += per_iteration
         bench.push_steps += n
         return n
 
-    return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low_batch_size,
-                  rng=bench.rng, deadline=deadline, final_epochs=DAGGER_FINAL_EPOCHS,
+    return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low.batch_size,
+                  rng=bench.rng, deadline=deadline, iterations=iterations,
+                  final_epochs=DAGGER_FINAL_EPOCHS,
                   validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
                   log=lambda **row: bench.note(**row, **(
                       {"teacher_rollouts": teacher.rollouts} if teacher else {})))
@@ -412,7 +411,7 @@ def finetune_push(agent, labels: LabelSet, log: Callable[..., None] | None = Non
                   log=lambda line: log(line=line.strip()) if log else None,
                   start={"actor": copy.deepcopy(model.actor.state_dict()),
                          "labels": labels.arrays()})
-    tuned = fine_tune_push(cfg.push_finetune, bench, cfg.finetune_trials)
+    tuned = fine_tune_push(cfg.start.finetune.arm, bench, cfg.start.finetune.trials)
     model.actor.load_state_dict(tuned.actor.state_dict())
     model.actor_target.load_state_dict(tuned.actor.state_dict())
     agent.env.trial_over = True

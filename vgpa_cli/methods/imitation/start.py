@@ -21,7 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from vgpa_cli.methods.imitation.dagger import attach_imitation_demos, initialise_low_level
+from vgpa_cli.methods.imitation.dagger import (
+    attach_imitation_demos,
+    initialise_low_level,
+)
 from vgpa_cli.methods.imitation.demo import DemoDDPG
 from vgpa_cli.methods.imitation.push_arms import finetune_push
 from vgpa_cli.methods.vgpa.paes import PaesDDPG
@@ -37,7 +40,9 @@ DEMO_CONTROLLERS = ("oracle", "scripted-push")
 def learns_from_demos(cfg: TrainConfig) -> bool:
     """Whether the low level's updates draw on a demonstration buffer: `vgpa-demo`, and an
     imitation-started run whose low level Algorithm 1 goes on training (DDPGfD)."""
-    return cfg.demo or bool(cfg.imitation and cfg.low_updates)
+    s = cfg.start
+    return s is not None and (s.demonstrations is not None
+                              or (s.imitation is not None and cfg.low.learns))
 
 
 class ImitationStart:
@@ -45,18 +50,18 @@ class ImitationStart:
 
     def model_class(self, cfg: TrainConfig) -> tuple[type, dict[str, Any]]:
         if learns_from_demos(cfg):
-            return DemoDDPG, {"demo_batch": cfg.demo_batch}
+            return DemoDDPG, {"demo_batch": cfg.low.demo_batch}
         return PaesDDPG, {}
 
     def begin(self, agent, run_dir: Path, log: Callable[..., None] | None) -> None:
-        if agent.cfg.imitation == "dagger":
+        if agent.cfg.start.imitation is not None:
             initialise_low_level(agent, run_dir, log=log, tune_push=finetune_push)
 
     def attach(self, agent, run_dir: Path) -> None:
         cfg = agent.cfg
-        if cfg.imitation and cfg.low_updates:  # the imitation phase's own transitions
+        if cfg.start.imitation is not None and cfg.low.learns:  # the DAgger phase's own
             attach_imitation_demos(agent, run_dir)
-        elif cfg.demo:
+        elif cfg.start.demonstrations is not None:
             attach_recorded_demos(agent, run_dir)
 
 
@@ -74,16 +79,17 @@ def attach_recorded_demos(agent, run_dir: Path) -> None:
     from vgpa_cli.training.build import make_training_observer
 
     cfg = agent.cfg
-    path = Path(cfg.demo_file) if cfg.demo_file else Path(run_dir) / "demos.npz"
-    if not cfg.demo_file and not path.is_file():
+    given = cfg.start.demonstrations.file
+    path = Path(given) if given else Path(run_dir) / "demos.npz"
+    if not given and not path.is_file():
         # whole trials (the world's own length), through the run's training observer
         env = StrawberryHarvestEnv(scenarios=agent.train_scenes, world_config=agent.env.base.cfg,
-                                   observer=make_training_observer(cfg.observer))
+                                   observer=make_training_observer(cfg.run.observer))
         try:
             arrays = record_demos(agent.train_scenes, list(DEMO_CONTROLLERS), DEMO_TRIALS, env)
         finally:
             env.close()
-        write_demos(arrays, path, {"suite": cfg.scenarios, "perception": cfg.observer,
+        write_demos(arrays, path, {"suite": cfg.run.scenarios, "perception": cfg.run.observer,
                                    "trials": DEMO_TRIALS, "controllers": list(DEMO_CONTROLLERS)})
     buffers = load_demo_buffers(path, tuple(agent.low), agent.env.base.compute_reward,
                                 scale_obs, OBS_LAYOUT)

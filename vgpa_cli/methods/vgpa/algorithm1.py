@@ -27,6 +27,7 @@ from vgpa_cli.envs import rewards as R
 from vgpa_cli.methods.vgpa.build import build_agent, schedule_for
 from vgpa_cli.training.checkpoint import has_checkpoint, load_checkpoint, save_checkpoint
 from vgpa_cli.training.config import TrainConfig
+from vgpa_cli.training.methods import method
 from vgpa_cli.training.contract import (
     Hooks, LoopState, LowLevelStart, Progress, Sink, ema, epoch_row, record_episode,
     record_epoch,
@@ -37,8 +38,8 @@ from vgpa_cli.methods.vgpa.episode import optimise, run_episode, validate
 
 def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
     """The high level's ε, linear from `epsilon[0]` at epoch 1 to `epsilon[1]` at the end."""
-    start, end = cfg.epsilon
-    frac = 0.0 if cfg.epochs <= 1 else (epoch - 1) / (cfg.epochs - 1)
+    start, end = cfg.high.epsilon
+    frac = 0.0 if cfg.run.epochs <= 1 else (epoch - 1) / (cfg.run.epochs - 1)
     return start + (end - start) * frac
 
 
@@ -61,6 +62,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     """Train VGPA (or an ablation, by the config's switches) for `cfg.epochs` epochs; a
     method whose low level starts otherwise than from scratch brings its `start`."""
     hooks = hooks or Hooks()
+    named = method(cfg.method)  # what the name stands for: vision guidance, PAES
+    guided_by_vision, paes, vg = named.vision_guidance, named.paes, cfg.vision_guidance
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
     set_random_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -68,8 +71,8 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     state = LoopState()
     if resume and has_checkpoint(run_dir):
         state, rng = load_checkpoint(run_dir, agent.env_rng, agent.load_parts)
-    elif cfg.low_level_from:  # π^H over another run's low level
-        agent.take_low_level(Path(cfg.low_level_from))
+    elif cfg.start is not None and cfg.start.from_run:  # π^H over another run's low level
+        agent.take_low_level(Path(cfg.start.from_run))
     elif start is not None:  # e.g. vgpa-dagger: the low level learnt by DAgger first
         start.begin(agent, run_dir, getattr(progress, "note", None))
     if start is not None:
@@ -77,13 +80,12 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     if progress:
         progress.start(cfg, state)
 
-    for epoch in range(state.epoch + 1, cfg.epochs + 1):                    # line 1
+    for epoch in range(state.epoch + 1, cfg.run.epochs + 1):                    # line 1
         t_epoch = time.perf_counter()
-        m2 = cfg.episodes_per_epoch
-        d = (vision_guided_episodes(epoch, state.ema_high, m2, alpha_max=cfg.vg_alpha_max,
-                                    alpha_min=cfg.vg_alpha_min, k=cfg.vg_k, tau0=cfg.vg_tau0,
-                                    lam=cfg.vg_lambda)
-             if cfg.vision_guidance else 0)                                 # Eq. 3
+        m2 = cfg.run.episodes_per_epoch
+        d = (vision_guided_episodes(epoch, state.ema_high, m2, alpha_max=vg.alpha_max,
+                                    alpha_min=vg.alpha_min, k=vg.k, tau0=vg.tau0, lam=vg.lam)
+             if guided_by_vision else 0)                                    # Eq. 3
         guided = pick_guided_episodes(d, m2, rng)
         eps = epsilon_at(cfg, epoch)
         tried = {R.PUSH: 0, R.GRASP: 0}
@@ -102,15 +104,15 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
 
         # -- line 27: validation, then the VG and PAES parameters for the next epoch
         val = validate(agent)
-        state.close_epoch(epoch, val["high_success"], cfg.ema_beta,
+        state.close_epoch(epoch, val["high_success"], cfg.run.ema_beta,
                           time.perf_counter() - t_epoch)
         old = agent.schedule
         stage_rate = [old.success[j] if v is None else v                    # S: greedy,
                       for j, v in enumerate(val["stage_success"])]          # vision-guided
-        success = [ema(old.success[j], stage_rate[j], cfg.ema_beta) for j in (0, 1)]
+        success = [ema(old.success[j], stage_rate[j], cfg.run.ema_beta) for j in (0, 1)]
         agent.set_schedule(schedule_for(cfg, success, best=old.best))       # Eqs. 5–6
         sch = agent.schedule
-        schedule = None if not cfg.paes else dict(  # no schedule for the plain Gaussian
+        schedule = None if not paes else dict(  # no schedule for the plain Gaussian
             alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
             sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
             gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],

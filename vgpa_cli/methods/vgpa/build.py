@@ -36,6 +36,7 @@ from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.training.build import make_option_env, pick_scenarios, validation_scenarios
 from vgpa_cli.training.config import TrainConfig
 from vgpa_cli.training.contract import LowLevelStart
+from vgpa_cli.training.methods import method
 
 OPTIONS = (R.PUSH, R.GRASP)
 
@@ -68,8 +69,8 @@ class Agent:
         return getattr(self.env.base.observer, "name", "?")
 
     def controller(self) -> HierarchicalController:
-        return controller_from(self.high, self.low, self.env.caps, self.cfg.initiation_sets,
-                               self.cfg.push_initiation)
+        return controller_from(self.high, self.low, self.env.caps, self.cfg.high.initiation_sets,
+                               self.cfg.high.push_initiation)
 
     @property
     def env_rng(self):
@@ -112,20 +113,20 @@ class Agent:
 
     def take_low_level(self, run_dir: Path) -> None:
         """π_push's and π_grasp's actors from another run's last checkpoint
-        (`low_level_from`): their weights only (not the critics, buffers or high level)."""
+        (`start.from_run`): their weights only (not the critics, buffers or high level)."""
         from vgpa_cli.training.checkpoint import checkpoint_dir
 
         folder = checkpoint_dir(Path(run_dir))
         for j, sub in LOW_FOLDERS.items():
             path = folder / sub / sb3_adapter.MODEL_FILE
             if not path.is_file():
-                raise VgpaError(f"low_level_from: {run_dir} has no checkpoint of its low "
+                raise VgpaError(f"start.from_run: {run_dir} has no checkpoint of its low "
                                 f"level ({path} missing)")
             saved = sb3_adapter.load_actor(self.low_class, path).actor.state_dict()
             mine = self.low[j].actor.state_dict()
             if {k: v.shape for k, v in saved.items()} != {k: v.shape for k, v in mine.items()}:
-                raise VgpaError(f"low_level_from: {run_dir}'s actors have another shape than "
-                                f"this run's low_net {list(self.cfg.low_net)}")
+                raise VgpaError(f"start.from_run: {run_dir}'s actors have another shape than "
+                                f"this run's low_net {list(self.cfg.low.net)}")
             self.low[j].actor.load_state_dict(saved)
             self.low[j].actor_target.load_state_dict(saved)
         self.env.trial_over = True
@@ -165,9 +166,9 @@ def controller_from(high: DIOL, low: dict[int, PaesDDPG], caps: dict[int, int],
 
 def schedule_for(cfg: TrainConfig, success, best=None) -> PaesSchedule:
     """Eqs. 5–6 from the stages' smoothed success with the run's constants and guide."""
-    return paes_schedule(success, c_alpha=cfg.c_alpha, c_sigma=cfg.c_sigma, c_g=cfg.c_g,
-                         gamma_min=cfg.gamma_min, gamma_max=cfg.gamma_max, mastery=cfg.mastery,
-                         guide=cfg.paes_guide, best=best)
+    return paes_schedule(success, c_alpha=cfg.paes.c_alpha, c_sigma=cfg.paes.c_sigma, c_g=cfg.paes.c_g,
+                         gamma_min=cfg.paes.gamma_min, gamma_max=cfg.paes.gamma_max, mastery=cfg.paes.mastery,
+                         guide=cfg.paes.guide, best=best)
 
 
 def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
@@ -177,32 +178,32 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
     asymmetric actor-critic (the actor reads only the perceived observation and the goal)."""
     model = cls(
         AsymmetricPolicy, vec_env,
-        learning_rate=cfg.low_lr, buffer_size=cfg.low_buffer_size,
-        learning_starts=cfg.learning_starts, batch_size=cfg.low_batch_size, tau=cfg.low_tau,
-        gamma=cfg.low_gamma, train_freq=1, gradient_steps=1,
+        learning_rate=cfg.low.lr, buffer_size=cfg.low.buffer_size,
+        learning_starts=cfg.low.learning_starts, batch_size=cfg.low.batch_size, tau=cfg.low.tau,
+        gamma=cfg.low.gamma, train_freq=1, gradient_steps=1,
         replay_buffer_class=HerReplayBuffer,
-        replay_buffer_kwargs=dict(n_sampled_goal=cfg.n_sampled_goal,
+        replay_buffer_kwargs=dict(n_sampled_goal=cfg.low.n_sampled_goal,
                                   goal_selection_strategy="future"),
-        policy_kwargs=dict(net_arch=list(cfg.low_net)), seed=cfg.seed + 10 * stage,
-        verbose=0, device="cpu", stage=stage, paes=cfg.paes, schedule=schedule,
-        kappa=cfg.kappa, plain_sigma=cfg.plain_sigma, explore_seed=cfg.seed + 1 + 10 * stage,
+        policy_kwargs=dict(net_arch=list(cfg.low.net)), seed=cfg.seed + 10 * stage,
+        verbose=0, device="cpu", stage=stage, paes=method(cfg.method).paes, schedule=schedule,
+        kappa=cfg.paes.kappa, plain_sigma=cfg.low.gaussian_sigma, explore_seed=cfg.seed + 1 + 10 * stage,
         **extra,
     )
     return sb3_adapter.silence(model)  # type: ignore[return-value]
 
 
 def build_high(cfg: TrainConfig) -> DIOL:
-    return DIOL(HIGH_OBS_DIM, hidden=tuple(cfg.high_net), lr=cfg.high_lr, gamma=cfg.high_gamma,
-                tau=cfg.high_tau, batch_size=cfg.high_batch_size,
-                buffer_size=cfg.high_buffer_size, seed=cfg.seed + 2, margin=cfg.high_margin)
+    return DIOL(HIGH_OBS_DIM, hidden=tuple(cfg.high.net), lr=cfg.high.lr, gamma=cfg.high.gamma,
+                tau=cfg.high.tau, batch_size=cfg.high.batch_size,
+                buffer_size=cfg.high.buffer_size, seed=cfg.seed + 2, margin=cfg.high.margin)
 
 
 def build_agent(cfg: TrainConfig, world: WorldConfig | None = None,
                 start: LowLevelStart | None = None) -> Agent:
     """VGPA's agent for a run of `cfg` in `world` (default: the default world); its low-level
     models are of `start`'s class (`LowLevelStart.model_class`; none: PAES's DDPG)."""
-    th.set_num_threads(cfg.torch_threads)
-    scenes = pick_scenarios(cfg.scenarios, cfg.n_scenarios)
+    th.set_num_threads(cfg.run.torch_threads)
+    scenes = pick_scenarios(cfg.run.scenarios, cfg.run.n_scenarios)
     env = make_option_env(cfg, scenes, world=world)
     env.reset(seed=cfg.seed)
     vec_env = DummyVecEnv([lambda: env])
@@ -211,8 +212,8 @@ def build_agent(cfg: TrainConfig, world: WorldConfig | None = None,
     low = {j: build_low(cfg, vec_env, j, schedule, cls, **extra) for j in OPTIONS}
     high = build_high(cfg)
     val, val_source = validation_scenarios(cfg, scenes)
-    curriculum = StartCurriculum(cfg.curriculum_share if cfg.curriculum else 0.0,
-                                 push=cfg.curriculum_push, midpush=cfg.curriculum_midpush)
+    curriculum = StartCurriculum(cfg.curriculum.share if cfg.curriculum.enabled else 0.0,
+                                 push=cfg.curriculum.push, midpush=cfg.curriculum.midpush)
     return Agent(cfg, env, vec_env, low, high, scenes, val, schedule, curriculum,
                  {j: None for j in OPTIONS}, val_source, cls)
 

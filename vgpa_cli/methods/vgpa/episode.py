@@ -37,7 +37,7 @@ def sample_high_goal(agent: Agent, rng: np.random.Generator) -> np.ndarray:
     """Line 3: g^H — mostly the harvest, sometimes only the separation when there is something
     to separate (a scene already clear would end a separation episode before its first step)."""
     if (agent.env.base.vision_guided_option() == R.PUSH
-            and rng.random() < agent.cfg.separate_goal_prob):
+            and rng.random() < agent.cfg.high.separate_goal_prob):
         return SEPARATE_GOAL.copy()
     return HARVEST_GOAL.copy()
 
@@ -59,10 +59,10 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
     task = env.base.cfg.task
 
     def avail(o):  # the options open at a state (None: all, the paper's)
-        return available_options(unscale_obs(o["observation"]), task, cfg.push_initiation) \
-            if cfg.initiation_sets else None
+        return available_options(unscale_obs(o["observation"]), task, cfg.high.push_initiation) \
+            if cfg.high.initiation_sets else None
 
-    floor = -1.0 / (1.0 - cfg.high_gamma)
+    floor = -1.0 / (1.0 - cfg.high.gamma)
     options: list[dict] = []
     info: dict = {"harvest_success": False, "failure_reason": None}
     steps, goal_met = 0, False
@@ -81,7 +81,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
         segment: list[tuple] = []  # the option's high-level steps (`high_returns = "option"`)
         decided = (source == "vision", avail(obs))  # the rule's decision, at the option's start
         while True:                                                       # line 12
-            action, buffer_action = sb3.behaviour_action(low, obs, cfg.learning_starts)  # 13
+            action, buffer_action = sb3.behaviour_action(low, obs, cfg.low.learning_starts)  # 13
             next_obs, reward, term, trunc, info = env.step(action)        # line 14
             steps += 1
             record["steps"] += 1
@@ -97,7 +97,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
                 info["failure_reason"] != "timeout")
             step = (s_high, floor if failed else r_high, s_next, option_over,
                     goal_met or failed, avail(next_obs))
-            if cfg.high_returns == "option":
+            if cfg.high.returns == "option":
                 segment.append(step)
             else:
                 first = record["steps"] == 1
@@ -110,7 +110,7 @@ def run_episode(agent: Agent, scenario: Scenario, vision_guided: bool, epsilon: 
             if option_over or goal_met:
                 record["achieved"] = bool(info["is_success"])
                 break
-        store_option_returns(high, goal, option, segment, cfg.high_gamma, decided)
+        store_option_returns(high, goal, option, segment, cfg.high.gamma, decided)
         if goal_met and not option_over:
             # a separation episode stopped mid-option: close the HER episode there
             sb3.close_her_episode(low.replay_buffer)
@@ -168,12 +168,12 @@ def optimise(agent: Agent, result: EpisodeResult) -> None:
     """Lines 24–25: each option's DDPG in proportion to the steps it acted in the episode
     (on its own buffer only), then DIOL in proportion to all of them."""
     cfg = agent.cfg
-    for j in OPTIONS if cfg.low_updates else ():
+    for j in OPTIONS if cfg.low.learns else ():
         acted = sum(o["steps"] for o in result.options if o["option"] == j)
         if acted:
-            sb3.train_after_episode(agent.low[j], acted, cfg.update_ratio, cfg.low_batch_size,
-                                    cfg.learning_starts)
-    agent.high.train(math.ceil(result.steps * cfg.high_update_ratio))
+            sb3.train_after_episode(agent.low[j], acted, cfg.low.update_ratio, cfg.low.batch_size,
+                                    cfg.low.learning_starts)
+    agent.high.train(math.ceil(result.steps * cfg.high.update_ratio))
 
 
 def validate(agent: Agent) -> dict:

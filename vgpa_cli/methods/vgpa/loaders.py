@@ -15,6 +15,7 @@ from vgpa_cli.methods.vgpa.paes import PaesDDPG
 from vgpa_cli.policy.controller import HierarchicalController
 from vgpa_cli.policy.observation import GRASP, HIGH_OBS_DIM, PUSH
 from vgpa_cli.rl.sb3_adapter import MODEL_FILE, load_actor
+from vgpa_cli.training.config import config_from_dict
 
 LOW_FOLDERS = {PUSH: "low_push", GRASP: "low_grasp"}
 """Where a checkpoint keeps each option's low-level policy (`sb3_adapter.save_model` files)."""
@@ -31,7 +32,8 @@ def load_vgpa_controller(record: Any) -> HierarchicalController:
 def load_greedy_diol(folder: Path, cfg: dict) -> DIOL:
     """π^H's option-value nets saved in `folder` (`diol.pt`, full or policy-only), without
     its replay buffer: for acting, exporting or shipping."""
-    high = DIOL(HIGH_OBS_DIM, hidden=tuple(cfg["high_net"]), gamma=cfg["high_gamma"],
+    high_level = config_from_dict(cfg).high
+    high = DIOL(HIGH_OBS_DIM, hidden=tuple(high_level.net), gamma=high_level.gamma,
                 buffer_size=1)
     high.load(Path(folder), with_buffer=False)
     return high
@@ -48,7 +50,8 @@ def load_hierarchy(folder: Path, cfg: dict, name: str, what: str) -> Hierarchica
     actors = {o: load_actor(PaesDDPG, p).actor_action  # type: ignore[attr-defined]
               for o, p in paths.items()}
     high = load_greedy_diol(folder, cfg)
-    caps = {PUSH: int(cfg["push_cap"]), GRASP: int(cfg["grasp_cap"])}
+    settings = config_from_dict(cfg)
+    caps = {PUSH: settings.low.push_cap, GRASP: settings.low.grasp_cap}
     return HierarchicalController(high=high, actors=actors, caps=caps, name=name,
-                                  initiation_sets=bool(cfg.get("initiation_sets", False)),
-                                  push_open=str(cfg.get("push_initiation", "way")))
+                                  initiation_sets=settings.high.initiation_sets,
+                                  push_open=settings.high.push_initiation)

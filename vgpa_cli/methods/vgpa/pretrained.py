@@ -31,6 +31,7 @@ from vgpa_cli.policy.controller import HierarchicalController
 from vgpa_cli.rl.sb3_adapter import MODEL_FILE
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.training.config import TrainConfig, config_from_dict
 
 DIOL_FILE = "diol.pt"
 """The file `DIOL.save` writes the option-value nets to (its buffer is not shipped)."""
@@ -59,6 +60,11 @@ class TrainedPolicy:
     @property
     def method(self) -> str:
         return str(self.config.get("method", "vgpa"))
+
+    @property
+    def settings(self) -> TrainConfig:
+        """The stored config as a `TrainConfig` (of either layout: `training.migrate`)."""
+        return config_from_dict(self.config)
 
     def controller(self) -> HierarchicalController:
         """The greedy hierarchy (π^H asked for the harvest, deterministic actors)."""
