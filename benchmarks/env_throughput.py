@@ -8,15 +8,27 @@ env / raw is the cost of everything the env adds: driving the cup, watching cont
 stem loads every sub-step, judging the outcome, building observations. Goal: ≥ 0.8.
 
     python benchmarks/env_throughput.py [--steps 2000] [--rounds 5]
+    python benchmarks/env_throughput.py --profile random|push [--steps 4000]
+
+`--profile` runs cProfile instead: `random` on the benchmark's own loop (random actions),
+`push` on scripted-push trials of the training scenes, and prints where the time goes — each
+function's cumulative and own share of the total. Every PyBullet call is wrapped in a Python
+function of its name, so `stepSimulation` (the physics) and each query show as rows of their
+own rather than inside their callers (cProfile cannot see a builtin called through the
+client's bound partials); the wrappers and the profiler inflate Python's share a little.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import functools
 import json
 import platform
 import time
 from pathlib import Path
+
+import pstats
 
 import numpy as np
 
@@ -65,14 +77,77 @@ def run_raw(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator):
     return _rates(steps, t0)
 
 
+def _named(name: str, f):
+    """A Python function called `name` that calls `f`: a row of its own in cProfile."""
+    def call(*a, **k):
+        return f(*a, **k)
+    call.__code__ = call.__code__.replace(co_name=name, co_qualname=name)
+    return call
+
+
+def _expose_pybullet(env: StrawberryHarvestEnv) -> None:
+    """Wrap every PyBullet function the client has bound so far (all the env uses, after a
+    warm-up) so the profile names them."""
+    c = env.world.client
+    for name, v in list(vars(c).items()):
+        if isinstance(v, functools.partial):
+            object.__setattr__(c, name, _named(f"pybullet.{name}", v))
+
+
+def _push_trials(env: StrawberryHarvestEnv, steps: int) -> None:
+    """Scripted-push trials on the env's scenes, in order, until `steps` steps have run."""
+    from vgpa_cli.agents.baselines import make_baseline
+
+    done, k = 0, 0
+    while done < steps:
+        scene = env.scenarios[k % len(env.scenarios)]
+        c = make_baseline("scripted-push")
+        obs, _ = env.reset(seed=k, options={"scenario": scene})
+        c.begin_trial(env)
+        while True:
+            obs, _, term, trunc, _ = env.step(c.act(env, obs))
+            done += 1
+            if term or trunc:
+                break
+        k += 1
+
+
+def profile(env: StrawberryHarvestEnv, kind: str, steps: int, top: int = 30) -> None:
+    rng = np.random.default_rng(0)
+    work = (lambda: run_env(env, steps, rng)) if kind == "random" else (
+        lambda: _push_trials(env, steps))
+    run_env(env, 200, rng)
+    _push_trials(env, 50)  # every call the env makes is bound once
+    _expose_pybullet(env)
+    prof = cProfile.Profile()
+    prof.runcall(work)
+    stats = pstats.Stats(prof).stats  # (file, line, name) -> (cc, nc, own, cumulative, callers)
+    total = max(v[3] for v in stats.values())  # the profiled work itself
+    rows = sorted(stats.items(), key=lambda kv: -kv[1][3])
+    print(f"cProfile, {kind} actions, {steps} control steps: {total:.2f} s in all "
+          f"({total / steps * 1e6:.0f} µs a step under the profiler)")
+    print(f"{'cumulative':>10} {'own':>6} {'calls/step':>10}  function")
+    for (file, line, name), (_, calls, own, cum, _) in rows[:top]:
+        where = name if name.startswith("pybullet.") or file == "~" else (
+            f"{Path(file).parent.name}/{Path(file).name}:{line} {name}")
+        print(f"{cum / total:9.1%} {own / total:6.1%} {calls / steps:10.2f}  {where}")
+    physics = sum(v[2] for (_, _, n), v in stats.items() if n == "pybullet.stepSimulation")
+    print(f"stepSimulation: {physics / total:.1%} of the time; everything else "
+          f"{1 - physics / total:.1%}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--out", default="reports/env_throughput.json")
+    ap.add_argument("--profile", choices=("random", "push"), default=None)
     args = ap.parse_args()
     scenarios = generate_suite(0, "train", 100)
     env = StrawberryHarvestEnv(scenarios=scenarios)
+    if args.profile:
+        profile(env, args.profile, args.steps)
+        return
     rng = np.random.default_rng(0)
     run_env(env, 200, rng), run_raw(env, 200, rng)  # warm up
     envs, raws = [], []
