@@ -44,7 +44,8 @@ from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way, vision_g
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.outcome import Outcome
 from vgpa_cli.sim.shift import Shift, ShiftSample, load_shift, shifted_trial
-from vgpa_cli.sim.world import World, WorldState
+from vgpa_cli.sim.state import WorldState
+from vgpa_cli.sim.world import World
 
 MAX_OBSTACLES = 4
 OBS_LAYOUT = {

@@ -24,7 +24,8 @@ from vgpa_cli.perception.pipeline import (
 )
 from vgpa_cli.perception.visibility import ray_visibility
 from vgpa_cli.sim.camera import Frame
-from vgpa_cli.sim.world import World, WorldState
+from vgpa_cli.sim.state import WorldState
+from vgpa_cli.sim.world import World
 
 
 @dataclass

@@ -11,12 +11,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 from vgpa_cli.config import WorldConfig
-
-if TYPE_CHECKING:
-    from vgpa_cli.sim.world import WorldState
+from vgpa_cli.sim.state import WorldState
 
 FAILURE_REASONS = ("timeout", "swallowed_obstacle", "damage", "dropped_target", "unstable")
 

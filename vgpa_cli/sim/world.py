@@ -23,43 +23,10 @@ from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle, stem_
 from vgpa_cli.sim.gripper import (
     Gripper, build_gripper, cup_axis, cup_boxes, drive, in_cavity,
 )
-from vgpa_cli.sim.outcome import FAILURE_REASONS, Outcome, judge
+from vgpa_cli.sim.outcome import Outcome, judge
+from vgpa_cli.sim.state import FruitState, WorldState
 
-__all__ = ["World", "WorldState", "FruitState", "KnownBox", "Outcome", "FAILURE_REASONS"]
-
-
-@dataclass(slots=True)
-class FruitState:
-    position: np.ndarray
-    velocity: np.ndarray
-    rest: np.ndarray
-    radius: float
-    is_target: bool
-    in_cavity: bool
-
-
-@dataclass(slots=True)
-class WorldState:
-    """Ground truth after a control step: what the noise model and perception checks use.
-
-    Built fresh every control step (plain slotted dataclasses: a frozen one cost ~2 µs per
-    fruit to construct); treat it as read-only."""
-
-    ee: np.ndarray
-    ee_velocity: np.ndarray
-    axis: np.ndarray
-    roll: float
-    pitch: float
-    tilt: float
-    """Angle of the cup axis from vertical (rad), measured from the body."""
-    target: FruitState
-    obstacles: tuple[FruitState, ...]
-    sim_time: float
-    step: int
-
-    @property
-    def fruits(self) -> tuple[FruitState, ...]:
-        return (self.target, *self.obstacles)
+__all__ = ["World", "KnownBox"]
 
 
 @dataclass(frozen=True)
