@@ -75,13 +75,15 @@ SNAPSHOT = ("push-dense", 40)
 
 # ---------------------------------------------------------------------- digests
 def _digest(parts) -> np.uint64:
+    """Arrays by dtype and bytes, anything else by `repr`; a NumPy scalar by its value (an
+    `in_cavity` flag is the same flag as `np.bool_` or as `bool`)."""
     h = hashlib.blake2b(digest_size=8)
     for p in parts:
         if isinstance(p, np.ndarray):
             h.update(p.dtype.str.encode())
             h.update(np.ascontiguousarray(p).tobytes())
         else:
-            h.update(repr(p).encode())
+            h.update(repr(p.item() if isinstance(p, np.generic) else p).encode())
         h.update(b"|")
     return np.frombuffer(h.digest(), dtype=np.uint64)[0]
 
