@@ -24,7 +24,8 @@ from vgpa_cli.scenarios.model import FruitSpec
 FRUIT_LINK = 2
 """Link index of the fruit in its multibody (links 0 and 1 are the massless-ish hinges)."""
 STEM_LINK = 1
-"""The second hinge: its reaction carries everything below it, so it reads the stem's load."""
+"""The second hinge: its reaction carries everything below it, so it reads the stem's load
+(`sim.monitor` reads it, z along the stem, every physics step the cup touches the fruit)."""
 
 
 @dataclass
@@ -103,8 +104,3 @@ def stem_angle(position, attach) -> float:
     if n < 1e-9:
         return 0.0
     return math.acos(max(-1.0, min(1.0, dz / n)))
-
-
-def stem_reaction(client, fruit: Fruit) -> np.ndarray:
-    """Reaction force at the fruit's hinge, in that joint's frame (N)."""
-    return np.asarray(client.getJointState(fruit.uid, STEM_LINK)[2][:3], dtype=float)

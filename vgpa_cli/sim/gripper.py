@@ -91,12 +91,6 @@ def drive(client, gripper: Gripper, position: np.ndarray, roll: float, pitch: fl
                             maxForce=gripper.cfg.max_force)
 
 
-def cup_axis(client, orn) -> np.ndarray:
-    """The cup's axis (its body z) in the world frame."""
-    m = client.getMatrixFromQuaternion(orn)
-    return np.array([m[2], m[5], m[8]], dtype=float)
-
-
 def in_cavity(cfg: GripperConfig, ee, axis, point) -> bool:
     """Is `point` (an obstacle centre) inside the cup's cavity, a cylinder from the floor to the
     rim? Plain floats: it runs for every fruit at every control step."""

@@ -8,10 +8,11 @@ physics step for contact forces and peduncle loads. Fruit move by contact physic
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -19,10 +20,9 @@ from vgpa_cli.config import FruitConfig, WorldConfig
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.bullet import make_client
 from vgpa_cli.sim.camera import CameraPose, CameraShift, Frame, camera_pose_for, render
-from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle, stem_reaction
-from vgpa_cli.sim.gripper import (
-    Gripper, build_gripper, cup_axis, cup_boxes, drive, in_cavity,
-)
+from vgpa_cli.sim.fruit import FRUIT_LINK, Fruit, build_fruit, stem_angle
+from vgpa_cli.sim.gripper import Gripper, build_gripper, cup_boxes, drive, in_cavity
+from vgpa_cli.sim.monitor import Monitor, Watch
 from vgpa_cli.sim.outcome import Outcome, judge
 from vgpa_cli.sim.state import FruitState, WorldState
 
@@ -44,19 +44,6 @@ class KnownBox:
     """`cup` or `gutter`."""
 
 
-_NEAR_MARGIN = 0.05
-"""Grow the cup's bounding box by this much when asking whether it may touch a fruit (m)."""
-
-
-@dataclass
-class _Monitor:
-    """What a trial has felt so far, updated every physics step."""
-
-    max_contact: dict[int, float] = field(default_factory=dict)
-    max_tension: dict[int, float] = field(default_factory=dict)
-    nan: bool = False
-
-
 class World:
     """One PyBullet client holding one scenario at a time."""
 
@@ -72,8 +59,8 @@ class World:
         self.gripper: Gripper | None = None
         self.gutter: int = -1
         self.step_count = 0
-        self.monitor = _Monitor()
-        self._fruit_uids: set[int] = set()
+        self.monitor = Monitor()
+        self._watch: Watch | None = None
         self._restores = 0
         self._tilt_limit = math.radians(self.cfg.gripper.max_tilt_deg)
         self._rot_step = math.radians(self.cfg.action.max_rotation_deg)
@@ -104,22 +91,24 @@ class World:
         self.gutter = c.createMultiBody(0.0, col, vis, [tx, ty, g.underside_z + hz])
         self.fruits = [build_fruit(c, scenario.target, self.fruit_cfg, True)]
         self.fruits += [build_fruit(c, o, self.fruit_cfg, False) for o in scenario.obstacles]
-        self._fruit_uids = {f.uid for f in self.fruits}
-        self._fruit_by_uid = {f.uid: f for f in self.fruits}
         gs = scenario.gripper_start
         self.gripper = build_gripper(c, self.cfg.gripper, gs.position, gs.roll, gs.pitch)
         self.scenario = scenario
         self.step_count = 0
-        self.monitor = _Monitor()
+        self.monitor = Monitor()
         self._rests = [np.asarray(f.spec.rest_position, dtype=float) for f in self.fruits]
         self._gripper_uid = self.gripper.uid
-        self._contacts = c.getContactPoints
+        self._watch = Watch(c, self._gripper_uid, [f.uid for f in self.fruits])
+        # bound once: `state` reads every fruit link every control step
+        self._fruit_link = functools.partial(c.getLinkState, linkIndex=FRUIT_LINK,
+                                             computeLinkVelocity=1)
         ac = self.cfg.action
         r = np.asarray(scenario.target.rest_position)
         self._ws_lo = np.array([r[0] - ac.workspace_half_extent, r[1] - ac.workspace_half_extent,
                                 ac.workspace_z[0]])
         self._ws_hi = np.array([r[0] + ac.workspace_half_extent, r[1] + ac.workspace_half_extent,
                                 ac.workspace_z[1]])
+        self._ws_bounds = (self._ws_lo.tolist(), self._ws_hi.tolist())
         return self.state()
 
     def close(self) -> None:
@@ -130,13 +119,20 @@ class World:
 
     # ------------------------------------------------------------------ acting
     def step(self, action) -> WorldState:
-        """Apply one 5-D action over one control step; returns the new state."""
+        """Apply one 5-D action over one control step; returns the new state.
+
+        The commanded pose is a handful of numbers, worked in plain floats: NumPy on
+        3-vectors cost more in call overhead than the arithmetic. Each is the same IEEE
+        operation, in the same order, as the array code it replaced (`min(max(p, lo), hi)`
+        is `np.minimum(np.maximum(p, lo), hi)`), so every double comes out the same."""
         assert self.gripper is not None and self.scenario is not None, "load() a scenario first"
         a = [min(1.0, max(-1.0, v)) if math.isfinite(v) else 0.0
              for v in np.asarray(action, dtype=float).reshape(-1)[:5].tolist()]
         gr, ac = self.gripper, self.cfg.action
-        start_p, start_r, start_q = gr.target_position, gr.target_roll, gr.target_pitch
-        goal_p = self._clip_workspace(start_p + np.asarray(a[:3]) * ac.max_translation)
+        p0, start_r, start_q = gr.target_position.tolist(), gr.target_roll, gr.target_pitch
+        mt = ac.max_translation
+        lo, hi = self._ws_bounds
+        goal = [min(max(p0[i] + a[i] * mt, lo[i]), hi[i]) for i in range(3)]
         lim = self._tilt_limit
         dr = self._rot_step
         goal_r = min(lim, max(-lim, start_r + a[3] * dr))
@@ -145,24 +141,26 @@ class World:
         n = self.cfg.physics.substeps
         cid, force = gr.constraint, gr.cfg.max_force
         rotating = goal_r != start_r or goal_q != start_q
-        orn = c.getQuaternionFromEuler([goal_r, goal_q, 0.0])
-        delta = (goal_p - start_p).tolist()
-        p0 = start_p.tolist()
+        quaternion = c.getQuaternionFromEuler
+        orn = quaternion([goal_r, goal_q, 0.0])
+        dx, dy, dz = goal[0] - p0[0], goal[1] - p0[1], goal[2] - p0[2]
+        x0, y0, z0 = p0
         step_sim, change = c.stepSimulation, c.changeConstraint
-        watch = self._watch if self._fruit_near_cup() else None
+        watch, m = self._watch, self.monitor
+        watching = watch.near()
+        read = None
         for k in range(1, n + 1):
             f = k / n
             if rotating:
-                orn = c.getQuaternionFromEuler(
+                orn = quaternion(
                     [start_r + f * (goal_r - start_r), start_q + f * (goal_q - start_q), 0.0])
-            change(cid, [p0[0] + f * delta[0], p0[1] + f * delta[1], p0[2] + f * delta[2]],
-                   orn, maxForce=force)
+            change(cid, [x0 + f * dx, y0 + f * dy, z0 + f * dz], orn, maxForce=force)
             step_sim()
-            if watch is not None:
-                watch()
-        if watch is not None:
-            self._watch_stems()
-        gr.target_position, gr.target_roll, gr.target_pitch = goal_p, goal_r, goal_q
+            if watching:
+                read = watch.physics_step(m)
+        if watching:
+            watch.stems(m, read)
+        gr.target_position, gr.target_roll, gr.target_pitch = np.array(goal), goal_r, goal_q
         self.step_count += 1
         return self.state()
 
@@ -172,93 +170,32 @@ class World:
         for _ in range(steps):
             for _ in range(self.cfg.physics.substeps):
                 self.client.stepSimulation()
-                self._watch()
+                self._watch.physics_step(self.monitor)
         return self.state()
-
-    def _clip_workspace(self, p: np.ndarray) -> np.ndarray:
-        return np.minimum(np.maximum(p, self._ws_lo), self._ws_hi)
-
-    def _fruit_near_cup(self) -> bool:
-        """Can the cup touch a fruit during the next control step? One broadphase query on
-        the cup's bounding box grown by `_NEAR_MARGIN` (the cup moves ≤ 10 mm a step and a
-        swinging fruit ≤ ~20 mm), so steps far from every fruit skip the per-sub-step contact
-        watch. The margin is generous: a miss would only hide a contact that cannot happen."""
-        lo, hi = self.client.getAABB(self._gripper_uid)
-        m = _NEAR_MARGIN
-        hits = self.client.getOverlappingObjects([lo[0] - m, lo[1] - m, lo[2] - m],
-                                                 [hi[0] + m, hi[1] + m, hi[2] + m])
-        return bool(hits) and any(uid in self._fruit_uids for uid, _ in hits)
-
-    def _watch(self) -> None:
-        """Record contact forces on fruit, and the stem tension of every fruit the cup
-        touches, after one physics step.
-
-        Only the cup can load a stem toward its 6 N limit (a hanging 25 g fruit swinging at
-        0.5 m/s pulls m·g + m·v²/L < 0.4 N), so a stem is read in every physics step while the
-        cup touches its fruit; the other stems (a fruit pushed by a pushed neighbour) are read
-        once per control step in `_watch_stems`. Reading all five hinges every physics step was
-        most of the env's overhead.
-        """
-        m = self.monitor
-        fruit_uids = self._fruit_uids
-        touched = None
-        for cp in self._contacts(bodyA=self._gripper_uid):
-            uid = cp[2]
-            if uid in fruit_uids:
-                force = cp[9]
-                if not math.isfinite(force):
-                    m.nan = True
-                    continue
-                if force > m.max_contact.get(uid, 0.0):
-                    m.max_contact[uid] = force
-                if touched is None:
-                    touched = {uid}
-                else:
-                    touched.add(uid)
-        if touched:
-            for uid in touched:
-                self._record_tension(self._fruit_by_uid[uid])
-
-    def _watch_stems(self) -> None:
-        for fr in self.fruits:
-            self._record_tension(fr)
-
-    def _record_tension(self, fruit: Fruit) -> None:
-        m = self.monitor
-        t = self._tension(fruit)
-        if not math.isfinite(t):
-            m.nan = True
-        elif t > m.max_tension.get(fruit.uid, 0.0):
-            m.max_tension[fruit.uid] = t
-
-    def _tension(self, fruit: Fruit) -> float:
-        """Pull along the peduncle (N): what would snap it. The hinge reports its reaction in
-        the fruit link's frame, whose z runs up the stem (at rest it reads +m·g). Compression
-        is not counted: a real stem buckles under it, and a squeezed fruit shows up as
-        contact force instead."""
-        return float(stem_reaction(self.client, fruit)[2])
 
     # ------------------------------------------------------------------ observing
     def state(self) -> WorldState:
+        """The world now, from one query of the cup and one per fruit link. The cup's axis
+        and the in-cavity tests work on the tuples PyBullet returns; only the vectors a
+        `WorldState` hands out become arrays."""
         assert self.gripper is not None
         c = self.client
         ee_t, orn = c.getBasePositionAndOrientation(self._gripper_uid)
-        ee = np.array(ee_t)
-        vel = np.array(c.getBaseVelocity(self._gripper_uid)[0])
-        axis = cup_axis(c, orn)
+        vel = c.getBaseVelocity(self._gripper_uid)[0]
+        r = c.getMatrixFromQuaternion(orn)
+        axis = (r[2], r[5], r[8])  # the body's z in the world: the cup's axis
         roll, pitch, _ = c.getEulerFromQuaternion(orn)
-        tilt = math.acos(max(-1.0, min(1.0, float(axis[2]))))
+        tilt = math.acos(max(-1.0, min(1.0, axis[2])))
         gcfg = self.cfg.gripper
+        link = self._fruit_link
         states = []
         for fr, rest in zip(self.fruits, self._rests):
-            ls = c.getLinkState(fr.uid, FRUIT_LINK, computeLinkVelocity=1)
-            p = np.array(ls[0])
-            states.append(FruitState(
-                position=p, velocity=np.array(ls[6]), rest=rest, radius=fr.radius,
-                is_target=fr.is_target, in_cavity=in_cavity(gcfg, ee_t, axis, ls[0]),
-            ))
-        return WorldState(ee=ee, ee_velocity=vel, axis=axis, roll=float(roll),
-                          pitch=float(pitch), tilt=tilt, target=states[0],
+            ls = link(fr.uid)
+            # position, velocity, rest, radius, is_target, in_cavity (positional: ~2× faster)
+            states.append(FruitState(np.array(ls[0]), np.array(ls[6]), rest, fr.radius,
+                                     fr.is_target, in_cavity(gcfg, ee_t, axis, ls[0])))
+        return WorldState(ee=np.array(ee_t), ee_velocity=np.array(vel), axis=np.array(axis),
+                          roll=roll, pitch=pitch, tilt=tilt, target=states[0],
                           obstacles=tuple(states[1:]), sim_time=self.sim_time,
                           step=self.step_count)
 
@@ -276,7 +213,7 @@ class World:
         obstacle_tension = max((v for k, v in m.max_tension.items() if k != target_uid),
                                default=0.0)
         assert self.scenario is not None
-        angle = stem_angle(s.target.position, self.scenario.target.attach)
+        angle = stem_angle(s.target.position.tolist(), self.scenario.target.attach)
         return judge(s, self.cfg, nan=m.nan, max_contact=contact,
                      target_tension=target_tension, obstacle_tension=obstacle_tension,
                      target_stem_angle=angle)
@@ -324,8 +261,7 @@ class World:
         assert self.gripper is not None
         return {
             "step": self.step_count,
-            "monitor": _Monitor(dict(self.monitor.max_contact), dict(self.monitor.max_tension),
-                                self.monitor.nan),
+            "monitor": self.monitor.copy(),
             "cmd": (self.gripper.target_position.copy(), self.gripper.target_roll,
                     self.gripper.target_pitch),
         }
@@ -333,8 +269,7 @@ class World:
     def _rebook(self, book: dict) -> WorldState:
         assert self.gripper is not None
         self.step_count = book["step"]
-        m = book["monitor"]
-        self.monitor = _Monitor(dict(m.max_contact), dict(m.max_tension), m.nan)
+        self.monitor = book["monitor"].copy()
         p, r, q = book["cmd"]
         self.gripper.target_position, self.gripper.target_roll, self.gripper.target_pitch = (
             p.copy(), r, q)
