@@ -29,12 +29,16 @@ class Outcome:
 
     @staticmethod
     def running(captured: bool = False) -> Outcome:
-        return Outcome(False, False, None, captured)
+        # frozen, so one instance serves every step (building one cost ~2 µs)
+        return _RUNNING[captured]
 
     @staticmethod
     def failed(reason: str, captured: bool = False) -> Outcome:
         assert reason in FAILURE_REASONS
         return Outcome(True, False, reason, captured)
+
+
+_RUNNING = {False: Outcome(False, False, None, False), True: Outcome(False, False, None, True)}
 
 
 def is_captured(distance: float, tilt_rad: float, cfg: WorldConfig) -> bool:
@@ -46,18 +50,17 @@ def is_captured(distance: float, tilt_rad: float, cfg: WorldConfig) -> bool:
 def judge(s: WorldState, cfg: WorldConfig, *, nan: bool, max_contact: float,
           target_tension: float, obstacle_tension: float, target_stem_angle: float) -> Outcome:
     t = cfg.task
-    rest = s.target.rest
-    rx, ry, rz = float(rest[0]), float(rest[1]), float(rest[2])
+    rx, ry, rz = s.target.rest.tolist()
     box, vmax2 = t.escape_box, t.max_speed * t.max_speed
     if nan:
         return Outcome.failed("unstable")
-    for p in (s.ee, *(f.position for f in s.fruits)):
+    fruits = s.fruits
+    for p in (s.ee, *(f.position for f in fruits)):
         x, y, z = p.tolist()
-        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        # outside the escape box, or not finite (a NaN or an infinity fails `<=` too)
+        if not (abs(x - rx) <= box and abs(y - ry) <= box and abs(z - rz) <= box):
             return Outcome.failed("unstable")
-        if abs(x - rx) > box or abs(y - ry) > box or abs(z - rz) > box:
-            return Outcome.failed("unstable")
-    for f in s.fruits:
+    for f in fruits:
         vx, vy, vz = f.velocity.tolist()
         if not vx * vx + vy * vy + vz * vz <= vmax2:  # also catches NaN
             return Outcome.failed("unstable")
@@ -67,7 +70,8 @@ def judge(s: WorldState, cfg: WorldConfig, *, nan: bool, max_contact: float,
     # a torn-off unripe fruit is crop damage, like a bruised one
     if max_contact > t.damage_force or obstacle_tension > cfg.fruit.peduncle_break_force:
         return Outcome.failed("damage")
-    dx, dy, dz = (s.target.position - s.ee).tolist()
+    (tx, ty, tz), (ex, ey, ez) = s.target.position.tolist(), s.ee.tolist()
+    dx, dy, dz = tx - ex, ty - ey, tz - ez
     distance = math.sqrt(dx * dx + dy * dy + dz * dz)
     captured = is_captured(distance, s.tilt, cfg)
     if captured:
