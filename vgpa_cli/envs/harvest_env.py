@@ -123,6 +123,7 @@ class StrawberryHarvestEnv(gym.Env):
         self._handled: int | None = None  # index into the world's obstacles (for rewards)
         self._handled_seen: np.ndarray | None = None  # where perception has it
         self._target0: np.ndarray | None = None  # the perceived target at the trial's start
+        self._desired: tuple[Any, dict[int, np.ndarray]] = (None, {})  # `_desired_goal`'s
         self.compute_time = 0.0
         self.shift = load_shift(shift)
         self.shift_sample: ShiftSample | None = None
@@ -185,8 +186,8 @@ class StrawberryHarvestEnv(gym.Env):
     def perceived_reached(self) -> bool:
         """The current option's sub-goal as the robot can test it: Eqs. 8–10 on the perceived
         achieved goal (`perceived_achieved`). An option ends on this at evaluation."""
-        return float(self.compute_reward(self.perceived_achieved(),
-                                         R.desired_goal(self.option, self.cfg.task), {})) == 0.0
+        return float(self.compute_reward(self.perceived_achieved(), self._desired_goal(),
+                                         {})) == 0.0
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -227,8 +228,8 @@ class StrawberryHarvestEnv(gym.Env):
         `band`)."""
         s = self.world_state
         assert s is not None
-        separated = not obstacles_in_way(s.target.position, [o.position for o in s.obstacles],
-                                         self.cfg.task)
+        target, obstacles = _centres(s)
+        separated = not obstacles_in_way(target, obstacles, self.cfg.task)
         return separated, bool(self.outcome.success)
 
     def in_initiation_set(self) -> bool:
@@ -307,8 +308,7 @@ class StrawberryHarvestEnv(gym.Env):
     def _vg_truth(self) -> int:
         s = self.world_state
         assert s is not None
-        return vision_guided_option(s.target.position, [o.position for o in s.obstacles],
-                                    self.cfg.task)
+        return vision_guided_option(*_centres(s), self.cfg.task)
 
     def _true_index(self, point) -> int | None:
         s = self.world_state
@@ -329,27 +329,43 @@ class StrawberryHarvestEnv(gym.Env):
             self._handled_seen = np.asarray(self.perceived.obstacles[k], dtype=float).copy()
 
     def _obs(self) -> dict[str, np.ndarray]:
+        """The observation (`OBS_LAYOUT`), written as Python floats and made a float32 array
+        once at the end: the same doubles rounded to float32 the same way as writing each
+        slice into the array, without a NumPy call per slice."""
         s, p = self.world_state, self.perceived
-        assert s is not None and p is not None
-        t = np.asarray(p.target, dtype=float)
-        o = np.zeros(OBS_DIM, dtype=np.float32)
-        o[OBS_LAYOUT["ee_minus_target"]] = s.ee - t
+        assert s is not None and p is not None and self._target0 is not None
+        tx, ty, tz = np.asarray(p.target, dtype=float).tolist()
+        ex, ey, ez = s.ee.tolist()
+        x0, y0, z0 = self._target0.tolist()
+        o = [0.0] * OBS_DIM
+        o[OBS_LAYOUT["ee_minus_target"]] = (ex - tx, ey - ty, ez - tz)
         o[OBS_LAYOUT["roll_pitch"]] = (s.roll, s.pitch)
-        o[OBS_LAYOUT["ee_velocity"]] = s.ee_velocity
-        o[OBS_LAYOUT["target_below_gutter"]] = self.cfg.gutter.underside_z - t[2]
-        assert self._target0 is not None
-        o[OBS_LAYOUT["target_displacement"]] = t - self._target0
+        o[OBS_LAYOUT["ee_velocity"]] = s.ee_velocity.tolist()
+        o[OBS_LAYOUT["target_below_gutter"]] = (self.cfg.gutter.underside_z - tz,)
+        o[OBS_LAYOUT["target_displacement"]] = (tx - x0, ty - y0, tz - z0)
         if self._handled_seen is not None:
-            o[OBS_LAYOUT["handled_minus_target"]] = self._handled_seen - t
-            o[OBS_LAYOUT["handled_present"]] = 1.0
-        near = sorted(p.obstacles, key=lambda q: float(np.hypot(*(q[:2] - t[:2]))))
+            hx, hy, hz = self._handled_seen.tolist()
+            o[OBS_LAYOUT["handled_minus_target"]] = (hx - tx, hy - ty, hz - tz)
+            o[OBS_LAYOUT["handled_present"]] = (1.0,)
+        near = _nearest_axis_first(p.obstacles, tx, ty)
         base = OBS_LAYOUT["obstacles_minus_target"].start
         for k, q in enumerate(near[:MAX_OBSTACLES]):
-            o[base + 4 * k: base + 4 * k + 3] = q - t
-            o[base + 4 * k + 3] = 1.0
+            i = base + 4 * k
+            o[i: i + 4] = (q[0] - tx, q[1] - ty, q[2] - tz, 1.0)
         o[OBS_LAYOUT["option"].start + self.option] = 1.0
-        return {"observation": o, "achieved_goal": self._achieved(),
-                "desired_goal": R.desired_goal(self.option, self.cfg.task)}
+        return {"observation": np.array(o, dtype=np.float32), "achieved_goal": self._achieved(),
+                "desired_goal": self._desired_goal()}
+
+    def _desired_goal(self) -> np.ndarray:
+        """`R.desired_goal` of the current option, built once per option and task (a step
+        needs it twice), handed out as a copy so no caller can change the kept one."""
+        task = self.cfg.task
+        if self._desired[0] is not task:
+            self._desired = (task, {})
+        goals = self._desired[1]
+        if self.option not in goals:
+            goals[self.option] = R.desired_goal(self.option, task)
+        return goals[self.option].copy()
 
     def _push_fields(self, obstacle, target, ee) -> tuple[float, tuple[float, float]]:
         """A push's achieved fields: Eq. 8's measure of the obstacle's offset from the target
@@ -375,7 +391,8 @@ class StrawberryHarvestEnv(gym.Env):
         t = s.target.position
         handled = None if self._handled is None else s.obstacles[self._handled].position
         offset, frame = self._push_fields(handled, t, s.ee)
-        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - s.target.rest, frame)
+        return R.achieved_goal(self.option, offset, _minus(s.ee, t), s.tilt,
+                               _minus(t, s.target.rest), frame)
 
     def perceived_achieved(self) -> np.ndarray:
         """The achieved goal as the robot perceives it: the perceived target and pushed
@@ -384,7 +401,8 @@ class StrawberryHarvestEnv(gym.Env):
         assert s is not None and p is not None and self._target0 is not None
         t = np.asarray(p.target, dtype=float)
         offset, frame = self._push_fields(self._handled_seen, t, s.ee)
-        return R.achieved_goal(self.option, offset, s.ee - t, s.tilt, t - self._target0, frame)
+        return R.achieved_goal(self.option, offset, _minus(s.ee, t), s.tilt,
+                               _minus(t, self._target0), frame)
 
     def snapshot(self) -> TrialSnapshot:
         """The world as it is now, for a training curriculum to start a later episode here
@@ -440,6 +458,30 @@ class TrialSnapshot:
     scenario: Scenario
     fruit: Any
     target0: np.ndarray
+
+
+def _nearest_axis_first(obstacles, tx: float, ty: float) -> list:
+    """The obstacles ordered by horizontal distance from the target's axis (stable: ties keep
+    their order). `np.hypot` over all of them at once computes each distance with the same
+    per-element routine as a call per obstacle (checked bit for bit on a million pairs), for
+    one NumPy call instead of one each."""
+    if len(obstacles) < 2:
+        return list(obstacles)
+    d = np.hypot(np.array([q[0] - tx for q in obstacles]),
+                 np.array([q[1] - ty for q in obstacles])).tolist()
+    return [obstacles[i] for i in sorted(range(len(obstacles)), key=d.__getitem__)]
+
+
+def _minus(a: np.ndarray, b: np.ndarray) -> list[float]:
+    """a − b of two 3-vectors as floats (the same doubles as the array subtraction)."""
+    (ax, ay, az), (bx, by, bz) = a.tolist(), b.tolist()
+    return [ax - bx, ay - by, az - bz]
+
+
+def _centres(s: WorldState) -> tuple[list[float], list[list[float]]]:
+    """The true target's and obstacles' centres as lists: the ROI tests read them
+    coordinate by coordinate, and a list's floats cost a fraction of an array's scalars."""
+    return s.target.position.tolist(), [o.position.tolist() for o in s.obstacles]
 
 
 def _option_index(option: int | str) -> int:

@@ -124,30 +124,43 @@ def _norm3(a: list[float], d: list[float], i: int) -> float:
     return math.sqrt(x * x + y * y + z * z)
 
 
+# The goal vectors are built as lists and made float32 arrays once (the env builds three a
+# step): each value is rounded to float32 exactly as writing it into the array would.
+
+
 def desired_goal(option: int, task: TaskConfig) -> np.ndarray:
-    g = np.zeros(GOAL_DIM, dtype=np.float32)
+    g = [0.0] * GOAL_DIM
     g[option] = 1.0
     if option == PUSH and task.push_goal == "chain":
         g[I_OFFSET], g[3], g[4] = chain_desired(task)
     elif option == PUSH:
         g[I_OFFSET] = sum(task.push_band) / 2.0
-    return g
+    return np.array(g, dtype=np.float32)
 
 
 def achieved_goal(option: int, push_offset: float, ee_to_target, tilt: float,
                   displacement=(0.0, 0.0, 0.0), cup_in_push_frame=(0.0, 0.0)) -> np.ndarray:
     """The achieved goal of `option`: the fields it does not use stay 0. `cup_in_push_frame`
     (along, across) is a `chain` push's; a `band` push leaves it 0."""
-    g = np.zeros(GOAL_DIM, dtype=np.float32)
+    g = [0.0] * GOAL_DIM
     g[option] = 1.0
     if option == PUSH:
         g[I_OFFSET] = push_offset
         g[3], g[4] = cup_in_push_frame
     else:
-        g[I_DELTA] = ee_to_target
+        g[I_DELTA] = _three(ee_to_target)
     g[I_TILT] = tilt
-    g[I_DISP] = displacement
-    return g
+    g[I_DISP] = _three(displacement)
+    return np.array(g, dtype=np.float32)
+
+
+def _three(v) -> list:
+    """A 3-vector's items (an array's as Python floats), checked for length as the array's
+    slice assignment did."""
+    out = v.tolist() if isinstance(v, np.ndarray) else list(v)
+    if len(out) != 3:
+        raise ValueError(f"expected 3 values, got {len(out)}")
+    return out
 
 
 def high_level_achieved(separated: bool, harvested: bool) -> np.ndarray:
