@@ -347,11 +347,10 @@ class StrawberryHarvestEnv(gym.Env):
             hx, hy, hz = self._handled_seen.tolist()
             o[OBS_LAYOUT["handled_minus_target"]] = (hx - tx, hy - ty, hz - tz)
             o[OBS_LAYOUT["handled_present"]] = (1.0,)
-        near = _nearest_axis_first(p.obstacles, tx, ty)
+        rel = [[x - tx, y - ty, z - tz] for x, y, z in map(_floats, p.obstacles)]
         base = OBS_LAYOUT["obstacles_minus_target"].start
-        for k, q in enumerate(near[:MAX_OBSTACLES]):
-            i = base + 4 * k
-            o[i: i + 4] = (q[0] - tx, q[1] - ty, q[2] - tz, 1.0)
+        for k, j in enumerate(_axis_order(rel)[:MAX_OBSTACLES]):
+            o[base + 4 * k: base + 4 * k + 4] = (*rel[j], 1.0)
         o[OBS_LAYOUT["option"].start + self.option] = 1.0
         return {"observation": np.array(o, dtype=np.float32), "achieved_goal": self._achieved(),
                 "desired_goal": self._desired_goal()}
@@ -460,16 +459,19 @@ class TrialSnapshot:
     target0: np.ndarray
 
 
-def _nearest_axis_first(obstacles, tx: float, ty: float) -> list:
-    """The obstacles ordered by horizontal distance from the target's axis (stable: ties keep
-    their order). `np.hypot` over all of them at once computes each distance with the same
-    per-element routine as a call per obstacle (checked bit for bit on a million pairs), for
-    one NumPy call instead of one each."""
-    if len(obstacles) < 2:
-        return list(obstacles)
-    d = np.hypot(np.array([q[0] - tx for q in obstacles]),
-                 np.array([q[1] - ty for q in obstacles])).tolist()
-    return [obstacles[i] for i in sorted(range(len(obstacles)), key=d.__getitem__)]
+def _floats(v) -> list[float]:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
+
+
+def _axis_order(rel: list[list[float]]) -> list[int]:
+    """Indices of obstacle offsets from the target, nearest the target's axis (horizontally)
+    first; ties keep their order. `np.hypot` over all of them at once computes each distance
+    with the same per-element routine as a call per obstacle (checked bit for bit on a
+    million pairs), for one NumPy call instead of one each."""
+    if len(rel) < 2:
+        return list(range(len(rel)))
+    d = np.hypot([r[0] for r in rel], [r[1] for r in rel]).tolist()
+    return sorted(range(len(rel)), key=d.__getitem__)
 
 
 def _minus(a: np.ndarray, b: np.ndarray) -> list[float]:
