@@ -13,6 +13,7 @@ The fitted model is data (`vgpa_cli/data/noise_model.json`, written by
 
 from __future__ import annotations
 
+import bisect
 import json
 from dataclasses import dataclass, field
 from importlib import resources
@@ -53,8 +54,10 @@ class NoiseModel:
 
     @staticmethod
     def vis_bin(visibility: float) -> int:
-        return int(np.clip(np.searchsorted(VIS_EDGES, visibility, side="right") - 1, 0,
-                           len(VIS_EDGES) - 2))
+        # bisect_right is np.searchsorted(side="right") on the sorted edges (a NaN lands past
+        # the last edge in both), without the array NumPy made of the edges at every call:
+        # `NoisyState` asks this for every fruit at every training step
+        return min(max(bisect.bisect_right(VIS_EDGES, visibility) - 1, 0), len(VIS_EDGES) - 2)
 
     def lookup(self, level: str, visibility: float) -> tuple[float, NoiseBin]:
         """(detection rate, bin for the error) of a fruit. The rate needs only measured fruit,
