@@ -28,6 +28,10 @@ from vgpa_cli.sim.state import FruitState, WorldState
 
 __all__ = ["World", "KnownBox"]
 
+_Monitor = Monitor
+"""The monitor's old name: a checkpoint's curriculum pickles world snapshots whose bookkeeping
+holds one, and those written before the watch moved to `sim.monitor` name it so."""
+
 
 @dataclass(frozen=True)
 class KnownBox:
