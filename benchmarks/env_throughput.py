@@ -1,13 +1,18 @@
 """Control steps per second of the env against raw `stepSimulation` on the same world.
 
 Both loops run on the same scenarios with the same 10 physics sub-steps per control step, in
-one process, interleaved in rounds so the machine's noise hits both alike. Rates are computed
-from this process's CPU time (`time.process_time`), which other work on a shared 2-core
-machine disturbs far less than wall time; wall-clock rates are reported beside them. The ratio
-env / raw is the cost of everything the env adds: driving the cup, watching contacts and
-stem loads every sub-step, judging the outcome, building observations. Goal: ≥ 0.8.
+one process, each in its own world, taking turns every `--chunk` control steps (which goes
+first alternates) so the machine's noise hits both alike. Rates are computed from this
+process's CPU time (`time.process_time`), which other work on a shared 2-core machine disturbs
+far less than wall time; wall-clock rates are reported beside them. The ratio env / raw is the
+cost of everything the env adds: driving the cup, watching contacts and stem loads every
+sub-step, judging the outcome, building observations. Goal: ≥ 0.8.
 
-    python benchmarks/env_throughput.py [--steps 2000] [--rounds 5]
+`ratio` is over all the steps; each round's own ratio is printed as a spread (quartiles). The
+turns were rounds of 2,000 steps once: on a loaded machine one commit then read 0.60 to 0.78
+from run to run, the load changing between an env round and the raw round it was compared with.
+
+    python benchmarks/env_throughput.py [--steps 1000] [--rounds 10] [--chunk 50]
     python benchmarks/env_throughput.py --profile random|push [--steps 4000]
 
 `--profile` runs cProfile instead: `random` on the benchmark's own loop (random actions),
@@ -55,6 +60,49 @@ def run_env(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator):
         if term or trunc:
             env.reset()
     return _rates(steps, t0)
+
+
+def _spent(t0: tuple[float, float]) -> np.ndarray:
+    cpu, wall = _clock()
+    return np.array([cpu - t0[0], wall - t0[1]])
+
+
+def env_turns(env: StrawberryHarvestEnv, rng: np.random.Generator):
+    """`run_env` a turn at a time: `send(n)` runs n more steps and returns their (CPU, wall)
+    seconds."""
+    env.reset(seed=int(rng.integers(1 << 30)))
+    n = yield
+    while True:
+        actions = rng.uniform(-1, 1, (n, 5)).astype(np.float32)
+        t0 = _clock()
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+        n = yield _spent(t0)
+
+
+def raw_turns(env: StrawberryHarvestEnv, rng: np.random.Generator):
+    """`run_raw` a turn at a time (a reset every 200 steps, as there)."""
+    env.reset(seed=int(rng.integers(1 << 30)))
+    w = env.world
+    c, sub = w.client, w.cfg.physics.substeps
+    pos = np.asarray(w.gripper.target_position, dtype=float)
+    done = 0
+    n = yield
+    while True:
+        moves = rng.uniform(-1, 1, (n, 3)) * 0.01
+        t0 = _clock()
+        for m in moves:
+            pos = np.clip(pos + m, w._ws_lo, w._ws_hi)
+            c.changeConstraint(w.gripper.constraint, pos.tolist(), maxForce=40.0)
+            for _ in range(sub):
+                c.stepSimulation()
+            done += 1
+            if done % 200 == 0:
+                env.reset()
+                pos = np.asarray(w.gripper.target_position, dtype=float)
+        n = yield _spent(t0)
 
 
 def run_raw(env: StrawberryHarvestEnv, steps: int, rng: np.random.Generator):
@@ -138,8 +186,9 @@ def profile(env: StrawberryHarvestEnv, kind: str, steps: int, top: int = 30) -> 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--steps", type=int, default=2000)
-    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=1000, help="steps of each loop per round")
+    ap.add_argument("--rounds", type=int, default=10)
+    ap.add_argument("--chunk", type=int, default=50, help="steps per turn")
     ap.add_argument("--out", default="reports/env_throughput.json")
     ap.add_argument("--profile", choices=("random", "push"), default=None)
     args = ap.parse_args()
@@ -148,27 +197,43 @@ def main() -> None:
     if args.profile:
         profile(env, args.profile, args.steps)
         return
-    rng = np.random.default_rng(0)
-    run_env(env, 200, rng), run_raw(env, 200, rng)  # warm up
-    envs, raws = [], []
-    for _ in range(args.rounds):
-        envs.append(run_env(env, args.steps, rng))
-        raws.append(run_raw(env, args.steps, rng))
-    e, r = float(np.median([x[0] for x in envs])), float(np.median([x[0] for x in raws]))
-    ew, rw = float(np.median([x[1] for x in envs])), float(np.median([x[1] for x in raws]))
+    # one seed for both: their first resets pick the same scene, and the later (unseeded)
+    # ones follow each env's own stream alike, so both loops step through the same scenes
+    turns = {"env": env_turns(env, np.random.default_rng(0)),
+             "raw": raw_turns(StrawberryHarvestEnv(scenarios=scenarios),
+                              np.random.default_rng(0))}
+    for t in turns.values():
+        next(t)
+        t.send(200)  # warm up
+    spent = {k: np.zeros((args.rounds, 2)) for k in turns}
+    per_round = max(1, args.steps // args.chunk)
+    for r in range(args.rounds):
+        for j in range(per_round):
+            for k in (("env", "raw") if (r * per_round + j) % 2 == 0 else ("raw", "env")):
+                spent[k][r] += turns[k].send(args.chunk)
+    steps = per_round * args.chunk
+    rate = {k: steps * args.rounds / v.sum(axis=0) for k, v in spent.items()}  # (CPU, wall)
+    e, ew = rate["env"]
+    r, rw = rate["raw"]
+    rounds = spent["raw"][:, 0] / spent["env"][:, 0]
+    q25, q50, q75 = np.percentile(rounds, [25, 50, 75]).tolist()
     result = {
         "env_steps_per_s": round(e, 1), "raw_steps_per_s": round(r, 1),
-        "ratio": round(e / r, 3), "wall_env_steps_per_s": round(ew, 1),
+        "ratio": round(e / r, 3), "round_ratio_quartiles": [round(q25, 3), round(q50, 3),
+                                                            round(q75, 3)],
+        "wall_env_steps_per_s": round(ew, 1),
         "wall_raw_steps_per_s": round(rw, 1), "wall_ratio": round(ew / rw, 3),
         "substeps": env.cfg.physics.substeps,
-        "rounds": args.rounds, "steps_per_round": args.steps,
+        "rounds": args.rounds, "steps_per_round": steps, "chunk": args.chunk,
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
-        "note": "medians over interleaved rounds in one run; compare ratios, not absolute times",
+        "note": "two worlds taking turns every chunk steps in one run; compare ratios, not "
+                "absolute times",
     }
     print(f"env: {e:8.1f} control steps per CPU-second   ({ew:8.1f} per wall second)")
     print(f"raw: {r:8.1f} control steps per CPU-second   ({rw:8.1f} per wall second)"
           f"  (stepSimulation × {env.cfg.physics.substeps})")
-    print(f"ratio env/raw: {e / r:.3f} CPU, {ew / rw:.3f} wall  (goal ≥ 0.8)")
+    print(f"ratio env/raw: {e / r:.3f} CPU, {ew / rw:.3f} wall  (goal ≥ 0.8); "
+          f"rounds {q25:.3f} / {q50:.3f} / {q75:.3f}")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
 
