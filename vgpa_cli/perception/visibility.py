@@ -36,6 +36,22 @@ def _disk_pattern(n_rings: int = 4) -> np.ndarray:
 _PATTERN = _disk_pattern()
 
 
+def cross(a: np.ndarray, b) -> np.ndarray:
+    """`np.cross` of 3-vectors along the last axis: the same products and differences in the
+    same order (so the same doubles, signed zeros and NaNs included), without the ~100 µs of
+    argument handling NumPy 2's Python implementation spends per call — twice per
+    `ray_visibility`, which the noisy observer runs at every training step."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast(a0, b0).shape + (3,))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
 def _ray_sphere(origin: np.ndarray, dirs: np.ndarray, centre: np.ndarray, r: float) -> np.ndarray:
     """Nearest positive hit distance along each unit ray, inf where it misses."""
     oc = origin - centre
@@ -93,9 +109,9 @@ def ray_visibility(eye, centres, radii, cup: tuple[np.ndarray, np.ndarray, float
     fwd = centres - eye
     dist = np.linalg.norm(fwd, axis=1)
     fwd = fwd / dist[:, None]
-    u = np.cross(fwd, [0.0, 0.0, 1.0])
+    u = cross(fwd, [0.0, 0.0, 1.0])
     u = u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-9)
-    v = np.cross(u, fwd)
+    v = cross(u, fwd)
     pts = (centres[:, None, :] + radii[:, None, None]
            * (_PATTERN[None, :, :1] * u[:, None, :] + _PATTERN[None, :, 1:] * v[:, None, :]))
     dirs = pts - eye
