@@ -144,7 +144,7 @@ def _expose_pybullet(env: StrawberryHarvestEnv) -> None:
 
 def _push_trials(env: StrawberryHarvestEnv, steps: int) -> None:
     """Scripted-push trials on the env's scenes, in order, until `steps` steps have run."""
-    from vgpa_cli.agents.baselines import make_baseline
+    from vgpa_cli.teachers.baselines import make_baseline
 
     done, k = 0, 0
     while done < steps:

@@ -238,7 +238,7 @@ def _controller(kind: str):
     """(begin_trial, act) for a recorded controller; the scripted ones are imported only here,
     when recording."""
     if kind in ("direct", "scripted-push"):
-        from vgpa_cli.agents.baselines import make_baseline
+        from vgpa_cli.teachers.baselines import make_baseline
 
         c = make_baseline(kind)
         return c.begin_trial, c.act

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vgpa_cli.envs.harvest_env import _axis_order
+from vgpa_cli.envs.vectors import axis_order as _axis_order
 from vgpa_cli.perception.noise import VIS_EDGES, NoiseModel
 from vgpa_cli.perception.visibility import cross
 

@@ -146,9 +146,14 @@ def show(
                  ("episodes", r.episodes_done), ("env steps", r.env_steps)):
         info.add_row(k, str(v))
     console.print(info)
-    console.print("config: " + json.dumps(r.config, sort_keys=True), markup=False,
-                  highlight=False)
+    from vgpa_cli.training.config import config_from_dict
     from vgpa_cli.training.methods import differences
+    from vgpa_cli.training.migrate import is_flat
+
+    # in today's parts, whatever layout it was stored in
+    console.print("config: " + json.dumps(config_from_dict(r.config).to_dict(), sort_keys=True)
+                  + (" (stored before the settings had parts; shown in today's names)"
+                     if is_flat(r.config) else ""), markup=False, highlight=False)
 
     console.print("world: " + world_summary(r.world_config), markup=False, highlight=False)
     print_settings(differences(r.config, r.world_config, r.settings_from),

@@ -37,10 +37,15 @@ from gymnasium import spaces
 
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
-from vgpa_cli.envs.observers import GroundTruth, Observer, Perceived
-from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs.chaining import initiation_test, push_frame
-from vgpa_cli.perception.roi import obstacles_in_roi, obstacles_in_way, vision_guided_option
+from vgpa_cli.envs.observers import GroundTruth, Observer, Perceived
+from vgpa_cli.envs.vectors import axis_order, centres, floats, minus
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.perception.roi import (
+    obstacles_in_roi,
+    obstacles_in_way,
+    vision_guided_option,
+)
 from vgpa_cli.policy.observation import MAX_OBSTACLES, OBS_DIM, OBS_LAYOUT
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.outcome import Outcome
@@ -213,7 +218,7 @@ class StrawberryHarvestEnv(gym.Env):
         `band`)."""
         s = self.world_state
         assert s is not None
-        target, obstacles = _centres(s)
+        target, obstacles = centres(s)
         separated = not obstacles_in_way(target, obstacles, self.cfg.task)
         return separated, bool(self.outcome.success)
 
@@ -293,7 +298,7 @@ class StrawberryHarvestEnv(gym.Env):
     def _vg_truth(self) -> int:
         s = self.world_state
         assert s is not None
-        return vision_guided_option(*_centres(s), self.cfg.task)
+        return vision_guided_option(*centres(s), self.cfg.task)
 
     def _true_index(self, point) -> int | None:
         s = self.world_state
@@ -337,9 +342,9 @@ class StrawberryHarvestEnv(gym.Env):
             hx, hy, hz = self._handled_seen.tolist()
             o[OBS_LAYOUT["handled_minus_target"]] = (hx - tx, hy - ty, hz - tz)
             o[OBS_LAYOUT["handled_present"]] = (1.0,)
-        rel = [[x - tx, y - ty, z - tz] for x, y, z in map(_floats, p.obstacles)]
+        rel = [[x - tx, y - ty, z - tz] for x, y, z in map(floats, p.obstacles)]
         base = OBS_LAYOUT["obstacles_minus_target"].start
-        for k, j in enumerate(_axis_order(rel)[:MAX_OBSTACLES]):
+        for k, j in enumerate(axis_order(rel)[:MAX_OBSTACLES]):
             o[base + 4 * k: base + 4 * k + 4] = (*rel[j], 1.0)
         o[OBS_LAYOUT["option"].start + self.option] = 1.0
         return {"observation": np.array(o, dtype=np.float32), "achieved_goal": self._achieved(),
@@ -380,8 +385,8 @@ class StrawberryHarvestEnv(gym.Env):
         t = s.target.position
         handled = None if self._handled is None else s.obstacles[self._handled].position
         offset, frame = self._push_fields(handled, t, s.ee)
-        return R.achieved_goal(self.option, offset, _minus(s.ee, t), s.tilt,
-                               _minus(t, s.target.rest), frame)
+        return R.achieved_goal(self.option, offset, minus(s.ee, t), s.tilt,
+                               minus(t, s.target.rest), frame)
 
     def perceived_achieved(self) -> np.ndarray:
         """The achieved goal as the robot perceives it: the perceived target and pushed
@@ -390,8 +395,8 @@ class StrawberryHarvestEnv(gym.Env):
         assert s is not None and p is not None and self._target0 is not None
         t = np.asarray(p.target, dtype=float)
         offset, frame = self._push_fields(self._handled_seen, t, s.ee)
-        return R.achieved_goal(self.option, offset, _minus(s.ee, t), s.tilt,
-                               _minus(t, self._target0), frame)
+        return R.achieved_goal(self.option, offset, minus(s.ee, t), s.tilt,
+                               minus(t, self._target0), frame)
 
     def snapshot(self) -> TrialSnapshot:
         """The world as it is now, for a training curriculum to start a later episode here
@@ -426,33 +431,6 @@ class TrialSnapshot:
     scenario: Scenario
     fruit: Any
     target0: np.ndarray
-
-
-def _floats(v) -> list[float]:
-    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]
-
-
-def _axis_order(rel: list[list[float]]) -> list[int]:
-    """Indices of obstacle offsets from the target, nearest the target's axis (horizontally)
-    first; ties keep their order. `np.hypot` over all of them at once computes each distance
-    with the same per-element routine as a call per obstacle (checked bit for bit on a
-    million pairs), for one NumPy call instead of one each."""
-    if len(rel) < 2:
-        return list(range(len(rel)))
-    d = np.hypot([r[0] for r in rel], [r[1] for r in rel]).tolist()
-    return sorted(range(len(rel)), key=d.__getitem__)
-
-
-def _minus(a: np.ndarray, b: np.ndarray) -> list[float]:
-    """a − b of two 3-vectors as floats (the same doubles as the array subtraction)."""
-    (ax, ay, az), (bx, by, bz) = a.tolist(), b.tolist()
-    return [ax - bx, ay - by, az - bz]
-
-
-def _centres(s: WorldState) -> tuple[list[float], list[list[float]]]:
-    """The true target's and obstacles' centres as lists: the ROI tests read them
-    coordinate by coordinate, and a list's floats cost a fraction of an array's scalars."""
-    return s.target.position.tolist(), [o.position.tolist() for o in s.obstacles]
 
 
 def _option_index(option: int | str) -> int:

@@ -16,12 +16,17 @@ from typing import Protocol
 import numpy as np
 
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.perception.detectors import make_detector
 from vgpa_cli.perception.detection import Detector
+from vgpa_cli.perception.detectors import make_detector
 from vgpa_cli.perception.extrinsics import Calibration, calibrate
 from vgpa_cli.perception.noise import NoiseModel
 from vgpa_cli.perception.pipeline import (
-    Cup, FramePerception, LocaliseConfig, in_cup, perceive_frame, track,
+    Cup,
+    FramePerception,
+    LocaliseConfig,
+    in_cup,
+    perceive_frame,
+    track,
 )
 from vgpa_cli.perception.visibility import ray_visibility
 from vgpa_cli.sim.camera import Frame

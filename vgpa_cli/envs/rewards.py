@@ -33,11 +33,20 @@ import numpy as np
 
 from vgpa_cli.config import TaskConfig
 from vgpa_cli.envs.chaining import chain_desired, in_chain_box
+
 # the goal vector's layout is the policy's contract; the rest of the code reads it as R.*
 from vgpa_cli.policy.observation import (  # noqa: F401
-    GOAL_DIM, GRASP, I_DELTA, I_DISP, I_OFFSET, I_OPTION, I_TILT, NO_OBSTACLE, OPTION_NAMES, PUSH,
+    GOAL_DIM,
+    GRASP,
+    I_DELTA,
+    I_DISP,
+    I_OFFSET,
+    I_OPTION,
+    I_TILT,
+    NO_OBSTACLE,
+    OPTION_NAMES,
+    PUSH,
 )
-
 
 
 def push_reward(obstacle_to_target_x, band=(0.040, 0.045)):
