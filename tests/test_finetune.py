@@ -142,12 +142,14 @@ def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monk
         assert th.equal(v, seen["tuned"][k])
 
 
-def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two():
+def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two(monkeypatch):
     """DAgger's labelling rollouts and a fine-tuning arm's training trials run in forked
     workers (`evaluation.parallel`): each trial draws its scene and seed from the run's
     generator before the batch and its exploration from its own generator, so one process
     and two give the same labels, the same trials and the same fine-tuned actor, bit for
-    bit — and the behaviour's counts (PAES's modes, IBRL's choices) are counted once."""
+    bit — and the behaviour's counts (PAES's modes, IBRL's choices) are counted once. The
+    updates run on as many torch threads as workers (`machine.update_threads`): one or two,
+    the same actor."""
     import torch as th
 
     from vgpa_cli.methods.imitation.bc import LabelSet
@@ -157,6 +159,7 @@ def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two():
     from vgpa_cli.training.methods import run_settings
 
     def run(workers):
+        monkeypatch.setenv("VGPA_WORKERS", str(workers))  # the updates' threads too
         cfg, world = run_settings("vgpa-ibrl", "smoke", None)
         cfg = cfg.replace(low={"learning_starts": 20})
         agent = build_agent(cfg, world)

@@ -16,26 +16,22 @@ workers'). `workers = 1`, or a single trial, runs in this process.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, TypeVar
 
+from vgpa_cli.machine import WORKERS_ENV, cores  # noqa: F401 - WORKERS_ENV: the knob's name
+
 T = TypeVar("T")
 R = TypeVar("R")
 
-WORKERS_ENV = "VGPA_WORKERS"
-"""Overrides the default number of workers (e.g. 1 on a machine shared with a training)."""
 _TASK: Callable[[Any], Any] | None = None
 """The function the forked workers run (set before the fork, inherited by them)."""
 
 
 def default_workers() -> int:
-    """One per core (`VGPA_WORKERS` if set)."""
-    value = os.environ.get(WORKERS_ENV, "")
-    if value.strip():
-        return max(1, int(value))
-    return max(1, os.cpu_count() or 1)
+    """One per core (`VGPA_WORKERS` if set: `machine.cores`)."""
+    return cores()
 
 
 def resolve_workers(workers: int | None) -> int:

@@ -31,6 +31,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from vgpa_cli.legacy import old_module_names
+from vgpa_cli.machine import update_threads
 
 
 def batch(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -81,7 +82,8 @@ def train_after_episode(model: OffPolicyAlgorithm, env_steps: int, update_ratio:
     if model.num_timesteps >= learning_starts:
         n = math.ceil(env_steps * update_ratio)
         if n > 0:
-            model.train(gradient_steps=n, batch_size=batch_size)
+            with update_threads():
+                model.train(gradient_steps=n, batch_size=batch_size)
 
 
 # ---------------------------------------------------------------------------- persistence

@@ -30,6 +30,7 @@ from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
 from vgpa_cli.errors import VgpaError
+from vgpa_cli.machine import updating
 from vgpa_cli.suites import refuse_held_out
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -99,6 +100,7 @@ def _tensors(arrays: dict[str, np.ndarray], prefix: str, idx) -> dict[str, th.Te
     return {k: th.as_tensor(arrays[f"{prefix}.{k}"][idx]) for k in KEYS}
 
 
+@updating
 def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: float = 1e-3,
            rng: np.random.Generator | None = None, cosine: bool = False) -> float:
     """Behaviour cloning of `model.actor` (an SB3 TD3/DDPG actor) on `labels`; the actor's
@@ -136,6 +138,7 @@ def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: floa
     return loss_sum
 
 
+@updating
 def pretrain_critic(model, labels: LabelSet, steps: int, batch_size: int = 256) -> float:
     """Policy evaluation of the (cloned) actor on the recorded transitions: the critic's clipped
     TD target r + γ·(1 − done)·min Q′(s′, π′(s′)) in [−1/(1 − γ), 0], soft target updates; the
