@@ -13,6 +13,7 @@ Examples:
     vgpa runs list
     vgpa shifts show camera-pose --seed 7
     vgpa export --run 3 --out exports/run3
+    vgpa ship --method vgpa-ibrl --dry-run
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import results as results_cli
 from vgpa_cli.cli import runs as runs_cli
 from vgpa_cli.cli import shifts as shifts_cli
+from vgpa_cli.cli import ship as ship_cli
 from vgpa_cli.cli import sweep as sweep_cli
 from vgpa_cli.cli import train as train_cli
 from vgpa_cli.version import __version__
@@ -43,6 +45,7 @@ app = typer.Typer(
 app.add_typer(scenarios.app, name="scenarios")
 app.command("train")(train_cli.train)
 app.command("eval")(eval_cli.eval_command)
+app.command("ship")(ship_cli.ship_command)
 app.command("compare")(compare_cli.compare_command)
 app.command("render")(render_cli.render_command)
 app.command("report")(report_cli.report_command)

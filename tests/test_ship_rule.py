@@ -1,0 +1,77 @@
+"""The shipped seed follows a rule stated before the runs (`export/choice.py`): the highest
+val harvest over all levels, ties by dense, then the lower seed — read from the recorded,
+purpose-tagged val evaluations only; and the policy shipped with the package is the one the
+rule picks from the committed record."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
+from vgpa_cli.export.choice import candidates, choose_seed, purpose
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(store, method, seed):
+    rid = store.create_run(f"{method}-s{seed}", method, "default", {"method": method}, seed,
+                           "runs/x")
+    store.set_status(rid, "FINISHED")
+    return rid
+
+
+def _val(store, rid, method, wins, why, suite_hash="v" * 64, perception="state"):
+    """A finished val evaluation whose trials succeed as `wins` says: {level: [0/1, ...]}."""
+    eid = store.create_evaluation(method, "scenarios/val", perception, 3, run_id=rid,
+                                  suite_hash=suite_hash, suite_split="val", purpose=why)
+    for level, outcomes in wins.items():
+        for k, ok in enumerate(outcomes):
+            store.add_trial(eid, scenario_id=f"val-{level}-{k // 3:03d}", level=level,
+                            trial=k % 3, success=ok, failure_reason=None if ok else "timeout",
+                            harvest_time_s=1.0, sim_time_s=1.0, compute_time_s=0.0, steps=9)
+    store.finish_evaluation(eid)
+    return eid
+
+
+def test_the_rule_on_hand_made_evaluations(tmp_path):
+    store = Store(f"sqlite:///{tmp_path / 'r.db'}")
+    m, why = "vgpa-ibrl", purpose("vgpa-ibrl")
+    a, b, c, d = (_run(store, m, s) for s in (0, 1, 2, 3))
+    _val(store, a, m, {"slight": [1, 1, 1], "dense": [1, 0, 0]}, why)   # 4/6, dense 1/3
+    _val(store, b, m, {"slight": [1, 1, 0], "dense": [1, 1, 0]}, why)   # 4/6, dense 2/3
+    _val(store, c, m, {"slight": [1, 1, 1], "dense": [1, 1, 1]}, None)  # a report: no vote
+    _val(store, d, m, {"slight": [1, 1, 1], "dense": [1, 1, 1]}, why, perception="camera")
+    assert [x.seed for x in candidates(store, m, "v" * 64)] == [1, 0]
+    assert choose_seed(store, m, "v" * 64).run_id == b  # the tie went to dense
+    e = _run(store, m, 4)  # the same harvest and dense as seed 1: the lower seed wins
+    _val(store, e, m, {"slight": [1, 1, 0], "dense": [1, 1, 0]}, why)
+    assert choose_seed(store, m, "v" * 64).seed == 1
+    with pytest.raises(VgpaError, match="no finished vgpa-dagger run"):
+        choose_seed(store, "vgpa-dagger", "v" * 64)
+    with pytest.raises(VgpaError):  # another suite's content: none of them count
+        choose_seed(store, m, "w" * 64)
+
+
+def test_the_shipped_seed_is_the_rules_choice_from_the_committed_record(tmp_path):
+    """Re-derived from `results/vgpa-results.db`: the shipped run is the rule's choice among
+    the recorded val evaluations of its method."""
+    from vgpa_cli.methods.vgpa.pretrained import load_pretrained
+    from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import suite_hash
+
+    copy = tmp_path / "record.db"
+    shutil.copy(ROOT / "results" / "vgpa-results.db", copy)
+    store = Store(f"sqlite:///{copy}")
+    meta = load_pretrained().meta
+    val = suite_hash(load_suite(ROOT / "scenarios" / "val"))
+    if not candidates(store, meta["method"], val):
+        pytest.xfail("the record holds no choosing val evaluation of the shipped method yet")
+    chosen = choose_seed(store, meta["method"], val)
+    shipped = store.find_run(meta["run"])
+    assert (chosen.run_id, chosen.seed) == (shipped.id, meta["seed"]), json.dumps(
+        [c.__dict__ for c in candidates(store, meta["method"], val)])
