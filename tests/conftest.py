@@ -66,9 +66,10 @@ def suite3(tmp_path):
 
 
 def hand_eval(store, method, scen, shift, oks, perception="camera", run_id=None,
-              suite="scenarios/test", calibrate="none"):
-    """A finished evaluation of the scenes `scen` (recorded as the suite in folder `suite`)
-    whose trial 0 of each scene succeeds as `oks` says."""
+              suite="scenarios/test", calibrate="none", world_config=None):
+    """A finished evaluation of the scenes `scen` (recorded as the suite in folder `suite`,
+    in the world `world_config`, default: none recorded) whose trial 0 of each scene
+    succeeds as `oks` says."""
     from vgpa_cli.evaluation.shifts import resolve_shift
     from vgpa_cli.suites import suite_hash, suite_split
 
@@ -77,7 +78,7 @@ def hand_eval(store, method, scen, shift, oks, perception="camera", run_id=None,
                                   detector="color" if perception == "camera" else None,
                                   suite_hash=suite_hash(scen), suite_split=suite_split(scen),
                                   shift=spec.name, shift_params=spec.params,
-                                  calibrate=calibrate)
+                                  calibrate=calibrate, world_config=world_config)
     for s, ok in zip(scen, oks):
         store.add_trial(eid, scenario_id=s.id, level=s.level, trial=0, success=ok,
                         failure_reason=None if ok else "timeout", harvest_time_s=3.0,

@@ -31,8 +31,8 @@ def _eval(store, method, folder, oks, perception="camera", shift=None, run_id=No
                      suite=folder)
 
 
-def _run(store, method, seed, status="FINISHED", epochs=3):
-    rid = store.create_run(f"{method}-smoke-s{seed}-20260101T000000", method, "smoke",
+def _run(store, method, seed, status="FINISHED", epochs=3, name=None):
+    rid = store.create_run(name or f"{method}-smoke-s{seed}-20260101T000000", method, "smoke",
                            {"epochs": epochs}, seed, f"runs/{method}-s{seed}")
     for e in range(1, epochs + 1):
         store.add_epoch(rid, epoch=e, high_success=0.1 * e, low_success=0.2 * e)
@@ -291,3 +291,139 @@ def test_chromium_screenshot_of_the_page_is_not_blank(site, tmp_path):
     lo, hi = img.getextrema()
     colours = len(Image.open(shot).convert("RGB").getcolors(maxcolors=1 << 20) or [])
     assert hi - lo > 100 and colours > 50, (lo, hi, colours)  # text, tables and figures
+
+
+# ---------------------------------------------------------------------------- reads at a glance
+@pytest.fixture(scope="module")
+def glance(tmp_path_factory):
+    """The shipped method (meta.json's run and its pretrained evaluations), the scripted
+    push and two seeds of vgpa-dagger on three held-out scenes, one trial each; shifted
+    (camera-pose) evaluations of the first two with and without the cup calibration."""
+    from vgpa_cli.reports.paired import shipped_policy
+    from vgpa_cli.training.methods import resolve_settings
+
+    root = tmp_path_factory.mktemp("glance")
+    scen = copy_scenes(root / "scenarios" / "test", THREE)
+    url = f"sqlite:///{root / 'g.db'}"
+    store = Store(url)
+    shipped = shipped_policy()
+    pretrained = f"{shipped.method}[pretrained]"
+    run = _run(store, shipped.method, 2, name=shipped.run)  # known by its name, not its id
+    ids = {"run state": _eval(store, shipped.method, scen, (1, 1, 0), "state", run_id=run),
+           "run camera": _eval(store, shipped.method, scen, (1, 0, 0), run_id=run)}
+    for calibrate, oks in (("none", (1, 1, 1)), ("cup", (1, 1, 1))):
+        ids[f"pretrained {calibrate}"] = hand_eval(store, pretrained, load_suite(scen), None,
+                                                   oks, calibrate=calibrate, suite=scen)
+    for calibrate, oks in (("none", (0, 1, 0)), ("cup", (1, 1, 1))):
+        hand_eval(store, pretrained, load_suite(scen), "camera-pose", oks, calibrate=calibrate,
+                  suite=scen)
+    ids["push state"] = _eval(store, "scripted-push", scen, (1, 0, 0), "state")
+    for calibrate, plain, shifted in (("none", (1, 0, 1), (0, 0, 0)),
+                                      ("cup", (1, 1, 0), (1, 0, 1))):
+        ids[f"push {calibrate}"] = hand_eval(store, "scripted-push", load_suite(scen), None,
+                                             plain, calibrate=calibrate, suite=scen)
+        hand_eval(store, "scripted-push", load_suite(scen), "camera-pose", shifted,
+                  calibrate=calibrate, suite=scen)
+    chain = resolve_settings("vgpa-dagger", "default").world.to_dict()
+    for seed, oks in ((1, (0, 1, 1)), (0, (1, 0, 0))):  # seed 1 first: shown by seed
+        rid = _run(store, "vgpa-dagger", seed)
+        ids[f"dagger {seed}"] = hand_eval(store, "vgpa-dagger", load_suite(scen), None, oks,
+                                          "state", rid, suite=scen, world_config=chain)
+    out = root / "reports"
+    r = CliRunner().invoke(app, ["report", "--db", url, "--out", str(out), "--html"])
+    assert r.exit_code == 0, r.output
+    return {"out": out, "store": store, "ids": ids, "pretrained": pretrained,
+            "html": html_text.unescape((out / "index.html").read_text(encoding="utf-8"))}
+
+
+def test_the_unshifted_rows_come_before_any_shifted_row(glance):
+    """Table I's headline rows first, then the comparisons and the pivot, the shifted rows
+    last; the same order in table1.csv and table1.md."""
+    html = glance["html"]
+    page = _parse(html)
+    shifts = [r["shift"] for r in page.table1_rows]
+    assert shifts == sorted(shifts, key=bool) and "" in shifts and "camera-pose" in shifts
+    assert page.table1_rows == _csv_rows(glance["out"])
+    first_shifted = html.index('data-shift="camera-pose"')
+    assert html.index('id="table1"') < html.rindex('data-shift=""') < html.index('id="paired"')
+    assert html.index('id="paired"') < html.index('id="robustness"') < html.index(
+        'id="shifted"') < first_shifted
+    md = (glance["out"] / "table1.md").read_text()
+    headings = [line for line in md.splitlines() if line.startswith("## ")]
+    assert len(headings) == 2 and headings[1] == headings[0] + " — under domain shifts"
+    shifted = md.index(headings[1])
+    assert "| camera-pose |" not in md[:shifted] and "| camera-pose |" in md[shifted:]
+
+
+def test_the_robustness_pivot_is_method_by_shift_with_both_calibrations(glance):
+    """A row per method with shifted evaluations, a column pair per shift (the unshifted
+    first): no calibration and the cup's, each drop from its own calibration's unshifted."""
+    from vgpa_cli.reports.robustness import pivot, pivot_markdown, robustness_table
+
+    p = pivot(robustness_table(glance["store"].trials_frame()))
+    assert p.shifts == ("none", "camera-pose") and p.calibrations == ("none", "cup")
+    assert [label for label, _, _ in p.rows] == ["scripted-push", glance["pretrained"]]
+    push = p.rows[0][2]
+    assert push[("none", "none")][0] == pytest.approx(2 / 3)
+    assert push[("camera-pose", "none")] == (0.0, pytest.approx(200 / 3))
+    assert push[("camera-pose", "cup")] == (pytest.approx(2 / 3), pytest.approx(0))
+    md = pivot_markdown(p)
+    assert ("| method | no shift, no cal. | no shift, cup cal. | camera-pose, no cal. | "
+            "camera-pose, cup cal. |") in md
+    assert "| scripted-push | 66.7 | 66.7 | 0.0 (+66.7) | 66.7 (+0.0) |" in md
+    # the page: two header rows (a shift spans its calibrations), four cells a method
+    table = glance["html"].split('<table class="pivot">')[1].split("</table>")[0]
+    head, body = table.split("</thead>")
+    assert head.count('colspan="2"') == 2 and head.count("cup calibration") == 2
+    assert body.count("<tr") == 2 and body.count('<td class="num') == 2 * 4
+    assert "0.0<br>" in body and "(+66.7)" in body
+
+
+def test_the_shipped_method_is_paired_with_the_dagger_start_and_the_scripted_push(glance):
+    """Per protocol of the shipped side (its pretrained evaluation over its run's): against
+    each seed of vgpa-dagger, in order, and the scripted push; a line where there is none."""
+    from vgpa_cli.reports.paired import paired_comparisons
+
+    store, ids = glance["store"], glance["ids"]
+    got = paired_comparisons(store.trials_frame(), store.list_runs())
+    shown = [(p.against, p.protocol, p.evaluations if p.comparison else p.note.split(":")[0])
+             for p in got]
+    none = "no vgpa-dagger evaluation with this perception, detector and calibration"
+    state = "state, no calibration"
+    camera = "camera (color detector), {} calibration"
+    assert shown == [
+        ("vgpa-dagger", state, (ids["run state"], ids["dagger 0"])),
+        ("vgpa-dagger", state, (ids["run state"], ids["dagger 1"])),
+        ("vgpa-dagger", camera.format("no"), none),
+        ("vgpa-dagger", camera.format("cup"), none),
+        ("scripted-push", state, (ids["run state"], ids["push state"])),
+        ("scripted-push", camera.format("no"), (ids["pretrained none"], ids["push none"])),
+        ("scripted-push", camera.format("cup"), (ids["pretrained cup"], ids["push cup"]))]
+    c = got[5].comparison  # (1, 1, 1) against (1, 0, 1): the moderate scene, A's only
+    assert c.labels == (glance["pretrained"], "scripted-push")
+    r = c.overall
+    assert (r.trials, r.a_wins, r.b_wins, r.mcnemar_p) == (3, 1, 0, 1.0)
+    assert r.difference == pytest.approx(1 / 3) and r.verdict == "no difference"
+    assert got[1].comparison.labels[1] == "vgpa-dagger run {}, seed 1".format(
+        store.get_evaluation(ids["dagger 1"]).run_id)
+    html = glance["html"]
+    section = html[html.index('id="paired"'):html.index('id="robustness"')]
+    assert section.count('<div class="paired" data-against="vgpa-dagger">') == 2
+    assert section.count('<div class="paired" data-against="scripted-push">') == 3
+    assert section.count('class="missing" data-against="vgpa-dagger"') == 2
+    assert "+33.3" in section and "no difference: " in section
+    assert (glance["out"] / "paired.md").read_text().count("| all | 3 | 3 |") == 5
+
+
+def test_no_counterpart_in_the_database_is_a_line_not_a_table(tmp_path):
+    from vgpa_cli.reports.paired import paired_comparisons, shipped_policy, to_markdown
+
+    store = Store(f"sqlite:///{tmp_path / 'n.db'}")
+    scen = copy_scenes(tmp_path / "s", THREE)
+    _eval(store, f"{shipped_policy().method}[pretrained]", scen, (1, 1, 0))
+    got = paired_comparisons(store.trials_frame(), store.list_runs())
+    assert [(p.against, p.comparison) for p in got] == [("vgpa-dagger", None),
+                                                       ("scripted-push", None)]
+    md = to_markdown(got)
+    assert "no unshifted vgpa-dagger evaluation of this suite in the database" in md
+    assert "|" not in md

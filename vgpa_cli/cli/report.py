@@ -1,4 +1,5 @@
-"""`vgpa report`: Table I (md, csv, tex) and the training curves the database holds.
+"""`vgpa report`: Table I (md, csv, tex), the shipped method's paired comparisons, the
+robustness table and the training curves the database holds.
 
 Examples:
     vgpa report
@@ -36,28 +37,38 @@ def report_command(
         "--db's, each labelled.")] = None,
     db: DbOption = None,
 ) -> None:
-    """Write table1.md, table1.csv, table1.tex, headline.md, robustness.md/.csv/.png and one
-    training-curve PNG per run (and with --html the results page, OUT/index.html).
+    """Write table1.md, table1.csv, table1.tex, headline.md, paired.md,
+    robustness.md/.csv/.png and one training-curve PNG per run (and with --html the results
+    page, OUT/index.html).
 
     A Table I row is one method × perception × suite × detector (and weights) × shift ×
     world × camera calibration (named after the method when not none: `scripted-push
     [calibrate cup]`), per level: success rate, its 95 % Wilson interval (and over seeds) and the mean
     harvest time of the successful trials, from the latest finished evaluation of each key
     and run. Suites are known by their content: a regenerated suite is a new suite, and rows
-    of different suites, detectors or shifts are never pooled.
+    of different suites, detectors or shifts are never pooled. The unshifted rows come
+    first (on the held-out suite, the headline's), the shifted ones after them.
 
     headline.md is the README's "Where it stands" table: the held-out suite, unshifted, one
     line per method with state and camera side by side (`vgpa results readme` writes it into
     README.md).
 
+    paired.md compares the shipped method (the run meta.json names, or its pretrained
+    evaluation) trial by trial with vgpa-dagger and the scripted push on the held-out suite,
+    unshifted: per level, both rates, A − B with its 95 % interval, the discordant trials,
+    McNemar's p and the verdict; a counterpart with several seeds seed by seed, and a line
+    saying so where the database has none.
+
     Fig. 2, Fig. 3 and the comparison tables count finished runs only; the paper's claims
     are checked on them and on Table I. The robustness table (written when the database
     holds shifted evaluations) gives, on one suite (--suite, else the held-out one) and one
     perception, each method's success under each domain shift and its drop from the method's
-    own unshifted row, with seed intervals for trained methods.
+    own unshifted row, with seed intervals for trained methods; it opens with the pivot:
+    a row per method, a column per shift, each with and without camera calibration.
 
-    --html ties them together: index.html holds Table I per suite (sortable), the training
-    comparison and the paper's claims, Fig. 2, Fig. 3 and the robustness table; a page per
+    --html ties them together: index.html holds Table I's unshifted rows per suite
+    (sortable), the paired comparisons, the robustness pivot and figure, Table I's shifted
+    rows, the training comparison and the paper's claims, Fig. 2 and Fig. 3; a page per
     run (config, world, curve, evaluations, episode GIFs from reports/episodes/) and per
     suite (manifest, certificates, scene renders from reports/scenes/) hang from it. With
     --record the committed record's Table I, figures and claims come first, labelled, and
@@ -98,6 +109,10 @@ def report_command(
         from vgpa_cli.reports.robustness import to_markdown as robustness_markdown
 
         typer.echo(robustness_markdown(written.robustness))
+    if written.paired:
+        from vgpa_cli.reports.paired import to_markdown as paired_markdown
+
+        typer.echo(paired_markdown(written.paired))
     for p in written.paths:
         console.print(f"wrote {p}", markup=False, highlight=False)
     if html:

@@ -2,8 +2,9 @@
 
     written = write_reports(Store(url, create=False), Path("reports"))
 
-Table I (`table1.md/.csv/.tex`), the README's headline table (`headline.md`), the robustness
-table (when the database holds shifted evaluations), a curve per run, and Fig. 2, Fig. 3,
+Table I (`table1.md/.csv/.tex`), the README's headline table (`headline.md`), the paired
+comparisons of the shipped method (`paired.md`), the robustness table (when the database
+holds shifted evaluations), a curve per run, and Fig. 2, Fig. 3,
 the comparison tables and the paper's claims over the finished runs (`comparison.md`). The
 same function writes the demo's own database into `reports/` and the committed record
 (`results/vgpa-results.db`) into `reports/record/`, so the results page shows both the
@@ -33,6 +34,8 @@ class Written:
     robustness: pd.DataFrame | None
     headline: str
     paths: list[Path] = field(default_factory=list)
+    paired: list = field(default_factory=list)
+    """The shipped method's paired comparisons (`reports.paired.Pairing`)."""
 
 
 def write_reports(store, out: Path, suite_hash: str | None = None,
@@ -42,6 +45,7 @@ def write_reports(store, out: Path, suite_hash: str | None = None,
     from vgpa_cli.reports.curves import write_run_curves
     from vgpa_cli.reports.figures import write_comparison
     from vgpa_cli.reports.headline import HEADLINE_FILE, headline
+    from vgpa_cli.reports.paired import write_paired
     from vgpa_cli.reports.robustness import write_robustness
     from vgpa_cli.reports.table1 import select_suite, write_table1
 
@@ -57,6 +61,8 @@ def write_reports(store, out: Path, suite_hash: str | None = None,
     text = headline(trials, {r.id: r.seed for r in runs})
     (out / HEADLINE_FILE).write_text(text, encoding="utf-8")
     paths.append(out / HEADLINE_FILE)
+    paired, path = write_paired(trials, runs, out)
+    paths.append(path)
     robust, rpaths = write_robustness(trials, out, suite_hash=suite_hash,
                                       perception=robustness_perception)
     paths += rpaths
@@ -66,4 +72,4 @@ def write_reports(store, out: Path, suite_hash: str | None = None,
     # run still training would end its curve, and its seed, early)
     finished = [r.id for r in runs if r.status == "FINISHED"]
     paths += write_comparison(store.epochs_frame(finished), out, table)
-    return Written(out, every, epochs, table, robust if rpaths else None, text, paths)
+    return Written(out, every, epochs, table, robust if rpaths else None, text, paths, paired)

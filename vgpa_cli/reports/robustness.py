@@ -21,6 +21,7 @@ one perception (camera by default: the sensor shifts act on rendered frames only
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import pandas as pd
@@ -153,46 +154,135 @@ def _points_ci(lo: float, hi: float) -> str:
     return "–" if math.isnan(lo) else f"[{_points(lo)}, {_points(hi)}]"
 
 
-def _label(r) -> str:
-    """The method as Table I shows it, with its detector and world where not the default."""
-    extra = [x for x in ((f"world {r.world}" if r.world != "default" else ""),
+def _label(r, calibration: bool = True, detector: bool = False) -> str:
+    """The method as Table I shows it (its calibration only with `calibration`), with its
+    world and weights where not the default, and its detector with `detector`."""
+    extra = [x for x in ((f"{r.detector} detector" if detector and r.detector else ""),
+                         (f"world {r.world}" if r.world != "default" else ""),
                          (f"weights {r.weights[:8]}" if r.weights else "")) if x]
-    return method_label(r) + (f" ({', '.join(extra)})" if extra else "")
+    name = method_label(r if calibration else r._replace(calibrate=NONE))
+    return name + (f" ({', '.join(extra)})" if extra else "")
 
 
 def heading(table: pd.DataFrame) -> str:
     r = table.iloc[0]
-    det = f" ({r.detector} detector)" if r.detector else ""
+    detectors = sorted({d for d in table["detector"] if d})
+    det = f" ({', '.join(detectors)} detector)" if detectors else ""
     return f"Suite {r.suite_path or '?'} · content {r.suite} · {r.perception} perception{det}"
 
 
+# ---------------------------------------------------------------------------- the pivot
+PIVOT_ROW = ["method", "detector", "weights", "world"]
+"""A row of the pivot: `ROW` without the calibration, which is a column of its own."""
+
+
+@dataclass(frozen=True)
+class Pivot:
+    """The robustness rows as one table (issue 31): a row per method × detector × weights ×
+    world that has shifted evaluations; a column per shift (`none`, the unshifted row,
+    first) × camera calibration (`none` first). A cell is (success, drop in points from the
+    row's own unshifted success with the same calibration), or None: not evaluated."""
+
+    heading: str
+    shifts: tuple[str, ...]
+    calibrations: tuple[str, ...]
+    rows: tuple[tuple[str, bool, dict[tuple[str, str], tuple[float, float]]], ...]
+    """(label, privileged, cells by (shift, calibration))."""
+    unshifted_only: tuple[str, ...]
+    """The labels of the methods of the table with no shifted evaluation."""
+
+    @property
+    def columns(self) -> list[tuple[str, str]]:
+        return [(s, c) for s in self.shifts for c in self.calibrations]
+
+
+def pivot(table: pd.DataFrame) -> Pivot | None:
+    """The `Pivot` of a `robustness_table`; None when it has no shifted row."""
+    shifted = table[table["shift"] != NONE]
+    if shifted.empty:
+        return None
+    shifts = shift_order(table)
+    calibrations = sorted(set(shifted["calibrate"]), key=lambda c: (c != NONE, c))
+    several = table["detector"].nunique() > 1  # then the detector tells two rows apart
+    rows, alone = [], []
+    for _, g in table.groupby(PIVOT_ROW, sort=False):
+        first = next(g.itertuples())
+        label = _label(first, calibration=False, detector=several)
+        if (g["shift"] == NONE).all():
+            alone += [_label(r, detector=several) for r in g.itertuples()]
+            continue
+        cells = {(r.shift, r.calibrate): (r.success_rate, r.drop_points)
+                 for r in g.itertuples() if r.calibrate in calibrations}
+        rows.append((label, bool(first.privileged), cells))
+    return Pivot(heading(table), tuple(shifts), tuple(calibrations), tuple(rows), tuple(alone))
+
+
+def shift_order(table: pd.DataFrame) -> list[str]:
+    """The table's shifts: `none` first, then the built-in shifts in their order, then
+    others as they come (one method's rows alone need not hold every shift)."""
+    rank = {s: i for i, s in enumerate((NONE, *BUILT_IN))}
+    return sorted(dict.fromkeys(table["shift"]), key=lambda s: rank.get(s, len(rank)))
+
+
+def cell_text(cell: tuple[float, float] | None, shift: str) -> tuple[str, str]:
+    """(success %, the drop in points in brackets: "" unshifted or not evaluated)."""
+    if cell is None:
+        return "", ""
+    return pct(cell[0]), "" if shift == NONE else f"({_points(cell[1])})"
+
+
+def shift_label(shift: str) -> str:
+    return "no shift" if shift == NONE else shift
+
+
+def calibration_label(calibrate: str, short: bool = False) -> str:
+    """`no calibration`, `cup calibration` (`no cal.`, `cup cal.` when `short`)."""
+    word = "cal." if short else "calibration"
+    return f"no {word}" if calibrate == NONE else f"{calibrate} {word}"
+
+
+PIVOT_NOTE = ("Success % under each shift, the drop (points) from the same method's "
+              "unshifted success with the same calibration in brackets (positive: worse "
+              "under the shift; – : no unshifted row to take it from); each shift has a "
+              "column per camera calibration (cal.: the camera's self-calibration, "
+              "`vgpa eval --calibrate`).")
+
+
+def pivot_markdown(p: Pivot) -> str:
+    """The pivot as one Markdown table: a column per shift × calibration."""
+    two = len(p.calibrations) > 1
+    head = [shift_label(s) + (f", {calibration_label(c, short=True)}" if two else "")
+            for s, c in p.columns]
+    lines = [PIVOT_NOTE, "", "| method | " + " | ".join(head) + " |",
+             "|---|" + "|".join("---:" for _ in head) + "|"]
+    for label, _, cells in p.rows:
+        shown = [" ".join(x for x in cell_text(cells.get((s, c)), s) if x) for s, c in p.columns]
+        lines.append(f"| {label} | " + " | ".join(shown) + " |")
+    if p.unshifted_only:
+        lines += ["", "Evaluated unshifted only (their rows are in Table I): "
+                  + ", ".join(p.unshifted_only) + "."]
+    return "\n".join(lines) + "\n"
+
+
 def to_markdown(table: pd.DataFrame) -> str:
-    """A matrix (method × shift: success %, the drop in brackets) and the long table."""
+    """The pivot (`pivot`: method × shift × calibration) and the long table."""
     if table.empty:
         return "no shifted evaluations of this suite and perception in the database\n"
-    shifts = list(dict.fromkeys(table["shift"]))
-    lines = [f"## {heading(table)}", "", "Success % (drop from the unshifted row, points):", "",
-             "| method | " + " | ".join(shifts) + " |",
-             "|---|" + "|".join("---:" for _ in shifts) + "|"]
-    for _, g in table.groupby(ROW, sort=False):
-        by = {r.shift: r for r in g.itertuples()}
-        cells = []
-        for s in shifts:
-            r = by.get(s)
-            cells.append("" if r is None else pct(r.success_rate) if s == NONE else
-                         f"{pct(r.success_rate)} ({_points(r.drop_points)})")
-        lines.append(f"| {_label(next(g.itertuples()))} | "
-                     + " | ".join(cells) + " |")
+    p = pivot(table)
+    lines = [f"## {heading(table)}", ""]
+    if p is not None:
+        lines.append(pivot_markdown(p))
     head = ["method", "shift", "runs", "trials", "success %", "95 % CI (trials)",
             "95 % CI (seeds)", "drop (points)", "drop 95 % CI (seeds)"]
-    lines += ["", "| " + " | ".join(head) + " |",
+    lines += ["| " + " | ".join(head) + " |",
               "|---|---|" + "|".join("---:" for _ in head[2:]) + "|"]
+    several = table["detector"].nunique() > 1
     for r in table.itertuples():
         lines.append("| " + " | ".join([
-            _label(r), r.shift, str(r.runs or "–"), str(r.trials), pct(r.success_rate),
-            interval_text(r.ci_low, r.ci_high), interval_text(r.seed_ci_low, r.seed_ci_high),
-            _points(r.drop_points), _points_ci(r.drop_seed_ci_low, r.drop_seed_ci_high)])
-            + " |")
+            _label(r, detector=several), r.shift, str(r.runs or "–"), str(r.trials),
+            pct(r.success_rate), interval_text(r.ci_low, r.ci_high),
+            interval_text(r.seed_ci_low, r.seed_ci_high), _points(r.drop_points),
+            _points_ci(r.drop_seed_ci_low, r.drop_seed_ci_high)]) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -205,7 +295,7 @@ def figure(table: pd.DataFrame, path: str | Path) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    shifts = list(dict.fromkeys(table["shift"]))
+    shifts = shift_order(table)
     groups = list(table.groupby(ROW, sort=False))
     width = 0.8 / max(1, len(groups))
     # wide enough for the bars, but capped: 8 shifts × 10 methods was 39 inches wide

@@ -5,10 +5,14 @@ style and the script that sorts tables are inline, every picture and link is a r
 under OUT. The pages are Jinja2 templates (`reports/templates/`); this module only gathers
 what they show:
 
-- `index.html`: Table I per suite (the held-out one first; the rows and keys of `table1.csv`,
-  which each row carries as `data-*` attributes; sortable), the training comparison and the
-  paper's claims (`comparison.md`), Fig. 2 and Fig. 3, the robustness table and figure when
-  the database holds shifted evaluations, every run, the episode GIFs of no run, the files;
+- `index.html`, in this order (issue 31: the headline first): Table I's unshifted rows per
+  suite (the held-out one first; the rows and keys of `table1.csv`, which each row carries
+  as `data-*` attributes; sortable), the shipped method's paired comparisons with
+  `vgpa-dagger` and the scripted push (`paired.md`), the robustness pivot (method × shift,
+  each shift with and without camera calibration) and figure when the database holds
+  shifted evaluations, Table I's shifted rows (folded), the training comparison and the
+  paper's claims (`comparison.md`), Fig. 2 and Fig. 3, every run, the episode GIFs of no
+  run, the files;
 - `pages/run-<id>.html` per training run: its record, config and world, its curve, last
   epochs, evaluations and the episode GIFs `vgpa render --run` wrote of it;
 - `pages/suite-<content>.html` per suite of Table I: its rows, the generator's manifest, each
@@ -35,7 +39,7 @@ from vgpa_cli.reports.curves import curve_path
 from vgpa_cli.reports.figures import FIG2, FIG3
 from vgpa_cli.reports.runs import percent, run_rows, world_summary
 from vgpa_cli.reports.table1 import (
-    UNHASHED, by_suite, detector_label, extra_columns, interval_text, method_label,
+    UNHASHED, by_suite, detector_label, extra_columns, interval_text, method_label, parts,
     pct, seconds_text, suite_heading,
 )
 from vgpa_cli.scenarios.model import LEVELS
@@ -80,13 +84,11 @@ def write_site(store, out: str | Path, written, record=None, record_store=None) 
                 title=f"run {r['id']}: {r['name']}",
                 **_run(r, store, out, written.epochs, per_eval, page_of_hash, gifs), **common)
     index = out / INDEX
-    robustness = written.robustness is not None
-    _render(env, "index.html", index, root="", title="vgpa results", suites=suites,
+    _render(env, "index.html", index, root="", title="vgpa results",
+            here=_results(written, pages=True),
             runs=[{**r, "page": f"{PAGES}/{_run_page(r['id'])}"} for r in runs],
             comparison=_markdown(out / "comparison.md"),
             figures=_figures(out),
-            robustness=_markdown(out / "robustness.md") if robustness else None,
-            robustness_png="robustness.png" if robustness else None,
             episodes=[g.name for g in gifs if not EPISODE_OF_RUN.match(g.name)],
             files=sorted(p.name for p in out.iterdir() if p.is_file() and p.name != INDEX),
             record=_record(record, record_store, out) if record is not None else None,
@@ -105,11 +107,64 @@ def _record(written, store, out: Path) -> dict[str, Any]:
     folder = Path(written.out)
     return {"db": _shown_url(store.url), "dir": RECORD,
             "headline": _markdown(folder / "headline.md", title=False),
-            "suites": [_suite(g) for g in by_suite(written.table)],
+            "results": _results(written, pages=False, prefix=f"{RECORD}/"),
             "figures": _figures(folder, f"{RECORD}/"),
             "comparison": _markdown(folder / "comparison.md"),
             "runs": run_rows(store),
             "files": sorted(p.name for p in folder.iterdir() if p.is_file())}
+
+
+def _results(written, pages: bool, prefix: str = "") -> dict[str, Any]:
+    """What the index shows of one report in its order (module doc): Table I's unshifted
+    and shifted parts (`table1.parts`; each linked to its suite's page with `pages`), the
+    paired comparisons, the robustness pivot and figure; `prefix`: where its files are,
+    relative to the index."""
+    from vgpa_cli.reports.paired import NOTE as PAIRED_NOTE
+    from vgpa_cli.reports.robustness import pivot
+
+    plain, shifted = [], []
+    for title, g in parts(written.table):
+        part = {**_suite(g), "heading": title}
+        part["page"] = f"{PAGES}/{part['page']}" if pages else None
+        (shifted if (g["shift"] != "").any() else plain).append(part)
+    p = pivot(written.robustness) if written.robustness is not None else None
+    return {"plain": plain, "shifted": shifted, "prefix": prefix,
+            "paired": _pairings(written.paired), "paired_note": PAIRED_NOTE,
+            "pivot": _pivot(p) if p is not None else None,
+            "robustness_png": prefix + "robustness.png" if p is not None else None}
+
+
+def _pairings(pairings) -> list[dict[str, Any]]:
+    """The paired comparisons a suite at a time, each as its table's cells or its line."""
+    from vgpa_cli.evaluation.compare import verdict_line
+    from vgpa_cli.reports.paired import HEAD, rows, sides, title
+
+    groups: list[dict[str, Any]] = []
+    for p in pairings:
+        if not groups or groups[-1]["suite"] != p.suite:
+            groups.append({"suite": p.suite, "items": []})
+        item = {"title": title(p), "against": p.against, "note": p.note}
+        if p.comparison is not None:
+            item |= {"sides": sides(p), "head": HEAD, "rows": rows(p.comparison),
+                     "verdict": verdict_line(p.comparison),
+                     "decided": p.comparison.overall.verdict != "no difference"}
+        groups[-1]["items"].append(item)
+    return groups
+
+
+def _pivot(p) -> dict[str, Any]:
+    """The robustness pivot's header rows and cells (`robustness.pivot`)."""
+    from vgpa_cli.reports.robustness import (
+        PIVOT_NOTE, calibration_label, cell_text, shift_label,
+    )
+
+    return {"heading": p.heading, "note": PIVOT_NOTE, "span": len(p.calibrations),
+            "shifts": [shift_label(s) for s in p.shifts],
+            "calibrations": [calibration_label(c) for _, c in p.columns],
+            "rows": [{"label": label, "privileged": privileged,
+                      "cells": [cell_text(cells.get((s, c)), s) for s, c in p.columns]}
+                     for label, privileged, cells in p.rows],
+            "unshifted_only": list(p.unshifted_only)}
 
 
 # ---------------------------------------------------------------------------- Jinja2

@@ -65,8 +65,10 @@ written before schema 4)."""
 UNHASHED = "unhashed"
 """The `suite` of an evaluation written before schema 2 (its content was not recorded)."""
 
-NOTE = ("One table per suite (by content; the held-out suite first). A row is one method × "
-        "perception × detector × shift × world; rows are never pooled across them. Success "
+NOTE = ("One table per suite (by content; the held-out suite first) of its unshifted rows, "
+        "then one per suite of its rows under domain shifts (robustness.md pivots those of "
+        "one suite and perception: method × shift). A row is one method × perception × "
+        "detector × shift × world × calibration; rows are never pooled across them. Success "
         "pools every trial of a method's runs (seeds). 95 % CI (trials): Wilson, trials taken "
         "as independent. 95 % CI (seeds): percentile bootstrap over the runs' own success "
         "rates — the one to compare methods by, since it carries the seed-to-seed spread. "
@@ -179,8 +181,9 @@ def seed_interval(trials: pd.DataFrame) -> tuple[int, float, float]:
 
 
 def level_summary(trials: pd.DataFrame) -> pd.DataFrame:
-    """Rows key × level (slight, moderate, dense, then `all`); the suites in report order
-    (`suite_order`), within one by perception and method."""
+    """Rows key × level (slight, moderate, dense, then `all`): the unshifted rows first, then
+    the shifted ones, each part by suite in report order (`suite_order`), within one by
+    perception and method."""
     rows = []
     t = keyed(trials)
     for _, g in t.groupby(KEY, sort=False):
@@ -209,8 +212,9 @@ def level_summary(trials: pd.DataFrame) -> pd.DataFrame:
     if out.empty:
         return out[COLUMNS]
     rank = {key: i for i, key in enumerate(suite_order(out))}
-    out = out.assign(_rank=out["suite_key"].map(rank)).sort_values(
-        ["_rank", "perception", "method"], kind="stable")
+    # the unshifted rows (the headline's) of every suite before any shifted row (issue 31)
+    out = out.assign(_rank=out["suite_key"].map(rank), _shifted=out["shift"] != "").sort_values(
+        ["_shifted", "_rank", "perception", "method"], kind="stable")
     return out[COLUMNS].reset_index(drop=True)
 
 
@@ -279,15 +283,25 @@ def extra_columns(g: pd.DataFrame) -> list[str]:
     return [c for c, plain in (("shift", ""), ("world", "default")) if (g[c] != plain).any()]
 
 
+def parts(t: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
+    """Table I in the order it is shown (issue 31): (heading, rows) per suite of its
+    unshifted rows — on the held-out suite, the headline's — then per suite of its shifted
+    ones, which the robustness table pivots (method × shift)."""
+    shifted = t["shift"].fillna("") != ""
+    return ([(suite_heading(g), g) for g in by_suite(t[~shifted])]
+            + [(f"{suite_heading(g)} — under domain shifts", g) for g in by_suite(t[shifted])])
+
+
 def to_markdown(t: pd.DataFrame) -> str:
-    """One heading and table per suite (shift and world columns: `extra_columns`)."""
-    parts = []
-    for g in by_suite(t):
+    """One heading and table per suite, its unshifted rows; then one per suite of its shifted
+    rows (`parts`; shift and world columns: `extra_columns`)."""
+    out = []
+    for title, g in parts(t):
         extra = extra_columns(g)
         head = (["method", "perception", "detector"] + extra +
                 ["level", "runs", "trials", "success %", "95 % CI (trials)", "95 % CI (seeds)",
                  "mean harvest time (s)"])
-        lines = [f"## {suite_heading(g)}", "", "| " + " | ".join(head) + " |",
+        lines = [f"## {title}", "", "| " + " | ".join(head) + " |",
                  "|" + "|".join("---:" if c in ("runs", "trials", "success %",
                                                 "mean harvest time (s)") else "---"
                                 for c in head) + "|"]
@@ -299,8 +313,8 @@ def to_markdown(t: pd.DataFrame) -> str:
                       interval_text(r.seed_ci_low, r.seed_ci_high),
                       seconds_text(r.mean_harvest_time_s)]
             lines.append("| " + " | ".join(cells) + " |")
-        parts.append("\n".join(lines) + "\n")
-    return "\n".join(parts)
+        out.append("\n".join(lines) + "\n")
+    return "\n".join(out)
 
 
 def to_latex(t: pd.DataFrame) -> str:

@@ -13,7 +13,8 @@
   }
   Array.prototype.forEach.call(document.querySelectorAll("table"), function (table) {
     var body = table.tBodies[0];
-    if (!table.tHead || !body) { return; }
+    // a table with two header rows (the robustness pivot) has no one column per header
+    if (!table.tHead || !body || table.tHead.rows.length > 1) { return; }
     Array.prototype.forEach.call(table.tHead.rows[0].cells, function (th, i) {
       th.classList.add("sortable");
       th.title = "sort by this column";
