@@ -214,3 +214,26 @@ def test_privileged_rows_are_labelled(two_suites, tmp_path):
     assert by.loc["oracle", "mean_search_time_s"] == pytest.approx(1.5)
     assert by.loc["oracle", "mean_harvest_time_s"] == pytest.approx(3.0)  # search not in it
     assert "| oracle (privileged) | state |" in md
+
+
+def test_a_run_at_another_budget_than_its_preset_s_is_its_own_row(tmp_path):
+    """Issue 32's 4x `vgpa` run is not a third seed of `vgpa` at the default budget: two
+    runs of one method, one asking for 4 times its preset's episodes, are two rows."""
+    from vgpa_cli.reports.table1 import budget_label, table1
+
+    s = Store(f"sqlite:///{tmp_path / 'b.db'}")
+    for name, epochs in (("vgpa-default-s0-a", 100), ("vgpa-default-s0-b", 400)):
+        rid = s.create_run(name, "vgpa", "default",
+                           {"preset": "default", "run": {"epochs": epochs,
+                                                         "episodes_per_epoch": 50}}, 0, "runs/x")
+        e = s.create_evaluation("vgpa", "scenarios/test", "state", 1, run_id=rid)
+        _trial(s, e, "a", "slight", 0, int(epochs == 400), 3.0)
+        s.finish_evaluation(e)
+    rows = table1(s.trials_frame())
+    rows = rows[rows["level"] == "all"].set_index("method")
+    assert sorted(rows.index) == ["vgpa", "vgpa[4x budget]"]
+    assert (rows.loc["vgpa", "success_rate"], rows.loc["vgpa[4x budget]", "success_rate"]) \
+        == (0.0, 1.0)
+    # the old flat config reads the same; an unknown preset or budget names nothing
+    assert budget_label("default", 20000) == "4x budget" and budget_label("default", 5000) == ""
+    assert budget_label(None, 20000) == "" and budget_label("default", None) == ""

@@ -38,6 +38,20 @@ EVAL_COLUMNS = ["method", "run_id", "suite", "suite_hash", "suite_split", "perce
                 "detector", "weights", "shift", "shift_params", "world_config", "calibrate",
                 "trials_per_scene", "created_at", "finished", "purpose"]
 
+RUN_BUDGET_COLUMNS = ["run_preset", "run_episodes"]
+"""The evaluated run's preset and the episodes its config asked for (`run_budget`): a run
+trained at another budget than its preset's is another row of Table I."""
+
+
+def run_budget(config: str | None) -> tuple[str | None, int | None]:
+    """(preset, epochs × episodes per epoch) of a run's config JSON, in today's parts
+    (`run.epochs`) or a run's of before them (top-level `epochs`); None where unreadable."""
+    try:
+        data = json.loads(config or "{}")
+        part = data.get("run") if isinstance(data.get("run"), dict) else data
+        return data.get("preset"), int(part["epochs"]) * int(part["episodes_per_epoch"])
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return None, None
 
 
 class Store:
@@ -252,10 +266,13 @@ class Store:
             stmt = stmt.where(Trial.evaluation_id.in_([int(e) for e in evaluation_ids]))
         if finished_only:
             stmt = stmt.where(Evaluation.finished.is_(True))
-        cols = TRIAL_COLUMNS + EVAL_COLUMNS
+        cols = TRIAL_COLUMNS + EVAL_COLUMNS + RUN_BUDGET_COLUMNS
         with self._sessions() as s:
+            budgets = {r.id: run_budget(r.config) for r in s.execute(select(Run)).scalars()}
             data = [{**{c: getattr(t, c) for c in TRIAL_COLUMNS},
-                     **{c: getattr(e, c) for c in EVAL_COLUMNS}} for t, e in s.execute(stmt)]
+                     **{c: getattr(e, c) for c in EVAL_COLUMNS},
+                     **dict(zip(RUN_BUDGET_COLUMNS, budgets.get(e.run_id, (None, None))))}
+                    for t, e in s.execute(stmt)]
         return pd.DataFrame(data, columns=cols)
 
     # ------------------------------------------------------------------ copying

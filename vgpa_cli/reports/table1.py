@@ -128,7 +128,29 @@ def keyed(trials: pd.DataFrame) -> pd.DataFrame:
     t["world"] = [labels[w] for w in worlds]
     t["calibrate"] = col("calibrate", NO_CALIBRATION).replace("", NO_CALIBRATION)
     t["privileged"] = [is_privileged(m) for m in t["method"]]
+    if "run_episodes" in t:
+        seen: dict[str, str] = {}
+        budgets = [seen.setdefault(f"{p}|{e}", budget_label(p, e))
+                   for p, e in zip(t["run_preset"], t["run_episodes"])]
+        t["method"] = [f"{m}[{b}]" if b else m for m, b in zip(t["method"], budgets)]
     return t
+
+
+def budget_label(preset, episodes) -> str:
+    """`4x budget` for a run whose config asked for 4 times its preset's episodes (issue
+    32's `configs/vgpa-4x.toml`): such a run is its own row (`vgpa[4x budget]`), never pooled
+    as a seed of the method at its preset's budget. Empty at the preset's own budget and
+    where either is unknown."""
+    from vgpa_cli.training.config import PRESETS, preset_config
+
+    try:
+        if preset not in PRESETS or episodes is None or math.isnan(float(episodes)):
+            return ""
+    except (TypeError, ValueError):
+        return ""
+    run = preset_config(preset).run
+    ratio = float(episodes) / (run.epochs * run.episodes_per_epoch)
+    return "" if abs(ratio - 1.0) < 1e-9 else f"{ratio:g}x budget"
 
 
 def shift_columns(names: pd.Series, params: pd.Series) -> tuple[list[str], list[str]]:
