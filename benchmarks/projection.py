@@ -117,6 +117,11 @@ def main() -> None:
         use = c[c["epoch"] > args.skip]
         for metric in ("harvest", "push"):
             u = use.dropna(subset=[metric])
+            if len(u) < 2 * args.block:
+                lines.append(f"| {r.name} | {r.episodes_done:,} | {r.env_steps:,} | – | "
+                             f"{metric} | fewer than {2 * args.block} epochs after "
+                             f"{args.skip}: no fit | | | | |")
+                continue
             x, y = np.log10(u["steps"].to_numpy(float)), u[metric].to_numpy(float)
             a, b = fit(x, y)
             lo, hi = block_bootstrap(x, y, math.log10(target), args.block)
