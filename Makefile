@@ -1,7 +1,7 @@
 # make demo  — set everything up and run the main job end to end (SQLite under runs/)
 # make test  — set everything up and run the test suite
 # make bench — the benchmarks (numbers into reports/)
-# make bench-push — issue 20's push bench: every arm × 2 seeds, the initiation set, the table
+# make bench-push — issue 31's push bench: every arm × 3 seeds on val 150, paired against its start
 # make bench-sweep — issue 16's sweep (6 methods, 3–5 seeds), Table I, Fig. 2 / Fig. 3 (hours)
 # make yolo-setup — the optional YOLO11 detector in its own .venv-yolo (torch 2.14.1)
 # make bench-yolo — dataset, ≤ 18 min YOLO11n training, perception benchmark (yolo vs colour)
@@ -93,24 +93,25 @@ bench-yolo: setup yolo-setup
 	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector yolo --weights runs/detectors/$(YOLO_RUN)/weights/best.pt --out reports/perception-yolo.json --noise-split test --noise-out reports/noise_model-yolo.json
 	$(YPY) benchmarks/perception.py --suite scenarios --split test --detector color --out reports/perception-color-test.json --noise-split test --noise-out reports/noise_model-color-test.json
 
-# issue 20: the grasp's initiation set measured (and refitted), then π_push alone on the push
-# bench for every arm at seeds 0 and 1 (≤ 12 min of training each; about 4 hours on 2 cores),
-# then reports/push_bench.md; the tqc arm needs the contrib extra (sb3-contrib)
+# issue 31: the push bench's re-decision on the 150-scene val, each arm on the pipeline's own
+# trial budget (vgpa-ibrl's DAgger iterations x trials, then its fine-tuning trials), 3 seeds:
+# the reference rows, DAgger from the scripted and from the privileged teacher, IBRL, RLPD
+# (IBRL's number of gradient steps) and the residual from the scripted start; then the paired
+# table (each arm against its start, trial by trial). About 40 min of one seed's DAgger + IBRL
+# on 2 cores: 5 hours or more in all. Issue 20's and 25's minute-budget arms (ddpg, bc-ddpg,
+# dagger-ddpg, tqc; --minutes N): docs/decisions/teacher.md.
+BENCH_SEEDS ?= 0,1,2
 bench-push: setup
 	$(PY) -m pip install --quiet -e '.[contrib]'
 	$(PY) benchmarks/initiation_set.py
-	$(PY) benchmarks/push_bench.py --arm expert --push-goal chain --seeds 0
-	$(PY) benchmarks/push_bench.py --arm expert --push-goal band --seeds 0
-	$(PY) benchmarks/push_bench.py --arm none --push-goal chain --seeds 0
-	$(PY) benchmarks/push_bench.py --arm ddpg --push-goal band --seeds 0,1 --minutes 12
-	$(PY) benchmarks/push_bench.py --arm ddpg --push-goal chain --seeds 0,1 --minutes 12
-	$(PY) benchmarks/push_bench.py --arm bc-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256]}'
-	$(PY) benchmarks/push_bench.py --arm bc-ddpg --push-goal chain --seeds 0,1 --minutes 15 --tag 15min --config '{"low_net": [256, 256]}'
-	$(PY) benchmarks/push_bench.py --arm dagger --push-goal chain --seeds 0,1 --minutes 11 --tag 3x256 --config '{"low_net": [256, 256, 256]}'
-	$(PY) benchmarks/push_bench.py --arm dagger-ddpg --push-goal chain --seeds 0,1 --minutes 12 --config '{"low_net": [256, 256, 256]}'
-	$(PY) benchmarks/push_bench.py --arm tqc --push-goal chain --seeds 0,1 --minutes 12
-	# issue 25: the winning fine-tuning arm from the pipeline's own DAgger start (3x256 above)
-	$(PY) benchmarks/push_bench.py --arm ibrl --start dagger-chain-3x256 --seeds 0,1 --minutes 15 --config '{"low_net": [256, 256, 256]}'
+	$(PY) benchmarks/push_bench.py --arm expert --seeds 0
+	$(PY) benchmarks/push_bench.py --arm none --seeds 0
+	$(PY) benchmarks/push_bench.py --arm teacher --seeds 0
+	$(PY) benchmarks/push_bench.py --arm dagger --tag scripted --seeds $(BENCH_SEEDS)
+	$(PY) benchmarks/push_bench.py --arm dagger --teacher privileged --tag privileged --seeds $(BENCH_SEEDS)
+	$(PY) benchmarks/push_bench.py --arm ibrl --start dagger-chain-scripted --seeds $(BENCH_SEEDS)
+	$(PY) benchmarks/push_bench.py --arm residual --start dagger-chain-scripted --seeds $(BENCH_SEEDS)
+	$(PY) benchmarks/push_bench.py --arm rlpd --start dagger-chain-scripted --seeds $(BENCH_SEEDS) --config '{"start": {"finetune": {"trials": 625}}}'
 	$(PY) benchmarks/push_bench.py --table
 
 # issue 16: VGPA, NO-VG, NO-PAES and vgpa-demo at seeds 0-4, HAC and flat at 0-2, on the
