@@ -58,6 +58,10 @@ class FruitConfig:
     rises instead of being squeezed against a rigid stem."""
     buckle_travel: float = 1.0
     """A buckled peduncle shortens by at most this fraction of its length."""
+    stand_hold: float = 1.5
+    """A fruit on a stand (`FruitSpec.mount = "stand"`) is held by a dry friction in each
+    hinge of this many times its largest gravity torque m·g·L: gravity cannot swing it back
+    from any angle, and the cup moves it with a push of about this many times its weight."""
     knock_off_angle_deg: float = 100.0
     """A stem swung past this angle from hanging has folded over: the fruit is knocked off."""
     ripe_rgba: tuple[float, float, float, float] = (0.82, 0.08, 0.10, 1.0)

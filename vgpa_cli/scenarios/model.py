@@ -11,12 +11,16 @@ from typing import Any, Literal
 
 Level = Literal["slight", "moderate", "dense"]
 LEVELS: tuple[Level, ...] = ("slight", "moderate", "dense")
+Mount = Literal["peduncle", "stand"]
+MOUNTS: tuple[Mount, ...] = ("peduncle", "stand")
+"""What holds a fruit up (`FruitSpec.mount`); the first is the default."""
 SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)
 class FruitSpec:
-    """One fruit hanging on its peduncle from an attach point under the gutter."""
+    """One fruit hanging from an attach point under the gutter, on its peduncle (or, on the
+    ladder's first rung, on a stand: `mount`)."""
 
     attach: tuple[float, float, float]
     """Where the peduncle meets the gutter (m, world frame)."""
@@ -30,6 +34,11 @@ class FruitSpec:
     """RGB in [0, 1]: red for ripe, green or white for unripe."""
     placement: str = "target"
     """How the generator placed it: `target`, `beneath`, `side` or `behind`."""
+    mount: str = "peduncle"
+    """What holds it where it hangs (`MOUNTS`): `peduncle`, a compliant stem (pushed aside,
+    the fruit swings back under gravity), or `stand`, a support that yields to the cup and
+    keeps the pose it was pushed to (`vgpa_cli.sim.fruit`). Written to a file only when it
+    is not `peduncle`, so every file and content hash of a peduncle fruit is what it was."""
 
     @property
     def radius(self) -> float:
@@ -49,6 +58,7 @@ class FruitSpec:
             "mass": round(self.mass, 6),
             "color": [round(v, 4) for v in self.color],
             "placement": self.placement,
+            **({} if self.mount == MOUNTS[0] else {"mount": self.mount}),
         }
 
     @classmethod
@@ -60,6 +70,7 @@ class FruitSpec:
             mass=float(d["mass"]),
             color=tuple(float(v) for v in d.get("color", (0.82, 0.08, 0.10))),  # type: ignore[arg-type]
             placement=str(d.get("placement", "target")),
+            mount=str(d.get("mount", MOUNTS[0])),
         )
 
 

@@ -7,7 +7,7 @@ from typing import Any
 import jsonschema
 
 from vgpa_cli.errors import ScenarioError
-from vgpa_cli.scenarios.model import LEVELS, SCHEMA_VERSION
+from vgpa_cli.scenarios.model import LEVELS, MOUNTS, SCHEMA_VERSION
 
 _VEC3 = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
 _FRUIT = {
@@ -22,6 +22,7 @@ _FRUIT = {
         "color": {"type": "array", "items": {"type": "number", "minimum": 0, "maximum": 1},
                   "minItems": 3, "maxItems": 3},
         "placement": {"enum": ["target", "beneath", "side", "behind"]},
+        "mount": {"enum": list(MOUNTS)},
     },
 }
 _PLAN = {"type": ["object", "null"]}

@@ -8,6 +8,22 @@ axis (twist about the stem) has the inertia of the sphere alone (~2e-6 kg·m²),
 the cup spun it up to PyBullet's 100 rad/s joint-velocity cap and the pendulum gained energy
 until it flew about. The universal joint has no twist axis and stays calm. The stem itself is
 visual only: fruit touch the cup and each other, never a stem.
+
+**A fruit on a stand** (`FruitSpec.mount = "stand"`, the ladder's first rung): pushed aside,
+it stays where it was pushed, as a block pushed across a table does. It is the same
+multibody at the same place (so contacts, the cavity test, the stem-load watch and the judge
+are the peduncle's), with one change: each hinge's velocity motor is left on at target
+velocity 0 with a bounded torque, `FruitConfig.stand_hold` (1.5) × m·g·L. A velocity motor
+with a bounded force is PyBullet's joint friction: below the bound the hinge does not turn
+(so at rest the fruit does not move at all), above it it slips, and the motor's torque
+opposes the motion. Gravity's torque on a displaced fruit is m·g·L·sin θ ≤ m·g·L, below the
+bound at every angle, so nothing swings it back; the cup, driven with up to 40 N, moves it
+with a push of about 1.5 × its weight at the fruit (0.06–0.15 N for 4–10 g), so it moves by
+contact only and far below the 10 N damage limit. What was not done: a free fruit resting on
+a static pedestal (the cup rises from below: a pedestal under the obstacle stands in its
+path, and the cup would hit it, not the fruit); cancelling gravity with a force each physics
+sub-step plus damping (a force outside the physics step loop, and a viscous hold creeps:
+a damped fruit still drifts under any residual load, where dry friction holds exactly).
 """
 
 from __future__ import annotations
@@ -71,9 +87,11 @@ def build_fruit(client, spec: FruitSpec, cfg: FruitConfig, is_target: bool) -> F
     # Damping from the wanted damping ratio of this pendulum: c = 2ζ·sqrt(I·m·g·L), I = m·L².
     inertia = spec.mass * length * length
     damping = 2.0 * cfg.damping_ratio * (inertia * spec.mass * 9.81 * length) ** 0.5
+    # a peduncle's hinges turn freely (the default velocity motor would hold the stem still:
+    # switch it off); a stand's keep it as a dry friction above gravity's largest torque
+    hold = cfg.stand_hold * spec.mass * 9.81 * length if spec.mount == "stand" else 0.0
     for joint in (0, 1):
-        # the default velocity motor would hold the stem still: switch it off
-        client.setJointMotorControl2(uid, joint, client.VELOCITY_CONTROL, force=0.0)
+        client.setJointMotorControl2(uid, joint, client.VELOCITY_CONTROL, force=hold)
         client.changeDynamics(uid, joint, jointDamping=damping)
     # The stem buckles: the prismatic joint along it may shorten (the fruit pushed up from
     # below rises) against a bounded hold, but never lengthen past the rest length (its lower
