@@ -240,6 +240,31 @@ def certified(certificate: dict) -> bool:
     return bool(trials) and all(t.get("solved") for t in trials)
 
 
+def draw_certified(draw: Callable[[], Sequence[Scenario]], certify: Certifier | None,
+                   tallies: Sequence[dict[str, int]], slot: str) -> list[Scenario]:
+    """The scenes of one slot: `draw()` (fresh numbers each call; a group of scenes that
+    share them, such as the ladder's paired rungs) until the oracle certifies every scene of
+    the group, each then carrying its certificate. `tallies[i]` counts the group's draws
+    (`drawn`) and those in which scene i was not solved (`rejected`); a group of more than
+    one also counts the draws thrown away for any of its scenes (`redrawn`)."""
+    for _ in range(MAX_DRAWS):
+        group = list(draw())
+        for t in tallies:
+            t["drawn"] += 1
+        if certify is None:
+            return group
+        certs = [certify(s) for s in group]
+        solved = [certified(c) for c in certs]
+        for t, ok in zip(tallies, solved):
+            t["rejected"] += not ok
+        if all(solved):
+            return [dataclasses.replace(s, certificate=c) for s, c in zip(group, certs)]
+        if len(group) > 1:
+            for t in tallies:
+                t["redrawn"] = t.get("redrawn", 0) + 1
+    raise RuntimeError(f"{slot}: {MAX_DRAWS} draws in a row rejected by the oracle")
+
+
 def generate_suite(seed: int, suite: str, count: int | Sequence[int],
                    cfg: GeneratorConfig | None = None,
                    certify: Certifier | None = None,
@@ -285,19 +310,10 @@ def _block(rng: np.random.Generator, suite: str, count: int, cfg: GeneratorConfi
         for k in range(n):
             u = (float(strata[k]) + float(rng.random())) / n
             sid = f"{suite}-{level}-{slots[level] + k:03d}"
-            for _ in range(MAX_DRAWS):
-                s = generate_scenario(rng, level, sid, suite, cfg, rho_quantile=u,
-                                      variant=bool(variants[k]))
-                counts["drawn"] += 1
-                if certify is None:
-                    break
-                cert = certify(s)
-                if certified(cert):
-                    s = dataclasses.replace(s, certificate=cert)
-                    break
-                counts["rejected"] += 1
-            else:
-                raise RuntimeError(f"{sid}: {MAX_DRAWS} draws in a row rejected by the oracle")
+            s, = draw_certified(
+                lambda: [generate_scenario(rng, level, sid, suite, cfg, rho_quantile=u,
+                                           variant=bool(variants[k]))],
+                certify, [counts], sid)
             out.append(s)
             if on_scene is not None:
                 on_scene(s)
