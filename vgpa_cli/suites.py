@@ -21,8 +21,11 @@ suite". The refusal goes by content, not by the file's label, and travels with t
 - `scene_hash` is a scene's physical content (its fruit and the gripper's start; not its id,
   label, level, seed or certificate). The package's own data, `vgpa_cli/data/held_out.json`
   (`HELD_OUT_DATA`, written by `vgpa scenarios gen --package-held-out`), holds the committed
-  test split's scenes, so a test scene copied into any folder under another name and label
-  is refused whatever the working folder and whatever manifests lie about. The manifest
+  test split's scenes, and `vgpa_cli/data/held_out_ladder.json` (`LADDER_HELD_OUT_DATA`,
+  written by `vgpa scenarios ladder --package-held-out`) the test splits of the ladder's
+  generated rungs (its other rungs' test splits are the committed test split's levels), so
+  a test scene copied into any folder under another name and label is refused whatever the
+  working folder and whatever manifests lie about. The manifest
   beside a suite that is read, `scenarios/manifest.json` under the working folder and
   those named by `VGPA_HELD_OUT` add their own held-out hashes.
 - A scene that is nearly a packaged held-out scene is refused too (`near_held_out`): within
@@ -62,6 +65,16 @@ HELD_OUT_ENV = "VGPA_HELD_OUT"
 """More manifests whose held-out scenes are refused (paths joined by the OS's separator)."""
 HELD_OUT_DATA = "held_out.json"
 """The package's held-out scenes, in `vgpa_cli/data/` (`held_out_document`): always refused."""
+LADDER_HELD_OUT_DATA = "held_out_ladder.json"
+"""… and the ladder's (`vgpa_cli.scenarios.ladder`): the test splits of its stand and
+peduncle rungs, in a file of its own so that the main test split's stays as it was written."""
+PACKAGED = (HELD_OUT_DATA, LADDER_HELD_OUT_DATA)
+"""Every packaged file of held-out scenes; the guard refuses the scenes of all of them."""
+WRITTEN_BY = {
+    HELD_OUT_DATA: "vgpa scenarios gen --out scenarios --seed 0 --package-held-out",
+    LADDER_HELD_OUT_DATA: "vgpa scenarios ladder --out scenarios/ladder --seed 0 "
+                          "--package-held-out",
+}
 NEAR_M = 0.001
 """Two scenes are near (`near_held_out`) if every position and size differs by at most this
 (m): each coordinate of each attach point and of the gripper's start, each peduncle length,
@@ -165,21 +178,23 @@ def _one_manifest(path: Path, mtime: int) -> dict[str, str]:
 
 # -- the package's held-out scenes -------------------------------------------------------
 
-@lru_cache(maxsize=1)
-def held_out_data_path() -> Path:
-    """Where the package keeps its held-out scenes (`vgpa_cli/data/held_out.json`)."""
-    return Path(str(resources.files("vgpa_cli"))) / "data" / HELD_OUT_DATA
+@lru_cache(maxsize=4)
+def held_out_data_path(name: str = HELD_OUT_DATA) -> Path:
+    """Where the package keeps a file of its held-out scenes (`PACKAGED`; by default the
+    main test split's, `vgpa_cli/data/held_out.json`)."""
+    return Path(str(resources.files("vgpa_cli"))) / "data" / name
 
 
-def held_out_document(scenarios: Sequence[Scenario]) -> dict:
-    """The package's held-out file for the test split `scenarios`: per scene id its
+def held_out_document(scenarios: Sequence[Scenario], name: str = HELD_OUT_DATA) -> dict:
+    """The package's held-out file `name` for the test split `scenarios`: per scene id its
     `scene_hash` and its physical content (`PHYSICAL`, as in its file), from which the
     near-duplicate rule reads its numbers."""
+    which = "The held-out test split's scenes" if name == HELD_OUT_DATA else (
+        "The held-out test splits of the ladder's stand and peduncle rungs")
     return {
-        "about": "The held-out test split's scenes: vgpa refuses to learn or choose on any "
+        "about": f"{which}: vgpa refuses to learn or choose on any "
                  f"scene of the same content or {NEAR} of one, whatever its file, label or "
-                 "folder (vgpa_cli/suites.py). Written by `vgpa scenarios gen --out "
-                 "scenarios --seed 0 --package-held-out`.",
+                 f"folder (vgpa_cli/suites.py). Written by `{WRITTEN_BY[name]}`.",
         "split": HELD_OUT,
         "scenes": {s.id: {"hash": scene_hash(s),
                           **{k: s.to_json()[k] for k in PHYSICAL}}
@@ -235,14 +250,38 @@ class HeldOutScenes:
 
 
 def packaged_held_out() -> HeldOutScenes:
-    """The package's held-out scenes (`HELD_OUT_DATA`), read once per version of the file. A
-    package without the file is an error: the guard fails closed."""
-    path = held_out_data_path()
+    """The package's held-out scenes, of every file of `PACKAGED`, each read once per version
+    of the file. A package without one of them is an error: the guard fails closed."""
+    return _read_all(tuple(_version(name) for name in PACKAGED))
+
+
+def packaged_file(name: str = HELD_OUT_DATA) -> HeldOutScenes:
+    """The held-out scenes of one packaged file (`PACKAGED`)."""
+    return _read_packaged(*_version(name))
+
+
+def _version(name: str) -> tuple[Path, int]:
+    """A packaged file's path and modification time (what its cached reading is keyed by)."""
+    path = held_out_data_path(name)
     if not path.is_file():
         raise VgpaError(f"{path}: the package's held-out scenes are missing, so nothing can "
-                        "be checked against the test split (reinstall vgpa, or run `vgpa "
-                        "scenarios gen --out scenarios --seed 0 --package-held-out`)")
-    return _read_packaged(path, path.stat().st_mtime_ns)
+                        "be checked against the test split (reinstall vgpa, or run `"
+                        f"{WRITTEN_BY[name]}`)")
+    return path, path.stat().st_mtime_ns
+
+
+@lru_cache(maxsize=4)
+def _read_all(versions: tuple[tuple[Path, int], ...]) -> HeldOutScenes:
+    """The scenes of several packaged files as one `HeldOutScenes`."""
+    parts = [_read_packaged(path, mtime) for path, mtime in versions]
+    shapes = [p.shapes for p in parts]
+    return HeldOutScenes(
+        hashes=frozenset().union(*(p.hashes for p in parts)),
+        ids={h: sid for p in parts for h, sid in p.ids.items()},
+        shapes=_Shapes(ids=tuple(i for s in shapes for i in s.ids),
+                       head=np.concatenate([s.head for s in shapes]),
+                       angles=np.concatenate([s.angles for s in shapes]),
+                       obstacles=tuple(o for s in shapes for o in s.obstacles)))
 
 
 @lru_cache(maxsize=4)

@@ -2,6 +2,7 @@
 
 Examples:
     vgpa scenarios gen --out scenarios/ --seed 0
+    vgpa scenarios ladder --out scenarios/ladder --seed 0
     vgpa scenarios show scenarios/test/test-dense-000.json --png dense.png
     vgpa train --method vgpa --preset smoke --seed 0 --scenarios scenarios/train
     vgpa eval --baseline direct --suite scenarios/test --trials 3 --perception camera
@@ -25,6 +26,7 @@ from vgpa_cli.cli import demos as demos_cli
 from vgpa_cli.cli import detector, scenarios
 from vgpa_cli.cli import eval as eval_cli
 from vgpa_cli.cli import export as export_cli
+from vgpa_cli.cli import ladder as ladder_cli
 from vgpa_cli.cli import render as render_cli
 from vgpa_cli.cli import report as report_cli
 from vgpa_cli.cli import results as results_cli
@@ -42,6 +44,7 @@ app = typer.Typer(
     help="Experiment manager for learning obstacle separation and strawberry harvesting "
          "in clusters (VGPA).",
 )
+scenarios.app.command("ladder")(ladder_cli.ladder_command)  # its own module: it reuses gen's
 app.add_typer(scenarios.app, name="scenarios")
 app.command("train")(train_cli.train)
 app.command("eval")(eval_cli.eval_command)

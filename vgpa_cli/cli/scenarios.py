@@ -2,6 +2,7 @@
 
 Examples:
     vgpa scenarios gen --out scenarios/ --seed 0 --package-held-out
+    vgpa scenarios ladder --out scenarios/ladder --seed 0 --package-held-out
     vgpa scenarios certify scenarios/test --trials 3
     vgpa scenarios list scenarios/test
     vgpa scenarios show scenarios/test/test-dense-000.json --png reports/dense-000.png
@@ -30,8 +31,8 @@ from vgpa_cli.scenarios.io import (
 )
 from vgpa_cli.scenarios.model import LEVELS, Scenario
 from vgpa_cli.suites import (
-    HELD_OUT, HELD_OUT_ENV, MANIFEST, NEAR, content_manifest, held_out_data_path,
-    held_out_document, near_duplicates, packaged_held_out, scene_hash,
+    HELD_OUT, HELD_OUT_DATA, HELD_OUT_ENV, MANIFEST, NEAR, content_manifest,
+    held_out_data_path, held_out_document, near_duplicates, packaged_file, scene_hash,
 )
 
 app = typer.Typer(help="Generate, list and render scenario suites.", no_args_is_help=True,
@@ -160,7 +161,7 @@ def _shared_content(suites: dict[str, list[Scenario]]) -> str:
 def _is_packaged(test: list[Scenario]) -> bool:
     """Whether `test` holds exactly the package's held-out scenes."""
     try:
-        return packaged_held_out().hashes == {scene_hash(s) for s in test}
+        return packaged_file(HELD_OUT_DATA).hashes == {scene_hash(s) for s in test}
     except VgpaError:  # no packaged file: not these scenes
         return False
 
