@@ -82,13 +82,18 @@ def push_trial(env, scenario: Scenario, seed: int, push: PushPolicy, *, swallow:
                on_push_start: Callable[[], None] | None = None,
                max_pushes: int = MAX_PUSHES, cap: int = PUSH_CAP,
                reset_options: dict[str, Any] | None = None, grasp: PushPolicy | None = None,
-               on_grasp_step: Callable[[PushStep], None] | None = None) -> PushTrial:
+               on_grasp_step: Callable[[PushStep], None] | None = None,
+               max_push_steps: int | None = None) -> PushTrial:
     """One bench trial (module doc). With `swallow=False` it stops at the hand-over (training
     needs only the pushes). `grasp` replaces the scripted swallow (a learner's grasp, or a
-    DAgger mixture); `on_grasp_step` sees its steps as `on_push_step` sees the push's."""
+    DAgger mixture); `on_grasp_step` sees its steps as `on_push_step` sees the push's.
+    `max_push_steps` ends the pushes after that many push steps in all (the last one's
+    option over: an env-step budget's last trial)."""
     obs, info = env.reset(seed=seed, options={"scenario": scenario, **(reset_options or {})})
     rec = PushTrial(scenario.id, scenario.level)
-    while rec.pushes < max_pushes and env.vision_guided_option() == R.PUSH:
+    limit = max_push_steps if max_push_steps is not None else float("inf")
+    while (rec.pushes < max_pushes and rec.push_steps < limit
+           and env.vision_guided_option() == R.PUSH):
         env.set_option(R.PUSH)
         rec.pushes += 1
         rec.options.append(R.PUSH)
@@ -104,7 +109,7 @@ def push_trial(env, scenario: Scenario, seed: int, push: PushPolicy, *, swallow:
             rec.steps += 1
             rec.sim_time_s = float(info["sim_time"])
             perceived = env.perceived_reached()
-            over = bool(perceived or steps >= cap or term or trunc)
+            over = bool(perceived or steps >= cap or term or trunc or rec.push_steps >= limit)
             if on_push_step is not None:
                 on_push_step(PushStep(scenario, obs, a, nxt, float(r), over, info))
             obs = nxt

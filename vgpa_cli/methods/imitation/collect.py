@@ -31,6 +31,8 @@ class Explored:
     steps: list[tuple] = field(default_factory=list)
     modes: dict[str, int] = field(default_factory=dict)
     il_share: tuple[int, int] = (0, 0)
+    touched: bool = False
+    """Whether the cup touched an obstacle in the trial (the world's contact watch)."""
 
     def add_counts(self, model) -> None:
         """The trial's counts into the model's own (wherever the trial ran)."""
@@ -41,10 +43,12 @@ class Explored:
             model.il_share[1] += self.il_share[1]
 
 
-def explore(bench, model, scenario: Scenario, seed: int) -> Explored:
+def explore(bench, model, scenario: Scenario, seed: int,
+            max_push_steps: int | None = None) -> Explored:
     """One training trial of the model's behaviour policy, its exploration drawn from the
     trial's own generators (keyed by its seed: the same trial in any worker); the model is
-    left as it was — its transitions and counts come back in the result."""
+    left as it was — its transitions and counts come back in the result. `max_push_steps`:
+    what is left of an env-step budget (`push_trial`)."""
     kept = (getattr(model, "explore_rng", None), model.action_space.np_random,
             th.get_rng_state())
     model.explore_rng = np.random.default_rng([seed, EXPLORE_STREAM])
@@ -61,7 +65,10 @@ def explore(bench, model, scenario: Scenario, seed: int) -> Explored:
         out.steps.append((scale_obs(ps.obs), scale_obs(ps.next_obs), ps.action, ps.reward,
                           ps.option_over, not bool(ps.info["harvest_success"])))
 
-    push_trial(bench.env, scenario, seed, behave, swallow=False, on_push_step=keep)
+    push_trial(bench.env, scenario, seed, behave, swallow=False, on_push_step=keep,
+               max_push_steps=max_push_steps)
+    world = bench.env.world
+    out.touched = any(world.monitor.max_contact.get(f.uid, 0.0) > 0.0 for f in world.fruits[1:])
     if hasattr(model, "mode_counts"):
         out.modes = {m: model.mode_counts[m] - modes0.get(m, 0) for m in model.mode_counts}
         model.mode_counts.update(modes0)

@@ -22,6 +22,8 @@ termination.
   iteration whose policy harvests most on the validation scenes (with the swallow) is kept.
 - `dagger-ddpg` — (c) and (d) combined: DAgger for `DAGGER_SECONDS` of the budget, then
   the critic evaluated on the expert's own transitions and the `bc-ddpg` fine-tuning.
+- `ddpg-nopaes` — `ddpg` exploring by a fixed Gaussian (σ `gaussian_sigma`), not PAES;
+  `sac-rlpd` — SAC + HER, RLPD's critics, no demonstrations (`methods.imitation.sac_rlpd`).
 - `tqc` — (e): sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings scaled to the budget
   (γ 0.95, lr 1e-3, τ 0.05, 2 critics, 256×256 instead of 512×512×512, batch 256 instead of
   2048). Its policy is sb3-contrib's own `MultiInputPolicy`, whose actor also reads the true
@@ -61,7 +63,9 @@ from vgpa_cli.methods.imitation.dagger import (
 from vgpa_cli.methods.vgpa.build import build_low, schedule_for
 from vgpa_cli.rl import sb3_adapter as sb3
 from vgpa_cli.scenarios.model import Scenario
-from vgpa_cli.teachers.bench_trial import PushPolicy, actor_policy, push_trial
+from vgpa_cli.teachers.bench_trial import (
+    MAX_PUSHES, PUSH_CAP, PushPolicy, actor_policy, push_trial,
+)
 from vgpa_cli.training.build import (
     make_harvest_env,
     pick_scenarios,
@@ -83,7 +87,10 @@ FINE_TUNE: dict[str, dict[str, bool]] = {
 }
 """Reward fine-tuning from a saved imitation start (`methods.imitation.finetune`): which of IBRL's
 actor choice, RLPD's recipe and a residual policy each arm uses."""
-ARMS = ("ddpg", "bc-ddpg", "dagger", "dagger-ddpg", "tqc", *FINE_TUNE)
+ARMS = ("ddpg", "ddpg-nopaes", "sac-rlpd", "bc-ddpg", "dagger", "dagger-ddpg", "tqc",
+        *FINE_TUNE)
+STOCHASTIC = ("tqc", "sac-rlpd")
+"""The arms whose actor is SB3's stochastic one (greedy: its mean; no PAES schedule)."""
 ANCHOR = 2.5
 """Every fine-tuning arm's actor is anchored to its start (TD3+BC's λ = 2.5): unanchored,
 IBRL's and RLPD's greedy pushes collapsed within 25 trials of the actor's first update
@@ -134,6 +141,8 @@ class Bench:
     history: list[dict[str, Any]] = field(default_factory=list)
     trials: int = 0
     push_steps: int = 0
+    touched: int = 0  # training trials in which the cup touched an obstacle
+    swallow_curve: bool = False  # validate with the scripted swallow too (the harvest)
     workers: int | None = None
     """Processes the trials run in (`evaluation.parallel`; None: one per core)."""
 
@@ -162,6 +171,7 @@ class Bench:
             self.val, self.workers))
         pushes = sum(r.pushes for r in recs)
         out = {"reached": sum(r.reached_true for r in recs) / pushes if pushes else 0.0,
+               "pushes": pushes,
                "in_set": sum(r.handover_in_set for r in recs) / max(1, sum(r.handover
                                                                           for r in recs))}
         if swallow:
@@ -245,6 +255,10 @@ def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
                     policy_kwargs=dict(net_arch=[256, 256], n_critics=2), seed=cfg.seed,
                     verbose=0, device="cpu")
         return sb3.silence(model)
+    if arm == "sac-rlpd":
+        from vgpa_cli.methods.imitation.sac_rlpd import build_sac_rlpd
+
+        return build_sac_rlpd(cfg, vec_env)
     cfg = cfg.replace(paes={"guide": "none"})
     if arm in FINE_TUNE:
         return _fine_tune_model(FINE_TUNE[arm], bench, vec_env)
@@ -253,7 +267,10 @@ def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
 
         return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]), DemoDDPG,
                          demo_batch=cfg.low.demo_batch)
-    return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
+    model = build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]))
+    if arm in ("ddpg", "ddpg-nopaes"):  # whatever the bench's method: the arm says
+        model.paes = arm == "ddpg"
+    return model
 
 
 def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
@@ -291,7 +308,7 @@ def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
 
 
 def _greedy(arm: str, model) -> PushPolicy:
-    if arm == "tqc":
+    if arm in STOCHASTIC:
         def act(obs):
             with th.no_grad():
                 x = {k: th.as_tensor(v, dtype=th.float32) for k, v in obs.items()}
@@ -310,7 +327,17 @@ def fine_tune_push(arm: str, bench: Bench, trials: int):
     return _rl(arm, bench, float("inf"), max_trials=bench.trials + trials)
 
 
-def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
+def rl_push(arm: str, bench: Bench, max_steps: int) -> tuple[PushPolicy, Any]:
+    """An RL arm for `max_steps` push steps of training trials in all (the last one cut
+    where the budget ends), whatever the wall time: its greedy policy and its model."""
+    if arm not in ARMS or arm in (*FINE_TUNE, "dagger"):
+        raise VgpaError(f"`{arm}` is not a reward-only RL arm")
+    model = _rl(arm, bench, float("inf"), max_steps=max_steps)
+    return _greedy(arm, model), model
+
+
+def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None,
+        max_steps: int | None = None):
     cfg = bench.cfg
     vec_env = _option_vec_env(bench)
     model = _rl_model(arm, bench, vec_env)
@@ -321,9 +348,13 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
     if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
         success = bench.validate(_greedy(arm, model))["reached"]
         model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}), [success, 0.0])
-    while time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials):
+    while (time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials)
+           and (max_steps is None or bench.push_steps < max_steps)):
         n = COLLECT if max_trials is None else min(COLLECT, max_trials - bench.trials)
-        jobs = [(bench.scene(), bench.seed()) for _ in range(n)]
+        left = None if max_steps is None else max_steps - bench.push_steps
+        if left is not None and left < n * MAX_PUSHES * PUSH_CAP:
+            n = 1  # the budget's end: one trial at a time, cut where the budget ends
+        jobs = [(bench.scene(), bench.seed(), left) for _ in range(n)]
         before = bench.trials
         for trial in trial_map(lambda job: _explore(bench, model, *job), jobs, bench.workers):
             for obs, next_obs, action, reward, over, timeout in trial.steps:
@@ -332,16 +363,18 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None):
             trial.add_counts(model)
             bench.trials += 1
             bench.push_steps += len(trial.steps)
+            bench.touched += int(trial.touched)
             if trial.steps:
                 sb3.train_after_episode(model, len(trial.steps), updates, cfg.low.batch_size,
                                         cfg.low.learning_starts)
         if bench.trials // VALIDATE_EVERY > before // VALIDATE_EVERY:
-            val = bench.validate(_greedy(arm, model))
+            val = bench.validate(_greedy(arm, model), swallow=bench.swallow_curve)
             success = ema(success, val["reached"], cfg.run.ema_beta)
-            if arm != "tqc":
+            if arm not in STOCHASTIC:
                 model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}),
                                               [success, 0.0])
-            bench.note(reached=val["reached"], in_set=val["in_set"], s_push=success)
+            bench.note(reached=val["reached"], in_set=val["in_set"], s_push=success,
+                       **({"harvest": val["harvest"]} if "harvest" in val else {}))
     return model
 
 
