@@ -25,7 +25,11 @@ from vgpa_cli.scenarios.ladder import PAIRED, RUNGS, SPLITS, LadderConfig, iter_
 from vgpa_cli.scenarios.model import FruitSpec
 from vgpa_cli.sim.world import World
 from vgpa_cli.suites import (
-    LADDER_HELD_OUT_DATA, held_out_data_path, held_out_document, refuse_held_out, scene_hash,
+    LADDER_HELD_OUT_DATA,
+    held_out_data_path,
+    held_out_document,
+    refuse_held_out,
+    scene_hash,
 )
 
 ROOT = Path(__file__).resolve().parents[1] / "scenarios"

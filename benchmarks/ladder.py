@@ -1,0 +1,240 @@
+"""The learnability ladder (issue 32): where reward alone stops learning the push.
+
+For each learner × rung × seed: π_push trained by reward alone on the rung's training split
+(`scenarios/ladder/RUNG/train`) for an equal env-step budget (`--steps` push steps of
+training trials; `vgpa_cli.methods.imitation.ladder.train_on_rung`), its success curve
+against env steps (greedy, on 12 of the rung's val scenes every 25 training trials and at
+the end: sub-goal reached, with `--curve-harvest` the harvest too), then evaluated on the
+rung's whole val split × `--trials` with the tuned scripted swallow after its pushes (the
+push bench's trial, `vgpa_cli.evaluation.push_bench`): the share of pushes reaching the
+chained sub-goal and the harvest. Every evaluation is a record in `--db` (purpose
+"ladder: LEARNER on RUNG"). The held-out splits are not read.
+
+Learners: `ddpg` (the paper's DDPG + HER + PAES), `ddpg-nopaes` (a fixed Gaussian),
+`tqc` (sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings; needs sb3-contrib),
+`sac-rlpd` (SAC + HER, RLPD's critics without its expert half). Rungs: `stand`,
+`peduncle`, `slight`, `moderate`, `dense` (`vgpa_cli.scenarios.ladder`).
+
+With each result, the diagnostics (`vgpa_cli.evaluation.ladder_diagnostics`): the share of
+training trials whose cup touched the obstacle, the success share of HER-relabelled and
+real transitions in the learner's buffer, the critic's error against Monte-Carlo returns
+on greedy val rollouts, and the share of explored states from which the tuned push reaches
+the sub-goal (privileged, diagnostic only); and `demonstrations: 0`, `scripted_actions: 0`,
+counted and asserted.
+
+    python benchmarks/ladder.py --learners ddpg,sac-rlpd --rungs stand,peduncle --steps 20000
+    python benchmarks/ladder.py --learners tqc --rungs dense --steps 20000 --seeds 0,1
+    python benchmarks/ladder.py --table      # reports/ladder.md and a curve PNG per rung
+
+Each (learner, rung, seed) writes `reports/ladder/LEARNER-RUNG-sSEED.json` and the same under
+`results/ladder/` (the record the table reads). One at a time; trials in one forked worker
+per core (`VGPA_WORKERS`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+import vgpa_cli  # noqa: F401
+from vgpa_cli.db.store import Store
+from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
+from vgpa_cli.envs.observers import make_observer
+from vgpa_cli.evaluation.push_bench import (
+    evaluate_push,
+    store_push_evaluation,
+    summarise,
+)
+from vgpa_cli.methods.imitation.ladder import LEARNERS, train_on_rung
+from vgpa_cli.methods.imitation.push_arms import Bench
+from vgpa_cli.scenarios.io import load_suite
+from vgpa_cli.scenarios.ladder import RUNGS
+from vgpa_cli.training.config import resolve_world
+from vgpa_cli.training.methods import method_config
+
+OUT = Path("reports/ladder")
+RECORD = Path("results/ladder")
+METHOD = "ladder:"
+"""A ladder evaluation's method in the database: `ladder:LEARNER`."""
+PUSH_GOAL = "chain"
+"""The sub-goal everywhere: the grasp's initiation set."""
+
+
+def ladder_config(rung: str, seed: int, ladder: Path, method: str = "vgpa"):
+    """The paper's method's settings (`default` preset) on the rung's training split (its
+    val split beside it is where the bench validates)."""
+    return method_config(method, "default", seed=seed).replace(
+        run={"scenarios": str(ladder / rung / "train")})
+
+
+def run_one(learner: str, rung: str, seed: int, args) -> dict:
+    name = f"{learner}-{rung}-s{seed}"
+    print(f"== {name}: {args.steps} env steps", flush=True)
+    world = resolve_world({"task": {"push_goal": PUSH_GOAL}})
+    cfg = ladder_config(rung, seed, Path(args.ladder), args.method)
+    bench = Bench.make(cfg, world, log=print if args.verbose else (lambda *_: None))
+    bench.swallow_curve = args.curve_harvest
+    policy, _, result = train_on_rung(learner, bench, args.steps)
+    bench.env.close()
+    result.update(rung=rung, seed=seed, method=args.method, push_goal=PUSH_GOAL,
+                  load=os.getloadavg()[0], workers=os.environ.get("VGPA_WORKERS", ""))
+    result["eval"] = evaluate(policy, world, args, learner, rung)
+    a = result["eval"]["summary"]["all"]
+    result.update(sub_goal_reached=a["reached_true"], harvest=a["harvest"])
+    for folder in (OUT, RECORD):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
+    show(result)
+    return result
+
+
+def evaluate(policy, world, args, learner: str, rung: str) -> dict:
+    suite = str(Path(args.ladder) / rung / "val")
+    scenes = load_suite(suite)
+    if args.val_scenes:
+        scenes = scenes[: args.val_scenes]
+    env = StrawberryHarvestEnv(scenarios=scenes, world_config=world,
+                               observer=make_observer(args.perception))
+    t0 = time.perf_counter()
+    records = evaluate_push(env, scenes, args.trials, policy, max_pushes=3)
+    env.close()
+    eid = store_push_evaluation(Store(args.db), records, scenes, args.trials, METHOD + learner,
+                                suite=suite, perception=args.perception,
+                                world=world.to_dict(), purpose=f"ladder: {learner} on {rung}")
+    return {"summary": summarise(records), "eval_s": time.perf_counter() - t0, "suite": suite,
+            "scenes": len(scenes), "eval_trials": args.trials, "perception": args.perception,
+            "evaluation_id": eid}
+
+
+def _pct(x) -> str:
+    return "–" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.1f}"
+
+
+def show(r: dict) -> None:
+    d = r["diagnostics"]
+    print(f"   {r['learner']} on {r['rung']}: sub-goal {_pct(r['sub_goal_reached'])} %, harvest "
+          f"{_pct(r['harvest'])} % | {r['env_steps']} env steps, {r['trials']} trials, "
+          f"{r['s_per_1000_steps']:.0f} s / 1000 steps | contact {_pct(d['contact_share'])} %, "
+          f"HER+ {_pct(d['her_positive'])} %, critic err {d['critic_mean_error']}, reachable "
+          f"{_pct(d['reachable_visited'])} %", flush=True)
+
+
+def table(args) -> None:
+    """reports/ladder.md (learner × rung, mean over seeds) and reports/ladder/curve-RUNG.png,
+    from the record (results/ladder/)."""
+    rs = [json.loads(f.read_text()) for f in sorted(RECORD.glob("*.json"))]
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rs:
+        groups.setdefault((r["learner"], r["rung"]), []).append(r)
+
+    def mean(v):
+        v = [x for x in v if x is not None and not (isinstance(x, float) and np.isnan(x))]
+        return float(np.mean(v)) if v else None
+
+    lines = ["# The learnability ladder (issue 32)", "",
+             "π_push by reward alone, on each rung's training split, at an env-step budget; "
+             "evaluated on the rung's val split with the scripted swallow (state perception). "
+             "Mean over seeds. Diagnostics: contact = training trials whose cup touched the "
+             "obstacle; HER+ / real+ = success share of relabelled / real transitions in the "
+             "buffer; critic = Q − G (mean signed / absolute) on greedy val rollouts; "
+             "reachable = explored push states from which the tuned push reaches the "
+             "sub-goal (first state of a push / later ones). No demonstration and no "
+             "scripted action in any training (counted).", "",
+             "| learner | rung | seeds | env steps | sub-goal % | harvest % | contact % | "
+             "HER+ % | real+ % | critic Q−G | critic abs | reachable start / visited % | "
+             "s per 1000 steps |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+    order = {x: i for i, x in enumerate(LEARNERS)}
+    rung_order = {x: i for i, x in enumerate(RUNGS)}
+    for (learner, rung), g in sorted(groups.items(), key=lambda kv: (
+            rung_order.get(kv[0][1], 9), order.get(kv[0][0], 9))):
+        d = [r["diagnostics"] for r in g]
+        ce, ca = mean([x["critic_mean_error"] for x in d]), mean([x["critic_abs_error"] for x in d])
+        lines.append(
+            f"| {learner} | {rung} | {len(g)} | {int(mean([r['env_steps'] for r in g]))} | "
+            f"{_pct(mean([r['sub_goal_reached'] for r in g]))} | "
+            f"{_pct(mean([r['harvest'] for r in g]))} | "
+            f"{_pct(mean([x['contact_share'] for x in d]))} | "
+            f"{_pct(mean([x['her_positive'] for x in d]))} | "
+            f"{_pct(mean([x['real_positive'] for x in d]))} | "
+            f"{'–' if ce is None else f'{ce:+.1f}'} | {'–' if ca is None else f'{ca:.1f}'} | "
+            f"{_pct(mean([x['reachable_start'] for x in d]))} / "
+            f"{_pct(mean([x['reachable_visited'] for x in d]))} | "
+            f"{mean([r['s_per_1000_steps'] for r in g]):.0f} |")
+    OUT.mkdir(parents=True, exist_ok=True)
+    for rung in sorted({r for _, r in groups}, key=lambda x: rung_order.get(x, 9)):
+        png = curve_png(rung, [r for r in rs if r["rung"] == rung])
+        lines += ["", f"![{rung}]({png.relative_to(OUT.parent).as_posix()})"]
+    Path("reports/ladder.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def curve_png(rung: str, rs: list[dict]) -> Path:
+    """Sub-goal reached (solid) and, where measured, the harvest (dashed) on the greedy
+    validation against env steps, one colour per learner, one line per seed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    colours = {x: f"C{i}" for i, x in enumerate(LEARNERS)}
+    for r in sorted(rs, key=lambda r: (r["learner"], r["seed"])):
+        pts = [p for p in r["curve"] if "reached" in p]
+        x = [p["push_steps"] for p in pts]
+        c = colours.get(r["learner"], "k")
+        ax.plot(x, [p["reached"] for p in pts], "-o", ms=3, color=c,
+                label=f"{r['learner']} s{r['seed']}")
+        if any("harvest" in p for p in pts):
+            ax.plot(x, [p.get("harvest", np.nan) for p in pts], "--", color=c)
+    ax.set(xlabel="env steps (push steps of training trials)", ylabel="greedy val share",
+           title=f"ladder rung {rung}: sub-goal reached (—), harvest (- -)", ylim=(-0.02, 1.02))
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = OUT / f"curve-{rung}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--learners", default=",".join(LEARNERS))
+    ap.add_argument("--rungs", default=",".join(RUNGS))
+    ap.add_argument("--steps", type=int, default=20_000,
+                    help="the env-step budget: push steps of training trials, per run")
+    ap.add_argument("--seeds", default="0")
+    ap.add_argument("--ladder", default="scenarios/ladder")
+    ap.add_argument("--method", default="vgpa", help="whose settings (nets, γ, buffer, PAES)")
+    ap.add_argument("--trials", type=int, default=3, help="val trials per scene")
+    ap.add_argument("--val-scenes", type=int, default=0, help="first N val scenes (0: all)")
+    ap.add_argument("--perception", default="state")
+    ap.add_argument("--curve-harvest", action="store_true",
+                    help="the curve's validations with the scripted swallow too (slower)")
+    ap.add_argument("--db", default="sqlite:///runs/ladder.db")
+    ap.add_argument("--table", action="store_true")
+    ap.add_argument("--verbose", action="store_true")
+    args = ap.parse_args()
+    Path("runs").mkdir(exist_ok=True)
+    if args.table:
+        table(args)
+        return
+    learners, rungs = args.learners.split(","), args.rungs.split(",")
+    for x in learners:
+        if x not in LEARNERS:
+            ap.error(f"unknown learner {x} ({', '.join(LEARNERS)})")
+    for x in rungs:
+        if x not in RUNGS:
+            ap.error(f"unknown rung {x} ({', '.join(RUNGS)})")
+    for seed in (int(s) for s in args.seeds.split(",")):
+        for rung in rungs:
+            for learner in learners:
+                run_one(learner, rung, seed, args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,81 @@
+"""Issue 32: the ladder's learners on rung 1 (`stand`), a tiny env-step budget each: the
+budget is what they take, the result has its curve, its diagnostics are in range, and no
+demonstration or scripted action went into the training."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from vgpa_cli.evaluation.ladder_diagnostics import mc_returns
+from vgpa_cli.methods.imitation.ladder import LEARNERS, train_on_rung
+from vgpa_cli.methods.imitation.push_arms import Bench
+from vgpa_cli.training.config import resolve_world
+from vgpa_cli.training.methods import method_config
+
+STAND = Path(__file__).resolve().parents[1] / "scenarios" / "ladder" / "stand"
+BUDGET = 150
+
+
+def _bench(seed: int = 0) -> Bench:
+    cfg = method_config("vgpa", "default", seed=seed).replace(
+        run={"scenarios": str(STAND / "train"), "validation_scenes": 2},
+        low={"learning_starts": 60})
+    bench = Bench.make(cfg, resolve_world({"task": {"push_goal": "chain"}}),
+                       log=lambda *_: None)
+    bench.workers = 1
+    return bench
+
+
+@pytest.mark.parametrize("learner", LEARNERS)
+def test_a_learner_trains_on_rung_1_within_its_budget_by_reward_alone(learner):
+    if learner == "tqc":
+        pytest.importorskip("sb3_contrib")
+    bench = _bench()
+    try:
+        _, model, r = train_on_rung(learner, bench, BUDGET, probe_trials=1, critic_scenes=1)
+    finally:
+        bench.env.close()
+    assert r["env_steps"] == BUDGET == bench.push_steps and model.num_timesteps == BUDGET
+    assert r["demonstrations"] == 0 and r["scripted_actions"] == 0
+    assert r["updates"] > 0  # past the warm-up, it learnt
+    curve = r["curve"]
+    assert curve and curve[-1]["push_steps"] == BUDGET
+    assert all(0.0 <= p["reached"] <= 1.0 for p in curve)
+    d = r["diagnostics"]
+    assert 0.0 <= d["contact_share"] <= 1.0
+    assert 0.0 <= d["her_positive"] <= 1.0 and 0.0 <= d["real_positive"] <= 1.0
+    assert d["her_sampled"] > 0 and d["critic_steps"] > 0
+    assert np.isfinite(d["critic_mean_error"]) and d["critic_abs_error"] >= abs(
+        d["critic_mean_error"]) - 1e-9
+    assert 0.0 <= d["reachable_start"] <= 1.0 and d["reachable_probes"] >= 1
+
+
+def test_the_rlpd_learner_has_layer_norm_critics_and_a_random_pair_target():
+    from vgpa_cli.methods.imitation.push_arms import _option_vec_env, _rl_model
+    from vgpa_cli.methods.imitation.sac_rlpd import CRITICS, TARGET_PAIR, UPDATE_RATIO
+
+    bench = _bench()
+    try:
+        model = _rl_model("sac-rlpd", bench, _option_vec_env(bench))
+    finally:
+        bench.env.close()
+    assert model.update_ratio == UPDATE_RATIO >= 4
+    assert len(model.critic.q_networks) == CRITICS
+    assert all(any(isinstance(m, th.nn.LayerNorm) for m in q) for q in model.critic.q_networks)
+    space = model.observation_space
+    obs = {k: th.zeros((3, *space[k].shape)) for k in space.spaces}
+    a = th.zeros((3, 5))
+    assert len(model.critic(obs, a)) == CRITICS
+    assert len(model.critic_target(obs, a)) == TARGET_PAIR
+    assert set(model.actor.features_extractor.keys) == {"observation", "desired_goal"}
+
+
+def test_the_monte_carlo_return_continues_the_last_reward():
+    g = mc_returns([-1.0, -1.0, 0.0], 0.5)
+    assert np.allclose(g, [-1.5, -1.0, 0.0])
+    g = mc_returns([-1.0, -1.0], 0.5)  # cut by its cap: it keeps failing
+    assert np.allclose(g, [-2.0, -2.0])
