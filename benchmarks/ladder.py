@@ -24,6 +24,7 @@ counted and asserted.
 
     python benchmarks/ladder.py --learners ddpg,sac-rlpd --rungs stand,peduncle --steps 20000
     python benchmarks/ladder.py --learners tqc --rungs dense --steps 20000 --seeds 0,1
+    python benchmarks/ladder.py --learners expert,none --rungs stand,peduncle   # references
     python benchmarks/ladder.py --table      # reports/ladder.md and a curve PNG per rung
 
 Each (learner, rung, seed) writes `reports/ladder/LEARNER-RUNG-sSEED.json` and the same under
@@ -61,6 +62,10 @@ OUT = Path("reports/ladder")
 RECORD = Path("results/ladder")
 METHOD = "ladder:"
 """A ladder evaluation's method in the database: `ladder:LEARNER`."""
+REFERENCE = ("expert", "none")
+"""Rows with no training, for each rung's scale: the tuned reactive push (privileged
+teacher of the imitation arms: what the push + swallow can do on the rung) and no push at
+all (the swallow from the start: what the rung asks of a push)."""
 PUSH_GOAL = "chain"
 """The sub-goal everywhere: the grasp's initiation set."""
 
@@ -70,6 +75,34 @@ def ladder_config(rung: str, seed: int, ladder: Path, method: str = "vgpa"):
     val split beside it is where the bench validates)."""
     return method_config(method, "default", seed=seed).replace(
         run={"scenarios": str(ladder / rung / "train")})
+
+
+def run_reference(ref: str, rung: str, args) -> dict:
+    """A reference row on the rung's val split (module doc of `REFERENCE`)."""
+    from vgpa_cli.teachers.experts import PushExpert
+
+    world = resolve_world({"task": {"push_goal": PUSH_GOAL}})
+    print(f"== {ref}-{rung}: no training", flush=True)
+    if ref == "expert":
+        ex = PushExpert(world)
+        policy = lambda obs: ex(obs["observation"])  # noqa: E731
+    else:
+        policy = None
+    result = {"learner": ref, "rung": rung, "seed": 0, "budget_steps": 0, "env_steps": 0,
+              "reference": True, "load": os.getloadavg()[0],
+              "eval": evaluate(policy, world, args, ref, rung)}
+    a = result["eval"]["summary"]["all"]
+    result.update(sub_goal_reached=a["reached_true"], harvest=a["harvest"])
+    _write(f"{ref}-{rung}", result)
+    print(f"   {ref} on {rung}: sub-goal {_pct(a['reached_true'])} %, harvest "
+          f"{_pct(a['harvest'])} %", flush=True)
+    return result
+
+
+def _write(name: str, result: dict) -> None:
+    for folder in (OUT, RECORD):
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
 
 
 def run_one(learner: str, rung: str, seed: int, args) -> dict:
@@ -86,9 +119,7 @@ def run_one(learner: str, rung: str, seed: int, args) -> dict:
     result["eval"] = evaluate(policy, world, args, learner, rung)
     a = result["eval"]["summary"]["all"]
     result.update(sub_goal_reached=a["reached_true"], harvest=a["harvest"])
-    for folder in (OUT, RECORD):
-        folder.mkdir(parents=True, exist_ok=True)
-        (folder / f"{name}.json").write_text(json.dumps(result, indent=1) + "\n")
+    _write(name, result)
     show(result)
     return result
 
@@ -101,7 +132,9 @@ def evaluate(policy, world, args, learner: str, rung: str) -> dict:
     env = StrawberryHarvestEnv(scenarios=scenes, world_config=world,
                                observer=make_observer(args.perception))
     t0 = time.perf_counter()
-    records = evaluate_push(env, scenes, args.trials, policy, max_pushes=3)
+    records = evaluate_push(env, scenes, args.trials,
+                            policy or (lambda obs: np.zeros(5, np.float32)),
+                            max_pushes=3 if policy is not None else 0)
     env.close()
     eid = store_push_evaluation(Store(args.db), records, scenes, args.trials, METHOD + learner,
                                 suite=suite, perception=args.perception,
@@ -109,6 +142,15 @@ def evaluate(policy, world, args, learner: str, rung: str) -> dict:
     return {"summary": summarise(records), "eval_s": time.perf_counter() - t0, "suite": suite,
             "scenes": len(scenes), "eval_trials": args.trials, "perception": args.perception,
             "evaluation_id": eid}
+
+
+_NO_DIAGNOSTICS = dict.fromkeys(("contact_share", "her_positive", "real_positive",
+                                 "critic_mean_error", "critic_abs_error", "reachable_start",
+                                 "reachable_visited"))
+
+
+def _num(x) -> str:
+    return "–" if x is None else f"{x:.0f}"
 
 
 def _pct(x) -> str:
@@ -128,9 +170,9 @@ def table(args) -> None:
     """reports/ladder.md (learner × rung, mean over seeds) and reports/ladder/curve-RUNG.png,
     from the record (results/ladder/)."""
     rs = [json.loads(f.read_text()) for f in sorted(RECORD.glob("*.json"))]
-    groups: dict[tuple[str, str], list[dict]] = {}
-    for r in rs:
-        groups.setdefault((r["learner"], r["rung"]), []).append(r)
+    groups: dict[tuple[str, str, int], list[dict]] = {}
+    for r in rs:  # a budget is its own row: runs of other budgets are not pooled
+        groups.setdefault((r["learner"], r["rung"], r["budget_steps"]), []).append(r)
 
     def mean(v):
         v = [x for x in v if x is not None and not (isinstance(x, float) and np.isnan(x))]
@@ -148,11 +190,11 @@ def table(args) -> None:
              "| learner | rung | seeds | env steps | sub-goal % | harvest % | contact % | "
              "HER+ % | real+ % | critic Q−G | critic abs | reachable start / visited % | "
              "s per 1000 steps |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
-    order = {x: i for i, x in enumerate(LEARNERS)}
+    order = {x: i for i, x in enumerate((*REFERENCE, *LEARNERS))}
     rung_order = {x: i for i, x in enumerate(RUNGS)}
-    for (learner, rung), g in sorted(groups.items(), key=lambda kv: (
-            rung_order.get(kv[0][1], 9), order.get(kv[0][0], 9))):
-        d = [r["diagnostics"] for r in g]
+    for (learner, rung, _), g in sorted(groups.items(), key=lambda kv: (
+            rung_order.get(kv[0][1], 9), kv[0][2], order.get(kv[0][0], 9))):
+        d = [r.get("diagnostics") or _NO_DIAGNOSTICS for r in g]
         ce, ca = mean([x["critic_mean_error"] for x in d]), mean([x["critic_abs_error"] for x in d])
         lines.append(
             f"| {learner} | {rung} | {len(g)} | {int(mean([r['env_steps'] for r in g]))} | "
@@ -164,12 +206,17 @@ def table(args) -> None:
             f"{'–' if ce is None else f'{ce:+.1f}'} | {'–' if ca is None else f'{ca:.1f}'} | "
             f"{_pct(mean([x['reachable_start'] for x in d]))} / "
             f"{_pct(mean([x['reachable_visited'] for x in d]))} | "
-            f"{mean([r['s_per_1000_steps'] for r in g]):.0f} |")
+            f"{_num(mean([r.get('s_per_1000_steps') for r in g]))} |")
+    pngs = []
+    for rung in sorted({r for _, r, _ in groups}, key=lambda x: rung_order.get(x, 9)):
+        trained = [r for r in rs if r["rung"] == rung and not r.get("reference")]
+        if trained:
+            pngs.append((rung, curve_png(rung, trained)))
     OUT.mkdir(parents=True, exist_ok=True)
-    for rung in sorted({r for _, r in groups}, key=lambda x: rung_order.get(x, 9)):
-        png = curve_png(rung, [r for r in rs if r["rung"] == rung])
-        lines += ["", f"![{rung}]({png.relative_to(OUT.parent).as_posix()})"]
-    Path("reports/ladder.md").write_text("\n".join(lines) + "\n")
+    Path("reports/ladder.md").write_text("\n".join(
+        lines + [f"\n![{rung}](ladder/{p.name})" for rung, p in pngs]) + "\n")
+    (RECORD / "table.md").write_text("\n".join(  # the record's copy, beside its PNGs
+        lines + [f"\n![{rung}]({p.name})" for rung, p in pngs]) + "\n")
     print("\n".join(lines))
 
 
@@ -188,17 +235,18 @@ def curve_png(rung: str, rs: list[dict]) -> Path:
         x = [p["push_steps"] for p in pts]
         c = colours.get(r["learner"], "k")
         ax.plot(x, [p["reached"] for p in pts], "-o", ms=3, color=c,
-                label=f"{r['learner']} s{r['seed']}")
+                label=f"{r['learner']} s{r['seed']} ({r['budget_steps']} steps)")
         if any("harvest" in p for p in pts):
             ax.plot(x, [p.get("harvest", np.nan) for p in pts], "--", color=c)
     ax.set(xlabel="env steps (push steps of training trials)", ylabel="greedy val share",
            title=f"ladder rung {rung}: sub-goal reached (—), harvest (- -)", ylim=(-0.02, 1.02))
     ax.legend(fontsize=7)
     fig.tight_layout()
-    path = OUT / f"curve-{rung}.png"
-    fig.savefig(path, dpi=110)
+    for folder in (OUT, RECORD):
+        folder.mkdir(parents=True, exist_ok=True)
+        fig.savefig(folder / f"curve-{rung}.png", dpi=110)
     plt.close(fig)
-    return path
+    return RECORD / f"curve-{rung}.png"
 
 
 def main() -> None:
@@ -225,14 +273,17 @@ def main() -> None:
         return
     learners, rungs = args.learners.split(","), args.rungs.split(",")
     for x in learners:
-        if x not in LEARNERS:
-            ap.error(f"unknown learner {x} ({', '.join(LEARNERS)})")
+        if x not in (*LEARNERS, *REFERENCE):
+            ap.error(f"unknown learner {x} ({', '.join((*LEARNERS, *REFERENCE))})")
     for x in rungs:
         if x not in RUNGS:
             ap.error(f"unknown rung {x} ({', '.join(RUNGS)})")
+    for rung in rungs:  # the references once (they do not train: no seed)
+        for ref in (x for x in learners if x in REFERENCE):
+            run_reference(ref, rung, args)
     for seed in (int(s) for s in args.seeds.split(",")):
         for rung in rungs:
-            for learner in learners:
+            for learner in (x for x in learners if x in LEARNERS):
                 run_one(learner, rung, seed, args)
 
 

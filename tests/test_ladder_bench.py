@@ -79,3 +79,33 @@ def test_the_monte_carlo_return_continues_the_last_reward():
     assert np.allclose(g, [-1.5, -1.0, 0.0])
     g = mc_returns([-1.0, -1.0], 0.5)  # cut by its cap: it keeps failing
     assert np.allclose(g, [-2.0, -2.0])
+
+
+def test_the_table_reads_the_record_and_draws_a_curve_per_rung(tmp_path, monkeypatch):
+    import importlib.util
+    import json
+    from types import SimpleNamespace
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ladder.py"
+    spec = importlib.util.spec_from_file_location("ladder_bench", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    monkeypatch.chdir(tmp_path)
+    record = tmp_path / "results" / "ladder"
+    record.mkdir(parents=True)
+    monkeypatch.setattr(bench, "RECORD", record)
+    monkeypatch.setattr(bench, "OUT", tmp_path / "reports" / "ladder")
+    diag = dict.fromkeys(("contact_share", "her_positive", "real_positive", "reachable_start",
+                          "reachable_visited"), 0.5)
+    run = {"learner": "ddpg", "rung": "stand", "seed": 0, "budget_steps": 300,
+           "env_steps": 300, "sub_goal_reached": 0.1, "harvest": 0.4, "s_per_1000_steps": 14.0,
+           "curve": [{"trials": 2, "push_steps": 300, "reached": 0.1}],
+           "diagnostics": {**diag, "critic_mean_error": 3.0, "critic_abs_error": 4.0}}
+    ref = {"learner": "none", "rung": "stand", "seed": 0, "budget_steps": 0, "env_steps": 0,
+           "reference": True, "sub_goal_reached": float("nan"), "harvest": 0.0}
+    (record / "ddpg-stand-s0.json").write_text(json.dumps(run))
+    (record / "none-stand.json").write_text(json.dumps(ref))
+    bench.table(SimpleNamespace())
+    md = (tmp_path / "reports" / "ladder.md").read_text()
+    assert "| ddpg | stand | 1 | 300 | 10.0 | 40.0 | 50.0 |" in md and "| none | stand |" in md
+    assert (record / "curve-stand.png").is_file() and (record / "table.md").is_file()

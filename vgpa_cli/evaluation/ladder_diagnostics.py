@@ -10,7 +10,9 @@ on a rung, measured on the learner as it is after training.
   step's reward continued for ever past the push's end (a push that reached its sub-goal
   keeps it: 0; one cut by its cap keeps failing: r/(1 − γ)) — what the training target
   bootstraps toward, since every option end but a harvest bootstraps there. Mean signed
-  (Q − G: > 0 is optimism) and absolute error.
+  (Q − G: > 0 is optimism) and absolute error. SAC's Q is soft (its targets carry the
+  entropy bonus −α log π), so its error includes that bonus; TQC's is the mean of its
+  quantiles; DDPG's the minimum over its critics, as its target takes it.
 - `reachability` — of the states exploration visits, the share from which the sub-goal is
   reachable: exploring trials of the learner's own behaviour policy on the training scenes,
   and from a sample of their push states (always the push's first, then each later one with
