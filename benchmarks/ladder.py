@@ -3,11 +3,11 @@
 For each learner × rung × seed: π_push trained by reward alone on the rung's training split
 (`scenarios/ladder/RUNG/train`) for an equal env-step budget (`--steps` push steps of
 training trials; `vgpa_cli.methods.imitation.ladder.train_on_rung`), its success curve
-against env steps (greedy, on 12 of the rung's val scenes every 25 training trials and at
-the end: sub-goal reached, with `--curve-harvest` the harvest too), then evaluated on the
-rung's whole val split × `--trials` with the tuned scripted swallow after its pushes (the
-push bench's trial, `vgpa_cli.evaluation.push_bench`): the share of pushes reaching the
-chained sub-goal and the harvest. Every evaluation is a record in `--db` (purpose
+against env steps (greedy, on 12 of the rung's val scenes every `--validate-every` training
+trials and at the end: sub-goal reached, with `--curve-harvest` the harvest too), then
+evaluated on the rung's whole val split × `--trials` with the tuned scripted swallow after
+its pushes (the push bench's trial, `vgpa_cli.evaluation.push_bench`): the share of pushes
+reaching the chained sub-goal and the harvest. Every evaluation is a record in `--db` (purpose
 "ladder: LEARNER on RUNG"). The held-out splits are not read.
 
 Learners: `ddpg` (the paper's DDPG + HER + PAES), `ddpg-nopaes` (a fixed Gaussian),
@@ -112,6 +112,7 @@ def run_one(learner: str, rung: str, seed: int, args) -> dict:
     cfg = ladder_config(rung, seed, Path(args.ladder), args.method)
     bench = Bench.make(cfg, world, log=print if args.verbose else (lambda *_: None))
     bench.swallow_curve = args.curve_harvest
+    bench.validate_every = args.validate_every
     policy, _, result = train_on_rung(learner, bench, args.steps)
     bench.env.close()
     result.update(rung=rung, seed=seed, method=args.method, push_goal=PUSH_GOAL,
@@ -261,6 +262,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=3, help="val trials per scene")
     ap.add_argument("--val-scenes", type=int, default=0, help="first N val scenes (0: all)")
     ap.add_argument("--perception", default="state")
+    ap.add_argument("--validate-every", type=int, default=10,
+                    help="training trials between two points of the curve (12 val scenes)")
     ap.add_argument("--curve-harvest", action="store_true",
                     help="the curve's validations with the scripted swallow too (slower)")
     ap.add_argument("--db", default="sqlite:///runs/ladder.db")

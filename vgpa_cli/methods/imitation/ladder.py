@@ -6,7 +6,7 @@ DDPG + HER + PAES), `ddpg-nopaes` (the same, a fixed Gaussian instead of PAES), 
 (sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings) and `sac-rlpd` (SAC + HER with
 RLPD's critics, `sac_rlpd`). Each trains on the rung's training scenes until its training
 trials have taken `max_steps` push steps (the last trial cut there), validating greedily on
-12 of the rung's val scenes every `VALIDATE_EVERY` trials and once at the end: the success
+12 of the rung's val scenes every `Bench.validate_every` trials and at the end: the success
 curve against env steps is `Bench.history`.
 
 Counted and asserted for every training: no demonstration (no expert transition in any

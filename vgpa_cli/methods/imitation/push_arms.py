@@ -89,8 +89,7 @@ FINE_TUNE: dict[str, dict[str, bool]] = {
 actor choice, RLPD's recipe and a residual policy each arm uses."""
 ARMS = ("ddpg", "ddpg-nopaes", "sac-rlpd", "bc-ddpg", "dagger", "dagger-ddpg", "tqc",
         *FINE_TUNE)
-STOCHASTIC = ("tqc", "sac-rlpd")
-"""The arms whose actor is SB3's stochastic one (greedy: its mean; no PAES schedule)."""
+STOCHASTIC = ("tqc", "sac-rlpd")  # SB3's stochastic actors (greedy: the mean; no PAES)
 ANCHOR = 2.5
 """Every fine-tuning arm's actor is anchored to its start (TD3+BC's λ = 2.5): unanchored,
 IBRL's and RLPD's greedy pushes collapsed within 25 trials of the actor's first update
@@ -143,6 +142,7 @@ class Bench:
     push_steps: int = 0
     touched: int = 0  # training trials in which the cup touched an obstacle
     swallow_curve: bool = False  # validate with the scripted swallow too (the harvest)
+    validate_every: int = VALIDATE_EVERY  # training trials between two greedy validations
     workers: int | None = None
     """Processes the trials run in (`evaluation.parallel`; None: one per core)."""
 
@@ -367,7 +367,7 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None,
             if trial.steps:
                 sb3.train_after_episode(model, len(trial.steps), updates, cfg.low.batch_size,
                                         cfg.low.learning_starts)
-        if bench.trials // VALIDATE_EVERY > before // VALIDATE_EVERY:
+        if bench.trials // bench.validate_every > before // bench.validate_every:
             val = bench.validate(_greedy(arm, model), swallow=bench.swallow_curve)
             success = ema(success, val["reached"], cfg.run.ema_beta)
             if arm not in STOCHASTIC:
