@@ -27,7 +27,7 @@ counted and asserted.
     python benchmarks/ladder.py --learners expert,none --rungs stand,peduncle   # references
     python benchmarks/ladder.py --table      # reports/ladder.md and a curve PNG per rung
 
-Each (learner, rung, seed) writes `reports/ladder/LEARNER-RUNG-sSEED.json` and the same under
+Each (learner, rung, seed, budget) writes `reports/ladder/LEARNER-RUNG-sSEED-STEPS.json` and the same under
 `results/ladder/` (the record the table reads). One at a time; trials in one forked worker
 per core (`VGPA_WORKERS`).
 """
@@ -106,7 +106,7 @@ def _write(name: str, result: dict) -> None:
 
 
 def run_one(learner: str, rung: str, seed: int, args) -> dict:
-    name = f"{learner}-{rung}-s{seed}"
+    name = f"{learner}-{rung}-s{seed}-{args.steps}"  # a budget is its own record
     print(f"== {name}: {args.steps} env steps", flush=True)
     world = resolve_world({"task": {"push_goal": PUSH_GOAL}})
     cfg = ladder_config(rung, seed, Path(args.ladder), args.method)
