@@ -22,7 +22,7 @@ The start's own failures are split the same way (reach / imitation). Per level (
 `reports/dense_diagnosis.md`.
 
     python benchmarks/dense_diagnosis.py --arm ibrl-chain --start dagger-chain-scripted
-    python benchmarks/dense_diagnosis.py --arm ibrl-chain-actor ... --level all
+    python benchmarks/dense_diagnosis.py --arm ibrl-chain --suffix -actor --level all
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ def outcomes(trials: pd.DataFrame, name: str) -> pd.DataFrame | None:
     return t.set_index(["scenario_id", "trial"])
 
 
-def seeds_of(trials: pd.DataFrame, arm: str) -> list[int]:
-    pattern = re.compile(re.escape(PREFIX + arm) + r"-s(\d+)$")
+def seeds_of(trials: pd.DataFrame, arm: str, suffix: str = "") -> list[int]:
+    pattern = re.compile(re.escape(PREFIX + arm) + r"-s(\d+)" + re.escape(suffix) + "$")
     return sorted({int(m.group(1)) for m in map(pattern.match, trials["method"].unique()) if m})
 
 
@@ -82,6 +82,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--db", default="sqlite:///runs/push_bench.db")
     ap.add_argument("--arm", default="ibrl-chain")
+    ap.add_argument("--suffix", default="", help="after the seed: -actor (IBRL's RL actor alone)")
     ap.add_argument("--start", default="dagger-chain-scripted")
     ap.add_argument("--expert", default="expert-chain-s0")
     ap.add_argument("--teacher", default="teacher-chain-s0")
@@ -95,8 +96,8 @@ def main() -> None:
     teacher = outcomes(trials, args.teacher)
     rows, pooled, pooled_reasons = [], collections.Counter(), collections.defaultdict(
         collections.Counter)
-    for seed in seeds_of(trials, args.arm):
-        arm, start = outcomes(trials, f"{args.arm}-s{seed}"), outcomes(
+    for seed in seeds_of(trials, args.arm, args.suffix):
+        arm, start = outcomes(trials, f"{args.arm}-s{seed}{args.suffix}"), outcomes(
             trials, f"{args.start}-s{seed}")
         if arm is None or start is None:
             continue
@@ -112,7 +113,7 @@ def main() -> None:
             "start fails: teacher's reach", "start fails: imitation",
             "arm fails: teacher's reach", "… of which the privileged teacher harvests",
             "arm fails: the start's data", "arm fails: the fine-tuning"]
-    lines = [f"# Where `{args.arm}` fails at {args.level}, trial by trial", "",
+    lines = [f"# Where `{args.arm}{args.suffix}` fails at {args.level}, trial by trial", "",
              f"Val trials of `{args.arm}` against its start `{args.start}` (same seed) and the "
              f"expert `{args.expert}`{'' if teacher is None else f', the privileged teacher `{args.teacher}`'}"
              f" (`{args.db}`). Each failure is in one class: the expert fails it too "
