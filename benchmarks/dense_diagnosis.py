@@ -22,7 +22,7 @@ The start's own failures are split the same way (reach / imitation). Per level (
 `reports/dense_diagnosis.md`.
 
     python benchmarks/dense_diagnosis.py --arm ibrl-chain --start dagger-chain-scripted
-    python benchmarks/dense_diagnosis.py --arm ibrl-chain --suffix -actor --level all
+    python benchmarks/dense_diagnosis.py --arm ibrl-chain --suffix=-actor --level all
 """
 
 from __future__ import annotations
