@@ -73,6 +73,15 @@ def run_curve(store: Store, run_id: int) -> pd.DataFrame:
                          "push": pd.to_numeric(pd.Series(push), errors="coerce")})
 
 
+def paper_steps(c: pd.DataFrame) -> float:
+    """The env steps a run would have taken at 30,000 episodes, at its last 100 epochs'
+    steps per episode."""
+    tail = c[c["epoch"] > c["epoch"].max() - 100]
+    per_episode = (tail["steps"].iloc[-1] - tail["steps"].iloc[0]) / max(
+        1, tail["episodes"].iloc[-1] - tail["episodes"].iloc[0])
+    return float(c["steps"].iloc[-1] + (PAPER_EPISODES - c["episodes"].iloc[-1]) * per_episode)
+
+
 def test_harvest(trials: pd.DataFrame, run_id: int, perception: str) -> float | None:
     t = trials[(trials["run_id"] == run_id) & (trials["split"] == HELD_OUT)
                & (trials["perception"] == perception) & (trials["shift"].fillna("") == "")]
@@ -107,10 +116,7 @@ def main() -> None:
     for r in sorted(runs, key=lambda r: r.episodes_done):
         c = run_curve(store, r.id)
         curves[r.name] = c
-        tail = c[c["epoch"] > c["epoch"].max() - 100]
-        per_episode = (tail["steps"].iloc[-1] - tail["steps"].iloc[0]) / max(
-            1, tail["episodes"].iloc[-1] - tail["episodes"].iloc[0])
-        target = c["steps"].iloc[-1] + (PAPER_EPISODES - c["episodes"].iloc[-1]) * per_episode
+        target = paper_steps(c)
         state, camera = test_harvest(trials, r.id, "state"), test_harvest(trials, r.id, "camera")
         if state is not None:
             points.append((c["steps"].iloc[-1], state))
@@ -134,11 +140,7 @@ def main() -> None:
     if len(points) >= 2:
         (s1, h1), (s2, h2) = points[0], points[-1]
         b = (h2 - h1) / (math.log10(s2) - math.log10(s1))
-        last = curves[sorted(runs, key=lambda r: r.episodes_done)[-1].name]
-        tail = last[last["epoch"] > last["epoch"].max() - 100]
-        per_episode = (tail["steps"].iloc[-1] - tail["steps"].iloc[0]) / max(
-            1, tail["episodes"].iloc[-1] - tail["episodes"].iloc[0])
-        target = s2 + (PAPER_EPISODES - last["episodes"].iloc[-1]) * per_episode
+        target = paper_steps(curves[max(runs, key=lambda r: r.episodes_done).name])
         proj = h2 + b * (math.log10(target) - math.log10(s2))
         lines += ["", f"Test × 3 (state), the two-point line through the shortest and the "
                   f"longest run: {100 * b:+.1f} points per decade of env steps; at "
