@@ -20,13 +20,27 @@ give the same numbers back. For every step (and the reset) it keeps 64-bit diges
 
 digests of the exact bytes (floats by `repr`, which round-trips), plus the rewards, flags and
 final maxima in the clear so a failure says where. A speed-up is right only if all of them
-come back equal (`np.array_equal`, not allclose).
+come back equal (`np.array_equal`, not allclose) — with one stated exception:
+
+- **Observations that pass through numpy's BLAS** (the camera's back-projection and
+  calibration, the `noisy` observer: `BLAS_OBSERVERS`) are compared by value, within
+  `OBS_ATOL`, not by their bytes. Which kernel OpenBLAS picks follows the machine
+  (`OPENBLAS_CORETYPE`, which some machines of this kind set): with `Haswell` the camera's
+  observation under the `all` shift differs in its last bit (5.6e-17 at most) from step 149
+  on. That is the rounding of a matrix product, not a change of the env, so the file keeps
+  those observations' values (`obs_values`, added by `--values` on the recorded code) and
+  the test allows `OBS_ATOL`. Everything the simulator computes itself — the world, the
+  physics, the reward, `info` and the outcome — stays bit for bit.
+  `test_camera_trials_hold_under_either_blas_kernel` runs the camera trials in a
+  subprocess with `OPENBLAS_CORETYPE=Haswell OPENBLAS_L2_SIZE=512` and with neither set.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -45,6 +59,12 @@ from vgpa_cli.sim.fruit import FRUIT_LINK  # noqa: E402
 
 GOLDEN = Path(__file__).parent / "data" / "env_golden.npz"
 KINDS = ("obs", "step", "world", "physics")
+BLAS_OBSERVERS = ("camera", "noisy")
+"""Observers whose observation passes through numpy's BLAS: compared within `OBS_ATOL`."""
+OBS_ATOL = 1e-9
+"""Metres (and scaled units) an observation may move by a BLAS kernel's rounding: 1 nm,
+seven orders of magnitude above the 5.6e-17 measured and far below any threshold the env
+tests (a millimetre)."""
 
 # name, split, scene, controller, observer, world overrides, shift, reset option
 TRIALS = [
@@ -121,6 +141,12 @@ def _physics_parts(env):
     return out
 
 
+def _obs_values(env, obs) -> np.ndarray:
+    """The observation's numbers themselves, for the observers compared within `OBS_ATOL`."""
+    return np.concatenate([np.asarray(p, dtype=np.float64).ravel()
+                           for p in _obs_parts(env, obs)])
+
+
 def _digests(env, obs, step=None) -> list[np.uint64]:
     step_parts = ["reset", sorted(env._info().items())] if step is None else _step_parts(
         env, *step)
@@ -151,6 +177,7 @@ class _Replay:
     def __init__(self, env, obs) -> None:
         self.env, self.obs = env, obs
         self.digests = [_digests(env, obs)]
+        self.values = [_obs_values(env, obs)]
         self.rewards: list[float] = []
         self.flags: list[tuple[bool, bool]] = []
         self.reason = None
@@ -159,6 +186,7 @@ class _Replay:
         obs, r, te, tr, info = self.env.step(action)
         self.obs = obs
         self.digests.append(_digests(self.env, obs, (r, te, tr, info)))
+        self.values.append(_obs_values(self.env, obs))
         self.rewards.append(r)
         self.flags.append((te, tr))
         self.reason = info["failure_reason"] or ("success" if info["harvest_success"] else None)
@@ -166,6 +194,7 @@ class _Replay:
 
     def result(self) -> dict[str, np.ndarray]:
         return {"digests": np.array(self.digests, dtype=np.uint64),
+                "obs_values": np.array(self.values),
                 "rewards": np.array(self.rewards, dtype=float),
                 "flags": np.array(self.flags, dtype=bool).reshape(-1, 2),
                 "maxima": _maxima(self.env), "reason": np.array(str(self.reason)),
@@ -288,13 +317,32 @@ def record(path: Path = GOLDEN) -> dict[str, np.ndarray]:
         assert np.array_equal(replayed[spec[0]]["digests"], closed["digests"]), spec[0]
         for name, res in replayed.items():
             for k, v in res.items():
-                data[f"{name}/{k}"] = v
+                if k != "obs_values" or spec[4] in BLAS_OBSERVERS:
+                    data[f"{name}/{k}"] = v
             print(f"{name:28s} {len(res['rewards']):4d} steps  {str(res['reason']):18s} "
                   f"max contact {res['maxima'][0]:6.2f} N  tension {res['maxima'][1]:6.2f} N")
         data[f"{spec[0]}/actions"] = actions
         data[f"{spec[0]}/switches"] = switches
     np.savez_compressed(path, **data)
     return data
+
+
+def add_values(path: Path = GOLDEN) -> None:
+    """Add `obs_values` of the BLAS observers' trials to the recorded file, replayed on the
+    code the file was recorded on (run with `OPENBLAS_CORETYPE` unset, as it was), after
+    checking that every digest still comes back: the file stays the recording it was."""
+    data = dict(np.load(path))
+    for spec in TRIALS:
+        if spec[4] not in BLAS_OBSERVERS:
+            continue
+        name = spec[0]
+        at = SNAPSHOT[1] if name == SNAPSHOT[0] else None
+        for trial, res in replay(spec, data[f"{name}/actions"], data[f"{name}/switches"],
+                                 at).items():
+            assert np.array_equal(res["digests"], data[f"{trial}/digests"]), trial
+            data[f"{trial}/obs_values"] = res["obs_values"]
+            print(f"{trial:28s} {len(res['obs_values']):4d} observations kept by value")
+    np.savez_compressed(path, **data)
 
 
 # ---------------------------------------------------------------------- the test
@@ -317,11 +365,53 @@ def test_trial_replays_bit_for_bit(spec, gold):
     at = SNAPSHOT[1] if name == SNAPSHOT[0] else None
     got = replay(spec, gold[f"{name}/actions"], gold[f"{name}/switches"], at)
     for trial, res in got.items():
-        want = {k: gold[f"{trial}/{k}"] for k in res}
-        assert np.array_equal(res["digests"], want["digests"]), (
+        want = {k: gold[f"{trial}/{k}"] for k in res if f"{trial}/{k}" in gold}
+        exact = slice(0, None)
+        if spec[4] in BLAS_OBSERVERS:  # the observation by value, the rest bit for bit
+            exact = slice(1, None)
+            assert res["obs_values"].shape == want["obs_values"].shape, f"{trial}: steps"
+            off = np.abs(res["obs_values"] - want["obs_values"])
+            assert off.max() <= OBS_ATOL, (
+                f"{trial}: step {int(np.nonzero(off.max(axis=1) > OBS_ATOL)[0][0])}: obs "
+                f"off by {off.max():.3g} (> {OBS_ATOL})")
+        got_d, want_d = res["digests"][:, exact], want["digests"][:, exact]
+        assert np.array_equal(got_d, want_d), (
             f"{trial}: {_first_difference(res['digests'], want['digests'])}")
         for k in ("rewards", "flags", "maxima", "final", "reason"):
             assert np.array_equal(res[k], want[k]), f"{trial}: {k}"
+
+
+def test_blas_observers_keep_their_values(gold):
+    """Every trial compared within a tolerance has its observations' values in the file, and
+    those values are the ones the recorded digests were taken of (no other trial is loose)."""
+    loose = [t[0] for t in TRIALS if t[4] in BLAS_OBSERVERS]
+    assert {"camera-push", "camera-direct-cup", "camera-push-shift", "push-noisy"} <= set(loose)
+    for name in loose:
+        values = gold[f"{name}/obs_values"]
+        assert len(values) == len(gold[f"{name}/digests"])
+    assert not [k for k in gold if k.endswith("/obs_values")
+                and k.split("/")[0].split("@")[0] not in loose]
+
+
+BLAS_KERNELS = {"Haswell": {"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_L2_SIZE": "512"},
+                "unset": {}}
+
+
+@pytest.mark.parametrize("kernel", BLAS_KERNELS)
+def test_camera_trials_hold_under_either_blas_kernel(kernel):
+    """The camera trials replay in a fresh process whichever kernel OpenBLAS picks: with
+    `OPENBLAS_CORETYPE=Haswell OPENBLAS_L2_SIZE=512` (set on some machines of this kind) and
+    with neither set. The variables are read when numpy loads, hence the subprocess; this
+    process's own environment is left as it is."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("OPENBLAS_")}
+    env |= BLAS_KERNELS[kernel]
+    cameras = [t[0] for t in TRIALS if t[4] == "camera"]
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(Path(__file__)),
+         "-k", "test_trial_replays_bit_for_bit and (" + " or ".join(cameras) + ")"],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-2000:]
+    assert f"{len(cameras)} passed" in run.stdout
 
 
 def test_the_recorded_trials_cover_every_way_a_trial_ends(gold):
@@ -342,6 +432,10 @@ def test_the_recorded_trials_cover_every_way_a_trial_ends(gold):
 
 
 if __name__ == "__main__":
-    if "--record" not in sys.argv:
-        sys.exit("usage: python tests/test_env_golden.py --record   (only on the code to keep)")
-    record()
+    if "--values" in sys.argv:
+        add_values()
+    elif "--record" in sys.argv:
+        record()
+    else:
+        sys.exit("usage: python tests/test_env_golden.py --record | --values   (only on the "
+                 "code to keep)")
