@@ -26,8 +26,10 @@ $(STAMP): pyproject.toml Makefile
 	$(PY) -m pip install --quiet torch==2.13.0
 	# ray: the sweep's Ray backend is tested on a local instance (test_sweep.py);
 	# postgres: psycopg 3, tested against a throwaway local server (test_postgres.py);
-	# export: onnx + onnxruntime, the ONNX export checked against torch (test_export.py)
-	$(PY) -m pip install --quiet -e '.[test,ray,postgres,export]'
+	# export: onnx + onnxruntime, the ONNX export checked against torch (test_export.py);
+	# contrib: sb3-contrib's TQC, whose compiled update test_fast_updates.py checks. JAX and
+	# jaxlib (the compiled updates) come with the base install, from this machine's disk
+	$(PY) -m pip install --quiet -e '.[test,ray,postgres,export,contrib]'
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -11,7 +11,7 @@ import torch as th
 
 import vgpa_cli  # noqa: F401
 from tests.conftest import beneath_obstacle, make_scenario
-from vgpa_cli.methods.vgpa import paes as P
+from vgpa_cli.rl import paes as P
 from vgpa_cli.methods.vgpa.diol import DIOL, diol_target
 from vgpa_cli.envs.options import OptionEnv
 from vgpa_cli.policy.observation import GOAL_SCALE, HIGH_OBS_DIM, high_level_obs, scale_obs
@@ -125,18 +125,18 @@ def test_eq4_frequencies_and_noise_scales():
 # ---------------------------------------------------------------------------- DIOL
 def test_diol_target_intra_option_and_double_min():
     # two transitions, γ = 0.9, two options
-    q1 = th.tensor([[-2.0, -1.0], [-3.0, -4.0]])
-    q2 = th.tensor([[-2.5, -0.5], [-1.0, -5.0]])
-    y = diol_target(reward=th.tensor([-1.0, -1.0]), done=th.tensor([0.0, 0.0]),
-                    ended=th.tensor([0.0, 1.0]), option=th.tensor([0, 1]),
+    q1 = np.array([[-2.0, -1.0], [-3.0, -4.0]])
+    q2 = np.array([[-2.5, -0.5], [-1.0, -5.0]])
+    y = diol_target(reward=np.array([-1.0, -1.0]), done=np.array([0.0, 0.0]),
+                    ended=np.array([0.0, 1.0]), option=np.array([0, 1]),
                     q1_next=q1, q2_next=q2, gamma=0.9)
     # row 0 continues option 0: min(−2, −2.5) = −2.5 → −1 + 0.9·(−2.5) = −3.25
     # row 1 ended: max per net (−3, −1) → min = −3 → −1 − 2.7 = −3.7
-    np.testing.assert_allclose(y.numpy(), [-3.25, -3.7])
+    np.testing.assert_allclose(np.asarray(y), [-3.25, -3.7])
     # done: the reward alone; the clamp: nothing below −1/(1−γ) = −10, nothing above 0
-    y = diol_target(th.tensor([0.0, -1.0]), th.tensor([1.0, 0.0]), th.tensor([0.0, 0.0]),
-                    th.tensor([0, 0]), th.full((2, 2), -50.0), th.full((2, 2), -50.0), 0.9)
-    np.testing.assert_allclose(y.numpy(), [0.0, -10.0])
+    y = diol_target(np.array([0.0, -1.0]), np.array([1.0, 0.0]), np.array([0.0, 0.0]),
+                    np.array([0, 0]), np.full((2, 2), -50.0), np.full((2, 2), -50.0), 0.9)
+    np.testing.assert_allclose(np.asarray(y), [0.0, -10.0])
 
 
 def test_diol_learns_which_option_a_state_wants():
@@ -295,10 +295,10 @@ def test_option_returns_by_hand_and_their_target():
     np.testing.assert_allclose(b.obs[:3, 0], [2.0, 1.0, 0.0])
     assert (b.next_obs[:3, 0] == 3.0).all() and b.ended[:3].all()
     # target of the first state: −2.71 + 0.729·max over options at the end (both nets −5, −2)
-    q = th.tensor([[-5.0, -2.0]])
-    y = diol_target(th.tensor([-2.71]), th.tensor([0.0]), th.tensor([1.0]), th.tensor([0]),
-                    q, q, 0.9, th.tensor([0.729]))
-    np.testing.assert_allclose(y.numpy(), [-2.71 - 0.729 * 2.0], rtol=1e-6)
+    q = np.array([[-5.0, -2.0]])
+    y = diol_target(np.array([-2.71]), np.array([0.0]), np.array([1.0]), np.array([0]),
+                    q, q, 0.9, np.array([0.729]))
+    np.testing.assert_allclose(np.asarray(y), [-2.71 - 0.729 * 2.0], rtol=1e-6)
     # a one-step transition without a discount is the old target exactly
     agent.store(np.array([0.0]), goal, 1, -1.0, np.array([1.0]), ended=False, done=False)
     assert b.discount[3] == pytest.approx(0.9)
@@ -307,13 +307,13 @@ def test_option_returns_by_hand_and_their_target():
 def test_initiation_sets_mask_acting_and_the_rechoice_target():
     """With options' initiation sets, an unavailable option is never chosen (greedy or
     ε-random) and the re-choice at an option's end maxes over the available ones only."""
-    q1 = th.tensor([[-1.0, -5.0]])  # the push looks better at s′ ...
-    y_all = diol_target(th.tensor([-1.0]), th.tensor([0.0]), th.tensor([1.0]), th.tensor([1]),
+    q1 = np.array([[-1.0, -5.0]])  # the push looks better at s′ ...
+    y_all = diol_target(np.array([-1.0]), np.array([0.0]), np.array([1.0]), np.array([1]),
                         q1, q1, 0.9)
-    y_masked = diol_target(th.tensor([-1.0]), th.tensor([0.0]), th.tensor([1.0]),
-                           th.tensor([1]), q1, q1, 0.9, next_avail=th.tensor([[0.0, 1.0]]))
-    np.testing.assert_allclose(y_all.numpy(), [-1.9])       # −1 + 0.9·(−1)
-    np.testing.assert_allclose(y_masked.numpy(), [-5.5])    # ... but is closed: −1 + 0.9·(−5)
+    y_masked = diol_target(np.array([-1.0]), np.array([0.0]), np.array([1.0]),
+                           np.array([1]), q1, q1, 0.9, next_avail=np.array([[0.0, 1.0]]))
+    np.testing.assert_allclose(np.asarray(y_all), [-1.9])       # −1 + 0.9·(−1)
+    np.testing.assert_allclose(np.asarray(y_masked), [-5.5])    # ... but is closed: −1 + 0.9·(−5)
     agent = DIOL(obs_dim=2, hidden=(8,), seed=0)
     a, goal = np.array([1.0, 0.0]), np.array([0.0, 1.0])
     rng = np.random.default_rng(0)

@@ -8,9 +8,9 @@ import pytest
 import torch as th
 from torch import nn
 
-from vgpa_cli.methods.imitation.finetune import (
-    RESIDUAL_SCALE, ResidualMu, ibrl_choice, pair_min, residual_action,
-)
+from vgpa_cli.rl.dpg import anchor_loss, pair_min
+from vgpa_cli.rl.ibrl import RESIDUAL_SCALE, ResidualMu, ibrl_choice, residual_action
+from vgpa_cli.rl.jaxrt import jax
 
 
 class Const(nn.Module):
@@ -48,15 +48,15 @@ def test_ibrl_picks_the_proposal_the_critic_values_more():
     assert th.equal(a, th.stack([a_il[0], a_rl[1], a_il[2]]))
 
 
-def test_ibrl_acts_and_bootstraps_with_the_better_actor():
+def test_ibrl_acts_with_the_better_actor():
     """A FineTuneDDPG with hand-made actors and critics: its greedy action is the imitation
-    actor's where that is nearer the critic's best, the RL actor's otherwise; its TD target
-    at s′ takes the better of the two (each by the minimum over the critic pair)."""
-    from vgpa_cli.methods.imitation.finetune import FineTuneDDPG
+    actor's where that is nearer the critic's best, the RL actor's otherwise (the TD target's
+    choice between the two is the compiled update's, checked against its torch reference in
+    tests/test_fast_updates.py)."""
+    from vgpa_cli.rl.ibrl import FineTuneDDPG
 
     model = FineTuneDDPG.__new__(FineTuneDDPG)  # only the parts the rules read
     obs = {"observation": th.zeros(1, 3)}
-    model.target_rng = np.random.default_rng(0)
     for best, expect in (((0.4, 0.0, 0, 0, 0), "il"), ((-0.6, 0.0, 0, 0, 0), "rl")):
         model.il_actor = Const([0.5, 0.0, 0, 0, 0])
         model.actor = model.actor_target = Const([-0.5, 0.0, 0, 0, 0])
@@ -64,10 +64,6 @@ def test_ibrl_acts_and_bootstraps_with_the_better_actor():
         a = model.greedy(obs)
         want = model.il_actor(obs) if expect == "il" else model.actor(obs)
         assert th.equal(a, want)
-        q = model._target_values(obs)
-        q_il = min(v.item() for v in Bowl(best)(obs, model.il_actor(obs)))
-        q_rl = min(v.item() for v in Bowl(best)(obs, model.actor(obs)))
-        assert q.item() == pytest.approx(max(q_il, q_rl))
     model.il_actor = None  # no imitation actor: the RL actor alone
     assert th.equal(model.greedy(obs), model.actor(obs))
 
@@ -94,22 +90,24 @@ def test_the_residual_adds_a_bounded_correction_and_starts_as_its_base():
 
 
 def test_the_ensemble_target_is_the_minimum_of_a_random_pair():
-    v = th.tensor([[1.0, -2.0, 3.0, 0.5]])
-    rng = np.random.default_rng(3)
-    idx = np.random.default_rng(3).choice(4, size=2, replace=False)
-    assert pair_min(v, rng).item() == min(v[0, idx].tolist())
-    assert pair_min(v[:, :2], rng).item() == -2.0
+    v = np.array([[1.0, -2.0, 3.0, 0.5]], np.float32)
+    key = jax().random.PRNGKey(3)
+    idx = np.asarray(jax().random.permutation(key, 4))[:2]
+    assert float(pair_min(v, key, 2)[0, 0]) == min(v[0, idx].tolist())
+    assert float(pair_min(v[:, :2], key, 2)[0, 0]) == -2.0  # two critics: the minimum of both
+    assert float(pair_min(v, key, 0)[0, 0]) == -2.0         # no pair: the whole ensemble
+    seen = {tuple(sorted(np.asarray(jax().random.permutation(jax().random.PRNGKey(k), 4))[:2]))
+            for k in range(40)}
+    assert len(seen) == 6  # every pair of four is drawn
 
 
 def test_the_anchor_weighs_the_normalised_value_against_leaving_the_start():
-    from vgpa_cli.methods.imitation.finetune import anchor_loss
-
-    q = th.tensor([[-2.0], [-4.0]])            # mean −3, mean |Q| 3: normalised mean −1
-    pi = th.tensor([[0.5, 0.0], [0.0, 0.0]])
-    start = th.tensor([[0.0, 0.0], [0.0, 0.0]])  # ‖π − start‖²: 0.25 and 0, mean 0.125
-    assert anchor_loss(q, pi, start, 2.5).item() == pytest.approx(2.5 + 0.125)
+    q = np.array([[-2.0], [-4.0]], np.float32)    # mean −3, mean |Q| 3: normalised mean −1
+    pi = np.array([[0.5, 0.0], [0.0, 0.0]], np.float32)
+    start = np.zeros((2, 2), np.float32)          # ‖π − start‖²: 0.25 and 0, mean 0.125
+    assert float(anchor_loss(q, pi, start, 2.5)) == pytest.approx(2.5 + 0.125)
     # at the start itself only the value term is left
-    assert anchor_loss(q, start, start, 1.0).item() == pytest.approx(1.0)
+    assert float(anchor_loss(q, start, start, 1.0)) == pytest.approx(1.0)
 
 
 def test_a_run_fine_tunes_its_dagger_push_before_the_grasp_learns(tmp_path, monkeypatch):
@@ -147,9 +145,7 @@ def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two(mo
     workers (`evaluation.parallel`): each trial draws its scene and seed from the run's
     generator before the batch and its exploration from its own generator, so one process
     and two give the same labels, the same trials and the same fine-tuned actor, bit for
-    bit — and the behaviour's counts (PAES's modes, IBRL's choices) are counted once. The
-    updates run on as many torch threads as workers (`machine.update_threads`): one or two,
-    the same actor."""
+    bit — and the behaviour's counts (PAES's modes, IBRL's choices) are counted once."""
     import torch as th
 
     from vgpa_cli.methods.imitation.bc import LabelSet

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch as th
 
@@ -50,15 +51,15 @@ def test_a_low_level_of_another_shape_is_refused(tmp_path):
 def test_the_large_margin_loss_on_hand_worked_values():
     from vgpa_cli.methods.vgpa.diol import margin_loss
 
-    q = th.tensor([[-10.0, -12.0], [-10.0, -9.0], [-10.0, -30.0]])
-    option = th.tensor([0, 0, 1])  # the rule chose push, push, grasp
-    avail = th.tensor([[1.0, 1.0], [1.0, 1.0], [0.0, 1.0]])
+    q = np.array([[-10.0, -12.0], [-10.0, -9.0], [-10.0, -30.0]])
+    option = np.array([0, 0, 1])  # the rule chose push, push, grasp
+    avail = np.array([[1.0, 1.0], [1.0, 1.0], [0.0, 1.0]])
     loss = margin_loss(q, option, avail, margin=5.0)
     # row 0: max(−10, −12 + 5) + 10 = 3; row 1: the other option leads, max(−10, −9 + 5)
     # + 10 = 6; row 2: only the grasp is open, −30 + 30 = 0
     assert loss.tolist() == pytest.approx([3.0, 6.0, 0.0])
-    assert margin_loss(th.tensor([[-1.0, -20.0]]), th.tensor([0]), th.ones(1, 2),
-                       5.0).item() == 0.0  # leads by more than the margin: nothing to learn
+    assert float(margin_loss(np.array([[-1.0, -20.0]]), np.array([0]), np.ones((1, 2)),
+                             5.0)[0]) == 0.0  # leads by more than the margin: nothing to learn
 
 
 def test_vision_guided_decisions_are_stored_as_the_margins_demonstrations():

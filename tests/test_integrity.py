@@ -207,9 +207,11 @@ def test_sb3_private_members_and_checkpoint_mechanics_live_in_one_place_each():
         for word in found:
             if word in text:
                 found[word].add(path.relative_to(PACKAGE).as_posix())
-    adapter, paes = "rl/sb3_adapter.py", "methods/vgpa/paes.py"  # paes: the override itself
+    # the adapter, and SB3's extension points overridden in subclasses: PAES's behaviour
+    # policy (`_sample_action`) and the HER buffer's own vectorised sampler
+    adapter, owners = "rl/sb3_adapter.py", {"rl/ddpg.py", "rl/her.py"}
     for word in private:
-        assert found[word] <= {adapter, paes}, (word, found[word])
+        assert found[word] <= {adapter} | owners, (word, found[word])
     assert found["rng.pkl"] == {"training/checkpoint.py"}
     assert found[".rename("] == {"training/checkpoint.py"}
     assert found["random.setstate"] == {"training/checkpoint.py"}

@@ -56,7 +56,7 @@ def test_a_learner_trains_on_rung_1_within_its_budget_by_reward_alone(learner):
 
 def test_the_rlpd_learner_has_layer_norm_critics_and_a_random_pair_target():
     from vgpa_cli.methods.imitation.push_arms import _option_vec_env, _rl_model
-    from vgpa_cli.methods.imitation.sac_rlpd import CRITICS, TARGET_PAIR, UPDATE_RATIO
+    from vgpa_cli.rl.rlpd import CRITICS, TARGET_PAIR, UPDATE_RATIO
 
     bench = _bench()
     try:
@@ -70,7 +70,8 @@ def test_the_rlpd_learner_has_layer_norm_critics_and_a_random_pair_target():
     obs = {k: th.zeros((3, *space[k].shape)) for k in space.spaces}
     a = th.zeros((3, 5))
     assert len(model.critic(obs, a)) == CRITICS
-    assert len(model.critic_target(obs, a)) == TARGET_PAIR
+    assert model.target_pair == TARGET_PAIR  # the compiled target's random pair
+    assert model.stochastic_options() == {"pair": TARGET_PAIR}
     assert set(model.actor.features_extractor.keys) == {"observation", "desired_goal"}
 
 

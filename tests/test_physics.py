@@ -115,7 +115,7 @@ def test_random_actions_everywhere_stay_physical(suites):
 def test_same_seed_same_actions_same_observations():
     import gymnasium as gym
 
-    import vgpa_cli  # noqa: F401
+    import vgpa_cli.envs  # noqa: F401 - registers the env
 
     runs = []
     for _ in range(2):

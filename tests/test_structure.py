@@ -87,3 +87,27 @@ def test_every_folder_says_what_lives_there_and_what_it_may_import():
         assert doc, f"{where} has no docstring"
         assert "import" in doc.lower(), f"{where} does not say what it may import"
         assert len(doc.split(". ")) <= 4 and len(doc) <= 400, where
+
+
+def test_a_robots_runtime_imports_with_every_learning_framework_blocked():
+    """The ONNX runtime and the policy contract load in a process where torch, JAX,
+    Gymnasium, PyBullet and stable-baselines3 cannot be imported at all: what a robot
+    controller runs needs none of them (importing `vgpa_cli` itself imports nothing but its
+    version)."""
+    code = "\n".join([
+        "import importlib.abc, sys",
+        "BLOCKED = ('torch', 'jax', 'jaxlib', 'gymnasium', 'pybullet', 'stable_baselines3')",
+        "class Block(importlib.abc.MetaPathFinder):",
+        "    def find_spec(self, name, path, target=None):",
+        "        if name.split('.')[0] in BLOCKED:",
+        "            raise ImportError(f'blocked: {name}')",
+        "sys.meta_path.insert(0, Block())",
+        "import vgpa_cli.policy.onnx_runtime as rt",
+        "import vgpa_cli.policy.controller, vgpa_cli.policy.observation",
+        "assert not [m for m in sys.modules if m.split('.')[0] in BLOCKED]",
+        "print('loaded', rt.OnnxPolicy.__name__, rt.OnnxController.__name__)",
+    ])
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parents[1], timeout=120)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "loaded OnnxPolicy OnnxController" in run.stdout

@@ -164,13 +164,17 @@ def test_ddpg_update_clips_its_target_to_the_value_range_and_penalises_actions()
         th.nn.init.zeros_(p)
     last = list(model.critic_target.parameters())[-1]
     th.nn.init.constant_(last, 5.0)
-    b = model.training_batch(16)
-    b = b._replace(rewards=th.full_like(b.rewards, -1.0), dones=th.zeros_like(b.dones))
-    model.training_batch = lambda n: b  # type: ignore[method-assign]
+    b = model.training_batches(1, 16)
+    b["rewards"][:] = -1.0
+    b["dones"][:] = 0.0
+    model.training_batches = lambda n, rows: {  # type: ignore[method-assign]
+        k: ({kk: np.repeat(vv, n, 0) for kk, vv in v.items()} if isinstance(v, dict)
+            else np.repeat(v, n, 0)) for k, v in b.items()}
     model.tau = 0.0  # keep the target as it is
-    for _ in range(200):
-        model.train(1, 16)
-    after = model.critic(b.observations, b.actions)[0].detach()
+    for _ in range(4):
+        model.train(50, 16)
+    obs = {k: th.as_tensor(v[0]) for k, v in b["obs"].items()}
+    after = model.critic(obs, th.as_tensor(b["actions"][0]))[0].detach()
     assert float(after.mean()) == pytest.approx(0.0, abs=0.1)  # the clipped target, not 4.9
 
 

@@ -1,11 +1,12 @@
-"""vgpa: learning obstacle separation and harvesting of occluded strawberries (VGPA). Importing it
-registers the harvest env with Gymnasium (it imports only `envs/`' registration and the version)."""
+"""vgpa: learning obstacle separation and harvesting of occluded strawberries (VGPA).
+
+Importing the package imports nothing but its version, so that what runs on a robot
+(`vgpa_cli.policy`, the ONNX runtime) loads without the simulator, Gymnasium or a learning
+framework. Importing `vgpa_cli.envs` registers the harvest env with Gymnasium
+(`vgpa/StrawberryHarvest-v0`)."""
 
 from __future__ import annotations
 
-from vgpa_cli.envs import ENV_ID, register as _register
 from vgpa_cli.version import __version__
 
-_register()
-
-__all__ = ["ENV_ID", "__version__"]
+__all__ = ["__version__"]

@@ -18,12 +18,14 @@ LEGACY_MODULES = {
     "vgpa_cli.agents.asymmetric": "vgpa_cli.rl.asymmetric",
     "vgpa_cli.agents.sb3_adapter": "vgpa_cli.rl.sb3_adapter",
     "vgpa_cli.agents.diol": "vgpa_cli.methods.vgpa.diol",
-    "vgpa_cli.agents.paes": "vgpa_cli.methods.vgpa.paes",
+    "vgpa_cli.agents.paes": "vgpa_cli.rl.paes",
+    "vgpa_cli.methods.vgpa.paes": "vgpa_cli.rl.paes",
     "vgpa_cli.agents.vision_guidance": "vgpa_cli.methods.vgpa.vision_guidance",
     "vgpa_cli.agents.hac": "vgpa_cli.methods.hac.agent",
     "vgpa_cli.agents.flat": "vgpa_cli.methods.flat.agent",
     "vgpa_cli.agents.demo": "vgpa_cli.methods.imitation.demo",
-    "vgpa_cli.agents.finetune": "vgpa_cli.methods.imitation.finetune",
+    "vgpa_cli.agents.finetune": "vgpa_cli.rl.ibrl",
+    "vgpa_cli.methods.imitation.finetune": "vgpa_cli.rl.ibrl",
     "vgpa_cli.training.curriculum": "vgpa_cli.methods.vgpa.curriculum",
 }
 """Old module → where its classes live now (the modules whose objects are pickled: SB3's

@@ -18,6 +18,7 @@ policy keeps (`save_actor_only`).
 from __future__ import annotations
 
 import io
+import json
 import math
 import zipfile
 from pathlib import Path
@@ -31,7 +32,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
 
 from vgpa_cli.legacy import old_module_names
-from vgpa_cli.machine import update_threads
+from vgpa_cli.rl.her import HerBuffer
 
 
 def batch(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -78,12 +79,11 @@ def close_her_episode(buffer) -> None:
 def train_after_episode(model: OffPolicyAlgorithm, env_steps: int, update_ratio: float,
                         batch_size: int, learning_starts: int) -> None:
     """⌈env_steps · update_ratio⌉ gradient steps once the warm-up is over (Algorithm 1's
-    line 24; the flat baseline's update after each trial)."""
+    line 24; the flat baseline's update after each trial), compiled (`rl.fast`)."""
     if model.num_timesteps >= learning_starts:
         n = math.ceil(env_steps * update_ratio)
         if n > 0:
-            with update_threads():
-                model.train(gradient_steps=n, batch_size=batch_size)
+            model.train(gradient_steps=n, batch_size=batch_size)
 
 
 # ---------------------------------------------------------------------------- persistence
@@ -98,9 +98,11 @@ def save_model(model: OffPolicyAlgorithm, folder: Path) -> None:
 
 
 def load_model(cls: type[OffPolicyAlgorithm], folder: Path, vec_env) -> OffPolicyAlgorithm:
-    """`save_model`'s model, on `vec_env` (HER needs its env), with its buffer refilled."""
+    """`save_model`'s model, on `vec_env` (HER needs its env), with its buffer refilled (a
+    file saved with SB3's own `HerReplayBuffer` gets the vectorised `rl.her.HerBuffer`)."""
     with old_module_names():  # a file written before issue 30 names the old modules
-        model = cls.load(Path(folder) / MODEL_FILE, env=vec_env, device="cpu")
+        model = cls.load(Path(folder) / MODEL_FILE, env=vec_env, device="cpu",
+                         custom_objects={"replay_buffer_class": HerBuffer})
     load_her_buffer(model.replay_buffer, Path(folder) / BUFFER_FILE)
     return silence(model)
 
@@ -171,6 +173,8 @@ def save_her_buffer(buf, path: Path) -> None:
     arrays |= {f: getattr(buf, f)[:n] for f in _HER_FIELDS if hasattr(buf, f)}
     arrays["pos_full"] = np.array([buf.pos, int(buf.full)])
     arrays["current_ep_start"] = buf._current_ep_start  # noqa: SLF001 - HER's bookkeeping
+    if isinstance(buf, HerBuffer):  # its sampler's generator, for an exact resume
+        arrays["rng_state"] = np.array(json.dumps(buf.rng.bit_generator.state))
     np.savez(path, **arrays)
 
 
@@ -186,3 +190,5 @@ def load_her_buffer(buf, path: Path) -> None:
                 getattr(buf, name)[: len(d[name])] = d[name]
         buf.pos, buf.full = int(d["pos_full"][0]), bool(d["pos_full"][1])
         buf._current_ep_start[:] = d["current_ep_start"]  # noqa: SLF001
+        if "rng_state" in d.files and isinstance(buf, HerBuffer):
+            buf.rng.bit_generator.state = json.loads(str(d["rng_state"]))

@@ -16,11 +16,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from stable_baselines3 import HerReplayBuffer
+from vgpa_cli.rl.her import HerBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.rl.asymmetric import AsymmetricPolicy
-from vgpa_cli.methods.vgpa.paes import PaesDDPG
+from vgpa_cli.rl.ddpg import PaesDDPG
 from vgpa_cli.rl.sb3_adapter import batch, load_actor, silence
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
@@ -35,7 +35,7 @@ def build_flat(env: StrawberryHarvestEnv, *, lr: float, buffer_size: int,
     model = PaesDDPG(
         AsymmetricPolicy, vec_env, learning_rate=lr, buffer_size=buffer_size,
         learning_starts=learning_starts, batch_size=batch_size, tau=tau, gamma=gamma,
-        train_freq=1, gradient_steps=1, replay_buffer_class=HerReplayBuffer,
+        train_freq=1, gradient_steps=1, replay_buffer_class=HerBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=n_sampled_goal,
                                   goal_selection_strategy="future"),
         policy_kwargs=dict(net_arch=list(net)), seed=seed, verbose=0, device="cpu",

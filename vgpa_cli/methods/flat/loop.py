@@ -24,7 +24,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from vgpa_cli.rl import sb3_adapter as sb3
 from vgpa_cli.methods.flat.agent import FlatController, build_flat
 from vgpa_cli.policy.observation import HARVEST_GOAL
-from vgpa_cli.methods.vgpa.paes import PaesDDPG
+from vgpa_cli.rl.ddpg import PaesDDPG
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv

@@ -17,6 +17,10 @@ pretraining — for the named demonstration methods only, never `vgpa`.
 
 Labels come from training scenes only: `LabelSet.add` refuses a state recorded on a held-out
 scene, by label or by content (`suites.refuse_held_out`).
+
+Both fits are compiled (`rl.fast`): an epoch of behaviour cloning is one call over all its
+mini-batches (the last, shorter one padded and weighted out), the critic's policy
+evaluation is `rl.dpg`'s critic-only step.
 """
 
 from __future__ import annotations
@@ -27,10 +31,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch as th
 from stable_baselines3.common.utils import polyak_update
-from torch.nn import functional as F
 
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.machine import updating
+from vgpa_cli.rl import nets as N
+from vgpa_cli.rl.dpg import extractor_keys
+from vgpa_cli.rl.fast import CompiledUpdate, Net, Optimiser, TorchState
+from vgpa_cli.rl.jaxrt import jax
 from vgpa_cli.suites import refuse_held_out
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
@@ -96,18 +102,42 @@ class LabelSet:
         return out
 
 
-def _tensors(arrays: dict[str, np.ndarray], prefix: str, idx) -> dict[str, th.Tensor]:
-    return {k: th.as_tensor(arrays[f"{prefix}.{k}"][idx]) for k in KEYS}
+@dataclass(frozen=True)
+class BcConf:
+    actor: N.Spec
+    adam: N.AdamConf
 
 
-@updating
+def bc_step(conf: BcConf, st, mb, hyper, i):
+    """One behaviour-cloning step: the weighted MSE of the actor's action against the
+    expert's on a mini-batch (padding rows weigh 0), one Adam step."""
+    w = mb["weight"]
+
+    def loss_fn(ap):
+        err = ((N.forward(conf.actor, N.member(ap), mb["x"]) - mb["action"]) ** 2).sum(axis=1)
+        return (w * err).sum() / (w.sum() * mb["action"].shape[1])
+
+    loss, g = jax().value_and_grad(loss_fn)(st["params"]["actor"])
+    o = st["opt"]["actor"]
+    actor, m, v, step = N.adam(conf.adam, st["params"]["actor"], g, o["m"]["actor"],
+                               o["v"]["actor"], o["step"], hyper["lr"])
+    return ({**st, "params": {"actor": actor},
+             "opt": {"actor": {"m": {"actor": m}, "v": {"actor": v}, "step": step}}},
+            {"loss": loss})
+
+
+def _actor_features(model, arrays: dict[str, np.ndarray], prefix: str = "obs") -> np.ndarray:
+    keys = extractor_keys(model.actor.features_extractor)
+    return np.concatenate([arrays[f"{prefix}.{k}"] for k in keys], axis=1).astype(np.float32)
+
+
 def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: float = 1e-3,
            rng: np.random.Generator | None = None, cosine: bool = False) -> float:
-    """Behaviour cloning of `model.actor` (an SB3 TD3/DDPG actor) on `labels`; the actor's
-    target is copied after. `cosine` anneals the learning rate to 0 over the epochs (a long
-    final fit: measured offline on 73 k push labels, 3 × 256 units, 100 epochs, the share of
-    held-out states whose action is off by > 0.3 fell from 27 % after 8 epochs to 7.5 %).
-    Returns the last epoch's mean loss."""
+    """Behaviour cloning of `model.actor` (an SB3 TD3/DDPG actor) on `labels`, with a fresh
+    Adam; the actor's target is copied after. `cosine` anneals the learning rate to 0 over
+    the epochs (a long final fit: measured offline on 73 k push labels, 3 × 256 units, 100
+    epochs, the share of held-out states whose action is off by > 0.3 fell from 27 % after 8
+    epochs to 7.5 %). Returns the last epoch's mean loss (over its mini-batches)."""
     rng = rng or np.random.default_rng(0)
     data = labels.arrays()
     n = len(labels)
@@ -115,57 +145,48 @@ def bc_fit(model, labels: LabelSet, epochs: int, batch_size: int = 256, lr: floa
         raise VgpaError("behaviour cloning needs labelled states")
     actor = model.actor
     opt = th.optim.Adam(actor.parameters(), lr=lr)
-    sched = th.optim.lr_scheduler.CosineAnnealingLR(opt, epochs) if cosine else None
-    actor.set_training_mode(True)
-    loss_sum = 0.0
-    for _ in range(epochs):
-        order = rng.permutation(n)
-        loss_sum, batches = 0.0, 0
-        for i in range(0, n, batch_size):
-            idx = order[i:i + batch_size]
-            pred = actor(_tensors(data, "obs", idx))
-            loss = F.mse_loss(pred, th.as_tensor(data["actions"][idx]))
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            loss_sum += float(loss.detach())
-            batches += 1
-        loss_sum /= max(batches, 1)
-        if sched is not None:
-            sched.step()
-    actor.set_training_mode(False)
+    ts = TorchState({"actor": Net.of(actor.mu)}, {"actor": Optimiser(opt, ("actor",))})
+    update = CompiledUpdate(ts, bc_step, BcConf(ts.nets["actor"].spec, ts.conf("actor")), 0)
+    x, target = _actor_features(model, data), data["actions"].astype(np.float32)
+    nb = -(-n // batch_size)
+    loss = 0.0
+    for e in range(epochs):
+        order = np.zeros(nb * batch_size, np.int64)
+        order[:n] = rng.permutation(n)
+        weight = np.zeros(nb * batch_size, np.float32)
+        weight[:n] = 1.0
+        rate = lr * (1 + np.cos(np.pi * e / epochs)) / 2 if cosine else lr
+        idx = order.reshape(nb, batch_size)
+        got = update({"x": x[idx], "action": target[idx],
+                      "weight": weight.reshape(nb, batch_size)}, nb, {"lr": rate})
+        loss = got["loss"] / nb
     polyak_update(actor.parameters(), model.actor_target.parameters(), 1.0)
-    return loss_sum
+    return float(loss)
 
 
-@updating
+CRITIC_CHUNK = 128
+"""Policy-evaluation steps per compiled call (their batches are drawn together)."""
+
+
 def pretrain_critic(model, labels: LabelSet, steps: int, batch_size: int = 256) -> float:
     """Policy evaluation of the (cloned) actor on the recorded transitions: the critic's clipped
     TD target r + γ·(1 − done)·min Q′(s′, π′(s′)) in [−1/(1 − γ), 0], soft target updates; the
-    actor is left as it is. Returns the last loss."""
+    actor is left as it is (`rl.dpg.CompiledDPG.fit_critic`). Returns the last loss."""
     data = labels.arrays()
     n = len(labels)
     rng = np.random.default_rng(1)
-    floor = -1.0 / (1.0 - model.gamma)
-    loss = th.zeros(())
-    model.critic.set_training_mode(True)
-    for _ in range(steps):
-        idx = rng.integers(0, n, size=min(batch_size, n))
-        obs, nxt = _tensors(data, "obs", idx), _tensors(data, "next_obs", idx)
-        act = th.as_tensor(data["taken"][idx])
-        r = th.as_tensor(data["rewards"][idx])[:, None]
-        done = th.as_tensor(data["dones"][idx])[:, None]
-        with th.no_grad():
-            nq = th.cat(model.critic_target(nxt, model.actor_target(nxt)), dim=1)
-            target = (r + (1 - done) * model.gamma * th.min(nq, dim=1, keepdim=True)[0]
-                      ).clamp(floor, 0.0)
-        loss = sum(F.mse_loss(q, target) for q in model.critic(obs, act))
-        model.critic.optimizer.zero_grad()
-        loss.backward()
-        model.critic.optimizer.step()
-        polyak_update(model.critic.parameters(), model.critic_target.parameters(), model.tau)
-    model.critic.set_training_mode(False)
-    return float(loss.detach())
+    rows = min(batch_size, n)
+    loss = 0.0
+    keys = ("achieved_goal", "desired_goal", "observation")
+    for done_steps in range(0, steps, CRITIC_CHUNK):
+        k = min(CRITIC_CHUNK, steps - done_steps)
+        idx = rng.integers(0, n, size=(k, rows))
+        batch = {"obs": {key: data[f"obs.{key}"][idx] for key in keys},
+                 "next_obs": {key: data[f"next_obs.{key}"][idx] for key in keys},
+                 "actions": data["taken"][idx], "rewards": data["rewards"][idx][..., None],
+                 "dones": data["dones"][idx][..., None]}
+        loss = model.fit_critic(batch, k)
+    return float(loss)
 
 
 def actor_fn(model) -> Callable[[dict[str, np.ndarray]], np.ndarray]:

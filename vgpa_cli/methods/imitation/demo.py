@@ -10,7 +10,8 @@ the policy sees them). Every gradient step samples `demo_batch` of them into the
   `prm · (mean(−Q(s, π(s))) + action penalty)` over the batch `+ aux · Σ_demo 1[Q(s, a_demo)
   > Q(s, π(s))] · ‖π(s) − a_demo‖²` — behaviour cloning kept only where the critic rates the
   demonstrated action above the policy's own (the Q-filter), so the policy may outgrow its
-  teacher. Everything else is `PaesDDPG.train`'s (the clipped target).
+  teacher. Everything else is `PaesDDPG`'s update (the clipped target); the whole step is
+  `rl.dpg.dpg_step` with `demo_rows` and `bc` set, compiled.
 
 Demonstration rewards are the env's Eqs. 8–10 on the recorded goals (`compute_reward`); a
 demonstration step is never terminal (the option's segment ends by truncation, as an option
@@ -29,12 +30,8 @@ import torch as th
 from stable_baselines3.common.type_aliases import DictReplayBufferSamples
 
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.methods.vgpa.paes import PaesDDPG
-
-PRM_LOSS_WEIGHT = 0.001
-"""Weight of the policy-gradient term (openai/baselines' `prm_loss_weight`)."""
-AUX_LOSS_WEIGHT = 0.0078
-"""Weight of the Q-filtered behaviour-cloning term (baselines' `aux_loss_weight`)."""
+from vgpa_cli.rl.ddpg import PaesDDPG
+from vgpa_cli.rl.dpg import AUX_LOSS_WEIGHT, PRM_LOSS_WEIGHT
 
 KEYS = ("observation", "achieved_goal", "desired_goal")
 
@@ -50,6 +47,15 @@ class DemoBuffer:
 
     def __len__(self) -> int:
         return len(self.actions)
+
+    def sample_steps(self, n: int, rows: int, rng: np.random.Generator) -> dict[str, Any]:
+        """n batches of `rows` demonstration transitions as numpy arrays (leading axis n),
+        shaped as `rl.her.HerBuffer.sample_steps` gives them; never terminal."""
+        i = rng.integers(0, len(self), size=(n, rows))
+        return {"obs": {k: v[i] for k, v in self.obs.items()},
+                "next_obs": {k: v[i] for k, v in self.next_obs.items()},
+                "actions": self.actions[i], "rewards": self.rewards[i][..., None],
+                "dones": np.zeros((n, rows, 1), np.float32)}
 
     def sample(self, n: int, rng: np.random.Generator) -> DictReplayBufferSamples:
         i = rng.integers(0, len(self), size=n)
@@ -114,35 +120,14 @@ class DemoDDPG(PaesDDPG):
         """(Q-filter keep share summed, updates) since the loop last read them."""
         super().__init__(*args, **kwargs)
 
-    def _excluded_save_params(self) -> list[str]:
-        # the demonstrations are the run's file, loaded again on resume
-        return [*super()._excluded_save_params(), "demos"]
-
-    def training_batch(self, batch_size: int):
-        """`demo_batch` demonstration transitions after the replay ones, in one batch."""
-        if self.demos is None:
-            return super().training_batch(batch_size)
-        n_demo = min(self.demo_batch, batch_size - 1)
-        rb = super().training_batch(batch_size - n_demo)
-        demo = self.demos.sample(n_demo, self.demo_rng)
-        cat = lambda a, b: {k: th.cat([a[k], b[k]]) for k in KEYS}  # noqa: E731
-        return DictReplayBufferSamples(
-            observations=cat(rb.observations, demo.observations),
-            actions=th.cat([rb.actions, demo.actions]),
-            next_observations=cat(rb.next_observations, demo.next_observations),
-            dones=th.cat([rb.dones, demo.dones]), rewards=th.cat([rb.rewards, demo.rewards]))
-
-    def actor_loss(self, rl: th.Tensor, batch, pi: th.Tensor, q_pi: th.Tensor) -> th.Tensor:
+    def dpg_options(self, batch_size: int) -> dict:
         """Baselines' loss with demonstrations: PRM · (the RL part) + AUX · the Q-filtered
         behaviour cloning on the batch's demonstration rows (its last `demo_batch`)."""
-        if self.demos is None:
-            return rl
-        n = len(batch.actions)
-        d = slice(n - min(self.demo_batch, n - 1), n)
-        a_demo = batch.actions[d]
-        with th.no_grad():  # the Q-filter: clone only where the demo beats the policy
-            obs_d = {k: v[d] for k, v in batch.observations.items()}
-            keep = (self.critic.q1_forward(obs_d, a_demo) > q_pi[d]).float()
-        self.bc_stats[0] += float(keep.mean())
-        self.bc_stats[1] += 1
-        return demo_actor_loss(rl, pi[d], a_demo, keep)
+        opts = super().dpg_options(batch_size)
+        return {**opts, "bc": True} if opts.get("demo_rows") else opts
+
+    def after_update(self, metrics: dict[str, float]) -> None:
+        super().after_update(metrics)
+        if self.demos is not None and metrics.get("actor_steps"):
+            self.bc_stats[0] += metrics["bc_keep"]
+            self.bc_stats[1] += int(metrics["actor_steps"])

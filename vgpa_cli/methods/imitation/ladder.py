@@ -4,7 +4,7 @@ budget, with the diagnostics of why it did or did not learn.
 Every learner is a reward-only RL arm of the push bench (`push_arms`): `ddpg` (the paper's
 DDPG + HER + PAES), `ddpg-nopaes` (the same, a fixed Gaussian instead of PAES), `tqc`
 (sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings) and `sac-rlpd` (SAC + HER with
-RLPD's critics, `sac_rlpd`). Each trains on the rung's training scenes until its training
+RLPD's critics, `rl.rlpd`). Each trains on the rung's training scenes until its training
 trials have taken `max_steps` push steps (the last trial cut there), validating greedily on
 12 of the rung's val scenes every `Bench.validate_every` trials and at the end: the success
 curve against env steps is `Bench.history`.
@@ -26,7 +26,7 @@ import numpy as np
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation import ladder_diagnostics as D
 from vgpa_cli.methods.imitation.push_arms import Bench, rl_push
-from vgpa_cli.methods.vgpa.paes import GUIDE
+from vgpa_cli.rl.paes import GUIDE
 from vgpa_cli.policy.observation import scale_obs
 from vgpa_cli.rl import sb3_adapter as sb3
 from vgpa_cli.teachers.bench_trial import PushPolicy

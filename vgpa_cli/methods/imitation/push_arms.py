@@ -23,7 +23,7 @@ termination.
 - `dagger-ddpg` — (c) and (d) combined: DAgger for `DAGGER_SECONDS` of the budget, then
   the critic evaluated on the expert's own transitions and the `bc-ddpg` fine-tuning.
 - `ddpg-nopaes` — `ddpg` exploring by a fixed Gaussian (σ `gaussian_sigma`), not PAES;
-  `sac-rlpd` — SAC + HER, RLPD's critics, no demonstrations (`methods.imitation.sac_rlpd`).
+  `sac-rlpd` — SAC + HER, RLPD's critics, no demonstrations (`rl.rlpd`).
 - `tqc` — (e): sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings scaled to the budget
   (γ 0.95, lr 1e-3, τ 0.05, 2 critics, 256×256 instead of 512×512×512, batch 256 instead of
   2048). Its policy is sb3-contrib's own `MultiInputPolicy`, whose actor also reads the true
@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3 import HerReplayBuffer
+from vgpa_cli.rl.her import HerBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.config import WorldConfig
@@ -85,7 +85,7 @@ FINE_TUNE: dict[str, dict[str, bool]] = {
     "residual": {"residual": True},
     "ibrl-rlpd": {"ibrl": True, "rlpd": True},
 }
-"""Reward fine-tuning from a saved imitation start (`methods.imitation.finetune`): which of IBRL's
+"""Reward fine-tuning from a saved imitation start (`rl.ibrl`): which of IBRL's
 actor choice, RLPD's recipe and a residual policy each arm uses."""
 ARMS = ("ddpg", "ddpg-nopaes", "sac-rlpd", "bc-ddpg", "dagger", "dagger-ddpg", "tqc",
         *FINE_TUNE)
@@ -133,7 +133,7 @@ class Bench:
     """What an imitation arm learnt from (DAgger's aggregated labels), for a fine-tuning
     start."""
     anchor: float = ANCHOR
-    """A fine-tuning arm's TD3+BC weight λ (`methods.imitation.finetune.anchor_loss`); 0: plain −Q."""
+    """A fine-tuning arm's TD3+BC weight λ (`rl.dpg.anchor_loss`); 0: plain −Q."""
     start: dict[str, Any] | None = None
     """A fine-tuning arm's imitation start: `actor` (its state dict) and `labels` (the
     expert-labelled steps it was learnt from, `LabelSet.arrays()`)."""
@@ -244,19 +244,13 @@ def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
     cfg = bench.cfg
     if arm == "tqc":
         try:
-            from sb3_contrib import TQC
+            from vgpa_cli.rl.tqc import build_tqc
         except ImportError:
             raise VgpaError("the `tqc` arm needs sb3-contrib (pip install -e '.[contrib]')") \
                 from None
-        model = TQC("MultiInputPolicy", vec_env, learning_rate=1e-3, buffer_size=cfg.low.buffer_size,
-                    learning_starts=cfg.low.learning_starts, batch_size=256, tau=0.05, gamma=0.95,
-                    replay_buffer_class=HerReplayBuffer,
-                    replay_buffer_kwargs=dict(n_sampled_goal=4, goal_selection_strategy="future"),
-                    policy_kwargs=dict(net_arch=[256, 256], n_critics=2), seed=cfg.seed,
-                    verbose=0, device="cpu")
-        return sb3.silence(model)
+        return build_tqc(cfg, vec_env)
     if arm == "sac-rlpd":
-        from vgpa_cli.methods.imitation.sac_rlpd import build_sac_rlpd
+        from vgpa_cli.rl.rlpd import build_sac_rlpd
 
         return build_sac_rlpd(cfg, vec_env)
     cfg = cfg.replace(paes={"guide": "none"})
@@ -277,7 +271,7 @@ def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
     """A `FineTuneDDPG` on the start's actor: IBRL's frozen copy, RLPD's ensemble with
     LayerNorm and half of each batch from the start's expert transitions, or the residual
     head; the critics fitted to the expert's transitions first."""
-    from vgpa_cli.methods.imitation.finetune import FineTuneDDPG, FineTunePolicy
+    from vgpa_cli.rl.ibrl import FineTuneDDPG, FineTunePolicy
 
     cfg = bench.cfg
     rlpd = spec.get("rlpd", False)
@@ -285,7 +279,7 @@ def _fine_tune_model(spec: dict[str, bool], bench: Bench, vec_env: DummyVecEnv):
         FineTunePolicy, vec_env, learning_rate=cfg.low.lr, buffer_size=cfg.low.buffer_size,
         learning_starts=cfg.low.learning_starts, batch_size=cfg.low.batch_size, tau=cfg.low.tau,
         gamma=cfg.low.gamma, train_freq=1, gradient_steps=1,
-        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_class=HerBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=cfg.low.n_sampled_goal,
                                   goal_selection_strategy="future"),
         policy_kwargs=dict(net_arch=list(cfg.low.net), layer_norm=rlpd,

@@ -27,7 +27,7 @@ from vgpa_cli.methods.imitation.dagger import (
 )
 from vgpa_cli.methods.imitation.demo import DemoDDPG
 from vgpa_cli.methods.imitation.push_arms import finetune_push
-from vgpa_cli.methods.vgpa.paes import PaesDDPG
+from vgpa_cli.rl.ddpg import PaesDDPG
 from vgpa_cli.policy.observation import OBS_LAYOUT, scale_obs
 from vgpa_cli.training.config import TrainConfig
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import torch as th
-from stable_baselines3 import HerReplayBuffer
+from vgpa_cli.rl.her import HerBuffer
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from vgpa_cli.config import WorldConfig
@@ -27,7 +27,8 @@ from vgpa_cli.legacy import old_module_names
 from vgpa_cli.methods.vgpa.curriculum import StartCurriculum
 from vgpa_cli.methods.vgpa.diol import DIOL
 from vgpa_cli.methods.vgpa.loaders import LOW_FOLDERS
-from vgpa_cli.methods.vgpa.paes import PaesDDPG, PaesSchedule, as_stage, paes_schedule
+from vgpa_cli.rl.ddpg import PaesDDPG
+from vgpa_cli.rl.paes import PaesSchedule, as_stage, paes_schedule
 from vgpa_cli.policy.controller import HierarchicalController
 from vgpa_cli.policy.observation import GOAL_SCALE, HIGH_OBS_DIM, OBS_LAYOUT
 from vgpa_cli.rl import sb3_adapter
@@ -181,7 +182,7 @@ def build_low(cfg: TrainConfig, vec_env: DummyVecEnv, stage: int,
         learning_rate=cfg.low.lr, buffer_size=cfg.low.buffer_size,
         learning_starts=cfg.low.learning_starts, batch_size=cfg.low.batch_size, tau=cfg.low.tau,
         gamma=cfg.low.gamma, train_freq=1, gradient_steps=1,
-        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_class=HerBuffer,
         replay_buffer_kwargs=dict(n_sampled_goal=cfg.low.n_sampled_goal,
                                   goal_selection_strategy="future"),
         policy_kwargs=dict(net_arch=list(cfg.low.net)), seed=cfg.seed + 10 * stage,

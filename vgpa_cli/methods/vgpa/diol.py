@@ -24,6 +24,11 @@ Options may have initiation sets (`TrainConfig.initiation_sets`): a transition t
 which options are available at s′ (`next_avail`), and the re-choice at an option's end takes
 the max over those only; acting chooses among the available ones (`avail`). Without it every
 option is available everywhere, as before.
+
+The update is compiled (`rl.fast`): `diol_step` is one gradient step of both nets (the
+target, the Huber losses, DQfD's margin, one Adam step, the soft target update), and a call
+to `DIOL.train` runs all its steps at once on batches drawn together. The torch nets stay
+what acting and saving read.
 """
 
 from __future__ import annotations
@@ -35,24 +40,11 @@ from pathlib import Path
 import numpy as np
 import torch as th
 from stable_baselines3.common.torch_layers import create_mlp
-from stable_baselines3.common.utils import polyak_update
 from torch import nn
-from torch.nn import functional as F
 
-
-@dataclass
-class DiolBatch:
-    obs: th.Tensor
-    goal: th.Tensor
-    option: th.Tensor
-    reward: th.Tensor
-    next_obs: th.Tensor
-    ended: th.Tensor
-    done: th.Tensor
-    discount: th.Tensor
-    next_avail: th.Tensor
-    guided: th.Tensor
-    avail: th.Tensor
+from vgpa_cli.rl import nets as N
+from vgpa_cli.rl.fast import CompiledUpdate, Net, Optimiser, TorchState
+from vgpa_cli.rl.jaxrt import jax, jnp
 
 
 class OptionReplay:
@@ -100,10 +92,12 @@ class OptionReplay:
         self.pos = (i + 1) % self.size
         self.full = self.full or self.pos == 0
 
-    def sample(self, n: int, rng: np.random.Generator) -> DiolBatch:
-        idx = rng.integers(0, len(self), size=n)
-        t = {f: th.as_tensor(getattr(self, f)[idx]) for f in self.FIELDS}
-        return DiolBatch(**t)
+    def sample_steps(self, n: int, rows: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """n batches of `rows` transitions (each field with leading axes (n, rows))."""
+        idx = rng.integers(0, len(self), size=(n, rows))
+        out = {f: getattr(self, f)[idx] for f in self.FIELDS}
+        out["option"] = out["option"].astype(np.int32)
+        return out
 
     def save(self, path: Path) -> None:
         np.savez_compressed(path, pos=self.pos, full=self.full,
@@ -118,29 +112,71 @@ class OptionReplay:
             self.pos, self.full = int(d["pos"]), bool(d["full"])
 
 
-def diol_target(reward: th.Tensor, done: th.Tensor, ended: th.Tensor, option: th.Tensor,
-                q1_next: th.Tensor, q2_next: th.Tensor, gamma: float,
-                discount: th.Tensor | None = None,
-                next_avail: th.Tensor | None = None) -> th.Tensor:
+def diol_target(reward, done, ended, option, q1_next, q2_next, gamma: float,
+                discount=None, next_avail=None):
     """The intra-option, clipped double-Q target y for a batch (q*_next: target nets at s′,
     shape (batch, options)); `discount` per row (γ^k of a k-step return; None: γ, one step);
     `next_avail` the options available at s′ (None: all); see the module docstring."""
-    def u(q: th.Tensor) -> th.Tensor:
-        cont = q.gather(1, option.view(-1, 1)).squeeze(1)
-        choice = q if next_avail is None else q.masked_fill(next_avail < 0.5, -1e9)
-        return (1.0 - ended) * cont + ended * choice.max(dim=1).values
+    option = jnp.asarray(option).astype(jnp.int32)
+
+    def u(q):
+        q = jnp.asarray(q)
+        cont = jnp.take_along_axis(q, option[:, None], axis=1)[:, 0]
+        choice = q if next_avail is None else jnp.where(jnp.asarray(next_avail) < 0.5, -1e9, q)
+        return (1.0 - ended) * cont + ended * choice.max(axis=1)
     d = gamma if discount is None else discount
-    y = reward + d * (1.0 - done) * th.min(u(q1_next), u(q2_next))
-    return y.clamp(-1.0 / (1.0 - gamma), 0.0)
+    y = reward + d * (1.0 - done) * jnp.minimum(u(q1_next), u(q2_next))
+    return jnp.clip(y, -1.0 / (1.0 - gamma), 0.0)
 
 
-def margin_loss(q: th.Tensor, option: th.Tensor, avail: th.Tensor, margin: float) -> th.Tensor:
+def margin_loss(q, option, avail, margin: float):
     """DQfD's large-margin loss (Hester et al. 2018) on demonstrated choices, per row:
     `max_o [Q(s, o) + m·1(o ≠ o_E)] − Q(s, o_E)` over the options open at s (`avail`), 0
     once the demonstrated option `o_E` leads every other by the margin `m`."""
-    lead = q + margin * (1.0 - F.one_hot(option, q.shape[1]).to(q.dtype))
-    lead = lead.masked_fill(avail < 0.5, -1e9)
-    return lead.max(dim=1).values - q.gather(1, option.view(-1, 1)).squeeze(1)
+    option = jnp.asarray(option).astype(jnp.int32)
+    onehot = option[:, None] == jnp.arange(q.shape[1])[None, :]
+    lead = jnp.where(jnp.asarray(avail) < 0.5, -1e9, q + margin * (1.0 - onehot))
+    return lead.max(axis=1) - jnp.take_along_axis(q, option[:, None], axis=1)[:, 0]
+
+
+@dataclass(frozen=True)
+class DiolConf:
+    net: N.Spec
+    gamma: float
+    tau: float
+    margin: float
+    adam: N.AdamConf
+
+
+def diol_step(conf: DiolConf, st, mb, hyper, i):
+    """One update of both option-value nets (module doc)."""
+    P, O = st["params"], st["opt"]
+    x = jnp.concatenate([mb["obs"], mb["goal"]], axis=1)
+    x_next = jnp.concatenate([mb["next_obs"], mb["goal"]], axis=1)
+    q_next = N.stack_forward(conf.net, P["q_t"], x_next)  # (2, B, options)
+    y = diol_target(mb["reward"], mb["done"], mb["ended"], mb["option"], q_next[0], q_next[1],
+                    conf.gamma, mb["discount"], mb["next_avail"])
+    option = mb["option"].astype(jnp.int32)
+    guided = mb["guided"] > 0
+    n_guided = jnp.maximum(guided.sum(), 1)
+
+    def loss_fn(qp):
+        q_all = N.stack_forward(conf.net, qp, x)
+        loss = 0.0
+        for q in (q_all[0], q_all[1]):
+            chosen = jnp.take_along_axis(q, option[:, None], axis=1)[:, 0]
+            loss = loss + N.huber(chosen, y)
+            if conf.margin > 0:
+                ml = margin_loss(q, option, mb["avail"], conf.margin)
+                loss = loss + jnp.where(guided, ml, 0.0).sum() / n_guided
+        return loss
+
+    loss, g = jax().value_and_grad(loss_fn)(P["q"])
+    o = O["q"]
+    q, m, v, step = N.adam(conf.adam, P["q"], g, o["m"]["q"], o["v"]["q"], o["step"], hyper["lr"])
+    P = {"q": q, "q_t": N.polyak(P["q_t"], q, conf.tau)}
+    return ({**st, "params": P, "opt": {"q": {"m": {"q": m}, "v": {"q": v}, "step": step}}},
+            {"last_loss": loss})
 
 
 class DIOL:
@@ -164,6 +200,7 @@ class DIOL:
         self.buffer = OptionReplay(buffer_size, obs_dim, goal_dim, gamma, n_options)
         self.rng = np.random.default_rng(seed)
         self.n_updates = 0
+        self._compiled: CompiledUpdate | None = None
 
     def _net(self, hidden: tuple[int, ...]) -> nn.Module:
         return nn.Sequential(*create_mlp(self.obs_dim + self.goal_dim, self.n_options,
@@ -199,37 +236,28 @@ class DIOL:
         self.buffer.add(obs, goal, option, reward, next_obs, ended, done, discount, next_avail,
                         guided, avail)
 
+    def compiled(self) -> CompiledUpdate:
+        if self._compiled is None:
+            ts = TorchState({"q": Net.of(self.q1, self.q2), "q_t": Net.of(self.q1_target,
+                                                                        self.q2_target)},
+                            {"q": Optimiser(self.optimizer, ("q",))})
+            conf = DiolConf(ts.nets["q"].spec, float(self.gamma), float(self.tau),
+                            float(self.margin), ts.conf("q"))
+            self._compiled = CompiledUpdate(ts, diol_step, conf, 0)
+        return self._compiled
+
     def train(self, gradient_steps: int) -> float | None:
         """`gradient_steps` Huber-loss updates of both nets, each followed by a soft target
-        update; returns the last loss (None if the buffer holds less than one batch)."""
+        update, compiled; returns the last loss (None if the buffer holds less than one
+        batch)."""
         if len(self.buffer) < self.batch_size or gradient_steps <= 0:
             return None
-        loss_value = 0.0
-        for _ in range(gradient_steps):
-            b = self.buffer.sample(self.batch_size, self.rng)
-            x = th.cat([b.obs, b.goal], dim=1)
-            x_next = th.cat([b.next_obs, b.goal], dim=1)
-            with th.no_grad():
-                y = diol_target(b.reward, b.done, b.ended, b.option, self.q1_target(x_next),
-                                self.q2_target(x_next), self.gamma, b.discount,
-                                b.next_avail)
-            q1_all, q2_all = self.q1(x), self.q2(x)
-            q1 = q1_all.gather(1, b.option.view(-1, 1)).squeeze(1)
-            q2 = q2_all.gather(1, b.option.view(-1, 1)).squeeze(1)
-            loss = F.smooth_l1_loss(q1, y) + F.smooth_l1_loss(q2, y)
-            if self.margin > 0 and bool((b.guided > 0).any()):
-                g = b.guided > 0
-                loss = loss + sum(margin_loss(q[g], b.option[g], b.avail[g], self.margin).mean()
-                                  for q in (q1_all, q2_all))
-            self.optimizer.zero_grad()
-            loss.backward()
-            self.optimizer.step()
-            polyak_update(list(self.q1.parameters()) + list(self.q2.parameters()),
-                          list(self.q1_target.parameters()) +
-                          list(self.q2_target.parameters()), self.tau)
-            self.n_updates += 1
-            loss_value = float(loss.item())
-        return loss_value
+        batch = self.buffer.sample_steps(gradient_steps, self.batch_size, self.rng)
+        update = self.compiled()
+        metrics = update(batch, gradient_steps,
+                         {"lr": self.optimizer.param_groups[0]["lr"]})
+        self.n_updates += gradient_steps
+        return metrics["last_loss"]
 
     # ------------------------------------------------------------------ saving
     def save(self, folder: Path) -> None:

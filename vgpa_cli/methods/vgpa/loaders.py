@@ -11,7 +11,7 @@ from typing import Any
 
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.methods.vgpa.diol import DIOL
-from vgpa_cli.methods.vgpa.paes import PaesDDPG
+from vgpa_cli.rl.ddpg import PaesDDPG
 from vgpa_cli.policy.controller import HierarchicalController
 from vgpa_cli.policy.observation import GRASP, HIGH_OBS_DIM, PUSH
 from vgpa_cli.rl.sb3_adapter import MODEL_FILE, load_actor

@@ -1,5 +1,6 @@
-"""Reward fine-tuning that starts from imitation and should not erode it (DESIGN §5, "Learning
-improves on its teacher"): the push bench's `ibrl`, `rlpd` and `residual` arms.
+"""Reward fine-tuning that starts from imitation and should not erode it ("learning improves
+on its teacher", docs/design.md): the push bench's `ibrl`, `rlpd` and `residual` arms, and
+`vgpa-ibrl`'s push.
 
 All three start from an imitation actor (DAgger's) and learn from the push's own sparse
 reward with HER, as `PaesDDPG` does; they differ in how the start is kept:
@@ -20,7 +21,8 @@ reward with HER, as `PaesDDPG` does; they differ in how the start is kept:
 The critic is first fitted to the expert's own transitions (`methods.imitation.bc.
 pretrain_critic`), so that RL starts from values that rate the imitated behaviour. What acts
 at evaluation is deterministic: IBRL's greedy choice between the two actors, the residual's
-sum, or the fine-tuned actor; no expert acts.
+sum, or the fine-tuned actor; no expert acts. The update is `rl.dpg.dpg_step` with the
+fine-tuning's options, compiled; the acting rules stay in torch, beside the modules that act.
 """
 
 from __future__ import annotations
@@ -31,12 +33,12 @@ from typing import Any
 import numpy as np
 import torch as th
 from stable_baselines3.common.policies import ContinuousCritic
-from stable_baselines3.common.utils import polyak_update
 from torch import nn
-from torch.nn import functional as F
 
-from vgpa_cli.methods.imitation.demo import DemoDDPG
 from vgpa_cli.rl.asymmetric import AsymmetricPolicy
+from vgpa_cli.rl.ddpg import PaesDDPG
+from vgpa_cli.rl.fast import Net
+from vgpa_cli.rl.rlpd import layer_norm_mlp
 
 RESIDUAL_SCALE = 0.5
 """The residual's largest correction of an action component in [−1, 1]."""
@@ -68,24 +70,6 @@ def residual_action(base: th.Tensor, correction: th.Tensor,
     return th.clamp(base + scale * correction, -1.0, 1.0)
 
 
-def anchor_loss(q_pi: th.Tensor, pi: th.Tensor, a_start: th.Tensor, lam: float) -> th.Tensor:
-    """TD3+BC's actor loss (Fujimoto & Gu 2021) with the start's action as the anchor:
-    `−λ · mean(Q) / mean|Q| + mean ‖π(s) − a_start(s)‖²` (the value normalised by its own
-    scale, so λ weighs improvement against leaving the start whatever the reward's scale)."""
-    scale = q_pi.abs().mean().detach().clamp_min(1e-6)
-    return -lam * q_pi.mean() / scale + (pi - a_start).pow(2).sum(dim=1).mean()
-
-
-def pair_min(values: th.Tensor, rng: np.random.Generator) -> th.Tensor:
-    """REDQ's target: the minimum over a random pair of the ensemble's values (n, E); over
-    all of them when E ≤ 2."""
-    e = values.shape[1]
-    if e <= 2:
-        return values.min(dim=1, keepdim=True)[0]
-    idx = rng.choice(e, size=2, replace=False)
-    return values[:, idx].min(dim=1, keepdim=True)[0]
-
-
 # ---------------------------------------------------------------------------- networks
 class ResidualMu(nn.Module):
     """An actor head `residual_action(base(f), tanh(res(f)))`: `base` frozen (the imitation
@@ -107,17 +91,6 @@ class ResidualMu(nn.Module):
         return residual_action(a, th.tanh(self.res(features)))
 
 
-def _layer_norm_mlp(q: nn.Sequential) -> nn.Sequential:
-    """The same MLP with a LayerNorm after each hidden Linear (RLPD's critic)."""
-    layers: list[nn.Module] = []
-    linears = [m for m in q if isinstance(m, nn.Linear)]
-    for k, m in enumerate(q):
-        layers.append(m)
-        if isinstance(m, nn.Linear) and m is not linears[-1]:
-            layers.append(nn.LayerNorm(m.out_features))
-    return nn.Sequential(*layers)
-
-
 class FineTunePolicy(AsymmetricPolicy):
     """`AsymmetricPolicy` whose critics may carry LayerNorm (RLPD); `n_critics` sets the
     ensemble (SB3's own argument)."""
@@ -129,26 +102,27 @@ class FineTunePolicy(AsymmetricPolicy):
     def make_critic(self, features_extractor=None) -> ContinuousCritic:
         critic = super().make_critic(features_extractor)
         if self.layer_norm:
-            critic.q_networks = [_layer_norm_mlp(q) for q in critic.q_networks]
+            critic.q_networks = [layer_norm_mlp(q) for q in critic.q_networks]
             for i, q in enumerate(critic.q_networks):
                 critic.add_module(f"qf{i}", q)
         return critic
 
 
 # ---------------------------------------------------------------------------- the learner
-class FineTuneDDPG(DemoDDPG):
-    """`PaesDDPG` (through `DemoDDPG`'s batch mixing) fine-tuning an imitation start.
+class FineTuneDDPG(PaesDDPG):
+    """`PaesDDPG` fine-tuning an imitation start.
 
     - `il_actor` (IBRL): the frozen imitation actor; acting and the TD target pick between
       its action and the RL actor's by the critic (`ibrl_choice`).
-    - `demos` with `demo_batch` = half the batch (RLPD's symmetric sampling); the Q-filtered
-      BC loss of `DemoDDPG` is off unless `bc` (this class only mixes the batches).
-    - `n_critics` > 2 (RLPD): the target takes the minimum of a random pair (`pair_min`), the
+    - `demos` with `demo_batch` = half the batch (RLPD's symmetric sampling, `rl.dpg`'s
+      batch mixing); the Q-filtered BC loss on them only with `bc`.
+    - `n_critics` > 2 (RLPD): the target takes the minimum of a random pair (REDQ), the
       actor ascends the ensemble's mean.
-    - the residual arm replaces the actor's head by `ResidualMu` (`make_residual`).
+    - the residual arm replaces the actor's head by `ResidualMu` (`start_from`).
     """
 
-    def __init__(self, *args: Any, bc: bool = False, actor_lr: float = ACTOR_LR,
+    def __init__(self, *args: Any, demo_batch: int = 64, bc: bool = False,
+                 actor_lr: float = ACTOR_LR,
                  critic_warmup: int = CRITIC_WARMUP, action_l2: float = 0.0,
                  anchor: float = 0.0, **kwargs: Any) -> None:
         self.anchor = anchor
@@ -169,11 +143,11 @@ class FineTuneDDPG(DemoDDPG):
         self.il_share = [0, 0]
         """(acting steps where IBRL chose the imitation action, acting steps)."""
         super().__init__(*args, **kwargs)
+        self.demo_batch = int(demo_batch)
         self.uniform_warmup = False  # a fine-tuning run acts from its start at once
-        self.target_rng = np.random.default_rng(int(self.seed or 0) + 77)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "il_actor", "start_actor", "target_rng"]
+        return [*super()._excluded_save_params(), "il_actor", "start_actor"]
 
     # ------------------------------------------------------------------ starts
     def start_from(self, actor_state: dict[str, th.Tensor], ibrl: bool = False,
@@ -247,56 +221,32 @@ class FineTuneDDPG(DemoDDPG):
         return a.numpy().reshape(-1).astype(np.float32)
 
     # ------------------------------------------------------------------ learning
-    def actor_loss(self, rl: th.Tensor, batch, pi: th.Tensor, q_pi: th.Tensor) -> th.Tensor:
-        return super().actor_loss(rl, batch, pi, q_pi) if self.bc else rl
+    def dpg_options(self, batch_size: int) -> dict:
+        """IBRL's max over the two actors' proposals at s′, the ensemble's random-pair
+        minimum, the actor on the ensemble's mean value, TD3+BC's anchor, a residual actor;
+        the clipped value range and the action penalty as before."""
+        opts = {**super().dpg_options(batch_size), "action_l2": self.action_l2, "q_pi": "mean",
+                "pair": 2, "ibrl": self.il_actor is not None,
+                "anchor": self.anchor if self.start_actor is not None else 0.0,
+                "residual": RESIDUAL_SCALE if isinstance(self.actor.mu, ResidualMu) else 0.0}
+        if self.bc and opts.get("demo_rows"):  # the Q-filtered cloning on them too
+            opts["bc"] = True
+        return opts
 
-    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """`PaesDDPG.train` with the fine-tuning targets: IBRL's max over the two actors'
-        proposals at s′, the ensemble's random-pair minimum, the actor on the ensemble's
-        mean value at its own learning rate and only after the critic's warm-up; the
-        clipped value range and the action penalty as before."""
-        self.policy.set_training_mode(True)
-        self._update_learning_rate([self.critic.optimizer])
+    def dpg_nets(self) -> dict:
+        nets = {}
+        if self.il_actor is not None:
+            nets["il"] = Net.of(self.il_actor.mu)
+        if self.start_actor is not None and self.anchor > 0:
+            nets["start"] = Net.of(self.start_actor.mu)
+        return nets
+
+    def update_hyper(self) -> dict:
+        """The actor at its own learning rate, and only after the critic's warm-up."""
         for group in self.actor.optimizer.param_groups:
             group["lr"] = self.actor_lr
-        actor_learns = self.num_timesteps >= self.critic_warmup
-        floor = -1.0 / (1.0 - self.gamma)
-        for _ in range(gradient_steps):
-            self._n_updates += 1
-            b = self.training_batch(batch_size)
-            with th.no_grad():
-                nxt = b.next_observations
-                next_q = self._target_values(nxt)
-                target = (b.rewards + (1 - b.dones) * self.gamma * next_q).clamp(floor, 0.0)
-            critic_loss = sum(F.mse_loss(q, target) for q in self.critic(b.observations,
-                                                                          b.actions))
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()  # type: ignore[union-attr]
-            self.critic.optimizer.step()
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            if not actor_learns:
-                continue
-            pi = self.actor(b.observations)
-            q_pi = self.q_value(b.observations, pi)
-            rl = (-q_pi).mean() + self.action_l2 * pi.pow(2).mean()
-            if self.anchor > 0 and self.start_actor is not None:
-                with th.no_grad():
-                    a_start = self.start_actor(b.observations)
-                rl = anchor_loss(q_pi, pi, a_start, self.anchor)
-            actor_loss = self.actor_loss(rl, b, pi, q_pi)
-            self.actor.optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor.optimizer.step()
-            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
-
-    def _target_values(self, nxt: dict[str, th.Tensor]) -> th.Tensor:
-        a_rl = self.actor_target(nxt)
-        q_rl = pair_min(th.cat(self.critic_target(nxt, a_rl), dim=1), self.target_rng)
-        if self.il_actor is None:
-            return q_rl
-        q_il = pair_min(th.cat(self.critic_target(nxt, self.il_actor(nxt)), dim=1),
-                        self.target_rng)
-        return th.maximum(q_il, q_rl)
+        return {**super().update_hyper(),
+                "actor_learns": float(self.num_timesteps >= self.critic_warmup)}
 
 
 def _without_tanh(mu: nn.Sequential) -> nn.Sequential:
