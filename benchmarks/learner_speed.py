@@ -85,11 +85,23 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
         return m
 
     def dpg_eager(model, **kw):
-        batch = model.training_batches(STEPS, model.batch_size)
-        return lambda: ref.dpg(model, batch, STEPS, **kw)
+        """The eager update on a copy of `model` (a copy's buffer has no env: the batch is
+        drawn from the original)."""
+        from vgpa_cli.rl.fast import unpack
+
+        batch = unpack(model.replay_buffer.columns,
+                       model.training_batches(STEPS, model.batch_size)["packed"])
+        twin = copy.deepcopy(model)
+        kw = {k: (getattr(twin, v) if v in ("il_actor", "start_actor") else v)
+              for k, v in kw.items()}
+        return lambda: ref.dpg(twin, batch, STEPS, **kw)
 
     def stochastic_eager(model, quantiles=False):
-        batch = model.replay_buffer.sample_steps(STEPS, model.batch_size)
+        from vgpa_cli.rl.fast import unpack
+
+        batch = unpack(model.replay_buffer.columns,
+                       model.replay_buffer.sample_steps(STEPS, model.batch_size)["packed"])
+        model = copy.deepcopy(model)
         eps = [rng.normal(size=(model.batch_size, 5)).astype(np.float32)
                for _ in range(STEPS)]
         drop = getattr(model, "top_quantiles_to_drop_per_net", 0)
@@ -100,14 +112,14 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
     if "ddpg" in kinds:
         m = low((64, 64), 256)
         specs["ddpg"] = ("DDPG + HER + PAES (`default`: 64 × 64, batch 256)", m,
-                         lambda m=m: m.train(STEPS, 256), dpg_eager(copy.deepcopy(m)),
+                         lambda m=m: m.train(STEPS, 256), dpg_eager(m),
                          J.Shape("dpg", actor_in, critic_in, 5, (64, 64), 256, 1))
     if "td3" in kinds:
         from vgpa_cli.rl.td3 import PaesTD3
         m = low((64, 64), 256, PaesTD3)
         specs["td3"] = ("TD3 + HER + PAES (DDPG's nets, 2 critics)", m,
                         lambda m=m: m.train(STEPS, 256),
-                        dpg_eager(copy.deepcopy(m), policy_delay=2),
+                        dpg_eager(m, policy_delay=2),
                         J.Shape("td3", actor_in, critic_in, 5, (64, 64), 256, 2))
     if "tqc" in kinds or "tqc-zoo" in kinds:
         from vgpa_cli.rl.tqc import RL_ZOO_PUSH, build_tqc
@@ -120,7 +132,7 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
             fill(m)
             b = m.batch_size
             specs[name] = (label, m, lambda m=m, b=b: m.train(STEPS, b),
-                           stochastic_eager(copy.deepcopy(m), quantiles=True),
+                           stochastic_eager(m, quantiles=True),
                            J.Shape("tqc", critic_in, critic_in, 5, tuple(m.policy.net_arch), b, 2,
                                    quantiles=25, drop=2))
     if "sac" in kinds:
@@ -131,14 +143,14 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
                         policy_kwargs=dict(net_arch=[64, 64]), seed=0, device="cpu")
         fill(m)
         specs["sac"] = ("SAC + HER (64 × 64, 2 critics, batch 256)", m,
-                        lambda m=m: m.train(STEPS, 256), stochastic_eager(copy.deepcopy(m)),
+                        lambda m=m: m.train(STEPS, 256), stochastic_eager(m),
                         J.Shape("sac", critic_in, critic_in, 5, (64, 64), 256, 2))
     if "rlpd" in kinds:
         from vgpa_cli.rl.rlpd import CRITICS, build_sac_rlpd
         m = build_sac_rlpd(cfg.replace(low={"buffer_size": 100_000}), vec)
         fill(m)
         specs["rlpd"] = (f"RLPD ensemble (SAC, {CRITICS} LayerNorm critics, 64 × 64)", m,
-                         lambda m=m: m.train(STEPS, 256), stochastic_eager(copy.deepcopy(m)),
+                         lambda m=m: m.train(STEPS, 256), stochastic_eager(m),
                          J.Shape("sac", actor_in, critic_in, 5, (64, 64), 256, CRITICS,
                                  layer_norm=True, pair=2))
     if "ibrl" in kinds:
@@ -151,11 +163,10 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
                          critic_warmup=0, anchor=2.5)
         m.start_from(copy.deepcopy(m.actor.state_dict()), ibrl=True)
         fill(m)
-        e = copy.deepcopy(m)
         specs["ibrl"] = ("IBRL fine-tuning (`vgpa-ibrl`: 3 × 256, 2 critics, anchored)", m,
                          lambda m=m: m.train(STEPS, 256),
-                         dpg_eager(e, action_l2=0.0, q_pi="mean", il_actor=e.il_actor,
-                                   start_actor=e.start_actor, anchor=2.5),
+                         dpg_eager(m, action_l2=0.0, q_pi="mean", il_actor="il_actor",
+                                   start_actor="start_actor", anchor=2.5),
                          J.Shape("ibrl", actor_in, critic_in, 5, (256, 256, 256), 256, 2))
     if "bc" in kinds:
         from vgpa_cli.methods.imitation.bc import LabelSet, bc_fit
@@ -186,7 +197,7 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
         batch = e.buffer.sample_steps(STEPS, e.batch_size, np.random.default_rng(2))
         specs["diol"] = (f"DIOL's high level ({' × '.join(map(str, cfg.high.net))}, "
                          f"batch {cfg.high.batch_size})", h, lambda h=h: h.train(STEPS),
-                         lambda: ref.diol(e, batch, STEPS),
+                         lambda e=e, batch=batch: ref.diol(e, batch, STEPS),
                          J.Shape("diol", HIGH_OBS_DIM + 2, 0, 2, tuple(cfg.high.net),
                                  cfg.high.batch_size))
 

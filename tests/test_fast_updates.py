@@ -22,6 +22,7 @@ from tests import reference_updates as ref
 from tests.conftest import beneath_obstacle, make_scenario
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.methods.vgpa.build import build_low, schedule_for
+from vgpa_cli.rl.fast import unpack
 from vgpa_cli.rl.jaxrt import jax
 from vgpa_cli.training.build import make_option_env
 from vgpa_cli.training.config import preset_config
@@ -82,9 +83,11 @@ def moved(model, before: dict) -> float:
 
 
 def fixed_batch(model, rows: int = ROWS):
+    """The model's next batches, fixed (packed, as it trains on them), and as the
+    reference's dict."""
     batch = model.training_batches(N_STEPS, rows)
     model.training_batches = lambda n, b: batch  # type: ignore[method-assign]
-    return batch
+    return unpack(model.replay_buffer.columns, batch["packed"])
 
 
 def keys_at(model, n: int):
@@ -140,6 +143,7 @@ def test_ddpg_with_demonstrations_keeps_the_q_filtered_cloning(cfg, vec_env, tmp
     a, b = twins(make)
     batch = fixed_batch(a)
     assert batch["actions"].shape[1] == ROWS
+    np.testing.assert_array_equal(batch["dones"][:, -8:], 0.0)  # demonstrations: never done
     a.train(N_STEPS, ROWS)
     kept = ref.dpg(b, batch, N_STEPS, action_l2=1.0, demo_rows=8, bc=True)
     assert_same(a, b)
@@ -177,9 +181,9 @@ def test_the_fine_tuning_update_is_its_torch_reference(cfg, vec_env, ibrl, rlpd,
     a, b = _finetune(cfg, vec_env, ibrl, rlpd, residual, anchor)
     batch = fixed_batch(a)
     keys = keys_at(a, N_STEPS)
-    pairs = ([np.asarray(jax().random.permutation(k[1], 5))[:2] for k in keys] if rlpd
+    pairs = ([np.array(jax().random.permutation(k[1], 5))[:2] for k in keys] if rlpd
              else None)
-    ibrl_pairs = ([np.asarray(jax().random.permutation(k[2], 5))[:2] for k in keys] if rlpd
+    ibrl_pairs = ([np.array(jax().random.permutation(k[2], 5))[:2] for k in keys] if rlpd
                   else None)
     a.train(N_STEPS, ROWS)
     for group in b.actor.optimizer.param_groups:  # the actor's own learning rate
@@ -199,9 +203,9 @@ def test_a_critic_in_warm_up_leaves_the_actor_alone(cfg, vec_env):
 
 # ---------------------------------------------------------------------------- SAC, TQC
 def _stochastic_batches(a, n):
-    batch = a.replay_buffer.sample_steps(n, ROWS)
-    batch.pop("relabelled")
-    a.replay_buffer.sample_steps = lambda n_, b_: {**batch, "relabelled": None}
+    packed = a.replay_buffer.sample_steps(n, ROWS)
+    a.replay_buffer.sample_steps = lambda n_, b_: packed
+    batch = unpack(a.replay_buffer.columns, packed["packed"])
     from vgpa_cli.rl.sac import noises
 
     key = a.compiled().key
@@ -322,3 +326,31 @@ def test_a_compiled_run_is_the_same_run_twice(cfg, vec_env):
             m.train(5, ROWS)
     pa, pb = ref.params(a), ref.params(b)
     assert all(np.array_equal(pa[k], pb[k]) for k in pa)
+
+
+@pytest.mark.parametrize("td3", [False, True])
+def test_a_call_drawn_in_two_halves_is_the_same_update(cfg, vec_env, td3):
+    """From `rl.fast.OVERLAP` steps on, a call draws its second half while the first
+    computes; the steps, the delayed actor's schedule and the noise run on as in one loop."""
+    from vgpa_cli.rl.fast import OVERLAP
+    from vgpa_cli.rl.td3 import NOISE_CLIP, TARGET_NOISE, PaesTD3
+
+    n = OVERLAP + 3
+    cls = PaesTD3 if td3 else None
+    a, b = twins(lambda: build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]),
+                                   *([cls] if cls else [])))
+    whole = a.training_batches(n, ROWS)
+    drawn = []
+
+    def draw(k, rows):
+        start = sum(drawn)
+        drawn.append(k)
+        return {"packed": whole["packed"][start:start + k]}
+    a.training_batches = draw  # type: ignore[method-assign]
+    noise = [np.clip(TARGET_NOISE * np.asarray(jax().random.normal(k[0], (ROWS, 5))),
+                     -NOISE_CLIP, NOISE_CLIP) for k in keys_at(a, n)] if td3 else None
+    a.train(n, ROWS)
+    assert drawn == [max(2, n // 4), n - max(2, n // 4)]
+    ref.dpg(b, unpack(a.replay_buffer.columns, whole["packed"]), n, action_l2=1.0,
+            policy_delay=2 if td3 else 1, noise=noise)
+    assert_same(a, b)

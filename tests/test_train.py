@@ -106,6 +106,37 @@ def test_same_seed_same_first_epoch(tmp_path):
     assert rows[0] == rows[1]
 
 
+def test_one_core_or_two_train_the_same_run(tmp_path, monkeypatch):
+    """Algorithm 1 plays two episodes at a time (one in the loop's twin when there are two
+    cores) and each episode draws only from its own seed: the same seed gives the same
+    episodes, epoch rows and networks with one worker and with two, the low level and DIOL
+    learning from the first episodes on."""
+    import torch as th
+
+    from vgpa_cli.methods.vgpa.build import build_agent
+    from vgpa_cli.training.checkpoint import checkpoint_dir
+
+    out = []
+    for workers in (1, 2):
+        monkeypatch.setenv("VGPA_WORKERS", str(workers))
+        store = Store(f"sqlite:///{tmp_path}/w{workers}.db")
+        cfg = smoke(epochs=2, seed=3).replace(low={"learning_starts": 20},
+                                             run={"episodes_per_epoch": 5})
+        rid = start_run(cfg, store, tmp_path / f"runs{workers}")
+        epochs = store.epochs_frame([rid]).drop(columns=["wall_time_s", "created_at", "id",
+                                                         "extra"], errors="ignore")
+        episodes = store.episodes_frame(rid)[["episode", "success", "steps", "scenario_id"]]
+        agent = build_agent(cfg)
+        agent.load_parts(checkpoint_dir(tmp_path / f"runs{workers}" / store.get_run(rid).name))
+        out.append((epochs.to_dict("records"), episodes.to_dict("records"),
+                    [p.detach().clone() for j in (0, 1) for p in agent.low[j].policy.parameters()]
+                    + [p.detach().clone() for p in agent.high.q1.parameters()]))
+    (e1, ep1, w1), (e2, ep2, w2) = out
+    assert ep1 == ep2 and e1 == e2
+    assert len(w1) == len(w2) and all(th.equal(a, b) for a, b in zip(w1, w2))
+    assert sum(r["steps"] for r in ep1) > 20  # past the warm-up: the updates ran
+
+
 def resolve_config(preset, file, **overrides):
     return preset_config(preset, **{**read_config(file).train, **overrides})
 

@@ -65,9 +65,11 @@ def test_with_the_camera_an_unseen_change_of_the_true_world_leaves_the_actors_un
 
 def test_each_option_trains_only_on_its_own_samples(agent):
     rng = np.random.default_rng(0)
-    for _ in range(3):
+    for _ in range(20):  # until both options have acted (vision-guided: a push where needed)
         scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
         run_episode(agent, scene, True, 0.5, rng)
+        if all(m.replay_buffer.pos for m in agent.low.values()):
+            break
     for option, model in agent.low.items():
         rb = model.replay_buffer
         n = rb.pos
@@ -113,10 +115,10 @@ def test_curriculum_starts_never_appear_in_validation_or_evaluation(tmp_path, mo
 
     real_validate = alg.validate
 
-    def validate(agent):
+    def validate(agent, twin=None):
         phase["now"] = "validation"
         try:
-            return real_validate(agent)
+            return real_validate(agent, twin)
         finally:
             phase["now"] = "train"
 
@@ -164,17 +166,19 @@ def test_ddpg_update_clips_its_target_to_the_value_range_and_penalises_actions()
         th.nn.init.zeros_(p)
     last = list(model.critic_target.parameters())[-1]
     th.nn.init.constant_(last, 5.0)
-    b = model.training_batches(1, 16)
+    from vgpa_cli.rl.fast import unpack
+
+    rows = model.training_batches(1, 16)["packed"]
+    cols = model.replay_buffer.columns
+    b = unpack(cols, rows)  # views of the rows
     b["rewards"][:] = -1.0
     b["dones"][:] = 0.0
-    model.training_batches = lambda n, rows: {  # type: ignore[method-assign]
-        k: ({kk: np.repeat(vv, n, 0) for kk, vv in v.items()} if isinstance(v, dict)
-            else np.repeat(v, n, 0)) for k, v in b.items()}
+    model.training_batches = lambda n, r: {"packed": np.repeat(rows, n, 0)}  # type: ignore[method-assign]
     model.tau = 0.0  # keep the target as it is
     for _ in range(4):
         model.train(50, 16)
-    obs = {k: th.as_tensor(v[0]) for k, v in b["obs"].items()}
-    after = model.critic(obs, th.as_tensor(b["actions"][0]))[0].detach()
+    obs = {k: th.as_tensor(np.ascontiguousarray(v[0])) for k, v in b["obs"].items()}
+    after = model.critic(obs, th.as_tensor(np.ascontiguousarray(b["actions"][0])))[0].detach()
     assert float(after.mean()) == pytest.approx(0.0, abs=0.1)  # the clipped target, not 4.9
 
 
@@ -190,14 +194,14 @@ def test_vgpa_demo_is_its_own_method_and_learns_from_its_options_demonstrations(
     with pytest.raises(VgpaError, match="vgpa-demo"):  # a vgpa run that learns from demos
         method_config("vgpa", "smoke", start={"demonstrations": {}})
     store = Store(f"sqlite:///{tmp_path / 'd.db'}")
-    cfg = method_config('vgpa-demo', 'smoke', run={"epochs": 1})
+    cfg = method_config('vgpa-demo', 'smoke', run={"epochs": 2})
     rid = start_run(cfg, store, tmp_path / "runs")
     run = store.get_run(rid)
     assert run.method == "vgpa-demo" and run.config["start"]["demonstrations"] is not None
     demos = np.load(f"{run.run_dir}/demos.npz")
     assert set(np.unique(demos["trial_controller"])) == {"oracle", "scripted-push"}
-    extra = json.loads(store.epochs_frame([rid]).iloc[0]["extra"])
-    assert {"bc_kept_push", "bc_kept_grasp"} <= set(extra)  # the Q-filter ran, per option
+    seen = set().union(*(json.loads(e) for e in store.epochs_frame([rid])["extra"]))
+    assert {"bc_kept_push", "bc_kept_grasp"} <= seen  # the Q-filter ran, per option
     assert controller_for_run(run).name == "vgpa-demo"  # evaluation: the policy alone
 
 

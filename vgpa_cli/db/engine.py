@@ -61,6 +61,10 @@ def _sqlite_pragmas(dbapi_conn, _record) -> None:
     cur.execute("PRAGMA foreign_keys=ON")
     cur.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
     cur.execute("PRAGMA journal_mode=WAL")
+    # WAL with NORMAL: a commit is in the log when the call returns, so a killed process
+    # loses nothing committed (only an OS crash may lose the last ones); FULL's fsync per
+    # commit was a training's whole database cost (three commits an episode)
+    cur.execute("PRAGMA synchronous=NORMAL")
     cur.close()
 
 

@@ -137,6 +137,18 @@ class Store:
         """Bulk insert of high-level steps; existing (run_id, episode, k) are skipped."""
         return self._add_unique(run_id, rows, OptionStep, ("episode", "k"))
 
+    def add_episode(self, run_id: int, episode: dict[str, Any],
+                    options: Sequence[dict[str, Any]], epochs_done: int,
+                    env_steps: int) -> None:
+        """One training episode, its options and the run's heartbeat, in one transaction
+        (what a loop writes after every episode: a kill loses at most the one in flight)."""
+        with self._sessions.begin() as s:
+            self._insert_unique(s, run_id, [episode], Episode, ("episode",))
+            self._insert_unique(s, run_id, options, OptionStep, ("episode", "k"))
+            run = self._run(s, run_id)
+            run.epochs_done, run.episodes_done = int(epochs_done), int(episode["episode"]) + 1
+            run.env_steps, run.heartbeat_at = int(env_steps), utcnow()
+
     def delete_after(self, run_id: int, epoch: int) -> None:
         """Drop epochs, episodes and options beyond `epoch` (resume from its checkpoint)."""
         with self._sessions.begin() as s:
@@ -356,24 +368,30 @@ class Store:
                     key: tuple[str, ...]) -> int:
         if not rows:
             return 0
-        allowed = [c.name for c in model.__table__.columns if c.name not in ("id", "run_id")]
-        clean = [_only(r, allowed, model.__tablename__) for r in rows]
         with self._sessions.begin() as s:
             self._run(s, run_id)
-            episodes = sorted({int(r["episode"]) for r in clean})
-            have = {tuple(row) for row in s.execute(
-                select(*[getattr(model, k) for k in key]).where(
-                    model.run_id == run_id, model.episode.in_(episodes)))}
-            fresh, seen = [], set()
-            for r in clean:
-                k = tuple(int(r[c]) for c in key)
-                if k in have or k in seen:
-                    continue
-                seen.add(k)
-                fresh.append({**r, "run_id": run_id})
-            if fresh:
-                s.execute(model.__table__.insert(), fresh)
-            return len(fresh)
+            return self._insert_unique(s, run_id, rows, model, key)
+
+    def _insert_unique(self, s, run_id: int, rows: Sequence[dict[str, Any]], model,
+                       key: tuple[str, ...]) -> int:
+        if not rows:
+            return 0
+        allowed = [c.name for c in model.__table__.columns if c.name not in ("id", "run_id")]
+        clean = [_only(r, allowed, model.__tablename__) for r in rows]
+        episodes = sorted({int(r["episode"]) for r in clean})
+        have = {tuple(row) for row in s.execute(
+            select(*[getattr(model, k) for k in key]).where(
+                model.run_id == run_id, model.episode.in_(episodes)))}
+        fresh, seen = [], set()
+        for r in clean:
+            k = tuple(int(r[c]) for c in key)
+            if k in have or k in seen:
+                continue
+            seen.add(k)
+            fresh.append({**r, "run_id": run_id})
+        if fresh:
+            s.execute(model.__table__.insert(), fresh)
+        return len(fresh)
 
 
 def _only(columns: dict[str, Any], allowed: list[str], table: str) -> dict[str, Any]:

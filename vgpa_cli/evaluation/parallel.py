@@ -49,6 +49,11 @@ def _start_worker() -> None:
 _IN_WORKER = False
 
 
+def in_worker() -> bool:
+    """Whether this process is a trial worker or a twin (which start none of their own)."""
+    return _IN_WORKER
+
+
 def _run(item: Any) -> Any:
     assert _TASK is not None
     return _TASK(item)
@@ -71,3 +76,94 @@ def trial_map(fn: Callable[[T], R], items: Sequence[T] | Iterable[T],
             yield from pool.map(_run, items, chunksize=1)
     finally:
         _TASK = previous
+
+
+# ---------------------------------------------------------------------------- a twin
+class TwinError(RuntimeError):
+    """A job failed in the twin (its traceback as the message)."""
+
+
+def _twin_main(conn, context) -> None:
+    import signal
+    import traceback
+
+    import torch
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    torch.set_num_threads(1)
+    global _IN_WORKER
+    _IN_WORKER = True
+    while True:
+        try:
+            fn, args = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        try:
+            conn.send(("ok", fn(context, *args)))
+        except BaseException:  # noqa: BLE001 - the parent raises it
+            conn.send(("error", traceback.format_exc()))
+
+
+class Twin:
+    """A forked copy of this process that lives as long as a loop and runs jobs beside it.
+
+    `trial_map` forks a pool for every batch of trials; a training that plays two episodes,
+    or two trials, at a time thousands of times over would pay a fork of its whole memory
+    each time. The twin is forked once, with `context` (the loop's agent, its env): each
+    job is `fn(context, *args)` run in the twin's copy (`fn` a module-level function, the
+    args pickled), and what it returns comes back. Whatever the twin must know of the
+    parent's progress since the fork (new weights) travels in the args. `Twin.run` shares
+    a job list between the twin and this process and returns the results in order, so it
+    comes out the same whether it ran on one core or two."""
+
+    def __init__(self, context: Any) -> None:
+        ctx = mp.get_context("fork")
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_twin_main, args=(child, context), daemon=True)
+        self.process.start()
+        child.close()
+        self.context = context
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> None:
+        self.conn.send((fn, args))
+
+    def result(self) -> Any:
+        kind, value = self.conn.recv()
+        if kind == "error":
+            raise TwinError(value)
+        return value
+
+    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple]) -> list[Any]:
+        """`fn(context, *job)` for every job, the results in the jobs' order: each of the
+        two processes takes the next job whenever it is free (trials differ in length by
+        ten times), so where a job ran depends on timing but what it returns does not."""
+        out: list[Any] = [None] * len(jobs)
+        todo = list(range(len(jobs)))
+        remote: int | None = None
+        while todo or remote is not None:
+            if remote is None and todo:
+                remote = todo.pop()  # the twin works from the end of the list
+                self.submit(fn, *jobs[remote])
+            if remote is not None and (not todo or self.conn.poll()):
+                out[remote] = self.result()
+                remote = None
+                continue
+            i = todo.pop(0)
+            out[i] = fn(self.context, *jobs[i])
+        return out
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        finally:
+            self.process.join(timeout=5)
+            if self.process.is_alive():
+                self.process.terminate()
+
+
+def twin_map(twin: Twin | None, context: Any, fn: Callable[..., Any],
+             jobs: Sequence[tuple]) -> list[Any]:
+    """`Twin.run`, or with no twin every job here, in order."""
+    if twin is None:
+        return [fn(context, *job) for job in jobs]
+    return twin.run(fn, jobs)

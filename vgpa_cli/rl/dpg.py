@@ -68,6 +68,9 @@ class DpgConf:
     """The batch's last rows that are demonstrations (`DemoDDPG`)."""
     bc: bool = False
     """Q-filtered behaviour cloning on the demonstration rows (`DemoDDPG`'s actor loss)."""
+    gated: bool = False
+    """The actor learns only where `hyper["actor_learns"]` says (a fine-tuning's critic
+    warm-up); otherwise at every `policy_delay`-th step."""
 
 
 def actor_forward(conf: DpgConf, p, name: str, x):
@@ -178,8 +181,11 @@ def dpg_step(conf: DpgConf, st, mb, hyper, i):
     def rest(args):
         return args, (jnp.zeros(()), jnp.zeros(()), jnp.zeros(()))
 
-    learns = jnp.logical_and(due, hyper["actor_learns"] > 0)
-    (P, O), (a_loss, keep, stepped) = lax.cond(learns, learn, rest, (P, O))
+    if conf.policy_delay > 1 or conf.gated:  # a step may skip the actor: branch
+        learns = jnp.logical_and(due, hyper["actor_learns"] > 0)
+        (P, O), (a_loss, keep, stepped) = lax.cond(learns, learn, rest, (P, O))
+    else:  # it learns at every step: no branch for XLA to fuse around (5–10 % faster)
+        (P, O), (a_loss, keep, stepped) = learn((P, O))
     return ({**st, "params": P, "opt": O, "key": key},
             {"last_critic_loss": c_loss, "last_actor_loss": a_loss, "bc_keep": keep,
              "actor_steps": stepped})
@@ -229,16 +235,18 @@ class CompiledDPG:
                 "actor_learns": 1.0}
 
     def training_batches(self, n: int, batch_size: int) -> dict:
-        """n batches of `batch_size` rows (numpy, leading axis n): the replay buffer's, then
-        the prior data's `demo_rows`."""
+        """n batches of `batch_size` packed rows (`{"packed": (n, B, width)}`, laid out by
+        the buffer's `columns`): the replay buffer's, then the prior data's `demo_rows`."""
+        from vgpa_cli.rl.fast import pack
+
         k = self.demo_rows(batch_size)
-        batch = self.replay_buffer.sample_steps(n, batch_size - k)
-        batch.pop("relabelled")
-        if not k:
-            return batch
-        if self.demo_rng is None:
-            self.demo_rng = np.random.default_rng(int(self.seed or 0) + 100)
-        return side_by_side(batch, self.demos.sample_steps(n, k, self.demo_rng))
+        rows = self.replay_buffer.sample_steps(n, batch_size - k)["packed"]
+        if k:
+            if self.demo_rng is None:
+                self.demo_rng = np.random.default_rng(int(self.seed or 0) + 100)
+            demo = pack(self.demos.sample_steps(n, k, self.demo_rng), self.replay_buffer.columns)
+            rows = np.concatenate([rows, demo], axis=1)
+        return {"packed": rows}
 
     def after_update(self, metrics: dict[str, float]) -> None:
         pass
@@ -300,17 +308,18 @@ class CompiledDPG:
             return
         set_learning_rate(self, [self.actor.optimizer, self.critic.optimizer])
         update = self.compiled(batch_size)
-        batch = self.training_batches(gradient_steps, batch_size)
         hyper = {**self.update_hyper(), "n0": float(self._n_updates)}
-        metrics = update(batch, gradient_steps, hyper)
+        metrics = update(lambda k: self.training_batches(k, batch_size), gradient_steps, hyper,
+                         self.replay_buffer.columns)
         self._n_updates += gradient_steps
         self.update_key = update.key_state()
         self.after_update(metrics)
 
     def fit_critic(self, batch: dict, n: int) -> float:
-        """n steps of policy evaluation of the target actor on given batches (the critic's
-        clipped TD target, its Adam and its target's Polyak step; the actor left as it is):
-        a critic fitted to demonstrations before reward fine-tuning. The last loss."""
+        """n steps of policy evaluation of the target actor on given batches (a dict of
+        arrays with leading axes (n, B)): the critic's clipped TD target, its Adam and its
+        target's Polyak step, the actor left as it is — a critic fitted to demonstrations
+        before reward fine-tuning. The last loss."""
         batch_size = batch["actions"].shape[1]
         update = self.compiled(batch_size, critic_only=True)
         hyper = {**self.update_hyper(), "actor_learns": 0.0, "n0": 0.0}
@@ -332,9 +341,3 @@ def set_learning_rate(model, optimizers) -> None:
 
     for opt in optimizers:
         update_learning_rate(opt, model.lr_schedule(model._current_progress_remaining))
-
-
-def side_by_side(a: dict, b: dict) -> dict:
-    """Two batches' rows side by side (each (n, rows, ...)): a's first."""
-    return {k: (side_by_side(a[k], b[k]) if isinstance(a[k], dict)
-                else np.concatenate([a[k], b[k]], axis=1)) for k in a}

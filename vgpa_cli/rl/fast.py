@@ -14,10 +14,13 @@ the checkpoints, resume), the shipped policy and its ONNX export never see JAX.
 - **read** the parameters (stacked per ensemble) and the torch optimisers' Adam moments
   and step into arrays, only when torch changed a tensor since the last write (its
   `_version`: a `load_state_dict`, a behaviour-cloning start, a checkpoint load);
-- **write** the arrays back after every call (`copy_`, which counts as a change for any
-  other compiled update bound to the same tensors), so the torch modules act with exactly
-  the updated weights and a checkpoint saves the compiled optimiser's moments as torch's
-  own.
+- **write** the arrays back after every call (their version counters bumped, so any other
+  compiled update bound to the same tensors reads them again), so the torch modules act
+  with exactly the updated weights and a checkpoint saves the compiled optimiser's moments
+  as torch's own.
+
+Between calls the whole state is one flat vector (`Layout`), so a call moves one array in
+and one out, not a hundred.
 
 The number of steps n varies per call (an episode's length × the update ratio); the loop
 is compiled per power-of-two `bucket` of n (its batches padded, its padding never run), so
@@ -26,8 +29,7 @@ a run compiles a handful of loops, cached on disk across processes (`rl.jaxrt`).
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -76,14 +78,86 @@ class Optimiser:
     nets: tuple[str, ...]
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Where each array of a learner's state lies in its one flat float32 vector: entries
+    (path, offset, shape), the path ("params", net, k) for a net's k-th tensor (its members
+    stacked), ("opt", optimiser, "m" | "v", net, k) for its Adam moments, ("opt",
+    optimiser, "step"). One vector in and out of the compiled call instead of a hundred
+    arrays: its dispatch and the write-back into torch are one copy each, not one an array."""
+
+    entries: tuple[tuple[tuple, int, tuple[int, ...]], ...]
+    size: int
+
+    def unflatten(self, flat) -> dict[str, Any]:
+        tree: dict[str, Any] = {"params": {}, "opt": {}}
+        for path, offset, shape in self.entries:
+            n = int(np.prod(shape)) if shape else 1
+            node = tree
+            for key in path[:-1]:
+                node = node.setdefault(key, {})
+            node[path[-1]] = flat[offset:offset + n].reshape(shape)
+        return _lists(tree)
+
+    def flatten(self, tree: dict[str, Any]):
+        parts = []
+        for path, _, _ in self.entries:
+            node = tree
+            for key in path:
+                node = node[key]
+            parts.append(jnp.ravel(node))
+        return jnp.concatenate(parts)
+
+
+def _lists(node):
+    """Dicts keyed 0..k−1 (a net's tensors) as the lists the steps index."""
+    if isinstance(node, dict):
+        if node and all(isinstance(k, int) for k in node):
+            return [_lists(node[k]) for k in range(len(node))]
+        return {k: _lists(v) for k, v in node.items()}
+    return node
+
+
 @dataclass
 class TorchState:
-    """The arrays of a learner's nets and optimisers, read from and written into torch."""
+    """A learner's nets and optimisers as one flat vector (`Layout`): read from torch when
+    torch changed a tensor since the last write, written back after every call."""
 
     nets: dict[str, Net]
     optimisers: dict[str, Optimiser] = field(default_factory=dict)
-    _versions: list[int] | None = None
-    _state: dict[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        for oname in self.optimisers:
+            self._check_covers(oname)
+        entries: list = []
+        slots: list = []  # (tensor, its Adam moment's key or None, start, end) in the vector
+        offset = 0
+
+        def add(path, tensors, moment=None):
+            nonlocal offset
+            shape = (len(tensors), *tensors[0].shape) if tensors else ()
+            entries.append((path, offset, tuple(shape)))
+            per = int(np.prod(tensors[0].shape)) if tensors else 1
+            for e, t in enumerate(tensors):  # member e: one contiguous slice
+                slots.append((t, moment, offset + e * per, offset + (e + 1) * per))
+            offset += per * max(1, len(tensors))
+
+        for name, net in self.nets.items():
+            for k in range(len(net.members[0])):
+                add(("params", name, k), [m[k] for m in net.members])
+        for oname, o in self.optimisers.items():
+            for moment, key in (("m", "exp_avg"), ("v", "exp_avg_sq")):
+                for name in o.nets:
+                    net = self.nets[name]
+                    for k in range(len(net.members[0])):
+                        add(("opt", oname, moment, name, k), [m[k] for m in net.members],
+                            (oname, key))
+            add(("opt", oname, "step"), [])
+        self.layout = Layout(tuple(entries), offset)
+        self._slots = slots
+        self._steps = [(path[1], off) for path, off, _ in entries if path[-1] == "step"]
+        self._versions: list[int] | None = None
+        self._flat: Any = None
 
     def _tensors(self) -> list[th.Tensor]:
         return [t for net in self.nets.values() for m in net.members for t in m]
@@ -97,6 +171,13 @@ class TorchState:
             state["exp_avg_sq"] = th.zeros_like(t, memory_format=th.preserve_format)
         return state
 
+    def _source(self, t: th.Tensor, moment) -> th.Tensor:
+        return t if moment is None else self._adam_state(moment[0], t)[moment[1]]
+
+    def _opt_tensors(self, oname: str) -> list[th.Tensor]:
+        return [t for name in self.optimisers[oname].nets for m in self.nets[name].members
+                for t in m]
+
     def conf(self, name: str) -> N.AdamConf:
         group = self.optimisers[name].torch.param_groups[0]
         if group.get("weight_decay", 0.0) or group.get("amsgrad", False):
@@ -104,32 +185,22 @@ class TorchState:
         b1, b2 = group["betas"]
         return N.AdamConf(float(b1), float(b2), float(group["eps"]))
 
-    def lr(self, name: str) -> float:
-        return float(self.optimisers[name].torch.param_groups[0]["lr"])
-
     def dirty(self) -> bool:
         return self._versions is None or [t._version for t in self._tensors()] != self._versions
 
-    def read(self) -> dict[str, Any]:
-        """The arrays (cached while torch has not touched a tensor since the last write)."""
-        if self._state is not None and not self.dirty():
-            return self._state
-        as_np = lambda t: t.detach().cpu().numpy()  # noqa: E731
-        params = {name: stack_of(net, as_np) for name, net in self.nets.items()}
-        opt: dict[str, Any] = {}
-        for oname, o in self.optimisers.items():
-            self._check_covers(oname)
-            m, v = {}, {}
-            for name in o.nets:
-                net = self.nets[name]
-                m[name] = stack_of(net, lambda t: self._adam_state(oname, t)["exp_avg"].numpy())
-                v[name] = stack_of(net, lambda t: self._adam_state(oname, t)["exp_avg_sq"].numpy())
-            first = self.nets[o.nets[0]].members[0][0]
-            step = float(self._adam_state(oname, first)["step"])
-            opt[oname] = {"m": m, "v": v, "step": jnp.asarray(step, jnp.float32)}
-        self._state = {"params": params, "opt": opt}
+    def read(self):
+        """The flat vector (cached while torch has not touched a tensor since the last
+        write)."""
+        if self._flat is not None and not self.dirty():
+            return self._flat
+        host = np.empty(self.layout.size, np.float32)
+        for t, moment, a, b in self._slots:
+            host[a:b] = self._source(t, moment).detach().cpu().numpy().reshape(-1)
+        for oname, offset in self._steps:
+            host[offset] = float(self._adam_state(oname, self._opt_tensors(oname)[0])["step"])
+        self._flat = jnp.asarray(host)
         self._versions = [t._version for t in self._tensors()]
-        return self._state
+        return self._flat
 
     def _check_covers(self, oname: str) -> None:
         o = self.optimisers[oname]
@@ -138,55 +209,62 @@ class TorchState:
         if mine != theirs:
             raise ValueError(f"optimiser '{oname}' does not cover exactly the nets {o.nets}")
 
-    def write(self, state: dict[str, Any]) -> None:
-        """The arrays back into the torch tensors and optimiser state, in place; this
-        state's cache stays valid, another's bound to the same tensors sees them changed."""
-        params = jax().device_get(state["params"])
-        with th.no_grad():
-            for name, net in self.nets.items():
-                put(net, params[name])
-        for oname, o in self.optimisers.items():
-            got = jax().device_get(state["opt"][oname])
-            for name in o.nets:
-                net = self.nets[name]
-                for e, m in enumerate(net.members):
-                    for k, t in enumerate(m):
-                        st = self._adam_state(oname, t)
-                        st["exp_avg"].numpy()[...] = got["m"][name][k][e]
-                        st["exp_avg_sq"].numpy()[...] = got["v"][name][k][e]
-                        st["step"].fill_(float(got["step"]))
-        self._state = state
+    def _targets(self) -> tuple[list, list]:
+        """Where a write goes: (flat numpy view of each slot's tensor, start, end, the tensor
+        if it is a parameter), and (each optimiser step tensor, its offset) — kept while the
+        tensors are the same objects (an optimiser's `load_state_dict` makes new ones)."""
+        ids = [id(self._source(t, m)) for t, m, _, _ in self._slots]
+        if getattr(self, "_target_ids", None) != ids:
+            self._views = [(self._source(t, m).detach().numpy().reshape(-1), a, b,
+                            t if m is None else None) for t, m, a, b in self._slots]
+            self._step_tensors = [(self._adam_state(oname, t)["step"], offset)
+                                  for oname, offset in self._steps
+                                  for t in self._opt_tensors(oname)]
+            self._target_ids = ids
+        return self._views, self._step_tensors
+
+    def write(self, flat) -> None:
+        """The vector back into the torch tensors and optimiser state, in place. This
+        state's cache stays valid; another bound to the same tensors sees them changed
+        (their version counters are bumped)."""
+        from torch.autograd.graph import increment_version
+
+        host = np.asarray(jax().device_get(flat))
+        views, steps = self._targets()
+        for view, a, b, param in views:
+            view[...] = host[a:b]
+            if param is not None:
+                increment_version(param)
+        for t, offset in steps:
+            t.fill_(float(host[offset]))
+        self._flat = flat
         self._versions = [t._version for t in self._tensors()]
 
 
-def stack_of(net: Net, get: Callable[[th.Tensor], np.ndarray]) -> list[Any]:
-    """The net's k-th tensors of every member, stacked on a leading member axis."""
-    return [jnp.asarray(np.stack([get(m[k]) for m in net.members]))
-            for k in range(len(net.members[0]))]
-
-
-def put(net: Net, arrays: Sequence[np.ndarray]) -> None:
-    with warnings.catch_warnings():  # read-only arrays, only read from here
-        warnings.filterwarnings("ignore", message="The given NumPy array is not writable")
-        for e, m in enumerate(net.members):
-            for k, t in enumerate(m):
-                t.copy_(th.from_numpy(np.ascontiguousarray(arrays[k][e])))
-
-
 # ---------------------------------------------------------------------------- the loop
-def _loop(step: Callable, conf: Any, state: dict[str, Any], batch: Arrays, n, hyper: Arrays):
-    """`n` gradient steps of `step` (n ≤ the batch's leading length); the per-step metrics
-    (a flat dict of scalars) summed, those named `last_…` the last step's."""
+def _loop(step: Callable, conf: Any, layout: Layout, columns: Columns | None,
+          state: dict[str, Any], batch: Arrays, n, hyper: Arrays):
+    """`n` gradient steps of `step` (n ≤ the batch's leading length) on the state whose nets
+    and optimisers are the flat vector `state["flat"]` (`layout`); a batch of packed rows
+    (`batch["packed"]`, `columns`) is unpacked step by step. The per-step metrics (a flat
+    dict of scalars) summed, those named `last_…` the last step's."""
+    state = {**{k: v for k, v in state.items() if k != "flat"}, **layout.unflatten(state["flat"])}
+
+    def minibatch(i):
+        mb = jax().tree_util.tree_map(lambda x: lax.dynamic_index_in_dim(x, i, 0, False), batch)
+        return unpack(columns, mb["packed"]) if columns is not None else mb
+
     def one(i, mb_state):
         st, acc = mb_state
-        mb = jax().tree_util.tree_map(lambda x: lax.dynamic_index_in_dim(x, i, 0, False), batch)
-        st, metrics = step(conf, st, mb, hyper, i)
+        st, metrics = step(conf, st, minibatch(i), hyper, i)
         return st, {k: v if k.startswith("last_") else acc[k] + v for k, v in metrics.items()}
 
-    first = jax().tree_util.tree_map(lambda x: x[0], batch)
+    first = minibatch(0)
     shapes = jax().eval_shape(lambda s, b: step(conf, s, b, hyper, 0)[1], state, first)
     zeros = N.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
-    return lax.fori_loop(0, n, one, (state, zeros))
+    state, metrics = lax.fori_loop(0, n, one, (state, zeros))
+    rest = {k: v for k, v in state.items() if k not in ("params", "opt")}
+    return {**rest, "flat": layout.flatten(state)}, metrics
 
 
 _COMPILED: Any = None
@@ -195,8 +273,39 @@ _COMPILED: Any = None
 def compiled_loop():
     global _COMPILED
     if _COMPILED is None:
-        _COMPILED = jax().jit(_loop, static_argnums=(0, 1))
+        _COMPILED = jax().jit(_loop, static_argnums=(0, 1, 2, 3))
     return _COMPILED
+
+
+Columns = tuple[tuple[tuple, int, int], ...]
+"""Where each field of a packed transition row lies: (path, start, stop), path ("obs",
+key), ("next_obs", key), ("actions",), ("rewards",), ("dones",), ("timeouts",)
+(`rl.her.HerBuffer.columns`)."""
+
+
+def unpack(columns: Columns, rows) -> dict[str, Any]:
+    """Packed rows (…, width) as the batch dict the steps read (numpy or JAX arrays alike):
+    `obs` and `next_obs` dicts, `actions`, `rewards` and `dones` ((…, 1); the sampler has
+    folded the timeout into the done already)."""
+    out: dict[str, Any] = {"obs": {}, "next_obs": {}}
+    for path, a, b in columns:
+        if path[0] in ("obs", "next_obs"):
+            out[path[0]][path[1]] = rows[..., a:b]
+        elif path[0] != "timeouts":
+            out[path[0]] = rows[..., a:b]
+    return out
+
+
+def pack(batch: dict[str, Any], columns: Columns) -> np.ndarray:
+    """A batch dict (arrays with the same leading axes) as packed rows (`unpack`'s inverse)."""
+    first = batch["actions"]
+    rows = np.zeros((*first.shape[:-1], columns[-1][2]), np.float32)
+    for path, a, b in columns:
+        if path[0] in ("obs", "next_obs"):
+            rows[..., a:b] = batch[path[0]][path[1]]
+        elif path[0] != "timeouts":
+            rows[..., a:b] = batch[path[0]]
+    return rows
 
 
 def pad(batch: Arrays, n: int) -> Arrays:
@@ -212,13 +321,21 @@ def pad(batch: Arrays, n: int) -> Arrays:
     return {k: (pad(v, n) if isinstance(v, dict) else grow(v)) for k, v in batch.items()}
 
 
+OVERLAP = 8
+"""From this many steps on, a call's batches are drawn in two parts, the larger second one
+while XLA computes the first (JAX dispatches asynchronously): the sampling, a sixth of a
+small learner's time, is mostly hidden behind the update, on the other core."""
+
+
 class CompiledUpdate:
     """n gradient steps of a pure `step(conf, state, minibatch, hyper, i) -> (state,
-    metrics)` on a learner's torch state, as one compiled call.
+    metrics)` on a learner's torch state, as one compiled call (or two, `OVERLAP`).
 
-    `state` is `{"params": …, "opt": …, "key": …, **extra}`: the torch state's arrays, a
-    PRNG key (`seed`; kept here, and in a checkpoint by the learner that owns it) and what
-    the algorithm adds (`extra`: arrays that are neither a net nor an optimiser)."""
+    `state` is `{"params": …, "opt": …, "key": …, **extra}` inside the step: the torch
+    state's arrays (one vector between calls, `Layout`), a PRNG key (`seed`; kept here, and
+    in a checkpoint by the learner that owns it) and what the algorithm adds (`extra`:
+    arrays that are neither a net nor an optimiser). `hyper["n0"]`, when given, counts the
+    updates before the call (a chunk's own start is added)."""
 
     def __init__(self, torch_state: TorchState, step: Callable, conf: Any, seed: int,
                  extra: Arrays | None = None) -> None:
@@ -228,19 +345,36 @@ class CompiledUpdate:
         self.key = jax().random.PRNGKey(int(seed) % (2**31))
         self.extra = dict(extra or {})
 
-    def __call__(self, batch: Arrays, n: int, hyper: Arrays | None = None) -> dict[str, float]:
+    def __call__(self, batch: Arrays | Callable[[int], Arrays], n: int,
+                 hyper: Arrays | None = None, columns: Columns | None = None) -> dict[str, float]:
+        """n steps on `batch` (arrays with a leading axis of n; or `{"packed": rows}` laid
+        out by `columns`), or on what `batch(k)` draws for k steps — then in two halves
+        from `OVERLAP` steps on, the second drawn while the first computes."""
         if n <= 0:
             return {}
-        state = dict(self.torch_state.read())
-        state["key"] = self.key
-        state.update(self.extra)
-        hyper = {k: jnp.asarray(v, jnp.float32) for k, v in (hyper or {}).items()}
-        new, metrics = compiled_loop()(self.step, self.conf, state, pad(batch, n),
-                                       jnp.asarray(n, jnp.int32), hyper)
-        self.key = new["key"]
-        self.extra = {k: new[k] for k in self.extra}
-        self.torch_state.write({"params": new["params"], "opt": new["opt"]})
-        return {k: float(v) for k, v in jax().device_get(metrics).items()}
+        hyper = dict(hyper or {})
+        state = {"flat": self.torch_state.read(), "key": self.key, **self.extra}
+        # a short first chunk: its batch is drawn serially, the rest while it computes
+        first = max(2, n // 4)
+        chunks = [n] if not callable(batch) or n < OVERLAP else [first, n - first]
+        done, results = 0, []
+        for k in chunks:
+            rows = batch(k) if callable(batch) else batch
+            h = {**hyper, **({"n0": hyper["n0"] + done} if "n0" in hyper else {})}
+            # Python scalars: jit's C++ fast path takes them (numpy scalars cost ~0.2 ms more)
+            h = {key: float(v) for key, v in h.items()}
+            state, metrics = compiled_loop()(self.step, self.conf, self.torch_state.layout,
+                                             columns, state, pad(rows, k), int(k), h)
+            results.append(metrics)
+            done += k
+        self.key = state["key"]
+        self.extra = {k: state[k] for k in self.extra}
+        self.torch_state.write(state["flat"])
+        out: dict[str, float] = {}
+        for metrics in jax().device_get(results):
+            for k, v in metrics.items():
+                out[k] = float(v) if k.startswith("last_") else out.get(k, 0.0) + float(v)
+        return out
 
     def key_state(self) -> np.ndarray:
         """The PRNG key's raw words (for a checkpoint)."""

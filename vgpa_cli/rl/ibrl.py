@@ -228,7 +228,9 @@ class FineTuneDDPG(PaesDDPG):
         opts = {**super().dpg_options(batch_size), "action_l2": self.action_l2, "q_pi": "mean",
                 "pair": 2, "ibrl": self.il_actor is not None,
                 "anchor": self.anchor if self.start_actor is not None else 0.0,
-                "residual": RESIDUAL_SCALE if isinstance(self.actor.mu, ResidualMu) else 0.0}
+                "residual": RESIDUAL_SCALE if isinstance(self.actor.mu, ResidualMu) else 0.0,
+                # the critic's warm-up: the actor waits (compiled again once it is over)
+                "gated": self.num_timesteps < self.critic_warmup}
         if self.bc and opts.get("demo_rows"):  # the Q-filtered cloning on them too
             opts["bc"] = True
         return opts

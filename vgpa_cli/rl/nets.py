@@ -90,26 +90,13 @@ def forward(spec: Spec, params, x):
 
 def stack_forward(spec: Spec, stacked, x):
     """Every member of a stacked ensemble (params with a leading member axis E) on the same
-    batch x (B, in) or on one batch each (E, B, in): (E, B, out)."""
-    i = 0
-    for layer in spec.layers:
-        kind = layer[0]
-        if kind == "linear":
-            w, b = stacked[i], stacked[i + 1]
-            x = (jnp.einsum("bi,eoi->ebo", x, w) if x.ndim == 2
-                 else jnp.einsum("ebi,eoi->ebo", x, w)) + b[:, None, :]
-            i += 2
-        elif kind == "ln":
-            mean = x.mean(axis=-1, keepdims=True)
-            var = ((x - mean) ** 2).mean(axis=-1, keepdims=True)
-            x = (x - mean) / jnp.sqrt(var + layer[1]) * stacked[i][:, None, :] \
-                + stacked[i + 1][:, None, :]
-            i += 2
-        elif kind == "relu":
-            x = jnp.maximum(x, 0.0)
-        elif kind == "tanh":
-            x = jnp.tanh(x)
-    return x
+    batch x (B, in) or on one batch each (E, B, in): (E, B, out). One product chain per
+    member, stacked after: on this CPU XLA runs separate dots faster than one batched
+    contraction (measured: 5 critics of 64 × 64, forward and backward, 0.59 ms against
+    0.86 ms by einsum and 0.69 ms by vmap; 2 of 256 × 256, 1.24 against 1.39 and 1.50)."""
+    outs = [forward(spec, member(stacked, e), x if x.ndim == 2 else x[e])
+            for e in range(stacked[0].shape[0])]
+    return jnp.stack(outs)
 
 
 def member(stacked, e: int = 0):

@@ -214,13 +214,13 @@ class CompiledStochastic:
             optimizers.append(self.ent_coef_optimizer)
         set_learning_rate(self, optimizers)
         update = self.compiled()
-        batch = self.replay_buffer.sample_steps(gradient_steps, batch_size)
-        batch.pop("relabelled")
+        def batch(k: int) -> dict:
+            return {"packed": self.replay_buffer.sample_steps(k, batch_size)["packed"]}
         hyper = {"lr_actor": self.actor.optimizer.param_groups[0]["lr"],
                  "lr_critic": self.critic.optimizer.param_groups[0]["lr"],
                  "lr_ent": (self.ent_coef_optimizer.param_groups[0]["lr"]
                             if self.ent_coef_optimizer is not None else 0.0)}
-        update(batch, gradient_steps, hyper)
+        update(batch, gradient_steps, hyper, self.replay_buffer.columns)
         self._n_updates += gradient_steps
         self.update_key = update.key_state()
 

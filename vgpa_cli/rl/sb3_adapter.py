@@ -86,6 +86,36 @@ def train_after_episode(model: OffPolicyAlgorithm, env_steps: int, update_ratio:
             model.train(gradient_steps=n, batch_size=batch_size)
 
 
+# ---------------------------------------------------------------------------- a copy that acts
+def acting_state(model: OffPolicyAlgorithm, sent: dict) -> dict:
+    """What a forked copy of `model` needs to act as it acts now (a loop's twin,
+    `evaluation.parallel.Twin`): its policy's weights — only when they changed since the
+    last call for the same `sent` record — its step count (SB3's warm-up), and PAES's
+    schedule where it has one."""
+    versions = tuple(p._version for p in model.policy.parameters())
+    changed = sent.get(id(model)) != versions
+    sent[id(model)] = versions
+    weights = None
+    if changed:  # acting reads the actor (and IBRL's choice the critic), never a target
+        weights = {k: v for k, v in model.policy.state_dict().items()
+                   if not k.startswith(("actor_target.", "critic_target."))}
+    return {"policy": weights,
+            "num_timesteps": model.num_timesteps,
+            "uniform_warmup": getattr(model, "uniform_warmup", None),
+            "schedule": getattr(model, "schedule", None)}
+
+
+def load_acting_state(model: OffPolicyAlgorithm, state: dict) -> None:
+    """`acting_state` of the model this one is a copy of."""
+    if state["policy"] is not None:
+        model.policy.load_state_dict(state["policy"], strict=False)
+    model.num_timesteps = state["num_timesteps"]
+    if state["uniform_warmup"] is not None:
+        model.uniform_warmup = state["uniform_warmup"]
+    if state["schedule"] is not None:
+        model.schedule = state["schedule"]
+
+
 # ---------------------------------------------------------------------------- persistence
 MODEL_FILE, BUFFER_FILE = "low_model.zip", "low_buffer.npz"
 
@@ -162,33 +192,60 @@ def load_actor(cls: type[OffPolicyAlgorithm], path: Path) -> OffPolicyAlgorithm:
     return model
 
 
-_HER_FIELDS = ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length", "failed")
-
-
 def save_her_buffer(buf, path: Path) -> None:
-    """The filled slots of a (failure-aware) `HerReplayBuffer`, with HER's episode bounds."""
-    n = buf.buffer_size if buf.full else buf.pos
-    arrays = {f"obs.{k}": v[:n] for k, v in buf.observations.items()}
-    arrays |= {f"next_obs.{k}": v[:n] for k, v in buf.next_observations.items()}
-    arrays |= {f: getattr(buf, f)[:n] for f in _HER_FIELDS if hasattr(buf, f)}
-    arrays["pos_full"] = np.array([buf.pos, int(buf.full)])
-    arrays["current_ep_start"] = buf._current_ep_start  # noqa: SLF001 - HER's bookkeeping
-    if isinstance(buf, HerBuffer):  # its sampler's generator, for an exact resume
-        arrays["rng_state"] = np.array(json.dumps(buf.rng.bit_generator.state))
-    np.savez(path, **arrays)
+    """A `HerBuffer`'s rows into its part's row files (`vgpa_cli.rowfile`: only what changed
+    since the last save), and into `path` the count, the ring's state and its generator."""
+    from vgpa_cli.rowfile import RowLog, write_rows
+
+    previous = getattr(buf, "row_log", None)
+    arrays = {"packed": buf.packed[:, 0], "ep_start": buf.ep_start[:, 0],
+              "ep_length": buf.ep_length[:, 0]}
+    # the running episode's rows get their lengths when it ends: written again next time
+    settled = int(buf._current_ep_start[0])  # noqa: SLF001 - HER's bookkeeping
+    # a full ring also zeroes the lengths of the old episodes it overwrites, rows beyond its
+    # position: written whole then (a ring of 10^6 transitions wraps rarely)
+    keep = isinstance(previous, RowLog) and not buf.full
+    log = write_rows(Path(path).parent, arrays, previous if keep else None,
+                     pos=int(buf.pos), full=bool(buf.full), written=buf.written,
+                     settled=settled if not buf.full and settled <= buf.pos else None)
+    buf.row_log = log
+    np.savez(path, log=np.array(log.to_json()), columns=np.array(json.dumps(buf.columns)),
+             current_ep_start=buf._current_ep_start,  # noqa: SLF001
+             rng_state=np.array(json.dumps(buf.rng.bit_generator.state)))
+
+
+def _load_whole(buf, d) -> None:
+    for name in d.files:
+        kind, _, key = name.partition(".")
+        if kind in ("obs", "next_obs"):
+            target = buf.observations if kind == "obs" else buf.next_observations
+            target[key][: len(d[name])] = d[name]
+        elif name in ("actions", "rewards", "dones", "timeouts", "ep_start", "ep_length"):
+            getattr(buf, name)[: len(d[name])] = d[name]
+    buf.pos, buf.full = int(d["pos_full"][0]), bool(d["pos_full"][1])
+    buf.written = buf.buffer_size if buf.full else buf.pos
+    buf._current_ep_start[:] = d["current_ep_start"]  # noqa: SLF001
+    if "rng_state" in d.files:
+        buf.rng.bit_generator.state = json.loads(str(d["rng_state"]))
 
 
 def load_her_buffer(buf, path: Path) -> None:
-    """Refill a freshly built buffer of the same capacity from `save_her_buffer`'s file."""
+    """Refill a freshly built buffer of the same capacity from `save_her_buffer`'s files."""
+    from vgpa_cli.rowfile import RowLog, read_rows
+
     with np.load(path) as d:
-        for name in d.files:
-            kind, _, key = name.partition(".")
-            if kind in ("obs", "next_obs"):
-                target = buf.observations if kind == "obs" else buf.next_observations
-                target[key][: len(d[name])] = d[name]
-            elif name in _HER_FIELDS:
-                getattr(buf, name)[: len(d[name])] = d[name]
-        buf.pos, buf.full = int(d["pos_full"][0]), bool(d["pos_full"][1])
+        if "log" not in d.files:  # a whole buffer, saved before issue 36's row files
+            _load_whole(buf, d)
+            return
+        log = RowLog.from_json(str(d["log"]))
+        if json.loads(str(d["columns"])) != json.loads(json.dumps(buf.columns)):
+            raise ValueError(f"{path}: saved with another transition layout")
+        rows = read_rows(Path(path).parent, log)
+        n = log.rows
+        buf.packed[:n, 0] = rows["packed"]
+        buf.ep_start[:n, 0] = rows["ep_start"]
+        buf.ep_length[:n, 0] = rows["ep_length"]
+        buf.pos, buf.full, buf.written = log.pos, log.full, log.written
         buf._current_ep_start[:] = d["current_ep_start"]  # noqa: SLF001
-        if "rng_state" in d.files and isinstance(buf, HerBuffer):
-            buf.rng.bit_generator.state = json.loads(str(d["rng_state"]))
+        buf.rng.bit_generator.state = json.loads(str(d["rng_state"]))
+    buf.row_log = log

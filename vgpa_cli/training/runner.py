@@ -40,16 +40,14 @@ class StoreSink:
 
     def episode(self, state: LoopState, epoch: int, result: EpisodeResult) -> None:
         i = state.episode
-        self.store.add_episodes(self.run_id, [{
+        self.store.add_episode(self.run_id, {
             "epoch": epoch, "episode": i, "scenario_id": result.scenario.id,
             "level": result.scenario.level, "vision_guided": result.vision_guided,
             "success": result.success, "failure_reason": result.failure_reason,
-            "steps": result.steps, "n_options": len(result.options)}])
-        self.store.add_options(self.run_id, [
+            "steps": result.steps, "n_options": len(result.options)}, [
             {"episode": i, "k": k, "option": o["option"], "source": o["source"],
              "steps": o["steps"], "achieved": int(o["achieved"])}
-            for k, o in enumerate(result.options)])
-        self.store.heartbeat(self.run_id, state.epoch, i + 1, state.env_steps)
+            for k, o in enumerate(result.options)], state.epoch, state.env_steps)
 
     def epoch(self, state: LoopState, row: dict[str, Any]) -> None:
         self.store.add_epoch(self.run_id, **row)

@@ -50,7 +50,7 @@ from vgpa_cli.config import WorldConfig
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.envs.options import OptionEnv
 from vgpa_cli.errors import VgpaError
-from vgpa_cli.evaluation.parallel import trial_map
+from vgpa_cli.evaluation.parallel import Twin, in_worker, resolve_workers, trial_map, twin_map
 from vgpa_cli.methods.imitation.bc import LabelSet, actor_fn, bc_fit, pretrain_critic
 from vgpa_cli.methods.imitation.collect import explore as _explore
 from vgpa_cli.methods.imitation.dagger import (
@@ -166,9 +166,12 @@ class Bench:
     def validate(self, policy: PushPolicy, swallow: bool = False) -> dict[str, float]:
         """Greedy pushes on the validation scenes (their protocol trial 0): the share that
         reached the sub-goal in the true world, and with `swallow` the harvest."""
-        recs = list(trial_map(
+        return self.summarise(list(trial_map(
             lambda s: push_trial(self.env, s, validation_seed(s), policy, swallow=swallow),
-            self.val, self.workers))
+            self.val, self.workers)), swallow)
+
+    def summarise(self, recs: list, swallow: bool) -> dict[str, float]:
+        """`validate`'s figures from its trials' records (wherever they ran)."""
         pushes = sum(r.pushes for r in recs)
         out = {"reached": sum(r.reached_true for r in recs) / pushes if pushes else 0.0,
                "pushes": pushes,
@@ -338,10 +341,53 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None,
     if arm in ("bc-ddpg", "dagger-ddpg"):
         _start_from_demonstrations(model, bench, deadline, dagger=arm == "dagger-ddpg")
     success = 0.0
-    updates = getattr(model, "update_ratio", cfg.low.update_ratio)
     if arm in FINE_TUNE:  # exploration as PAES sets it for the start's own success
         success = bench.validate(_greedy(arm, model))["reached"]
         model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}), [success, 0.0])
+    twin = Twin((bench, model)) if resolve_workers(bench.workers) > 1 and not in_worker() \
+        else None  # the second core's env, for the whole arm
+    try:
+        return _rl_rounds(arm, bench, model, twin, deadline, max_trials, max_steps, success)
+    finally:
+        if twin is not None:
+            twin.close()
+
+
+def _explore_job(ctx, scenario: Scenario, seed: int, left: int | None):
+    return _explore(ctx[0], ctx[1], scenario, seed, left)
+
+
+def _acting_job(ctx, state: dict) -> None:
+    sb3.load_acting_state(ctx[1], state)
+
+
+def _greedy_job(ctx, arm: str, scenario: Scenario, swallow: bool):
+    bench, model = ctx
+    return push_trial(bench.env, scenario, validation_seed(scenario), _greedy(arm, model),
+                      swallow=swallow)
+
+
+def _rl_rounds(arm: str, bench: Bench, model, twin: Twin | None, deadline: float,
+               max_trials: int | None, max_steps: int | None, success: float):
+    """`_rl`'s rounds: `COLLECT` exploring trials with one policy (here and in the twin,
+    which is told the model's weights first), then their updates in order; a greedy
+    validation every `Bench.validate_every` trials."""
+    cfg = bench.cfg
+    updates = getattr(model, "update_ratio", cfg.low.update_ratio)
+    sent: dict = {}
+
+    def synced() -> Twin | None:
+        if twin is not None:
+            twin.submit(_acting_job, sb3.acting_state(model, sent))
+            twin.result()
+        return twin
+
+    def validate() -> dict[str, float]:
+        jobs = [(arm, s, bench.swallow_curve) for s in bench.val]
+        return bench.summarise(twin_map(synced(), (bench, model), _greedy_job, jobs),
+                               bench.swallow_curve) if twin is not None else \
+            bench.validate(_greedy(arm, model), swallow=bench.swallow_curve)
+
     while (time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials)
            and (max_steps is None or bench.push_steps < max_steps)):
         n = COLLECT if max_trials is None else min(COLLECT, max_trials - bench.trials)
@@ -350,7 +396,9 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None,
             n = 1  # the budget's end: one trial at a time, cut where the budget ends
         jobs = [(bench.scene(), bench.seed(), left) for _ in range(n)]
         before = bench.trials
-        for trial in trial_map(lambda job: _explore(bench, model, *job), jobs, bench.workers):
+        trials = (twin_map(synced(), (bench, model), _explore_job, jobs) if twin and n > 1
+                  else trial_map(lambda job: _explore(bench, model, *job), jobs, 1))
+        for trial in trials:
             for obs, next_obs, action, reward, over, timeout in trial.steps:
                 sb3.store_transition(model, obs, next_obs, action[None], reward, over,
                                      {"TimeLimit.truncated": timeout})
@@ -362,7 +410,7 @@ def _rl(arm: str, bench: Bench, deadline: float, max_trials: int | None = None,
                 sb3.train_after_episode(model, len(trial.steps), updates, cfg.low.batch_size,
                                         cfg.low.learning_starts)
         if bench.trials // bench.validate_every > before // bench.validate_every:
-            val = bench.validate(_greedy(arm, model), swallow=bench.swallow_curve)
+            val = validate()
             success = ema(success, val["reached"], cfg.run.ema_beta)
             if arm not in STOCHASTIC:
                 model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}),

@@ -1,10 +1,17 @@
-"""Algorithm 1 of the paper (VGPA), top to bottom in `train_vgpa`.
+"""Algorithm 1 of the paper (VGPA), top to bottom in `train_vgpa` and its epoch, `_epoch`.
 
 The numbered comments are the paper's line numbers. One epoch: D of its M2 episodes are
 vision-guided (Eq. 3), each episode runs options until the trial ends (lines 3–22, in
 `episode.run_episode`), DDPG+HER then DIOL update after it (lines 24–25); after the epoch a
 greedy validation, the PAES schedule (Eqs. 5–6) and EMA(sr_h) for next epoch's D (line 27),
 the database rows and a checkpoint.
+
+Episodes are played `EPISODES_AT_ONCE` at a time with the same networks — one in this
+process, one in the loop's twin (a forked copy kept for the run, `evaluation.parallel.Twin`)
+— then stored and learnt from in their order, each as Algorithm 1 does after its episode
+(`episode.play_episode`, `apply_episode`, `optimise`): the env, a millisecond a step, is
+most of a run, and two cores step two envs. Each episode draws only from its own seed, so a
+run is the same with one core or two.
 
 The loop keeps `training.contract`: it reports through `sink` (database rows) and
 `progress` (the display), so it knows neither SQL nor rich. A `KeyboardInterrupt` propagates
@@ -32,8 +39,17 @@ from vgpa_cli.training.contract import (
     Hooks, LoopState, LowLevelStart, Progress, Sink, ema, epoch_row, record_episode,
     record_epoch,
 )
+from vgpa_cli.evaluation.parallel import Twin, in_worker
+from vgpa_cli.machine import cores
 from vgpa_cli.methods.vgpa.curriculum import KINDS
-from vgpa_cli.methods.vgpa.episode import optimise, run_episode, validate
+from vgpa_cli.methods.vgpa.episode import (
+    apply_episode, draw_spec, optimise, play_episodes, validate,
+)
+
+EPISODES_AT_ONCE = 2
+"""Episodes played with the same networks before they are learnt from (in their order): two
+cores, two envs. Fixed, not the number of cores: one core plays them one after the other and
+stores the same."""
 
 
 def epsilon_at(cfg: TrainConfig, epoch: int) -> float:
@@ -62,8 +78,6 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
     """Train VGPA (or an ablation, by the config's switches) for `cfg.epochs` epochs; a
     method whose low level starts otherwise than from scratch brings its `start`."""
     hooks = hooks or Hooks()
-    named = method(cfg.method)  # what the name stands for: vision guidance, PAES
-    guided_by_vision, paes, vg = named.vision_guidance, named.paes, cfg.vision_guidance
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
     set_random_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
@@ -79,22 +93,41 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
         start.attach(agent, run_dir)  # what a checkpoint does not hold (demonstrations)
     if progress:
         progress.start(cfg, state)
+    twin = Twin(agent) if cores() > 1 and not in_worker() else None  # the second core's env
+    try:
+        for epoch in range(state.epoch + 1, cfg.run.epochs + 1):                # line 1
+            _epoch(cfg, agent, state, epoch, rng, run_dir, sink, progress, hooks, twin)
+    finally:
+        if twin is not None:
+            twin.close()
+    return state
 
-    for epoch in range(state.epoch + 1, cfg.run.epochs + 1):                    # line 1
-        t_epoch = time.perf_counter()
-        m2 = cfg.run.episodes_per_epoch
-        d = (vision_guided_episodes(epoch, state.ema_high, m2, alpha_max=vg.alpha_max,
-                                    alpha_min=vg.alpha_min, k=vg.k, tau0=vg.tau0, lam=vg.lam)
-             if guided_by_vision else 0)                                    # Eq. 3
-        guided = pick_guided_episodes(d, m2, rng)
-        eps = epsilon_at(cfg, epoch)
-        tried = {R.PUSH: 0, R.GRASP: 0}
-        reached = {R.PUSH: 0, R.GRASP: 0}
-        harvests, starts = 0, {"scenario": 0, **{kind: 0 for kind in KINDS}}
-        for k in range(m2):                                                 # line 2
-            scene = agent.train_scenes[int(rng.integers(len(agent.train_scenes)))]
-            result = run_episode(agent, scene, k in guided, eps, rng)       # lines 3–22
-            optimise(agent, result)                                         # lines 24–25
+
+def _epoch(cfg: TrainConfig, agent, state: LoopState, epoch: int, rng: np.random.Generator,
+           run_dir: Path, sink: Sink, progress: Progress | None, hooks: Hooks,
+           twin: Twin | None) -> None:
+    """One epoch of Algorithm 1: its M2 episodes (lines 2–25), then line 27."""
+    named = method(cfg.method)
+    guided_by_vision, paes, vg = named.vision_guidance, named.paes, cfg.vision_guidance
+    t_epoch = time.perf_counter()
+    m2 = cfg.run.episodes_per_epoch
+    d = (vision_guided_episodes(epoch, state.ema_high, m2, alpha_max=vg.alpha_max,
+                                alpha_min=vg.alpha_min, k=vg.k, tau0=vg.tau0, lam=vg.lam)
+         if guided_by_vision else 0)                                    # Eq. 3
+    guided = pick_guided_episodes(d, m2, rng)
+    eps = epsilon_at(cfg, epoch)
+    tried = {R.PUSH: 0, R.GRASP: 0}
+    reached = {R.PUSH: 0, R.GRASP: 0}
+    harvests, starts = 0, {"scenario": 0, **{kind: 0 for kind in KINDS}}
+    for first in range(0, m2, EPISODES_AT_ONCE):                        # line 2
+        ks = range(first, min(first + EPISODES_AT_ONCE, m2))
+        specs = [draw_spec(agent, agent.train_scenes[int(rng.integers(
+            len(agent.train_scenes)))], k in guided, rng) for k in ks]
+        records = play_episodes(agent, twin, specs, eps)                # lines 3–22
+        for k, record in zip(ks, records):
+            apply_episode(agent, record, rng)
+            result = record.result
+            optimise(agent, result)                                     # lines 24–25
             for o in result.options:
                 tried[o["option"]] += 1
                 reached[o["option"]] += int(o["achieved"])
@@ -102,29 +135,28 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
             starts[result.start] += 1
             record_episode(state, epoch, k, m2, result, sink, progress, hooks)
 
-        # -- line 27: validation, then the VG and PAES parameters for the next epoch
-        val = validate(agent)
-        state.close_epoch(epoch, val["high_success"], cfg.run.ema_beta,
-                          time.perf_counter() - t_epoch)
-        old = agent.schedule
-        stage_rate = [old.success[j] if v is None else v                    # S: greedy,
-                      for j, v in enumerate(val["stage_success"])]          # vision-guided
-        success = [ema(old.success[j], stage_rate[j], cfg.run.ema_beta) for j in (0, 1)]
-        agent.set_schedule(schedule_for(cfg, success, best=old.best))       # Eqs. 5–6
-        sch = agent.schedule
-        schedule = None if not paes else dict(  # no schedule for the plain Gaussian
-            alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
-            sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
-            gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
-            s_push=sch.success[0], s_grasp=sch.success[1])
-        row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
-            "epsilon": eps, "observer": agent.observer_name, "val_source": agent.val_source, "val_stage_rate": stage_rate,
-            "train_stage_rate": [reached[j] / tried[j] if tried[j] else None for j in (0, 1)],
-            "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
-            "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
-                           for j, m in agent.low.items()},
-            "curriculum_pool": len(agent.curriculum.pool),
-            "curriculum_widen": dict(agent.curriculum.widen), **demo_stats(agent)})
-        save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
-        record_epoch(state, row, sink, progress)
-    return state
+    # -- line 27: validation, then the VG and PAES parameters for the next epoch
+    val = validate(agent, twin)
+    state.close_epoch(epoch, val["high_success"], cfg.run.ema_beta,
+                      time.perf_counter() - t_epoch)
+    old = agent.schedule
+    stage_rate = [old.success[j] if v is None else v                    # S: greedy,
+                  for j, v in enumerate(val["stage_success"])]          # vision-guided
+    success = [ema(old.success[j], stage_rate[j], cfg.run.ema_beta) for j in (0, 1)]
+    agent.set_schedule(schedule_for(cfg, success, best=old.best))       # Eqs. 5–6
+    sch = agent.schedule
+    schedule = None if not paes else dict(  # no schedule for the plain Gaussian
+        alpha_push=sch.alpha[0], alpha_grasp=sch.alpha[1],
+        sigma_push=sch.sigma[0], sigma_grasp=sch.sigma[1],
+        gamma_push=sch.gamma[0], gamma_grasp=sch.gamma[1],
+        s_push=sch.success[0], s_grasp=sch.success[1])
+    row = epoch_row(epoch, val, state, vg_episodes=d, schedule=schedule, extra={
+        "epsilon": eps, "observer": agent.observer_name, "val_source": agent.val_source, "val_stage_rate": stage_rate,
+        "train_stage_rate": [reached[j] / tried[j] if tried[j] else None for j in (0, 1)],
+        "train_success": harvests / m2, "guide": sch.guide, "starts": starts,
+        "paes_modes": {R.OPTION_NAMES[j]: dict(m.mode_counts)
+                       for j, m in agent.low.items()},
+        "curriculum_pool": len(agent.curriculum.pool),
+        "curriculum_widen": dict(agent.curriculum.widen), **demo_stats(agent)})
+    save_checkpoint(run_dir, state, rng, agent.env_rng, agent.save_parts)
+    record_epoch(state, row, sink, progress)

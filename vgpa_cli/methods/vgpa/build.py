@@ -100,6 +100,37 @@ class Agent:
         other, goal = self.low[g], R.desired_goal(g, self.env.base.cfg.task) * GOAL_SCALE
         return lambda obs: other.actor_action(as_stage(obs, goal, OBS_LAYOUT["option"], g))
 
+    # ------------------------------------------------------------------ the twin's copy
+    def acting_state(self) -> dict:
+        """What a forked copy of this agent needs to act as this one acts now (the loop's
+        twin, `evaluation.parallel.Twin`): each low model's (`rl.sb3_adapter.acting_state`:
+        weights only when they changed), the PAES schedule and the `best` snapshots, DIOL's
+        nets."""
+        sent = self.__dict__.setdefault("_sent_versions", {})
+        return {"low": {j: sb3_adapter.acting_state(m, sent) for j, m in self.low.items()},
+                "schedule": self.schedule,
+                "best": {j: None if a is None else a.state_dict()
+                         for j, a in self.best_actors.items()},
+                "high": (self.high.q1.state_dict(), self.high.q2.state_dict())}
+
+    def load_acting_state(self, state: dict) -> None:
+        """`acting_state` of the agent this one is a copy of."""
+        for j, m in self.low.items():
+            sb3_adapter.load_acting_state(m, state["low"][j])
+        for j, best in state["best"].items():
+            if best is None:
+                self.best_actors[j] = None
+            else:
+                if self.best_actors[j] is None:
+                    self.best_actors[j] = copy.deepcopy(self.low[j].actor)
+                self.best_actors[j].load_state_dict(best)
+        self.schedule = state["schedule"]
+        for j, m in self.low.items():
+            m.schedule = self.schedule
+            m.guide_actor = self._guide(j, self.schedule.guide[j])
+        self.high.q1.load_state_dict(state["high"][0])
+        self.high.q2.load_state_dict(state["high"][1])
+
     def save_parts(self, folder: Path) -> None:
         """What a checkpoint holds of VGPA: each option's model with its HER buffer, DIOL
         with its buffer, the `best` snapshots, the curriculum's pool."""

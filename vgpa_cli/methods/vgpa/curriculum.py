@@ -107,10 +107,17 @@ class StartCurriculum:
     def offer(self, env: StrawberryHarvestEnv, source: Scenario,
               rng: np.random.Generator) -> None:
         """Record the world as it is now (a push just reached its sub-goal)."""
+        if self.share > 0:
+            self.offer_snapshot(env.snapshot(), source, rng)
+
+    def offer_snapshot(self, snapshot: TrialSnapshot, source: Scenario,
+                       rng: np.random.Generator) -> None:
+        """Record a world taken where a push reached its sub-goal (`offer`, or an episode
+        played elsewhere: `methods.vgpa.episode.apply_episode`)."""
         if self.share <= 0:
             return
         self.counts["offered"] += 1
-        self._keep(self.pool, _Entry(env.snapshot(), source), rng)
+        self._keep(self.pool, _Entry(snapshot, source), rng)
 
     def offer_progress(self, snapshot: TrialSnapshot, source: Scenario,
                        rng: np.random.Generator) -> None:

@@ -74,6 +74,8 @@ class OptionReplay:
         """The options open at s (where the rule chose among them)."""
         self.pos = 0
         self.full = False
+        self.written = 0
+        self.row_log = None
 
     def __len__(self) -> int:
         return self.size if self.full else self.pos
@@ -91,6 +93,7 @@ class OptionReplay:
         self.next_avail[i] = 1.0 if next_avail is None else next_avail
         self.pos = (i + 1) % self.size
         self.full = self.full or self.pos == 0
+        self.written += 1
 
     def sample_steps(self, n: int, rows: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
         """n batches of `rows` transitions (each field with leading axes (n, rows))."""
@@ -100,16 +103,32 @@ class OptionReplay:
         return out
 
     def save(self, path: Path) -> None:
-        np.savez_compressed(path, pos=self.pos, full=self.full,
-                            **{f: getattr(self, f)[: len(self)] for f in self.FIELDS})
+        """The rows changed since the last save into the part's row files
+        (`vgpa_cli.rowfile`), the count and the ring's state into `path`."""
+        from vgpa_cli.rowfile import write_rows
+
+        self.row_log = write_rows(Path(path).parent, {f: getattr(self, f) for f in self.FIELDS},
+                                  getattr(self, "row_log", None), pos=self.pos,
+                                  full=self.full, written=self.written)
+        np.savez(path, log=np.array(self.row_log.to_json()))
 
     def load(self, path: Path) -> None:
+        from vgpa_cli.rowfile import RowLog, read_rows
+
         with np.load(path) as d:
-            n = len(d["obs"])
-            for f in self.FIELDS:
-                if f in d.files:  # saved before `discount`/`next_avail`/`guided`: one
-                    getattr(self, f)[:n] = d[f]  # step, all open, no demonstrations
-            self.pos, self.full = int(d["pos"]), bool(d["full"])
+            if "log" not in d.files:  # a whole buffer, saved before issue 36's row files
+                n = len(d["obs"])
+                for f in self.FIELDS:
+                    if f in d.files:  # saved before `discount`/`next_avail`/`guided`: one
+                        getattr(self, f)[:n] = d[f]  # step, all open, no demonstrations
+                self.pos, self.full = int(d["pos"]), bool(d["full"])
+                self.written = n
+                return
+            log = RowLog.from_json(str(d["log"]))
+        for f, rows in read_rows(Path(path).parent, log).items():
+            getattr(self, f)[:log.rows] = rows
+        self.pos, self.full, self.written = log.pos, log.full, log.written
+        self.row_log = log
 
 
 def diol_target(reward, done, ended, option, q1_next, q2_next, gamma: float,
