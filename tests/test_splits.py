@@ -213,6 +213,73 @@ def test_a_scene_further_than_that_is_accepted(elsewhere, change):
     refuse_held_out([change(relabelled())], "training")
 
 
+# -- issue 37: the guard, airtight -----------------------------------------------------------
+
+def _translated(s, d):
+    """The whole scene `s` moved by `d` (m): every attach point and the gripper's start."""
+    def move(p):
+        return tuple(v + dv for v, dv in zip(p, d))
+    return dataclasses.replace(
+        s, target=dataclasses.replace(s.target, attach=move(s.target.attach)),
+        obstacles=tuple(dataclasses.replace(o, attach=move(o.attach)) for o in s.obstacles),
+        gripper_start=dataclasses.replace(s.gripper_start,
+                                          position=move(s.gripper_start.position)))
+
+
+def _with_extra(s, offset, diameter: float = 0.022):
+    """`s` with one more obstacle hanging `offset` (m) from its target's attach point."""
+    extra = dataclasses.replace(s.obstacles[0], diameter=diameter, placement="side",
+                                attach=tuple(v + dv for v, dv in zip(s.target.attach, offset)))
+    return dataclasses.replace(s, obstacles=(*s.obstacles, extra))
+
+
+@pytest.mark.parametrize("change", [
+    lambda s: _with_extra(s, (0.42, 0.0, 0.0)),  # the hole of issue 37: 42 cm along the gutter
+    lambda s: _with_extra(s, (0.0, 0.03, 0.0)),  # one more right beside the target
+    lambda s: _with_extra(_with_extra(s, (-0.3, 0.1, 0.0)), (0.25, -0.2, 0.0)),
+    lambda s: _translated(s, (0.0015, 0.0, 0.0)),  # the other hole: the whole scene 1.5 mm aside
+    lambda s: _translated(s, (0.0015, -0.0015, 0.0015)),
+    lambda s: _translated(s, (0.2, 0.05, 0.0)),  # the same cluster 20 cm down the gutter
+    lambda s: _translated(_with_extra(s, (0.42, 0.0, 0.0)), (0.0015, 0.0, 0.0)),  # both
+    lambda s: _moved(_translated(s, (0.0015, 0.0, 0.0)), dx=0.0009),  # and one more 0.9 mm
+], ids=["extra-42cm", "extra-3cm", "two-extra", "moved-1.5mm", "moved-diagonal",
+        "moved-20cm", "extra-and-moved", "moved-and-nudged"])
+def test_a_test_scene_moved_or_with_more_obstacles_is_refused(elsewhere, change):
+    s = change(relabelled())
+    assert scene_hash(s) != scene_hash(relabelled())
+    with pytest.raises(VgpaError, match="within 1 mm / 1° of held-out scene test-dense-004"):
+        refuse_held_out([s], "training")
+
+
+@pytest.mark.parametrize("change", [
+    lambda s: _moved(_translated(s, (0.0015, 0.0, 0.0)), dx=-0.0025),  # one fruit moved apart
+    lambda s: _translated(dataclasses.replace(s, obstacles=s.obstacles[:-1]), (0.0015, 0, 0)),
+    lambda s: _with_extra(dataclasses.replace(s, obstacles=s.obstacles[1:]), (0.42, 0, 0)),
+    lambda s: dataclasses.replace(_translated(s, (0.01, 0.0, 0.0)), target=s.target),
+    lambda s: _translated(dataclasses.replace(s, gripper_start=dataclasses.replace(
+        s.gripper_start, position=(s.gripper_start.position[0] + 0.003,
+                                   *s.gripper_start.position[1:]))), (0.0015, 0.0, 0.0)),
+], ids=["moved-one-fruit-2.5mm-apart", "moved-one-fewer", "one-swapped-for-a-far-one",
+        "target-left-behind-1cm", "start-3mm-off"])
+def test_a_scene_that_is_not_one_translation_of_a_test_scene_is_accepted(elsewhere, change):
+    """The rule moves the scene as a whole: each fruit may not take its own shift, and every
+    held-out obstacle must be there."""
+    refuse_held_out([change(relabelled())], "training")
+
+
+def test_no_train_or_val_scene_of_the_suites_or_the_ladder_is_near_a_test_scene(elsewhere):
+    from vgpa_cli.suites import near_held_out
+
+    scenes = [s for split in ("train", "val") for s in load_suite(ROOT / split)]
+    scenes += [s for rung in sorted(p for p in (ROOT / "ladder").iterdir() if p.is_dir())
+               for split in ("train", "val") if (rung / split).is_dir()
+               for s in load_suite(rung / split)]
+    assert len(scenes) > 250
+    assert near_held_out(scenes) == [None] * len(scenes)
+    test = load_suite(ROOT / "test")  # and the rule does see each test scene itself
+    assert near_held_out(test) == [s.id for s in test]
+
+
 def test_train_and_val_are_accepted_from_another_folder(elsewhere):
     train, val = load_suite(ROOT / "train"), load_suite(ROOT / "val")
     assert len(val) == 150

@@ -28,10 +28,12 @@ suite". The refusal goes by content, not by the file's label, and travels with t
   working folder and whatever manifests lie about. The manifest
   beside a suite that is read, `scenarios/manifest.json` under the working folder and
   those named by `VGPA_HELD_OUT` add their own held-out hashes.
-- A scene that is nearly a packaged held-out scene is refused too (`near_held_out`): within
-  `NEAR_M` (1 mm) in every position and size and `NEAR_DEG` (1°) in every angle, obstacles
-  matched as a set. A scene moved by a micrometre has another hash but is the same scene
-  to a learner.
+- A scene that is nearly a packaged held-out scene is refused too (`near_held_out`): after
+  the best rigid translation, its target, its gripper's start and each of the held-out
+  scene's obstacles within `NEAR_M` (1 mm) in every position and size and `NEAR_DEG` (1°) in
+  every angle, obstacles matched as a set, whatever extra obstacles it adds. A scene moved
+  by a micrometre, or as a whole by a few millimetres, or given one more fruit far away, has
+  another hash but is the same scene to a learner.
 """
 
 from __future__ import annotations
@@ -76,9 +78,9 @@ WRITTEN_BY = {
                           "--package-held-out",
 }
 NEAR_M = 0.001
-"""Two scenes are near (`near_held_out`) if every position and size differs by at most this
-(m): each coordinate of each attach point and of the gripper's start, each peduncle length,
-each diameter."""
+"""A scene is near a held-out one (`near_duplicates`) if, after the best rigid translation,
+every position and size differs by at most this (m): each coordinate of each attach point
+and of the gripper's start, each peduncle length, each diameter."""
 NEAR_DEG = 1.0
 """… and every angle (the gripper start's roll and pitch) by at most this (degrees)."""
 _SLACK = 1e-9
@@ -312,12 +314,18 @@ def _physical(sid: str, doc: dict) -> Scenario:
 
 def near_duplicates(scenarios: Sequence[Scenario], of: Sequence[Scenario] | _Shapes
                     ) -> list[str | None]:
-    """Per scenario, the id of a scene of `of` it is near, or None. Near: the same number of
-    obstacles; each coordinate of the target's attach point, its peduncle length and its
-    diameter, and each coordinate of the gripper's start, within `NEAR_M` (the max-norm,
-    quantity by quantity); the start's roll and pitch within `NEAR_DEG` (wrapped); and
-    the obstacles matched one to one, in any order, each pair within `NEAR_M` as the
-    target is. Masses and colours do not count (`_fruit`)."""
+    """Per scenario, the id of a scene of `of` it is near, or None.
+
+    Near: after the best rigid translation of the whole scene, its target, its gripper's
+    start and each of the held-out scene's obstacles match within `NEAR_M` and `NEAR_DEG`,
+    whatever extra obstacles it adds. Quantity by quantity (the max-norm): each coordinate of
+    an attach point and of the gripper's start within `NEAR_M` once translated; each peduncle
+    length and diameter within `NEAR_M` (a translation does not change them); the start's
+    roll and pitch within `NEAR_DEG` (wrapped). The held-out obstacles are matched one to
+    one to obstacles of the scene, in any order, all under the same translation; the
+    scene's other obstacles do not count: a held-out cluster with a fruit added far away, or
+    moved as a whole by a few millimetres, is still the held-out cluster to a learner.
+    Masses, colours and mounts do not count (`_fruit`)."""
     held = of if isinstance(of, _Shapes) else _Shapes.of(list(of))
     out: list[str | None] = [None] * len(scenarios)
     if not scenarios or not held.ids:
@@ -326,31 +334,48 @@ def near_duplicates(scenarios: Sequence[Scenario], of: Sequence[Scenario] | _Sha
     tol, rad = NEAR_M + _SLACK, math.radians(NEAR_DEG) + _SLACK
     d_ang = cand.angles[:, None, :] - held.angles[None, :, :]
     d_ang = np.abs((d_ang + math.pi) % (2 * math.pi) - math.pi)
-    close = ((np.abs(cand.head[:, None, :] - held.head[None, :, :]).max(axis=2) <= tol)
+    # the translations that carry the target (attach, cols 0-2) and the gripper's start
+    # (cols 5-7) onto the held-out scene's: one box each; near only where they overlap
+    shift_target = held.head[None, :, 0:3] - cand.head[:, None, 0:3]
+    shift_start = held.head[None, :, 5:8] - cand.head[:, None, 5:8]
+    lo = np.maximum(shift_target, shift_start) - tol
+    hi = np.minimum(shift_target, shift_start) + tol
+    close = ((lo <= hi).all(axis=2)
+             & (np.abs(cand.head[:, None, 3:5] - held.head[None, :, 3:5]).max(axis=2) <= tol)
              & (d_ang.max(axis=2) <= rad)
-             & (cand.n_obstacles[:, None] == held.n_obstacles[None, :]))
+             & (cand.n_obstacles[:, None] >= held.n_obstacles[None, :]))
     for i, h in zip(*np.nonzero(close)):  # few pairs get this far
-        if out[i] is None and _matched(cand.obstacles[i], held.obstacles[h], tol):
+        if out[i] is None and _matched(cand.obstacles[i], held.obstacles[h], lo[i, h],
+                                       hi[i, h], tol):
             out[i] = held.ids[h]
     return out
 
 
-def _matched(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
-    """Whether the fruit rows `a` and `b` pair up one to one, each pair within `tol`
-    (a perfect matching of the bipartite 'within' graph, by augmenting paths)."""
-    near = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2) <= tol
-    partner = [-1] * len(b)
+def _matched(scene: np.ndarray, held: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+             tol: float) -> bool:
+    """Whether every held-out obstacle (rows of `held`) pairs with its own obstacle of
+    `scene`, all under one translation in the box [`lo`, `hi`] (what the target and the
+    start already allow), each pair within `tol` (a depth-first search over the pairings,
+    the box narrowing with each pair; the rows of `scene` left over are extra obstacles)."""
+    same_size = np.abs(scene[None, :, 3:5] - held[:, None, 3:5]).max(axis=2) <= tol
+    shift = held[:, None, 0:3] - scene[None, :, 0:3]  # (held, scene, 3)
+    used = [False] * len(scene)
 
-    def augment(i: int, seen: set[int]) -> bool:
-        for j in np.nonzero(near[i])[0]:
-            if j not in seen:
-                seen.add(j)
-                if partner[j] < 0 or augment(partner[j], seen):
-                    partner[j] = i
+    def pair(j: int, lo: np.ndarray, hi: np.ndarray) -> bool:
+        if j == len(held):
+            return True
+        for i in np.nonzero(same_size[j])[0]:
+            if used[i]:
+                continue
+            lo_i, hi_i = np.maximum(lo, shift[j, i] - tol), np.minimum(hi, shift[j, i] + tol)
+            if (lo_i <= hi_i).all():
+                used[i] = True
+                if pair(j + 1, lo_i, hi_i):
                     return True
+                used[i] = False
         return False
 
-    return all(augment(i, set()) for i in range(len(a)))
+    return pair(0, lo, hi)
 
 
 def near_held_out(scenarios: Sequence[Scenario]) -> list[str | None]:
