@@ -8,7 +8,10 @@ trials and at the end: sub-goal reached, with `--curve-harvest` the harvest too)
 evaluated on the rung's whole val split × `--trials` with the tuned scripted swallow after
 its pushes (the push bench's trial, `vgpa_cli.evaluation.push_bench`): the share of pushes
 reaching the chained sub-goal and the harvest. Every evaluation is a record in `--db` (purpose
-"ladder: LEARNER on RUNG"). The held-out splits are not read.
+"ladder: LEARNER on RUNG": a measurement, not a choice). The held-out splits are not read:
+the learners are judged on each rung's val split, so a `--ladder` whose val or train split
+holds a held-out scene (by content, whatever its label) is refused with one line and exit
+code 2 before anything trains.
 
 Learners: `ddpg` (the paper's DDPG + HER + PAES), `ddpg-nopaes` (a fixed Gaussian),
 `tqc` (sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings; needs sb3-contrib),
@@ -37,6 +40,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -44,6 +48,7 @@ import numpy as np
 
 import vgpa_cli  # noqa: F401
 from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.envs.observers import make_observer
 from vgpa_cli.evaluation.push_bench import (
@@ -55,6 +60,7 @@ from vgpa_cli.methods.imitation.ladder import LEARNERS, train_on_rung
 from vgpa_cli.methods.imitation.push_arms import Bench
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.ladder import RUNGS
+from vgpa_cli.suites import refuse_held_out
 from vgpa_cli.training.config import resolve_world
 from vgpa_cli.training.methods import method_config
 
@@ -250,7 +256,24 @@ def curve_png(rung: str, rs: list[dict]) -> Path:
     return RECORD / f"curve-{rung}.png"
 
 
+def check_rungs(ladder: Path, rungs: list[str]) -> None:
+    """Each rung's train and val splits hold no held-out scene (`refuse_held_out`): the
+    ladder's learners are judged, and compared, on val."""
+    for rung in rungs:
+        for split in ("train", "val"):
+            refuse_held_out(load_suite(ladder / rung / split),
+                            f"the ladder ({ladder / rung / split})")
+
+
 def main() -> None:
+    try:
+        _main()
+    except VgpaError as e:  # a user's error: one line, exit 2, as the CLI does
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--learners", default=",".join(LEARNERS))
     ap.add_argument("--rungs", default=",".join(RUNGS))
@@ -281,6 +304,7 @@ def main() -> None:
     for x in rungs:
         if x not in RUNGS:
             ap.error(f"unknown rung {x} ({', '.join(RUNGS)})")
+    check_rungs(Path(args.ladder), rungs)  # before anything trains
     for rung in rungs:  # the references once (they do not train: no seed)
         for ref in (x for x in learners if x in REFERENCE):
             run_reference(ref, rung, args)

@@ -16,8 +16,11 @@ Every evaluation is a record: the val trials of each (arm, seed) go to the datab
 default `sqlite:///runs/push_bench.db`) as an evaluation with its purpose, so an arm is
 compared with its start trial by trial (`--table`: per seed and pooled over seeds, the
 paired difference with its interval and McNemar's test; `vgpa compare eval:A eval:B`). The
-held-out suite is not read while choosing: `--report NAME` evaluates a chosen arm's saved
-actor on `scenarios/test` afterwards, for the reported row only, and prints nothing of val.
+held-out suite is not read while choosing: a `--suite` holding a held-out scene (by content,
+whatever its label) is refused with one line and exit code 2 before anything trains, and so
+is any choosing evaluation (`suites.refuse_choice_on_held_out`); `--report NAME` evaluates a
+chosen arm's saved actor on `scenarios/test` afterwards, for the reported row only, and
+prints nothing of val.
 
 Reference rows need no training: `expert` (the reactive tuned push the imitation arms learn
 from), `teacher` (the privileged teacher: per trial, the push family's first member that
@@ -40,6 +43,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -49,6 +53,7 @@ import torch as th
 import vgpa_cli  # noqa: F401
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.envs.observers import make_observer
 from vgpa_cli.evaluation.compare import compare_trials
@@ -60,6 +65,7 @@ from vgpa_cli.methods.imitation.push_arms import (
 )
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
+from vgpa_cli.suites import refuse_choice_on_held_out, refuse_held_out
 from vgpa_cli.teachers.bench_trial import actor_policy
 from vgpa_cli.teachers.experts import PushExpert
 from vgpa_cli.teachers.privileged import PrivilegedTeacher
@@ -77,11 +83,13 @@ def _acting(ex):
 
 
 def evaluate(policy, world: WorldConfig, args, name: str, per_trial=None,
-             suite: str | None = None, purpose: str | None = None) -> dict:
+             suite: str | None = None, *, purpose: str | None) -> dict:
     """`policy` None (and no `per_trial`): no push at all (the swallow from the start). The
-    trials are stored as one evaluation (`push-bench:NAME`)."""
+    trials are stored as one evaluation (`push-bench:NAME`) with its `purpose`, which every
+    caller gives: `choose push arm: NAME` (refused on held-out scenes) or None (a report)."""
     suite = suite or args.suite
     scenes = load_suite(suite)
+    refuse_choice_on_held_out(scenes, purpose)
     env = StrawberryHarvestEnv(scenarios=scenes, world_config=world,
                                observer=make_observer(args.perception))
     t0 = time.perf_counter()
@@ -188,7 +196,8 @@ def report(name: str, args) -> None:
     cfg = bench_config(result.get("method", args.method), result["seed"], result["config"])
     bench = Bench.make(cfg, world, log=lambda *_: None)
     bench.start = {"actor": th.load(OUT / f"{name}.pt", weights_only=False)["actor"]}
-    out = evaluate(start_policy(bench), world, args, name, suite=args.report_suite)
+    out = evaluate(start_policy(bench), world, args, name, suite=args.report_suite,
+                   purpose=None)
     bench.env.close()
     result.setdefault("reports", {})[args.report_suite] = out
     saved.write_text(json.dumps(result, indent=1) + "\n")
@@ -299,7 +308,20 @@ def _concat(frames):
     return pd.concat(frames, ignore_index=True)
 
 
+def check_choosing_suite(suite: str) -> None:
+    """The split arms are chosen on must hold no held-out scene (`refuse_held_out`)."""
+    refuse_held_out(load_suite(suite), f"choosing a push arm (--suite {suite})")
+
+
 def main() -> None:
+    try:
+        _main()
+    except VgpaError as e:  # a user's error: one line, exit 2, as the CLI does
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arm", choices=(*ARMS, *REFERENCE))
     ap.add_argument("--push-goal", default="chain", choices=("band", "chain"))
@@ -338,6 +360,7 @@ def main() -> None:
         return
     if not args.arm:
         ap.error("--arm is required (or --table, --report)")
+    check_choosing_suite(args.suite)  # before anything trains
     if not args.minutes and args.arm not in (*PIPELINE_BUDGET, *REFERENCE):
         ap.error(f"--arm {args.arm} needs --minutes (no trial budget)")
     for seed in (int(s) for s in args.seeds.split(",")):

@@ -14,9 +14,11 @@ trials of two different sets of scenes.
   not make it a new suite.
 
 Every scenario names its split (`suite`: `train`, `val` or `test`). What learns or chooses
-— training, DAgger's labels, behaviour cloning's data, a tuning's or a bench's choices —
-refuses the held-out split (`refuse_held_out`): DESIGN §3, "training never sees the test
-suite". The refusal goes by content, not by the file's label, and travels with the package:
+— training, DAgger's labels, behaviour cloning's data, a tuning's or a bench's choices, `vgpa
+ship`'s seed, every evaluation whose purpose is a choice (`is_choice`: a purpose that starts
+with `choose`) — refuses the held-out split (`refuse_held_out`, `refuse_choice_on_held_out`):
+DESIGN §3, "training never sees the test suite". The refusal goes by content, not by
+the file's label, and travels with the package:
 
 - `scene_hash` is a scene's physical content (its fruit and the gripper's start; not its id,
   label, level, seed or certificate). The package's own data, `vgpa_cli/data/held_out.json`
@@ -422,6 +424,34 @@ def refuse_held_out(scenarios: Iterable[Scenario], what: str) -> None:
         raise VgpaError(f"{len(held)} of {len(scenarios)} scenarios belong to the held-out "
                         f"'{HELD_OUT}' split (e.g. {s.id}, {how}): {what} never sees the "
                         "test split")
+
+
+CHOOSING = "choose"
+"""How the purpose of an evaluation made to choose begins (`is_choice`): `choose seed:
+METHOD` (`vgpa ship`), `choose push arm: NAME` (the push bench), any `--purpose "choose …"`.
+Any other purpose (`report: …`, `ladder: …`), or none, is an evaluation that reports."""
+
+
+def is_choice(purpose: str | None) -> bool:
+    """Whether an evaluation of this `purpose` is made to choose (`CHOOSING`)."""
+    return bool(purpose) and purpose.strip().lower().startswith(CHOOSING)
+
+
+def refuse_choice_on_held_out(scenarios: Iterable[Scenario], purpose: str | None) -> None:
+    """One-line `VgpaError` if an evaluation made to choose (`is_choice`) would read a
+    held-out scene (`refuse_held_out`); an evaluation that reports may."""
+    if is_choice(purpose):
+        refuse_held_out(scenarios, f"an evaluation made to choose ('{purpose.strip()}')")
+
+
+def refuse_choice_on_held_out_split(split: str | None, purpose: str | None,
+                                    what: str) -> None:
+    """The same for a recorded evaluation known only by its split label (`suite_split`,
+    several joined by `+`): `what` names it."""
+    if is_choice(purpose) and HELD_OUT in (split or "").split("+"):
+        raise VgpaError(f"{what} is on the held-out '{HELD_OUT}' split: an evaluation made to "
+                        f"choose ('{purpose.strip()}') never reads the test split — choose "
+                        f"on scenarios/{VALIDATION}")
 
 
 def _held_out_id(digest: str, packaged: HeldOutScenes, manifests: frozenset[Path]) -> str:

@@ -81,7 +81,9 @@ WorkersOption = Annotated[int, typer.Option(
     "any number.")]
 PurposeOption = Annotated[str | None, typer.Option(
     "--purpose", help="What this evaluation is made to choose (a seed, an arm, a setting), "
-    "stored with it: a choice is a record. Leave it out for an evaluation that reports.")]
+    "stored with it: a choice is a record. A choosing purpose starts with 'choose' (e.g. "
+    "'choose seed: vgpa-ibrl') and refuses a held-out suite. Leave it out, or start it "
+    "otherwise ('report: …'), for an evaluation that reports.")]
 
 
 def print_settings(rows: list[tuple[str, Any, str]], title: str) -> None:

@@ -125,7 +125,8 @@ def compare_command(
         "--no-evaluate that is an error.")] = True,
     purpose: Annotated[str | None, typer.Option(
         "--purpose", help="What the comparison is made to decide: stored with every "
-        "evaluation it runs (a choice is a record), shown, and kept in --json.")] = None,
+        "evaluation it runs (a choice is a record), shown, and kept in --json. A choosing "
+        "purpose ('choose …') refuses the held-out split, evaluated or recorded.")] = None,
     workers: WorkersOption = 0,
     json_out: Annotated[Path | None, typer.Option(
         "--json", help="Also write the comparison to this JSON file.")] = None,
@@ -157,6 +158,7 @@ def compare_command(
     from vgpa_cli.evaluation.compare import compare_trials, verdict_line
     from vgpa_cli.evaluation.shifts import resolve_shift
     from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import refuse_choice_on_held_out, refuse_choice_on_held_out_split
 
     pa, pb = parse_policy(a), parse_policy(b)
     check_perception(perception, detector)
@@ -167,10 +169,16 @@ def compare_command(
         fail("--suite DIR is needed to evaluate a policy (only eval:ID against eval:ID "
              "goes without)")
     scenarios = load_suite(suite) if suite is not None else None
+    if scenarios is not None:
+        refuse_choice_on_held_out(scenarios, purpose)
     store = Store(db, create=not (pa.kind == pb.kind == "eval"))  # only reads then
     policies = (pa, pb)
     how = (scenarios, suite, trials, perception, detector, spec)
     found = [find(store, p, *how, evaluate) for p in policies]
+    for p, f in zip(policies, found):  # a recorded side: its split is what is known of it
+        if f is not None:
+            ev = store.get_evaluation(f)
+            refuse_choice_on_held_out_split(ev.suite_split, purpose, f"{p.spec} ({ev.method})")
     for p, f, other in zip(policies, found, found[::-1]):
         if p.kind == "eval" and other is None:
             check_like(store.get_evaluation(f), p, trials, perception, spec)

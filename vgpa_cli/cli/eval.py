@@ -130,6 +130,7 @@ def eval_command(
     from vgpa_cli.evaluation.shifts import resolve_shift
     from vgpa_cli.reports.table1 import level_summary
     from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import refuse_choice_on_held_out
 
     check_choices(baseline, run, perception, detector, pretrained)
     check_calibrate(calibrate, perception)
@@ -143,6 +144,7 @@ def eval_command(
                       "on rendered frames: under --perception state no policy sees it",
                       markup=False, highlight=False)
     scenarios = load_suite(suite)
+    refuse_choice_on_held_out(scenarios, purpose)  # before any world is built
     store = Store(db)
     controller, name, run_world = make_controller(store, baseline, run, world, pretrained)
     run_world = run_world.with_calibration(calibrate)

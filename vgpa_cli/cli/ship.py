@@ -21,7 +21,8 @@ def ship_command(
     method: Annotated[str, typer.Option("--method", help="The trained method whose seeds "
                                         "compete (every FINISHED run of it in --db).")],
     suite: Annotated[Path, typer.Option("--suite", help="The validation split the choice is "
-                                        "made on.")] = Path("scenarios/val"),
+                                        "made on (a held-out scene is refused).")]
+    = Path("scenarios/val"),
     test_suite: Annotated[Path, typer.Option("--test-suite", help="The held-out suite of the "
                                              "shipped policy's test row (read after the "
                                              "choice).")] = Path("scenarios/test"),
@@ -40,7 +41,9 @@ def ship_command(
     state perception, 3 trials per scene, unshifted), ties broken by dense, then by the lower
     seed (`vgpa_cli/export/choice.py`). Every run without its choosing evaluation on val is
     evaluated first, and that evaluation is stored with its purpose (`choose seed: METHOD`),
-    so the choice is in the record and can be re-derived from it. Only then is the held-out
+    so the choice is in the record and can be re-derived from it; a --suite holding a
+    held-out scene (by content, whatever its label) is refused before anything runs. Only
+    then is the held-out
     suite read: the chosen run's test row (its camera evaluation × 3) is evaluated if it has
     none, and the run is shipped as `vgpa export --run ID --ship` does — nothing of the test
     suite is printed beside the choice.
@@ -54,7 +57,7 @@ def ship_command(
     from vgpa_cli.export.choice import RULE, candidates, choose_seed, purpose
     from vgpa_cli.export.ship import ship_run
     from vgpa_cli.scenarios.io import load_suite
-    from vgpa_cli.suites import suite_hash
+    from vgpa_cli.suites import refuse_held_out, suite_hash
     from vgpa_cli.training.methods import TRAINED, controller_for_run, method as lookup
     from vgpa_cli.training.runner import run_world
 
@@ -63,8 +66,9 @@ def ship_command(
     if not dry_run:
         check_in_dir(test_suite, "--test-suite")
         check_out_dir(out, "--out")
-    store = Store(db)
     scenes = load_suite(suite)
+    refuse_held_out(scenes, f"choosing the seed that ships ({purpose(method)})")
+    store = Store(db)
     digest = suite_hash(scenes)
     runs = [r for r in store.list_runs() if r.method == method and r.status == "FINISHED"]
     if not runs:

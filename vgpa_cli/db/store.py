@@ -31,6 +31,7 @@ from vgpa_cli.db.records import (
     EvaluationRecord, RunRecord, _json, _parse, _run_record, code_version, regime_label,
 )
 from vgpa_cli.errors import NotFoundError, VgpaError
+from vgpa_cli.suites import refuse_choice_on_held_out_split
 
 EPOCH_COLUMNS = [c.name for c in Epoch.__table__.columns if c.name not in ("id",)]
 TRIAL_COLUMNS = [c.name for c in Trial.__table__.columns if c.name not in ("id",)]
@@ -195,9 +196,12 @@ class Store:
         """One evaluation (unfinished until `finish_evaluation`). What Table I keys its rows
         by: `suite_hash` (the suite's content), perception, detector and `weights` (their
         content hash), `shift` ('' for none), the world it ran in and the camera's
-        `calibrate`; `purpose`, what it was made to choose (None: a report)."""
+        `calibrate`; `purpose`, what it was made to choose (None: a report). An evaluation
+        made to choose is refused on a suite labelled held-out (the record's last gate;
+        content is checked before any trial runs: `suites.refuse_choice_on_held_out`)."""
         if perception not in ("state", "camera"):
             raise VgpaError(f"unknown perception '{perception}' (state or camera)")
+        refuse_choice_on_held_out_split(suite_split, purpose, f"{method} on {suite}")
         with self._sessions.begin() as s:
             if run_id is not None:
                 self._run(s, run_id)

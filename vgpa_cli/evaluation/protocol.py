@@ -35,7 +35,7 @@ from vgpa_cli.evaluation.parallel import trial_map
 from vgpa_cli.evaluation.shifts import ShiftSpec, resolve_shift, shift_digest
 from vgpa_cli.scenarios.model import Scenario
 from vgpa_cli.sim.shift import Shift
-from vgpa_cli.suites import suite_hash, suite_split
+from vgpa_cli.suites import refuse_choice_on_held_out, suite_hash, suite_split
 
 
 class Controller(Protocol):
@@ -157,13 +157,17 @@ def evaluate(controller: Controller, scenarios: Sequence[Scenario], trials: int,
     return the evaluation id. With `workers` > 1 the trials run in that many forked workers
     (`evaluation.parallel`; 0: one per core) with the same outcomes, written in order as they
     come; `on_trial` then sees each result, not the controller's state after it. `purpose`
-    says what the evaluation was made to choose, when it was (a seed, an arm, a setting). `env` defaults to a harvest env on `scenarios` in `world` with
+    says what the evaluation was made to choose, when it was (a seed, an arm, a setting:
+    `suites.is_choice`), and such an evaluation refuses a held-out scene before anything
+    runs (`suites.refuse_choice_on_held_out`). `env` defaults to a harvest env on
+    `scenarios` in `world` with
     the observer of `perception` (and `detector`, `weights` for the camera) and the domain
     `shift` (a built-in name, a TOML file, a `Shift`; None or '' for none); a given `env`
     must draw from that same shift. The evaluation records the world of the env it ran in
     and the shift's name and resolved distribution."""
     from vgpa_cli.evaluation.perception import make_env, weights_hash
 
+    refuse_choice_on_held_out(scenarios, purpose)
     spec = resolve_shift(shift)
     own = env is None
     env = env or make_env(scenarios, perception, detector, weights, world, spec.shift)

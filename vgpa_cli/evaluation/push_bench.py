@@ -62,12 +62,15 @@ def summarise(records: Sequence[PushTrial]) -> dict[str, dict[str, float]]:
 
 def store_push_evaluation(store, records: Sequence[PushTrial], scenarios: Sequence[Scenario],
                           trials: int, method: str, *, suite: str, perception: str,
-                          world: dict[str, Any] | None, purpose: str | None = None) -> int:
+                          world: dict[str, Any] | None, purpose: str | None) -> int:
     """`evaluate_push`'s trials (in its order: scene × trial) as one finished evaluation of
     the database — success is the harvest — so a bench arm is compared with its start trial
-    by trial (`vgpa compare eval:A eval:B`) and a choice made on it is a record."""
-    from vgpa_cli.suites import suite_hash, suite_split
+    by trial (`vgpa compare eval:A eval:B`) and a choice made on it is a record. `purpose`
+    has no default: a bench evaluation says whether it chooses (`suites.is_choice`; a
+    choosing one on held-out scenes is refused) or reports (None, or another purpose)."""
+    from vgpa_cli.suites import refuse_choice_on_held_out, suite_hash, suite_split
 
+    refuse_choice_on_held_out(scenarios, purpose)
     jobs = [(s, k) for s in scenarios for k in range(trials)]
     if len(jobs) != len(records):
         raise ValueError("records and scene × trial jobs differ in number")
