@@ -160,6 +160,56 @@ def test_seed_scores_are_per_seed_success_rates_by_level():
         seed_scores([s0, table({"slight": [[1]]})])
 
 
+def seeds(rates: list[list[float]], n: int = 4, **columns) -> list[pd.DataFrame]:
+    """One hand-made evaluation per seed: per level (slight, moderate, dense) `n` scenes of one
+    trial, the first `rate·n` harvested."""
+    levels = ("slight", "moderate", "dense")
+    return [table({lv: [[int(k < round(r * n))] for k in range(n)] for lv, r in zip(levels, row)},
+                  **{**PROTOCOL, **columns}) for row in rates]
+
+
+A_RATES = [[1, 1, 0.75], [1, 0.75, 0.75], [1, 1, 1]]
+B_RATES = [[0.75, 0.5, 0.5], [0.5, 0.5, 0.25], [0.75, 0.75, 0.5]]
+
+
+def test_compare_seeds_of_hand_made_tables():
+    from vgpa_cli.evaluation.compare import compare_seeds
+
+    c = compare_seeds(seeds(A_RATES), seeds(B_RATES), ("A", "B"), reps=300)
+    # IQM: the middle of 9 scores (2 trimmed each end); A's .75 1 1 1 1, B's .5 .5 .5 .5 .75
+    assert c.iqm_a.value == pytest.approx(0.95) and c.iqm_b.value == pytest.approx(0.55)
+    # P(A > B): slight 9/9, moderate (6 + 2.5)/9, dense 9/9, averaged over the 3 levels
+    assert c.improvement.value == pytest.approx((1 + 8.5 / 9 + 1) / 3)
+    assert c.tasks == ("slight", "moderate", "dense") and c.runs == (3, 3)
+    assert c.iqm_a == iqm(np.array(A_RATES), reps=300)  # rliable's draws, nothing else
+    assert c.improvement == probability_of_improvement(np.array(A_RATES), np.array(B_RATES),
+                                                       reps=300)
+    assert c.iqm_b.low < c.iqm_b.value < c.iqm_b.high < c.iqm_a.low
+    back = compare_seeds(seeds(B_RATES), seeds(A_RATES), reps=300).improvement.value
+    assert back == pytest.approx(1 - c.improvement.value)
+    with pytest.raises(VgpaError, match="different suites"):
+        compare_seeds(seeds(A_RATES), seeds(B_RATES, suite_hash="cd" * 32), reps=10)
+    with pytest.raises(VgpaError, match="same levels"):
+        compare_seeds(seeds(A_RATES), [table({"slight": [[1]]}, **PROTOCOL)], reps=10)
+
+
+def test_pooled_pairs_pair_the_i_th_of_a_with_the_i_th_of_b():
+    from vgpa_cli.evaluation.compare import pooled_pairs
+
+    a, b = seeds(A_RATES), seeds(B_RATES)
+    pa, pb = pooled_pairs(a, b)
+    c = compare_trials(pa, pb)
+    assert c.overall.trials == 36 and c.overall.scenes == 36  # 3 pairs × 12 scenes
+    assert c.overall.success_a == pytest.approx(np.mean(A_RATES))
+    assert c.overall.difference == pytest.approx(np.mean(A_RATES) - np.mean(B_RATES))
+    # pair i's discordant trials are pair i's own: the same as comparing it alone
+    alone = [compare_trials(x, y).overall for x, y in zip(a, b)]
+    assert c.overall.a_wins == sum(r.a_wins for r in alone)
+    assert c.overall.b_wins == sum(r.b_wins for r in alone)
+    with pytest.raises(VgpaError, match="as many evaluations"):
+        pooled_pairs(a, b[:2])
+
+
 # ---------------------------------------------------------------------------- the command
 def run(*args: str):
     r = CliRunner().invoke(app, ["compare", *args])
@@ -236,3 +286,79 @@ def test_stored_evaluations_of_two_suites_are_refused(tmp_path):
         r, text = run(*args, "--db", url)
         assert r.exit_code == 2 and message in text and "Traceback" not in text, text
     assert len(store.list_evaluations()) == 2
+
+
+def _hand_seeds(store, method: str, scen, rates: list[list[float]]) -> list[int]:
+    """One evaluation per seed of `scen` (20 scenes a level, one trial): the first
+    rate·20 scenes of each level harvested."""
+    ids = []
+    for row in rates:
+        rate = dict(zip(("slight", "moderate", "dense"), row))
+        index = {lv: 0 for lv in rate}
+        oks = []
+        for s in scen:
+            oks.append(int(index[s.level] < round(rate[s.level] * 20)))
+            index[s.level] += 1
+        ids.append(hand_eval(store, method, scen, None, oks, perception="state"))
+    return ids
+
+
+def test_compare_over_seeds_prints_iqm_and_probability_of_improvement(tmp_path):
+    from vgpa_cli.evaluation.compare import compare_seeds, pooled_pairs
+
+    url = f"sqlite:///{tmp_path / 's.db'}"
+    store = Store(url)
+    scen = load_suite(COMMITTED / "test")
+    a = _hand_seeds(store, "scripted-push", scen, A_RATES)
+    b = _hand_seeds(store, "direct", scen, B_RATES)
+    out = tmp_path / "s.json"
+    side_a, side_b = ",".join(f"eval:{i}" for i in a), ",".join(f"eval:{i}" for i in b)
+    r, text = run(side_a, side_b, "--db", url, "--json", str(out))
+    assert r.exit_code == 0, text
+    doc = json.loads(out.read_text())
+    frames = [store.trials_frame([i]) for i in a], [store.trials_frame([i]) for i in b]
+    want = compare_seeds(*frames, (side_a, side_b))
+    got = doc["across_seeds"]
+    assert got["iqm_a"] == {"value": want.iqm_a.value, "low": want.iqm_a.low,
+                            "high": want.iqm_a.high}
+    assert got["iqm_a"]["value"] == pytest.approx(0.95) and got["iqm_b"]["value"] == (
+        pytest.approx(0.55))
+    assert got["probability_of_improvement"]["value"] == pytest.approx((2 + 8.5 / 9) / 3)
+    e = want.improvement
+    flat = " ".join(text.split())
+    assert f"IQM A (3 runs) {100 * want.iqm_a.value:.1f} [{100 * want.iqm_a.low:.1f}, " in flat
+    assert f"P(A > B) {e.value:.2f} [{e.low:.2f}, {e.high:.2f}]" in flat
+    assert "stratified bootstrap, 2000 resamples, seed 0" in flat
+    pooled = compare_trials(*pooled_pairs(*frames))  # and the pooled pairs, paired per level
+    assert doc["pooled"] and doc["rows"][-1]["difference"] == pooled.overall.difference
+    assert [row["level"] for row in doc["rows"]] == ["slight", "moderate", "dense", "all"]
+    assert [ev["id"] for ev in doc["evaluations"]] == [*a, *b]
+    r, text = run(side_a, f"eval:{b[0]},eval:{b[1]}", "--db", url)  # 3 against 2: not paired
+    assert r.exit_code == 0 and "not paired" in text and "P(A > B)" in text, text
+    r, text = run(side_a, f"eval:{b[0]},eval:{b[0]}", "--db", url)
+    assert r.exit_code == 2 and "named twice" in text, text
+
+
+def test_the_teacher_topic_s_iqm_and_poi_are_what_compare_prints_on_the_record(tmp_path):
+    """Every row of docs/decisions/teacher.md that quotes `vgpa compare A1,… B1,…` holds
+    the IQMs and the probability of improvement that command prints on the record."""
+    import re
+    import shutil
+
+    record = tmp_path / "record.db"
+    shutil.copy(COMMITTED.parent / "results" / "vgpa-results.db", record)
+    doc = (COMMITTED.parent / "docs" / "decisions" / "teacher.md").read_text()
+    rows = [line for line in doc.splitlines()
+            if line.startswith("|") and re.search(r"vgpa compare \S+,\S+ \S+,\S+", line)]
+    assert len(rows) >= 2
+    for line in rows:
+        a, b = re.search(r"vgpa compare (\S+,\S+) (\S+,\S+?)`", line).groups()
+        out = tmp_path / "c.json"
+        r, text = run(a, b, "--db", f"sqlite:///{record}", "--json", str(out))
+        assert r.exit_code == 0, text
+        got = json.loads(out.read_text())["across_seeds"]
+        for key in ("iqm_a", "iqm_b"):
+            e = got[key]
+            assert f"{100 * e['value']:.1f} [{100 * e['low']:.1f}, {100 * e['high']:.1f}]" in line
+        e = got["probability_of_improvement"]
+        assert f"{e['value']:.2f} [{e['low']:.2f}, {e['high']:.2f}]" in line, line

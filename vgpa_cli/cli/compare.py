@@ -1,13 +1,17 @@
 """`vgpa compare`: two policies on the same scenes and trials, compared trial by trial.
 
 A policy is `run:ID` (a trained run), `baseline:NAME` (direct, scripted-push, oracle),
-`pretrained` (the shipped policy) or `eval:ID` (a finished evaluation, as it is).
+`pretrained` (the shipped policy) or `eval:ID` (a finished evaluation, as it is). A side may
+be several policies joined by commas, one run per seed: then the i-th of A is paired with the
+i-th of B, the pairs pooled, and rliable's IQM of each side and the probability that A
+improves on B are printed with their stratified-bootstrap intervals.
 
 Examples:
     vgpa compare run:12 baseline:scripted-push --suite scenarios/val
     vgpa compare pretrained baseline:direct --suite scenarios/val --perception camera
     vgpa compare run:12 run:14 --suite scenarios/val --no-evaluate --json val-12-14.json
     vgpa compare eval:31 eval:40
+    vgpa compare eval:53,eval:57,eval:60 eval:49,eval:56,eval:59 --db sqlite:///results/vgpa-results.db
 """
 
 from __future__ import annotations
@@ -55,6 +59,17 @@ def parse_policy(text: str) -> Policy:
     if not value.isdigit():
         fail(f"'{text}': {kind}:ID takes a number")
     return Policy(text, kind, int(value))
+
+
+def parse_side(text: str) -> list[Policy]:
+    """One side: a policy, or several joined by commas (one run per seed:
+    `run:3,run:4,run:5`); one line for a bad one or one named twice."""
+    policies = [parse_policy(t.strip()) for t in text.split(",")]
+    specs = [p.spec for p in policies]
+    twice = next((x for x in specs if specs.count(x) > 1), None)
+    if twice is not None:
+        fail(f"'{twice}' is named twice in '{text}': each run of a side counts once")
+    return policies
 
 
 def find(store, policy: Policy, scenarios, suite: Path | None, trials: int, perception: str,
@@ -110,7 +125,8 @@ def check_like(ev, policy: Policy, trials: int, perception: str, spec) -> None:
 
 
 def compare_command(
-    a: Annotated[str, typer.Argument(metavar="A", help=f"Policy A: {SYNTAX}.")],
+    a: Annotated[str, typer.Argument(metavar="A", help=f"Policy A: {SYNTAX}; or several "
+                                     "joined by commas, one run per seed.")],
     b: Annotated[str, typer.Argument(metavar="B", help="Policy B, the same way.")],
     suite: Annotated[Path | None, typer.Option(
         "--suite", help="Folder of scenario .json files both are evaluated on (required "
@@ -146,6 +162,13 @@ def compare_command(
     content, perception, detector, shift and trials); eval:ID takes one as it is, and both
     sides must then be on the same suite content, perception and shift.
 
+    Over seeds: a side of several policies joined by commas (one run per seed). With as
+    many on each side, the i-th of A is paired with the i-th of B and all pairs are pooled
+    (each scene of each pair a cluster). With more than one on either side, rliable's
+    interquartile mean (IQM) of each side and the probability of improvement P(A > B) are
+    printed, levels as tasks, with rliable's stratified-bootstrap 95 % intervals (2000
+    resamples, seed 0: the same figures every time).
+
     Example: vgpa compare run:12 baseline:scripted-push --suite scenarios/val
 
     Example: vgpa compare pretrained baseline:direct --suite scenarios/val --perception camera
@@ -153,50 +176,69 @@ def compare_command(
     Example: vgpa compare run:12 run:14 --suite scenarios/val --no-evaluate --json val.json
 
     Example: vgpa compare eval:31 eval:40
+
+    Example: vgpa compare run:1,run:2,run:3 run:4,run:5,run:6 --suite scenarios/val
     """
     from vgpa_cli.db.store import Store
-    from vgpa_cli.evaluation.compare import compare_trials, verdict_line
+    from vgpa_cli.evaluation.compare import (
+        compare_seeds, compare_trials, pooled_pairs, verdict_line,
+    )
     from vgpa_cli.evaluation.shifts import resolve_shift
     from vgpa_cli.scenarios.io import load_suite
     from vgpa_cli.suites import refuse_choice_on_held_out, refuse_choice_on_held_out_split
 
-    pa, pb = parse_policy(a), parse_policy(b)
+    sides = (parse_side(a), parse_side(b))
+    policies = [p for side in sides for p in side]
+    recorded = all(p.kind == "eval" for p in policies)
     check_perception(perception, detector)
     spec = resolve_shift(shift)
     if json_out is not None:
         check_out_file(json_out, "--json")
-    if suite is None and not (pa.kind == pb.kind == "eval"):
+    if suite is None and not recorded:
         fail("--suite DIR is needed to evaluate a policy (only eval:ID against eval:ID "
              "goes without)")
     scenarios = load_suite(suite) if suite is not None else None
     if scenarios is not None:
         refuse_choice_on_held_out(scenarios, purpose)
-    store = Store(db, create=not (pa.kind == pb.kind == "eval"))  # only reads then
-    policies = (pa, pb)
+    store = Store(db, create=not recorded)  # only reads then
     how = (scenarios, suite, trials, perception, detector, spec)
     found = [find(store, p, *how, evaluate) for p in policies]
     for p, f in zip(policies, found):  # a recorded side: its split is what is known of it
         if f is not None:
             ev = store.get_evaluation(f)
             refuse_choice_on_held_out_split(ev.suite_split, purpose, f"{p.spec} ({ev.method})")
-    for p, f, other in zip(policies, found, found[::-1]):
-        if p.kind == "eval" and other is None:
-            check_like(store.get_evaluation(f), p, trials, perception, spec)
+    if None in found:  # what is evaluated now must meet every eval:ID's protocol
+        for p, f in zip(policies, found):
+            if p.kind == "eval":
+                check_like(store.get_evaluation(f), p, trials, perception, spec)
     ids = []
     for p, f in zip(policies, found):
-        if f is None:  # B may be A, which has just been evaluated
+        if f is None:  # a later policy may be an earlier one, which has just been evaluated
             f = find(store, p, *how, evaluate)
         ids.append(f if f is not None else run_missing(store, p, *how, workers, purpose))
     reused = [f is not None for f in found]
     evs = [store.get_evaluation(i) for i in ids]
-    comparison = compare_trials(*(store.trials_frame([i]) for i in ids),
-                                labels=(pa.spec, pb.spec))
-    _print(comparison, evs, reused, purpose)
-    line = verdict_line(comparison)
-    console.print(line, markup=False, highlight=False)
+    frames = [store.trials_frame([i]) for i in ids]
+    n_a = len(sides[0])
+    labels = (a, b)
+    doc: dict = {"purpose": purpose,
+                 "evaluations": [_evaluation(ev, r) for ev, r in zip(evs, reused)]}
+    if n_a == len(sides[1]):
+        comparison = compare_trials(*pooled_pairs(frames[:n_a], frames[n_a:]), labels=labels) \
+            if n_a > 1 else compare_trials(*frames, labels=labels)
+        _print(comparison, evs, reused, purpose, policies, n_a)
+        line = verdict_line(comparison)
+        console.print(line, markup=False, highlight=False)
+        doc.update(comparison.to_dict(), line=line, pooled=n_a > 1)
+    else:
+        _print(None, evs, reused, purpose, policies, n_a)
+        console.print(f"not paired: {len(sides[0])} evaluations of A and {len(sides[1])} of "
+                      "B (pooled pairs need as many of each)", markup=False, highlight=False)
+    if len(policies) > 2:
+        across = compare_seeds(frames[:n_a], frames[n_a:], labels)
+        _print_across(across)
+        doc["across_seeds"] = across.to_dict()
     if json_out is not None:
-        doc = {**comparison.to_dict(), "purpose": purpose, "line": line,
-               "evaluations": [_evaluation(ev, r) for ev, r in zip(evs, reused)]}
         json_out.write_text(json.dumps(doc, indent=2) + "\n")
 
 
@@ -207,21 +249,33 @@ def _evaluation(ev, reused: bool) -> dict:
             "trials_per_scene": ev.trials_per_scene, "reused": reused}
 
 
-def _print(c, evs, reused: list[bool], purpose: str | None) -> None:
-    """Both rows and the paired difference, the levels as columns (as Table I's)."""
+def _print(c, evs, reused: list[bool], purpose: str | None, policies: list[Policy],
+           n_a: int) -> None:
+    """Every evaluation used and, with `c`, both rows and the paired difference, the levels
+    as columns (as Table I's); several evaluations a side are pooled pairs (the i-th of A
+    with the i-th of B)."""
     from rich import box
 
     from vgpa_cli.suites import short
 
     ev = evs[0]
     how = ev.perception + (f", shift {ev.shift}" if ev.shift else "")
-    console.print(f"{c.labels[0]} vs {c.labels[1]} on {ev.suite} ({short(ev.suite_hash)}, "
+    n_b = len(policies) - n_a
+    sides = (",".join(p.spec for p in policies[:n_a]), ",".join(p.spec for p in policies[n_a:]))
+    console.print(f"{sides[0]} vs {sides[1]} on {ev.suite} ({short(ev.suite_hash)}, "
                   f"{how}, {ev.trials_per_scene} trial(s)/scene)"
                   + (f" — to decide: {purpose}" if purpose else ""), markup=False,
                   highlight=False)
-    for side, label, e, old in zip("AB", c.labels, evs, reused):
-        console.print(f"{side} = {label}: {e.method}, evaluation {e.id} "
+    names = ["A"] if n_a == 1 else [f"A{i + 1}" for i in range(n_a)]
+    names += ["B"] if n_b == 1 else [f"B{i + 1}" for i in range(n_b)]
+    for side, p, e, old in zip(names, policies, evs, reused):
+        console.print(f"{side} = {p.spec}: {e.method}, evaluation {e.id} "
                       f"({'reused' if old else 'new'})", markup=False, highlight=False)
+    if c is None:
+        return
+    if n_a > 1:
+        console.print(f"paired: A1 with B1, … A{n_a} with B{n_a}, all {n_a} pairs pooled "
+                      "(each scene of each pair a cluster)", markup=False, highlight=False)
     table = Table(box=box.SIMPLE_HEAD, collapse_padding=True, pad_edge=False, show_edge=False,
                   caption="b: trials A harvests and B does not; c: the reverse. A difference "
                   "only when the 95 % interval excludes 0.")
@@ -243,3 +297,18 @@ def _print(c, evs, reused: list[bool], purpose: str | None) -> None:
             table.add_section()
         table.add_row(name, *(escape(cell(r)) for r in c.rows))
     console.print(table)
+
+
+def _print_across(c) -> None:
+    """rliable's IQM of each side and P(A > B), with their intervals."""
+    def pct(e) -> str:
+        return f"{100 * e.value:.1f} [{100 * e.low:.1f}, {100 * e.high:.1f}] %"
+
+    p = c.improvement
+    console.print(
+        f"across seeds (rliable; tasks: {', '.join(c.tasks)}; stratified bootstrap, "
+        f"{c.reps} resamples, seed {c.seed}, 95 %):\n"
+        f"  IQM A ({c.runs[0]} runs) {pct(c.iqm_a)}\n"
+        f"  IQM B ({c.runs[1]} runs) {pct(c.iqm_b)}\n"
+        f"  probability of improvement P(A > B) {p.value:.2f} [{p.low:.2f}, {p.high:.2f}]",
+        markup=False, highlight=False)

@@ -23,8 +23,9 @@ McNemar's exact test (`mcnemar_exact`) is reported beside it, as the brief of is
 on the raw discordant counts (it takes trials as independent); the verdict says whether it
 agrees at 0.05.
 
-Across seeds (`iqm`, `probability_of_improvement`): rliable's aggregate IQM and probability of
-improvement on (seeds × tasks) score matrices, with rliable's stratified-bootstrap percentile
+Across seeds (`iqm`, `probability_of_improvement`; `compare_seeds` for two methods of several
+runs each, what `vgpa compare A1,A2,… B1,B2,…` prints): rliable's aggregate IQM and probability
+of improvement on (seeds × tasks) score matrices, with rliable's stratified-bootstrap percentile
 interval (`stratified_bootstrap`). Only `rliable.metrics` is imported: `rliable.library`
 imports `arch`, and rliable pins `arch<8`, whose 7.x does not import under pandas 3, while
 arch 8 and later refuse the `random_state` keyword rliable passes it. Its bootstrap draws
@@ -359,5 +360,72 @@ def seed_scores(evaluations: Sequence[pd.DataFrame], task: str = "level") -> np.
     tasks = set(rates[0].index)
     if any(set(r.index) != tasks for r in rates):
         raise VgpaError(f"the seeds' evaluations are not on the same {task}s")
-    order = [t for t in LEVELS if t in tasks] + sorted(tasks - set(LEVELS))
-    return np.array([[float(r[t]) for t in order] for r in rates])
+    return np.array([[float(r[t]) for t in task_order(tasks)] for r in rates])
+
+
+def task_order(tasks: set[str]) -> list[str]:
+    """Tasks in level order, any others after them sorted (the columns of `seed_scores`)."""
+    return [t for t in LEVELS if t in tasks] + sorted(tasks - set(LEVELS))
+
+
+@dataclass(frozen=True)
+class SeedComparison:
+    """Two methods of several runs each (one evaluation a run), across seeds."""
+
+    labels: tuple[str, str]
+    runs: tuple[int, int]
+    tasks: tuple[str, ...]
+    """The tasks of the score matrices (the levels)."""
+    iqm_a: Estimate
+    iqm_b: Estimate
+    improvement: Estimate
+    """P(A > B), rliable's probability of improvement."""
+    reps: int
+    seed: int
+
+    def to_dict(self) -> dict:
+        return {"a": self.labels[0], "b": self.labels[1], "runs": list(self.runs),
+                "tasks": list(self.tasks), "confidence": 1 - ALPHA,
+                "interval": f"rliable's stratified bootstrap, {self.reps} resamples, seed "
+                            f"{self.seed}",
+                "iqm_a": asdict(self.iqm_a), "iqm_b": asdict(self.iqm_b),
+                "probability_of_improvement": asdict(self.improvement)}
+
+
+def compare_seeds(a: Sequence[pd.DataFrame], b: Sequence[pd.DataFrame],
+                  labels: tuple[str, str] = ("A", "B"), reps: int = REPS, seed: int = SEED
+                  ) -> SeedComparison:
+    """rliable's IQM of each side and the probability that A improves on B, levels as tasks
+    (`seed_scores`), with their stratified-bootstrap intervals (`iqm`,
+    `probability_of_improvement`). Every evaluation must be on the same suite content,
+    perception and shift as A's first (`_same_protocol`), and on the same levels."""
+    if not a or not b:
+        raise VgpaError("each side needs at least one evaluation")
+    frames = [*a, *b]
+    names = [f"{labels[0]} #{i + 1}" for i in range(len(a))] + [
+        f"{labels[1]} #{i + 1}" for i in range(len(b))]
+    for frame, name in zip(frames[1:], names[1:]):
+        _same_protocol(frames[0], frame, (names[0], name))
+    scores = seed_scores(frames)
+    tasks = task_order(set(frames[0]["level"]))
+    sa, sb = scores[:len(a)], scores[len(a):]
+    return SeedComparison(labels=labels, runs=(len(a), len(b)), tasks=tuple(tasks),
+                          iqm_a=iqm(sa, reps, seed), iqm_b=iqm(sb, reps, seed),
+                          improvement=probability_of_improvement(sa, sb, reps, seed),
+                          reps=reps, seed=seed)
+
+
+def pooled_pairs(a: Sequence[pd.DataFrame], b: Sequence[pd.DataFrame]
+                 ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The i-th evaluation of A paired with the i-th of B, all pairs as one: each trial's
+    scene named `i:scene` on both sides, so `compare_trials` pairs (i, scene, trial) and
+    counts each (i, scene) as one cluster (what the push bench's table pools by seed)."""
+    if len(a) != len(b):
+        raise VgpaError(f"pooling pairs needs as many evaluations of A as of B ({len(a)} and "
+                        f"{len(b)})")
+
+    def pool(frames: Sequence[pd.DataFrame]) -> pd.DataFrame:
+        return pd.concat([f.assign(scenario_id=f"{i}:" + f["scenario_id"])
+                          for i, f in enumerate(frames)], ignore_index=True)
+
+    return pool(a), pool(b)
