@@ -30,12 +30,21 @@ harvests in a rollout of the trial's world — privileged, never a robot's metho
     python benchmarks/push_bench.py --arm dagger --tag scripted --seeds 0,1,2
     python benchmarks/push_bench.py --arm dagger --teacher privileged --tag privileged --seeds 0,1,2
     python benchmarks/push_bench.py --arm ibrl --start dagger-chain-scripted --seeds 0,1,2
-    python benchmarks/push_bench.py --table          # reports/push_bench.md from the database
+    python benchmarks/push_bench.py --table          # the record's table, from the record
+    python benchmarks/push_bench.py --table --db sqlite:///runs/push_bench.db --json-dir reports/push_bench
     python benchmarks/push_bench.py --report ibrl-chain-s0   # after the choice: test × 3
 
 Each (arm, push goal, tag, seed) writes `reports/push_bench/ARM-GOAL[-TAG]-sSEED.json` (its
 summary, training history and evaluation id), its actor (`.pt`) and, for DAgger, its labels
 (`.labels.npz`). Trials run in one forked worker per core (`VGPA_WORKERS`); one arm at a time.
+
+The record (issue 37): the JSONs are copied to `results/push_bench/` and their evaluations
+into `results/vgpa-results.db` (`vgpa results add`), with each JSON's `evaluation_id` the
+record's. `--table` reads a folder of JSONs (`--json-dir`, default the record's) and the
+trials from `--db` (default, with `--table`, the record), finds each result's evaluation by
+its method (`push-bench:NAME`) and purpose (`choose push arm: NAME`), and refuses a JSON
+whose `evaluation_id` is not that evaluation's id there; it writes `table.md` beside the
+JSONs and `reports/push_bench.md`.
 """
 
 from __future__ import annotations
@@ -73,6 +82,10 @@ from vgpa_cli.training.config import resolve_world
 from vgpa_cli.training.methods import method_config
 
 OUT = Path("reports/push_bench")
+RECORD = Path("results/push_bench")
+"""The record's copy of the bench's JSONs (and its table)."""
+RECORD_DB = "sqlite:///results/vgpa-results.db"
+WORKING_DB = "sqlite:///runs/push_bench.db"
 REFERENCE = ("expert", "teacher", "none")
 METHOD = "push-bench:"
 """How a bench evaluation's method is named in the database: `push-bench:<result name>`."""
@@ -227,17 +240,37 @@ def _trials(store: Store, eid: int, seed: int):
     return df.assign(scenario_id=f"s{seed}:" + df["scenario_id"])
 
 
+def recorded(store: Store, path: Path, r: dict, name: str, purpose: str) -> int:
+    """The id of bench result `name`'s evaluation in `store`: the finished one of method
+    `push-bench:NAME` and `purpose`, which the JSON's `evaluation_id` (`r`) must be."""
+    ids = [e.id for e in store.list_evaluations()
+           if e.finished and e.method == METHOD + name and e.purpose == purpose]
+    if not ids:
+        raise VgpaError(f"{path}: no finished evaluation {METHOD}{name} ('{purpose}') in "
+                        f"{store.url}")
+    if r.get("evaluation_id") not in ids:
+        raise VgpaError(f"{path}: its evaluation_id {r.get('evaluation_id')} is not "
+                        f"{METHOD}{name} in {store.url}, where that is eval:"
+                        f"{', eval:'.join(map(str, ids))}")
+    return int(r["evaluation_id"])
+
+
 def table(args) -> None:
     """Every arm on val (mean over seeds, each seed's), and each fine-tuning arm against its
-    own start trial by trial: per seed and pooled over seeds."""
-    store = Store(args.db)
+    own start trial by trial: per seed and pooled over seeds. The JSONs of `--json-dir`, the
+    trials of `--db`, each evaluation checked to be what its JSON says (`recorded`)."""
+    store = Store(args.db, create=False)
+    folder = Path(args.json_dir)
     groups: dict[tuple, list[dict]] = {}
-    for f in sorted(OUT.glob("*.json")):
+    for f in sorted(folder.glob("*.json")):
         r = json.loads(f.read_text())
         if "evaluation_id" not in r:  # before issue 31: not recorded trial by trial
             continue
+        purpose = f"choose push arm: {f.stem}"
+        recorded(store, f, r, f.stem, purpose)
         groups.setdefault((r["arm"], r["push_goal"], r.get("tag", "")), []).append(r)
         if "actor" in r:
+            recorded(store, f, r["actor"], f.stem + "-actor", purpose + " (RL actor)")
             groups.setdefault((r["arm"], r["push_goal"], (r.get("tag", "") + " actor").strip()),
                               []).append({**r, **r["actor"]})
 
@@ -298,7 +331,8 @@ def table(args) -> None:
                     f"[{100 * row.low:+.1f}, {100 * row.high:+.1f}] | {row.a_wins} / "
                     f"{row.b_wins} | {row.mcnemar_p:.3g} | {row.verdict} |")
     Path("reports").mkdir(exist_ok=True)
-    Path("reports/push_bench.md").write_text("\n".join(lines) + "\n")
+    for out in (Path("reports/push_bench.md"), folder / "table.md"):
+        out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
@@ -346,12 +380,18 @@ def _main() -> None:
                     help="the reported row's suite (read only by --report, after the choice)")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--perception", default="state")
-    ap.add_argument("--db", default="sqlite:///runs/push_bench.db")
-    ap.add_argument("--table", action="store_true")
+    ap.add_argument("--db", default=None,
+                    help=f"where evaluations are written ({WORKING_DB}) or, with --table, "
+                         f"read (default then the record, {RECORD_DB})")
+    ap.add_argument("--table", action="store_true",
+                    help="the table of --json-dir's results, their trials from --db")
+    ap.add_argument("--json-dir", default=str(RECORD),
+                    help="with --table: the folder of bench JSONs (default the record's)")
     ap.add_argument("--report", default="", metavar="NAME",
                     help="after the choice: a saved arm's actor on --report-suite")
     args = ap.parse_args()
     Path("runs").mkdir(exist_ok=True)
+    args.db = args.db or (RECORD_DB if args.table else WORKING_DB)
     if args.table:
         table(args)
         return
