@@ -114,7 +114,7 @@ bench-push: setup
 	$(PY) benchmarks/push_bench.py --arm ibrl --start dagger-chain-scripted --seeds $(BENCH_SEEDS)
 	$(PY) benchmarks/push_bench.py --arm residual --start dagger-chain-scripted --seeds $(BENCH_SEEDS)
 	$(PY) benchmarks/push_bench.py --arm rlpd --start dagger-chain-scripted --seeds $(BENCH_SEEDS) --config '{"start": {"finetune": {"trials": 625}}}'
-	$(PY) benchmarks/push_bench.py --table
+	$(PY) benchmarks/push_bench.py --table --db sqlite:///runs/push_bench.db --json-dir reports/push_bench
 
 # issue 16: VGPA, NO-VG, NO-PAES and vgpa-demo at seeds 0-4, HAC and flat at 0-2, on the
 # default preset, then Table I, Fig. 2, Fig. 3 and the claims (about 9 hours on 2 cores at
