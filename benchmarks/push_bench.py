@@ -6,9 +6,9 @@ at every step after its pushes on the validation split (`--suite`, default `scen
 all 150 scenes × 3 trials, where every choice is made), state perception unless said.
 
 Budgets. `dagger` and the fine-tuning arms (`ibrl`, `rlpd`, `residual`, `ibrl-rlpd`) train on
-the pipeline's own trial budget by default (`dagger_iterations` × `dagger_trials`, then
-`finetune_trials`: what `vgpa train --method vgpa-ibrl` spends), so an arm is the same
-whatever the machine's load; `--minutes` gives any arm a wall-clock budget instead (the
+the pipeline's own trial budget by default (`start.imitation.iterations` ×
+`start.imitation.trials`, then `start.finetune.trials`: what `vgpa train --method vgpa-ibrl`
+spends), so an arm is the same whatever the machine's load; `--minutes` gives any arm a wall-clock budget instead (the
 other arms need it). A fine-tuning arm starts from a saved imitation arm of the same seed
 (`--start NAME`, e.g. `dagger-chain-scripted`).
 
@@ -360,7 +360,7 @@ def _main() -> None:
     ap.add_argument("--arm", choices=(*ARMS, *REFERENCE))
     ap.add_argument("--push-goal", default="chain", choices=("band", "chain"))
     ap.add_argument("--teacher", default="scripted", choices=("scripted", "privileged"),
-                    help="DAgger's push expert (TrainConfig.teacher)")
+                    help="DAgger's push expert (start.imitation.teacher)")
     ap.add_argument("--start", default="", help="a fine-tuning arm's saved imitation start: "
                     "the result name without -sSEED (e.g. dagger-chain-scripted)")
     ap.add_argument("--anchor", type=float, default=ANCHOR,

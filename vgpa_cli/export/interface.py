@@ -266,7 +266,7 @@ def _high_level(task, initiation_sets: bool = False, push_open: str = "way") -> 
 
 
 def _initiation(task, push_open: str = "way") -> dict[str, Any]:
-    """The options' initiation sets (`TrainConfig.initiation_sets`,
+    """The options' initiation sets (`high.initiation_sets`,
     `envs.harvest_env.available_options`) as a test on the observation: the push is open
     when a present obstacle slot lies in the grasp's way (`push_open = "way"`) or in the
     ROI (`"roi"`), the grasp always."""

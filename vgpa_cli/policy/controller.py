@@ -73,9 +73,9 @@ class HierarchicalController:
     goal: np.ndarray = field(default_factory=lambda: HARVEST_GOAL.copy())
     initiation_sets: bool = False
     """π^H chooses among the options whose initiation set holds the state
-    (`policy.observation.available_options`, the high level's `initiation_sets`)."""
+    (`policy.observation.available_options`, the setting `high.initiation_sets`)."""
     push_open: str = "way"
-    """Where the push's initiation set holds (the high level's `push_initiation`)."""
+    """Where the push's initiation set holds (the setting `high.push_initiation`)."""
     measure: Measure | None = None
     """Fills `OptionRecord.achieved` (measurement only; None: not measured)."""
     options: list[OptionRecord] = field(default_factory=list)

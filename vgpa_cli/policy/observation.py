@@ -126,7 +126,7 @@ def available_options(observation: np.ndarray, task, push_open: str = "way") -> 
     (`push_open = "way"`, `obstacles_in_way` on the obstacle slots: inside the ROI under
     `band`, nearer the axis than `task.chain_clear` under `chain`) or anywhere in the ROI
     (`"roi"`, the paper's choice) — a push with nothing to push is no option — and the grasp
-    is always open (the high level's `initiation_sets`, `push_initiation`)."""
+    is always open (the settings `high.initiation_sets`, `high.push_initiation`)."""
     near = obstacles_in_way if push_open == "way" else obstacles_in_roi
     push = bool(near(np.zeros(3), observed_obstacles(observation), task))
     return np.array([float(push), 1.0], dtype=np.float32)
