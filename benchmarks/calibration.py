@@ -1,7 +1,7 @@
 """The occlusion levels' calibration (issue 12): direct picking on large samples of the
 generator against the paper's Table I, and on the committed suites.
 
-DESIGN §3 asks the level parameters to make direct picking land near the paper's direct
+docs/design.md §3 asks the level parameters to make direct picking land near the paper's direct
 picking (75.7 / 58.3 / 45.0 % at slight / moderate / dense). A 20-scene level is a small
 sample, so the generator's parameters are checked on fresh samples of `--scenes` scenes per
 level (test-split draws of other seeds than the committed suites'), then on the committed

@@ -1,4 +1,4 @@
-"""The grasp's initiation set, measured and fitted (issue 20; DESIGN §5 "Skill chaining").
+"""The grasp's initiation set, measured and fitted (issue 20; docs/design.md §5 "Skill chaining").
 
 Samples hand-over states from the scripted push family on the training suite (the tuned
 push's own hand-overs, random cuts of every plan's push, cuts followed by random actions),

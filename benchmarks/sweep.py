@@ -55,7 +55,7 @@ def main() -> None:
     ap.add_argument("--eval-suite", default="scenarios/test",
                     help="held-out suite for Table I (every finished run + the baselines)")
     ap.add_argument("--eval-trials", type=int, default=3,
-                    help="trials per test scene (DESIGN §6: 60 scenes × 3 trials)")
+                    help="trials per test scene (docs/design.md §6: 60 scenes × 3 trials)")
     ap.add_argument("--eval-perception", default="state", help="state, camera or state,camera")
     ap.add_argument("--eval-shifts", default="",
                     help="also evaluate under these domain shifts (comma-separated names or "

@@ -223,8 +223,8 @@ def test_scaled_fruit_never_start_inside_each_other(suites):
 
 
 def test_shifted_fruit_at_rest_stay_put(suites):
-    """DESIGN §2 under the physical shifts at their extremes: a dense cluster of big fruit on
-    short, lightly damped stems does not move by itself."""
+    """docs/design.md §2 under the physical shifts at their extremes: a dense cluster of big
+    fruit on short, lightly damped stems does not move by itself."""
     env = StrawberryHarvestEnv(scenarios=suites["test"][-3:])
     world = env.world
     sample = ShiftSample("corner", 0, radius_scale=1.25, mass_scale=1.25, length_scale=0.8,

@@ -1,6 +1,6 @@
 """Typed configuration of the world and the task.
 
-Every number of DESIGN §2 lives here, once, with its unit. Other modules take a config
+Every number of docs/design.md §2 lives here, once, with its unit. Other modules take a config
 object; none of them holds a magic number of its own. Configs are frozen dataclasses so a
 run's resolved config can be stored as JSON and rebuilt exactly (`to_dict` / `from_dict`).
 """

@@ -17,7 +17,7 @@ Every scenario names its split (`suite`: `train`, `val` or `test`). What learns 
 — training, DAgger's labels, behaviour cloning's data, a tuning's or a bench's choices, `vgpa
 ship`'s seed, every evaluation whose purpose is a choice (`is_choice`: a purpose that starts
 with `choose`) — refuses the held-out split (`refuse_held_out`, `refuse_choice_on_held_out`):
-DESIGN §3, "training never sees the test suite". The refusal goes by content, not by
+docs/design.md §3, "training never sees the test suite". The refusal goes by content, not by
 the file's label, and travels with the package:
 
 - `scene_hash` is a scene's physical content (its fruit and the gripper's start; not its id,
@@ -59,7 +59,7 @@ from vgpa_cli.scenarios.near import (  # noqa: F401 - the rule, read here with t
 HELD_OUT = "test"
 """The split of the held-out suite Table I is about."""
 VALIDATION = "val"
-"""The split every choice is made on (DESIGN §3, "Three splits")."""
+"""The split every choice is made on (docs/design.md §3, "Three splits")."""
 SPLITS = ("train", VALIDATION, HELD_OUT)
 PHYSICAL = ("target", "obstacles", "gripper_start")
 """The keys of a scenario that make its world (`scene_hash`); the rest are names for it."""

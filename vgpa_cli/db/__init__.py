@@ -1,5 +1,6 @@
-"""The results database (DESIGN §7): typed models, the engine and the `Store` API, through which
-everything else talks to it. Imports nothing of vgpa's but `paths`, `errors` and the version."""
+"""The results database (docs/design.md §7): typed models, the engine and the `Store` API,
+through which everything else talks to it. Imports nothing of vgpa's but `paths`, `errors` and
+the version."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The results database: typed SQLAlchemy 2 models (DESIGN §7).
+"""The results database: typed SQLAlchemy 2 models (docs/design.md §7).
 
 Tables (names and columns are a contract shared by training, evaluation and reports):
 
@@ -193,7 +193,7 @@ class Evaluation(Base):
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     finished: Mapped[bool] = mapped_column(Boolean, default=False)
     purpose: Mapped[str | None] = mapped_column(String(256), nullable=True)
-    """What the evaluation was made to choose (DESIGN §6, "A choice is a record"): e.g.
+    """What the evaluation was made to choose (docs/design.md §6, "A choice is a record"): e.g.
     `choose seed: vgpa-ibrl`, `choose arm: push bench`; NULL for a report."""
 
 

@@ -1,4 +1,4 @@
-"""Skill chaining: the push's sub-goal is the grasp's initiation set (DESIGN §5).
+"""Skill chaining: the push's sub-goal is the grasp's initiation set (docs/design.md §5).
 
 A pushed fruit is a damped pendulum: it springs back when released, so Eq. 8's band tested
 at one instant is crossed, not held. The tuned scripted push hands over beyond it, its wall

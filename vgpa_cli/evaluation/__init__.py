@@ -1,5 +1,6 @@
-"""The evaluation protocol (DESIGN §6): per-trial seeding, the eval loop, comparisons, certification,
-shifts, the true-world measurement. Imports `training/`'s registry and `teachers/` and below."""
+"""The evaluation protocol (docs/design.md §6): per-trial seeding, the eval loop, comparisons,
+certification, shifts, the true-world measurement. Imports `training/`'s registry and
+`teachers/` and below."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Certifying scenarios with the oracle (DESIGN §3): a fair suite is a solvable one.
+"""Certifying scenarios with the oracle (docs/design.md §3): a fair suite is a solvable one.
 
 For every trial start of a scene — the same trial seeds as the evaluation protocol, so the
 same start jitter — the privileged oracle searches its plan family in a copy of that exact

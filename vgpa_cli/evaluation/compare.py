@@ -1,4 +1,4 @@
-"""Paired comparison of two policies on the same scenes and trials (DESIGN §6, issue 31).
+"""Paired comparison of two policies on the same scenes and trials (docs/design.md §6, issue 31).
 
 Trial k of scene s is one world and one noise draw for every method (`protocol.trial_seed`),
 so two evaluations on the same suite differ trial by trial, and the comparison is of pairs:

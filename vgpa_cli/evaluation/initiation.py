@@ -1,4 +1,4 @@
-"""The grasp's initiation set, measured: where may a push hand over? (DESIGN §5, issue 20)
+"""The grasp's initiation set, measured: where may a push hand over? (docs/design.md §5, issue 20)
 
 Hand-over states are sampled from the scripted push family (`PushPlan`s with varied
 overshoot, rim height, axis and speed) on training scenes: the plan's own hand-over (where it

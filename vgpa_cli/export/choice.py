@@ -1,6 +1,6 @@
 """Which seed ships: a rule stated before the runs, applied to the recorded val evaluations.
 
-DESIGN §6, "A choice is a record": the shipped seed of a method is the finished run whose
+docs/design.md §6, "A choice is a record": the shipped seed of a method is the finished run whose
 finished evaluation on the validation split (by content: the suite's hash; state
 perception, unshifted, 3 trials per scene) harvests most over all levels; a tie goes to the
 run that harvests more at dense; a tie there to the lower seed. Only evaluations made to

@@ -1,5 +1,5 @@
 """The robustness table (issue 15): each method's success under each domain shift, and the drop
-from its own unshifted row — the sim-to-sim gap (DESIGN §6).
+from its own unshifted row — the sim-to-sim gap (docs/design.md §6).
 
 What a row is: Table I's row (`table1.level_summary`: method × perception × suite ×
 detector × shift × world, the latest finished evaluation per key and run, several runs of a

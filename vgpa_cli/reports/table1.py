@@ -1,7 +1,7 @@
 """Table I: success rate (with its 95 % interval) and mean harvest time per method × level.
 
-What a row is (DESIGN §6): one method × perception × suite × detector (and weights) × shift
-× world × camera calibration. Rows of different suites, detectors, weights, shifts, worlds
+What a row is (docs/design.md §6): one method × perception × suite × detector (and weights) ×
+shift × world × camera calibration. Rows of different suites, detectors, weights, shifts, worlds
 or calibrations are never pooled:
 - the suite is known by its content (`suite_hash`): a regenerated suite is a new suite, and an
   evaluation on the training suite never stands in for one on the held-out suite;
@@ -24,8 +24,8 @@ runs of one method (seeds) are pooled.
   grasp time is measured on harvests), empty when there are none; a planner's search time is
   reported apart (`mean_search_time_s`), not in it;
 - for a trained method with several runs (seeds), also the 95 % percentile-bootstrap
-  interval over the runs' own success rates (DESIGN §6: tables aggregate seeds with bootstrap
-  intervals). The Wilson interval treats every trial as independent and so leaves out how
+  interval over the runs' own success rates (docs/design.md §6: tables aggregate seeds with
+  bootstrap intervals). The Wilson interval treats every trial as independent and so leaves out how
   much the result moves from seed to seed; the seed interval carries that. Every run meets
   the same trials, so the mean of the runs' rates is the pooled rate;
 - a privileged method (the `oracle`) is labelled so (`privileged`, and "(privileged)" after

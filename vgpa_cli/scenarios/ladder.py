@@ -1,5 +1,5 @@
-"""The learnability ladder (DESIGN §3, issue 32): scenario families from the easiest push to
-the real task, each split into train / val / test like the suites.
+"""The learnability ladder (docs/design.md §3, issue 32): scenario families from the easiest
+push to the real task, each split into train / val / test like the suites.
 
 1. `stand`: the target and one unripe fruit beneath it, in the grasp's way (the lower-middle
    region, as a `slight` cluster's beneath obstacle), the obstacle on a stand

@@ -1,2 +1,3 @@
-"""The PyBullet world (DESIGN §2): world, fruit on peduncles, the cup, the camera, the judge of a
-trial, domain shifts. Knows nothing of RL or perception: imports only `config` and `scenarios/`."""
+"""The PyBullet world (docs/design.md §2): world, fruit on peduncles, the cup, the camera, the
+judge of a trial, domain shifts. Knows nothing of RL or perception: imports only `config` and
+`scenarios/`."""

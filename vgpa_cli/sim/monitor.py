@@ -1,6 +1,6 @@
 """What a trial has felt: the peak contact force the cup put on each fruit and the peak pull
-on each peduncle, watched every physics step (DESIGN §2: damage is a 10 N peak, a torn stem a
-6 N one, and a 24 Hz sample would miss either).
+on each peduncle, watched every physics step (docs/design.md §2: damage is a 10 N peak, a torn
+stem a 6 N one, and a 24 Hz sample would miss either).
 
 This runs up to ten times per control step, so the queries are bound once per loaded world
 (`Watch`) and the loop works on the raw tuples PyBullet returns: every NumPy conversion or

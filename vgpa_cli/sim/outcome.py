@@ -1,4 +1,4 @@
-"""Harvest success and the one failure reason of a trial (DESIGN §2).
+"""Harvest success and the one failure reason of a trial (docs/design.md §2).
 
 A trial succeeds when, within `max_steps` control steps, the cup captures the target
 (‖p_target − p_ee‖ ≤ 10 mm, Eq. 9, with tilt ≤ 10°, Eq. 10), no unripe fruit's centre is in

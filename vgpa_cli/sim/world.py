@@ -208,7 +208,8 @@ class World:
         return self.step_count * self.cfg.control_dt
 
     def outcome(self, state: WorldState | None = None) -> Outcome:
-        """Judge the trial so far (DESIGN §2): success, a failure reason, or still running."""
+        """Judge the trial so far (docs/design.md §2): success, a failure reason, or still
+        running."""
         s = state or self.state()
         m = self.monitor
         target_uid = self.fruits[0].uid

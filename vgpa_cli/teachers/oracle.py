@@ -1,4 +1,4 @@
-"""The privileged planning oracle (DESIGN §3, §5): the ceiling of a suite, and a demonstrator.
+"""The privileged planning oracle (docs/design.md §3, §5): the suite's ceiling, a demonstrator.
 
 Never a method a robot could run: it reads the true world and searches, in a copy of the
 world, a parametric family of push-then-grasp plans (`PushPlan`: how many pushes and of

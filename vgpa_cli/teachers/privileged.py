@@ -1,4 +1,4 @@
-"""The privileged teacher (DESIGN §5 "Learning improves on its teacher"; Chen et al. 2019,
+"""The privileged teacher (docs/design.md §5 "Learning improves on its teacher"; Chen et al. 2019,
 "learning by cheating"): at training time only, a plan search in the trial's own world
 chooses the push, and an expert that can be asked at any state carries it out.
 
