@@ -6,9 +6,9 @@ at every step after its pushes on the validation split (`--suite`, default `scen
 all 150 scenes × 3 trials, where every choice is made), state perception unless said.
 
 Budgets. `dagger` and the fine-tuning arms (`ibrl`, `rlpd`, `residual`, `ibrl-rlpd`) train on
-the pipeline's own trial budget by default (`dagger_iterations` × `dagger_trials`, then
-`finetune_trials`: what `vgpa train --method vgpa-ibrl` spends), so an arm is the same
-whatever the machine's load; `--minutes` gives any arm a wall-clock budget instead (the
+the pipeline's own trial budget by default (`start.imitation.iterations` ×
+`start.imitation.trials`, then `start.finetune.trials`: what `vgpa train --method vgpa-ibrl`
+spends), so an arm is the same whatever the machine's load; `--minutes` gives any arm a wall-clock budget instead (the
 other arms need it). A fine-tuning arm starts from a saved imitation arm of the same seed
 (`--start NAME`, e.g. `dagger-chain-scripted`).
 
@@ -16,8 +16,11 @@ Every evaluation is a record: the val trials of each (arm, seed) go to the datab
 default `sqlite:///runs/push_bench.db`) as an evaluation with its purpose, so an arm is
 compared with its start trial by trial (`--table`: per seed and pooled over seeds, the
 paired difference with its interval and McNemar's test; `vgpa compare eval:A eval:B`). The
-held-out suite is not read while choosing: `--report NAME` evaluates a chosen arm's saved
-actor on `scenarios/test` afterwards, for the reported row only, and prints nothing of val.
+held-out suite is not read while choosing: a `--suite` holding a held-out scene (by content,
+whatever its label) is refused with one line and exit code 2 before anything trains, and so
+is any choosing evaluation (`suites.refuse_choice_on_held_out`); `--report NAME` evaluates a
+chosen arm's saved actor on `scenarios/test` afterwards, for the reported row only, and
+prints nothing of val.
 
 Reference rows need no training: `expert` (the reactive tuned push the imitation arms learn
 from), `teacher` (the privileged teacher: per trial, the push family's first member that
@@ -27,12 +30,21 @@ harvests in a rollout of the trial's world — privileged, never a robot's metho
     python benchmarks/push_bench.py --arm dagger --tag scripted --seeds 0,1,2
     python benchmarks/push_bench.py --arm dagger --teacher privileged --tag privileged --seeds 0,1,2
     python benchmarks/push_bench.py --arm ibrl --start dagger-chain-scripted --seeds 0,1,2
-    python benchmarks/push_bench.py --table          # reports/push_bench.md from the database
+    python benchmarks/push_bench.py --table          # the record's table, from the record
+    python benchmarks/push_bench.py --table --db sqlite:///runs/push_bench.db --json-dir reports/push_bench
     python benchmarks/push_bench.py --report ibrl-chain-s0   # after the choice: test × 3
 
 Each (arm, push goal, tag, seed) writes `reports/push_bench/ARM-GOAL[-TAG]-sSEED.json` (its
 summary, training history and evaluation id), its actor (`.pt`) and, for DAgger, its labels
 (`.labels.npz`). Trials run in one forked worker per core (`VGPA_WORKERS`); one arm at a time.
+
+The record (issue 37): the JSONs are copied to `results/push_bench/` and their evaluations
+into `results/vgpa-results.db` (`vgpa results add`), with each JSON's `evaluation_id` the
+record's. `--table` reads a folder of JSONs (`--json-dir`, default the record's) and the
+trials from `--db` (default, with `--table`, the record), finds each result's evaluation by
+its method (`push-bench:NAME`) and purpose (`choose push arm: NAME`), and refuses a JSON
+whose `evaluation_id` is not that evaluation's id there; it writes `table.md` beside the
+JSONs and `reports/push_bench.md`.
 """
 
 from __future__ import annotations
@@ -40,6 +52,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -49,6 +62,7 @@ import torch as th
 import vgpa_cli  # noqa: F401
 from vgpa_cli.config import WorldConfig
 from vgpa_cli.db.store import Store
+from vgpa_cli.errors import VgpaError
 from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv
 from vgpa_cli.envs.observers import make_observer
 from vgpa_cli.evaluation.compare import compare_trials
@@ -60,6 +74,7 @@ from vgpa_cli.methods.imitation.push_arms import (
 )
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS
+from vgpa_cli.suites import refuse_choice_on_held_out, refuse_held_out
 from vgpa_cli.teachers.bench_trial import actor_policy
 from vgpa_cli.teachers.experts import PushExpert
 from vgpa_cli.teachers.privileged import PrivilegedTeacher
@@ -67,6 +82,10 @@ from vgpa_cli.training.config import resolve_world
 from vgpa_cli.training.methods import method_config
 
 OUT = Path("reports/push_bench")
+RECORD = Path("results/push_bench")
+"""The record's copy of the bench's JSONs (and its table)."""
+RECORD_DB = "sqlite:///results/vgpa-results.db"
+WORKING_DB = "sqlite:///runs/push_bench.db"
 REFERENCE = ("expert", "teacher", "none")
 METHOD = "push-bench:"
 """How a bench evaluation's method is named in the database: `push-bench:<result name>`."""
@@ -77,11 +96,13 @@ def _acting(ex):
 
 
 def evaluate(policy, world: WorldConfig, args, name: str, per_trial=None,
-             suite: str | None = None, purpose: str | None = None) -> dict:
+             suite: str | None = None, *, purpose: str | None) -> dict:
     """`policy` None (and no `per_trial`): no push at all (the swallow from the start). The
-    trials are stored as one evaluation (`push-bench:NAME`)."""
+    trials are stored as one evaluation (`push-bench:NAME`) with its `purpose`, which every
+    caller gives: `choose push arm: NAME` (refused on held-out scenes) or None (a report)."""
     suite = suite or args.suite
     scenes = load_suite(suite)
+    refuse_choice_on_held_out(scenes, purpose)
     env = StrawberryHarvestEnv(scenarios=scenes, world_config=world,
                                observer=make_observer(args.perception))
     t0 = time.perf_counter()
@@ -188,7 +209,8 @@ def report(name: str, args) -> None:
     cfg = bench_config(result.get("method", args.method), result["seed"], result["config"])
     bench = Bench.make(cfg, world, log=lambda *_: None)
     bench.start = {"actor": th.load(OUT / f"{name}.pt", weights_only=False)["actor"]}
-    out = evaluate(start_policy(bench), world, args, name, suite=args.report_suite)
+    out = evaluate(start_policy(bench), world, args, name, suite=args.report_suite,
+                   purpose=None)
     bench.env.close()
     result.setdefault("reports", {})[args.report_suite] = out
     saved.write_text(json.dumps(result, indent=1) + "\n")
@@ -218,17 +240,37 @@ def _trials(store: Store, eid: int, seed: int):
     return df.assign(scenario_id=f"s{seed}:" + df["scenario_id"])
 
 
+def recorded(store: Store, path: Path, r: dict, name: str, purpose: str) -> int:
+    """The id of bench result `name`'s evaluation in `store`: the finished one of method
+    `push-bench:NAME` and `purpose`, which the JSON's `evaluation_id` (`r`) must be."""
+    ids = [e.id for e in store.list_evaluations()
+           if e.finished and e.method == METHOD + name and e.purpose == purpose]
+    if not ids:
+        raise VgpaError(f"{path}: no finished evaluation {METHOD}{name} ('{purpose}') in "
+                        f"{store.url}")
+    if r.get("evaluation_id") not in ids:
+        raise VgpaError(f"{path}: its evaluation_id {r.get('evaluation_id')} is not "
+                        f"{METHOD}{name} in {store.url}, where that is eval:"
+                        f"{', eval:'.join(map(str, ids))}")
+    return int(r["evaluation_id"])
+
+
 def table(args) -> None:
     """Every arm on val (mean over seeds, each seed's), and each fine-tuning arm against its
-    own start trial by trial: per seed and pooled over seeds."""
-    store = Store(args.db)
+    own start trial by trial: per seed and pooled over seeds. The JSONs of `--json-dir`, the
+    trials of `--db`, each evaluation checked to be what its JSON says (`recorded`)."""
+    store = Store(args.db, create=False)
+    folder = Path(args.json_dir)
     groups: dict[tuple, list[dict]] = {}
-    for f in sorted(OUT.glob("*.json")):
+    for f in sorted(folder.glob("*.json")):
         r = json.loads(f.read_text())
         if "evaluation_id" not in r:  # before issue 31: not recorded trial by trial
             continue
+        purpose = f"choose push arm: {f.stem}"
+        recorded(store, f, r, f.stem, purpose)
         groups.setdefault((r["arm"], r["push_goal"], r.get("tag", "")), []).append(r)
         if "actor" in r:
+            recorded(store, f, r["actor"], f.stem + "-actor", purpose + " (RL actor)")
             groups.setdefault((r["arm"], r["push_goal"], (r.get("tag", "") + " actor").strip()),
                               []).append({**r, **r["actor"]})
 
@@ -289,7 +331,8 @@ def table(args) -> None:
                     f"[{100 * row.low:+.1f}, {100 * row.high:+.1f}] | {row.a_wins} / "
                     f"{row.b_wins} | {row.mcnemar_p:.3g} | {row.verdict} |")
     Path("reports").mkdir(exist_ok=True)
-    Path("reports/push_bench.md").write_text("\n".join(lines) + "\n")
+    for out in (Path("reports/push_bench.md"), folder / "table.md"):
+        out.write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
@@ -299,12 +342,25 @@ def _concat(frames):
     return pd.concat(frames, ignore_index=True)
 
 
+def check_choosing_suite(suite: str) -> None:
+    """The split arms are chosen on must hold no held-out scene (`refuse_held_out`)."""
+    refuse_held_out(load_suite(suite), f"choosing a push arm (--suite {suite})")
+
+
 def main() -> None:
+    try:
+        _main()
+    except VgpaError as e:  # a user's error: one line, exit 2, as the CLI does
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--arm", choices=(*ARMS, *REFERENCE))
     ap.add_argument("--push-goal", default="chain", choices=("band", "chain"))
     ap.add_argument("--teacher", default="scripted", choices=("scripted", "privileged"),
-                    help="DAgger's push expert (TrainConfig.teacher)")
+                    help="DAgger's push expert (start.imitation.teacher)")
     ap.add_argument("--start", default="", help="a fine-tuning arm's saved imitation start: "
                     "the result name without -sSEED (e.g. dagger-chain-scripted)")
     ap.add_argument("--anchor", type=float, default=ANCHOR,
@@ -324,12 +380,18 @@ def main() -> None:
                     help="the reported row's suite (read only by --report, after the choice)")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--perception", default="state")
-    ap.add_argument("--db", default="sqlite:///runs/push_bench.db")
-    ap.add_argument("--table", action="store_true")
+    ap.add_argument("--db", default=None,
+                    help=f"where evaluations are written ({WORKING_DB}) or, with --table, "
+                         f"read (default then the record, {RECORD_DB})")
+    ap.add_argument("--table", action="store_true",
+                    help="the table of --json-dir's results, their trials from --db")
+    ap.add_argument("--json-dir", default=str(RECORD),
+                    help="with --table: the folder of bench JSONs (default the record's)")
     ap.add_argument("--report", default="", metavar="NAME",
                     help="after the choice: a saved arm's actor on --report-suite")
     args = ap.parse_args()
     Path("runs").mkdir(exist_ok=True)
+    args.db = args.db or (RECORD_DB if args.table else WORKING_DB)
     if args.table:
         table(args)
         return
@@ -338,6 +400,7 @@ def main() -> None:
         return
     if not args.arm:
         ap.error("--arm is required (or --table, --report)")
+    check_choosing_suite(args.suite)  # before anything trains
     if not args.minutes and args.arm not in (*PIPELINE_BUDGET, *REFERENCE):
         ap.error(f"--arm {args.arm} needs --minutes (no trial budget)")
     for seed in (int(s) for s in args.seeds.split(",")):

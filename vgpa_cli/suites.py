@@ -14,9 +14,11 @@ trials of two different sets of scenes.
   not make it a new suite.
 
 Every scenario names its split (`suite`: `train`, `val` or `test`). What learns or chooses
-— training, DAgger's labels, behaviour cloning's data, a tuning's or a bench's choices —
-refuses the held-out split (`refuse_held_out`): DESIGN §3, "training never sees the test
-suite". The refusal goes by content, not by the file's label, and travels with the package:
+— training, DAgger's labels, behaviour cloning's data, a tuning's or a bench's choices, `vgpa
+ship`'s seed, every evaluation whose purpose is a choice (`is_choice`: a purpose that starts
+with `choose`) — refuses the held-out split (`refuse_held_out`, `refuse_choice_on_held_out`):
+docs/design.md §3, "training never sees the test suite". The refusal goes by content, not by
+the file's label, and travels with the package:
 
 - `scene_hash` is a scene's physical content (its fruit and the gripper's start; not its id,
   label, level, seed or certificate). The package's own data, `vgpa_cli/data/held_out.json`
@@ -28,17 +30,19 @@ suite". The refusal goes by content, not by the file's label, and travels with t
   working folder and whatever manifests lie about. The manifest
   beside a suite that is read, `scenarios/manifest.json` under the working folder and
   those named by `VGPA_HELD_OUT` add their own held-out hashes.
-- A scene that is nearly a packaged held-out scene is refused too (`near_held_out`): within
-  `NEAR_M` (1 mm) in every position and size and `NEAR_DEG` (1°) in every angle, obstacles
-  matched as a set. A scene moved by a micrometre has another hash but is the same scene
-  to a learner.
+- A scene that is nearly a packaged held-out scene is refused too (`near_held_out`,
+  the rule in `vgpa_cli.scenarios.near`): after
+  the best rigid translation, its target, its gripper's start and each of the held-out
+  scene's obstacles within `NEAR_M` (1 mm) in every position and size and `NEAR_DEG` (1°) in
+  every angle, obstacles matched as a set, whatever extra obstacles it adds. A scene moved
+  by a micrometre, or as a whole by a few millimetres, or given one more fruit far away, has
+  another hash but is the same scene to a learner.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -46,15 +50,16 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
-import numpy as np
-
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.scenarios.model import FruitSpec, GripperStart, Scenario
+from vgpa_cli.scenarios.near import (  # noqa: F401 - the rule, read here with the guard
+    NEAR, NEAR_DEG, NEAR_M, Shapes, near_duplicates,
+)
 
 HELD_OUT = "test"
 """The split of the held-out suite Table I is about."""
 VALIDATION = "val"
-"""The split every choice is made on (DESIGN §3, "Three splits")."""
+"""The split every choice is made on (docs/design.md §3, "Three splits")."""
 SPLITS = ("train", VALIDATION, HELD_OUT)
 PHYSICAL = ("target", "obstacles", "gripper_start")
 """The keys of a scenario that make its world (`scene_hash`); the rest are names for it."""
@@ -75,16 +80,6 @@ WRITTEN_BY = {
     LADDER_HELD_OUT_DATA: "vgpa scenarios ladder --out scenarios/ladder --seed 0 "
                           "--package-held-out",
 }
-NEAR_M = 0.001
-"""Two scenes are near (`near_held_out`) if every position and size differs by at most this
-(m): each coordinate of each attach point and of the gripper's start, each peduncle length,
-each diameter."""
-NEAR_DEG = 1.0
-"""… and every angle (the gripper start's roll and pitch) by at most this (degrees)."""
-_SLACK = 1e-9
-"""Float slack on the tolerances: files round to 1 µm, so 1.000 mm apart is within."""
-NEAR = f"within {NEAR_M * 1000:g} mm / {NEAR_DEG:g}°"
-"""How messages say `near_duplicates`."""
 NOT_CONTENT = ("certificate",)
 """Scenario keys that describe a scene without being part of it (see the module doc)."""
 SHORT = 12
@@ -203,50 +198,13 @@ def held_out_document(scenarios: Sequence[Scenario], name: str = HELD_OUT_DATA) 
 
 
 @dataclass(frozen=True)
-class _Shapes:
-    """Scenes as arrays, for the near-duplicate rule (`near_duplicates`)."""
-
-    ids: tuple[str, ...]
-    head: np.ndarray
-    """(N, 8), m: the target's attach x, y, z, peduncle length and diameter; the gripper
-    start's x, y, z."""
-    angles: np.ndarray
-    """(N, 2), rad: the gripper start's roll and pitch."""
-    obstacles: tuple[np.ndarray, ...]
-    """Per scene (n, 5), m: each obstacle's attach x, y, z, peduncle length, diameter."""
-
-    @classmethod
-    def of(cls, scenarios: Sequence[Scenario]) -> _Shapes:
-        return cls(
-            ids=tuple(s.id for s in scenarios),
-            head=np.array([[*_fruit(s.target), *s.gripper_start.position] for s in scenarios],
-                          dtype=float).reshape(-1, 8),
-            angles=np.array([[s.gripper_start.roll, s.gripper_start.pitch] for s in scenarios],
-                            dtype=float).reshape(-1, 2),
-            obstacles=tuple(np.array([_fruit(o) for o in s.obstacles],
-                                     dtype=float).reshape(-1, 5) for s in scenarios),
-        )
-
-    @property
-    def n_obstacles(self) -> np.ndarray:
-        return np.array([len(o) for o in self.obstacles], dtype=int)
-
-
-def _fruit(f: FruitSpec) -> tuple[float, ...]:
-    """The numbers of a fruit that the near-duplicate rule compares: where it hangs and how
-    big it is. Its mass and colour are left out: the same geometry with a heavier or paler
-    fruit is still the held-out scene to a learner."""
-    return (*f.attach, f.peduncle_length, f.diameter)
-
-
-@dataclass(frozen=True)
 class HeldOutScenes:
     """The package's held-out scenes (`packaged_held_out`)."""
 
     hashes: frozenset[str]
     ids: dict[str, str]
     """hash → scene id."""
-    shapes: _Shapes
+    shapes: Shapes
 
 
 def packaged_held_out() -> HeldOutScenes:
@@ -278,10 +236,7 @@ def _read_all(versions: tuple[tuple[Path, int], ...]) -> HeldOutScenes:
     return HeldOutScenes(
         hashes=frozenset().union(*(p.hashes for p in parts)),
         ids={h: sid for p in parts for h, sid in p.ids.items()},
-        shapes=_Shapes(ids=tuple(i for s in shapes for i in s.ids),
-                       head=np.concatenate([s.head for s in shapes]),
-                       angles=np.concatenate([s.angles for s in shapes]),
-                       obstacles=tuple(o for s in shapes for o in s.obstacles)))
+        shapes=Shapes.joined(shapes))
 
 
 @lru_cache(maxsize=4)
@@ -296,7 +251,7 @@ def _read_packaged(path: Path, mtime: int) -> HeldOutScenes:
     if wrong:  # an edited number: the hash would no longer find the scene's copies
         raise VgpaError(f"{path}: the hash of {wrong[0]} is not its content's")
     return HeldOutScenes(hashes=frozenset(stated), ids=dict(zip(stated, (s.id for s in scenes))),
-                         shapes=_Shapes.of(scenes))
+                         shapes=Shapes.of(scenes))
 
 
 def _physical(sid: str, doc: dict) -> Scenario:
@@ -306,51 +261,6 @@ def _physical(sid: str, doc: dict) -> Scenario:
                     obstacles=tuple(FruitSpec.from_json(o) for o in doc["obstacles"]),
                     gripper_start=GripperStart.from_json(doc["gripper_start"]), seed=0,
                     suite=HELD_OUT)
-
-
-# -- near duplicates ---------------------------------------------------------------------
-
-def near_duplicates(scenarios: Sequence[Scenario], of: Sequence[Scenario] | _Shapes
-                    ) -> list[str | None]:
-    """Per scenario, the id of a scene of `of` it is near, or None. Near: the same number of
-    obstacles; each coordinate of the target's attach point, its peduncle length and its
-    diameter, and each coordinate of the gripper's start, within `NEAR_M` (the max-norm,
-    quantity by quantity); the start's roll and pitch within `NEAR_DEG` (wrapped); and
-    the obstacles matched one to one, in any order, each pair within `NEAR_M` as the
-    target is. Masses and colours do not count (`_fruit`)."""
-    held = of if isinstance(of, _Shapes) else _Shapes.of(list(of))
-    out: list[str | None] = [None] * len(scenarios)
-    if not scenarios or not held.ids:
-        return out
-    cand = _Shapes.of(list(scenarios))
-    tol, rad = NEAR_M + _SLACK, math.radians(NEAR_DEG) + _SLACK
-    d_ang = cand.angles[:, None, :] - held.angles[None, :, :]
-    d_ang = np.abs((d_ang + math.pi) % (2 * math.pi) - math.pi)
-    close = ((np.abs(cand.head[:, None, :] - held.head[None, :, :]).max(axis=2) <= tol)
-             & (d_ang.max(axis=2) <= rad)
-             & (cand.n_obstacles[:, None] == held.n_obstacles[None, :]))
-    for i, h in zip(*np.nonzero(close)):  # few pairs get this far
-        if out[i] is None and _matched(cand.obstacles[i], held.obstacles[h], tol):
-            out[i] = held.ids[h]
-    return out
-
-
-def _matched(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
-    """Whether the fruit rows `a` and `b` pair up one to one, each pair within `tol`
-    (a perfect matching of the bipartite 'within' graph, by augmenting paths)."""
-    near = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2) <= tol
-    partner = [-1] * len(b)
-
-    def augment(i: int, seen: set[int]) -> bool:
-        for j in np.nonzero(near[i])[0]:
-            if j not in seen:
-                seen.add(j)
-                if partner[j] < 0 or augment(partner[j], seen):
-                    partner[j] = i
-                    return True
-        return False
-
-    return all(augment(i, set()) for i in range(len(a)))
 
 
 def near_held_out(scenarios: Sequence[Scenario]) -> list[str | None]:
@@ -397,6 +307,34 @@ def refuse_held_out(scenarios: Iterable[Scenario], what: str) -> None:
         raise VgpaError(f"{len(held)} of {len(scenarios)} scenarios belong to the held-out "
                         f"'{HELD_OUT}' split (e.g. {s.id}, {how}): {what} never sees the "
                         "test split")
+
+
+CHOOSING = "choose"
+"""How the purpose of an evaluation made to choose begins (`is_choice`): `choose seed:
+METHOD` (`vgpa ship`), `choose push arm: NAME` (the push bench), any `--purpose "choose …"`.
+Any other purpose (`report: …`, `ladder: …`), or none, is an evaluation that reports."""
+
+
+def is_choice(purpose: str | None) -> bool:
+    """Whether an evaluation of this `purpose` is made to choose (`CHOOSING`)."""
+    return bool(purpose) and purpose.strip().lower().startswith(CHOOSING)
+
+
+def refuse_choice_on_held_out(scenarios: Iterable[Scenario], purpose: str | None) -> None:
+    """One-line `VgpaError` if an evaluation made to choose (`is_choice`) would read a
+    held-out scene (`refuse_held_out`); an evaluation that reports may."""
+    if is_choice(purpose):
+        refuse_held_out(scenarios, f"an evaluation made to choose ('{purpose.strip()}')")
+
+
+def refuse_choice_on_held_out_split(split: str | None, purpose: str | None,
+                                    what: str) -> None:
+    """The same for a recorded evaluation known only by its split label (`suite_split`,
+    several joined by `+`): `what` names it."""
+    if is_choice(purpose) and HELD_OUT in (split or "").split("+"):
+        raise VgpaError(f"{what} is on the held-out '{HELD_OUT}' split: an evaluation made to "
+                        f"choose ('{purpose.strip()}') never reads the test split — choose "
+                        f"on scenarios/{VALIDATION}")
 
 
 def _held_out_id(digest: str, packaged: HeldOutScenes, manifests: frozenset[Path]) -> str:
