@@ -57,7 +57,7 @@ from vgpa_cli.evaluation.push_bench import (
     summarise,
 )
 from vgpa_cli.methods.imitation.ladder import LEARNERS, train_on_rung
-from vgpa_cli.methods.imitation.push_arms import Bench
+from vgpa_cli.methods.imitation.bench import Bench
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.ladder import RUNGS
 from vgpa_cli.suites import refuse_held_out

@@ -184,8 +184,9 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
         e = copy.deepcopy(m)
         orders = [np.random.default_rng(1).permutation(n_labels)]
         specs["bc"] = ("BC / DAgger's fit (`vgpa-dagger`'s actor: 3 × 256, batch 256)", m,
-                       lambda m=m: bc_fit(m, labels, epochs=1, batch_size=256),
-                       lambda: ref.bc(e, x, acts, orders, 1e-3, 256, False),
+                       lambda m=m, labels=labels: bc_fit(m, labels, epochs=1, batch_size=256),
+                       lambda e=e, x=x, acts=acts, orders=orders: ref.bc(e, x, acts, orders,
+                                                                        1e-3, 256, False),
                        J.Shape("bc", actor_in, 0, 5, (256, 256, 256), 256))
     if "diol" in kinds:
         from vgpa_cli.policy.observation import HIGH_OBS_DIM
@@ -193,8 +194,12 @@ def _child(threads: int, kinds: list[str], rounds: int) -> list[dict]:
         for t in range(20_000):
             h.store(rng.normal(size=HIGH_OBS_DIM), np.eye(2)[t % 2], t % 2, -1.0,
                     rng.normal(size=HIGH_OBS_DIM), ended=t % 5 == 0, done=t % 9 == 0)
+        from vgpa_cli.rl.fast import unpack
+
         e = copy.deepcopy(h)
-        batch = e.buffer.sample_steps(STEPS, e.batch_size, np.random.default_rng(2))
+        batch = {k: v[..., 0] if v.shape[-1] == 1 and k not in ("obs", "next_obs", "goal") else v
+                 for k, v in unpack(e.buffer.columns, e.buffer.sample_steps(
+                     STEPS, e.batch_size, np.random.default_rng(2))["packed"]).items()}
         specs["diol"] = (f"DIOL's high level ({' × '.join(map(str, cfg.high.net))}, "
                          f"batch {cfg.high.batch_size})", h, lambda h=h: h.train(STEPS),
                          lambda e=e, batch=batch: ref.diol(e, batch, STEPS),

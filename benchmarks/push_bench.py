@@ -69,8 +69,9 @@ from vgpa_cli.evaluation.compare import compare_trials
 from vgpa_cli.evaluation.push_bench import evaluate_push, store_push_evaluation, summarise
 from vgpa_cli.methods.imitation.bc import actor_fn
 from vgpa_cli.methods.imitation.dagger import load_labels
+from vgpa_cli.methods.imitation.bench import ANCHOR, Bench
 from vgpa_cli.methods.imitation.push_arms import (
-    ANCHOR, ARMS, FINE_TUNE, PIPELINE_BUDGET, Bench, start_policy, train_arm,
+    ARMS, FINE_TUNE, PIPELINE_BUDGET, start_policy, train_arm,
 )
 from vgpa_cli.scenarios.io import load_suite
 from vgpa_cli.scenarios.model import LEVELS

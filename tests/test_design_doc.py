@@ -16,14 +16,7 @@ OUTSIDE = re.compile(r"DESIGN|\.\./shared|shared/DESIGN|shared/paper")
 CITED = re.compile(r"design\.md\)?\s*§\s*(\d+)")
 HISTORY = REPO / "docs" / "history.md"
 """What earlier issues measured, as it was written then (it quotes the design of its day)."""
-LEFT_FOR_THE_LEAD = {
-    "vgpa_cli/training/methods.py", "vgpa_cli/methods/imitation/start.py",
-    "vgpa_cli/methods/imitation/demo.py", "vgpa_cli/methods/imitation/dagger.py",
-    "vgpa_cli/methods/imitation/bc.py", "vgpa_cli/methods/vgpa/diol.py",
-    "vgpa_cli/methods/vgpa/curriculum.py", "vgpa_cli/methods/hac/agent.py",
-    "vgpa_cli/rl/sb3_adapter.py", "vgpa_cli/rl/ddpg.py", "vgpa_cli/rl/asymmetric.py",
-    "vgpa_cli/rl/paes.py", "docs/decisions/performance.md",
-}
+LEFT_FOR_THE_LEAD: set[str] = set()
 """Files whose outside citations were being edited by another session when the rest moved to
 `docs/design.md`: each still has one, and leaves this set when it is fixed."""
 

@@ -264,9 +264,11 @@ def test_diol_is_its_torch_update(margin):
                 rng.normal(size=6), ended=bool(t % 4 == 0), done=bool(t % 7 == 0),
                 discount=0.95 ** (1 + t % 3), next_avail=[1.0, float(t % 5 > 0)],
                 guided=bool(t % 3 == 0), avail=[1.0, float(t % 2 == 0 or t % 5 > 0)])
-    batch = a.buffer.sample_steps(N_STEPS, ROWS, np.random.default_rng(1))
-    a.buffer.sample_steps = lambda n, rows, rng_: batch
+    packed = a.buffer.sample_steps(N_STEPS, ROWS, np.random.default_rng(1))
+    a.buffer.sample_steps = lambda n, rows, rng_: packed
     a.train(N_STEPS)
+    batch = {k: v[..., 0] if v.shape[-1] == 1 and k not in ("obs", "next_obs", "goal") else v
+             for k, v in unpack(a.buffer.columns, packed["packed"]).items()}
     ref.diol(b, batch, N_STEPS)
     for name in ("q1", "q2", "q1_target", "q2_target"):
         for x, y in zip(getattr(a, name).parameters(), getattr(b, name).parameters()):

@@ -150,7 +150,8 @@ def test_dagger_labels_and_fine_tuning_are_the_same_in_one_process_and_in_two(mo
 
     from vgpa_cli.methods.imitation.bc import LabelSet
     from vgpa_cli.methods.imitation.dagger import push_rollout
-    from vgpa_cli.methods.imitation.push_arms import Bench, fine_tune_push
+    from vgpa_cli.methods.imitation.bench import Bench
+    from vgpa_cli.methods.imitation.reward_arms import fine_tune_push
     from vgpa_cli.methods.vgpa.build import build_agent
     from vgpa_cli.training.methods import run_settings
 

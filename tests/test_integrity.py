@@ -139,14 +139,41 @@ def test_a_consistent_config_is_stored_under_its_method(tmp_path):
     assert (method("hac").paes, method("hac").vision_guidance) == (False, False)
 
 
+def test_no_method_file_names_code_and_one_may_extend_another():
+    """A method's code is linked by imports (`methods.registry`), never named in its file;
+    a file may `extends` another and then holds only what differs."""
+    import tomllib
+
+    from vgpa_cli.training import methods
+
+    import re
+
+    code_ref = re.compile(r"vgpa_cli\.[\w.]+:\w+")
+    for name in methods.METHODS:
+        head = tomllib.loads(methods.method_path(name).read_text()).get("method", {})
+        assert not {"loop", "loader", "hook"} & set(head), name
+        assert not [v for v in head.values() if isinstance(v, str) and code_ref.search(v)], name
+    ibrl, dagger = methods.METHODS["vgpa-ibrl"], methods.METHODS["vgpa-dagger"]
+    assert "extends" in methods.method_path("vgpa-ibrl").read_text()
+    assert ibrl.train["low"] == dagger.train["low"] and ibrl.world == dagger.world
+    assert ibrl.train["start"]["finetune"] == {"arm": "ibrl"}
+    assert ibrl.stands_for == {**dagger.stands_for, "start.finetune.arm": "ibrl"}
+    assert ibrl.summary != dagger.summary and ibrl.start == "imitation+finetune"
+
+
 def test_one_record_per_method_covers_training_loaders_and_baselines(monkeypatch):
     from vgpa_cli.teachers import baselines
     from vgpa_cli.cli import eval as eval_cli
     from vgpa_cli.training import methods
 
+    from vgpa_cli.methods.registry import CODE
+
+    assert set(CODE) == set(methods.METHODS)  # every record has its code, and no more
     for m in methods.METHODS.values():
         if m.kind == methods.TRAINED:
-            assert callable(m.train_function()) and callable(methods._resolve(m.loader))
+            assert callable(m.train_function()) and callable(CODE[m.name].loader)
+        else:
+            assert callable(CODE[m.name].factory)
     assert eval_cli.BASELINE_NAMES == methods.BASELINE_NAMES == ("direct", "scripted-push",
                                                                  "oracle")
     assert methods.PRIVILEGED == {"oracle"} and methods.METHODS["oracle"].label == \

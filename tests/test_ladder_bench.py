@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import torch as th
 
+from vgpa_cli.evaluation import ladder_diagnostics as D
 from vgpa_cli.evaluation.ladder_diagnostics import mc_returns
 from vgpa_cli.methods.imitation.ladder import LEARNERS, train_on_rung
-from vgpa_cli.methods.imitation.push_arms import Bench
+from vgpa_cli.methods.imitation.bench import Bench
 from vgpa_cli.training.config import resolve_world
 from vgpa_cli.training.methods import method_config
 
@@ -51,11 +52,15 @@ def test_a_learner_trains_on_rung_1_within_its_budget_by_reward_alone(learner):
     assert d["her_sampled"] > 0 and d["critic_steps"] > 0
     assert np.isfinite(d["critic_mean_error"]) and d["critic_abs_error"] >= abs(
         d["critic_mean_error"]) - 1e-9
+    # the error as a fraction of the return's range, (Q − G)(1 − γ)/(r_max − r_min)
+    scale = (1.0 - float(model.gamma)) / D.REWARD_RANGE
+    assert d["critic_mean_error_normalised"] == pytest.approx(d["critic_mean_error"] * scale)
+    assert d["critic_abs_error_normalised"] == pytest.approx(d["critic_abs_error"] * scale)
     assert 0.0 <= d["reachable_start"] <= 1.0 and d["reachable_probes"] >= 1
 
 
 def test_the_rlpd_learner_has_layer_norm_critics_and_a_random_pair_target():
-    from vgpa_cli.methods.imitation.push_arms import _option_vec_env, _rl_model
+    from vgpa_cli.methods.imitation.reward_arms import _option_vec_env, _rl_model
     from vgpa_cli.rl.rlpd import CRITICS, TARGET_PAIR, UPDATE_RATIO
 
     bench = _bench()
@@ -110,3 +115,40 @@ def test_the_table_reads_the_record_and_draws_a_curve_per_rung(tmp_path, monkeyp
     md = (tmp_path / "reports" / "ladder.md").read_text()
     assert "| ddpg | stand | 1 | 300 | 10.0 | 40.0 | 50.0 |" in md and "| none | stand |" in md
     assert (record / "curve-stand.png").is_file() and (record / "table.md").is_file()
+
+
+class _Goals:
+    """A goal env for a hand-built HER buffer: the reward of a goal pair is `success` (0) or
+    −1 whatever the goals, so every relabelled transition gets that reward."""
+
+    def __init__(self, success: bool) -> None:
+        self.value = 0.0 if success else -1.0
+
+    def env_method(self, name, achieved, desired, infos, indices=None):
+        assert name == "compute_reward"
+        return [np.full(len(achieved), self.value, np.float32)]
+
+
+@pytest.mark.parametrize("real_ok,relabelled_ok", [(False, True), (True, False)])
+def test_her_shares_come_from_the_buffers_own_record(real_ok, relabelled_ok):
+    """Issue 38: the success shares of real and relabelled transitions, on a buffer whose
+    answers are known — every real transition fails and every relabelled one succeeds, and
+    the reverse. (Read by position, SB3 2.9's real-rows-first batches swapped them.)"""
+    from gymnasium import spaces
+
+    from vgpa_cli.rl.her import HerBuffer
+
+    box = spaces.Box(-1, 1, (3,), np.float32)
+    space = spaces.Dict({"observation": box, "achieved_goal": box, "desired_goal": box})
+    buf = HerBuffer(200, space, spaces.Box(-1, 1, (2,), np.float32), _Goals(relabelled_ok),
+                    n_sampled_goal=4)
+    rng = np.random.default_rng(0)
+    for t in range(120):
+        obs = {k: rng.uniform(-1, 1, (1, 3)).astype(np.float32) for k in space.spaces}
+        buf.add(obs, obs, rng.uniform(-1, 1, (1, 2)).astype(np.float32),
+                np.array([0.0 if real_ok else -1.0]), np.array([t % 12 == 11]), [{}])
+    before = buf.rng.bit_generator.state
+    d = D.her_positive(buf, n=1000)
+    assert d["her_positive"] == float(relabelled_ok) and d["real_positive"] == float(real_ok)
+    assert d["her_sampled"] == int(buf.her_ratio * 1000)
+    assert buf.rng.bit_generator.state == before  # the diagnostic draws nothing for training

@@ -82,7 +82,7 @@ def test_expert_labels_and_demonstrations_refuse_it():
 def test_the_push_bench_chooses_on_val_and_refuses_held_out_content(tmp_path):
     from vgpa_cli.config import WorldConfig
     from vgpa_cli.training.config import preset_config
-    from vgpa_cli.methods.imitation.push_arms import Bench
+    from vgpa_cli.methods.imitation.bench import Bench
 
     cfg = preset_config("smoke")
     bench = Bench.make(cfg, WorldConfig(), log=lambda *_: None)

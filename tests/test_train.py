@@ -123,8 +123,9 @@ def test_one_core_or_two_train_the_same_run(tmp_path, monkeypatch):
         cfg = smoke(epochs=2, seed=3).replace(low={"learning_starts": 20},
                                              run={"episodes_per_epoch": 5})
         rid = start_run(cfg, store, tmp_path / f"runs{workers}")
-        epochs = store.epochs_frame([rid]).drop(columns=["wall_time_s", "created_at", "id",
-                                                         "extra"], errors="ignore")
+        epochs = store.epochs_frame([rid])[["epoch", "high_success", "low_success",
+                                            "env_steps_total", "s_push", "s_grasp",
+                                            "alpha_push", "alpha_grasp"]]
         episodes = store.episodes_frame(rid)[["episode", "success", "steps", "scenario_id"]]
         agent = build_agent(cfg)
         agent.load_parts(checkpoint_dir(tmp_path / f"runs{workers}" / store.get_run(rid).name))

@@ -2,15 +2,19 @@
 on a rung, measured on the learner as it is after training.
 
 - `her_positive` — the share of HER-relabelled transitions (and of the real ones) whose
-  reward is a success (0): batches drawn from the model's own `HerReplayBuffer`, split as
-  SB3 splits them (the first `her_ratio` of a batch relabelled). A learner whose relabelled
-  successes are all "the cup stood still where it was" learns nothing of the push from them.
+  reward is a success (0): a batch drawn from the model's own buffer (`rl.her.HerBuffer`),
+  each row known for what it is by the buffer's own record (`relabelled`), never by its
+  place in the batch (issue 38: SB3 2.9 puts the real rows first, and reading them the other
+  way round swapped the two shares). A learner whose relabelled successes are all "the cup
+  stood still where it was" learns nothing of the push from them.
 - `critic_error` — the learnt critic's Q(s, a) along greedy rollouts against the discounted
   Monte-Carlo return of the same rollout, per push option: G_t = r_t + γ G_{t+1}, the last
   step's reward continued for ever past the push's end (a push that reached its sub-goal
   keeps it: 0; one cut by its cap keeps failing: r/(1 − γ)) — what the training target
   bootstraps toward, since every option end but a harvest bootstraps there. Mean signed
-  (Q − G: > 0 is optimism) and absolute error. SAC's Q is soft (its targets carry the
+  (Q − G: > 0 is optimism) and absolute error, and both as a fraction of the return's range
+  (`normalised`: (Q − G)·(1 − γ)/(r_max − r_min), so that learners of different γ compare;
+  the rewards here span [−1, 0]). SAC's Q is soft (its targets carry the
   entropy bonus −α log π), so its error includes that bonus; TQC's is the mean of its
   quantiles; DDPG's the minimum over its critics, as its target takes it.
 - `reachability` — of the states exploration visits, the share from which the sub-goal is
@@ -41,20 +45,28 @@ SUCCESS = -1e-6
 """A reward at or above this is a success (the sparse rewards are 0 or negative)."""
 
 
+REWARD_RANGE = 1.0
+"""r_max − r_min of the low level's rewards (0.7·r_dist + 0.3·r_pose, each 0 or −1)."""
+
+
 def her_positive(buffer, n: int = 4096) -> dict[str, float | None]:
-    """The success share of `n` relabelled and real transitions drawn from a HER buffer (the
-    global NumPy generator SB3 samples with is put back as it was)."""
-    state = np.random.get_state()
+    """The success share of the relabelled and of the real transitions among `n` drawn from
+    a `HerBuffer`, told apart by the buffer's own record (`relabelled`); the buffer's
+    generator is put back as it was, so the diagnostic changes no training."""
+    state = buffer.rng.bit_generator.state
     try:
-        b = buffer.sample(n, env=None)
+        got = buffer.sample_steps(1, n)
     except (RuntimeError, ValueError):  # nothing stored yet
         return {"her_positive": None, "real_positive": None, "her_sampled": 0}
     finally:
-        np.random.set_state(state)
-    r = b.rewards.numpy().reshape(-1) >= SUCCESS
-    k = int(buffer.her_ratio * n)
-    return {"her_positive": float(r[:k].mean()) if k else None,
-            "real_positive": float(r[k:].mean()) if n > k else None, "her_sampled": k}
+        buffer.rng.bit_generator.state = state
+    rewards = got["packed"][0, :, buffer.column(("rewards",))].reshape(-1)
+    relabelled = got["relabelled"][0]
+    ok = rewards >= SUCCESS
+    k = int(relabelled.sum())
+    return {"her_positive": float(ok[relabelled].mean()) if k else None,
+            "real_positive": float(ok[~relabelled].mean()) if n > k else None,
+            "her_sampled": k}
 
 
 def critic_value(model, obs: dict[str, np.ndarray], actions: np.ndarray) -> np.ndarray:
@@ -98,8 +110,11 @@ def critic_error(env, jobs: Sequence[tuple[Scenario, int]], policy: PushPolicy,
     obs = [scale_obs(ps.obs) for ps in steps]
     batch = {k: np.stack([o[k] for o in obs]).astype(np.float32) for k in obs[0]}
     qv = q(batch, np.stack([ps.action for ps in steps]).astype(np.float32))
+    scale = (1.0 - gamma) / REWARD_RANGE  # a fraction of the return's range
     return {"critic_mean_error": float(np.mean(qv - g)),
             "critic_abs_error": float(np.mean(np.abs(qv - g))), "critic_steps": len(steps),
+            "critic_mean_error_normalised": float(np.mean(qv - g) * scale),
+            "critic_abs_error_normalised": float(np.mean(np.abs(qv - g)) * scale),
             "critic_mean_q": float(np.mean(qv)), "critic_mean_return": float(np.mean(g)),
             "critic_pushes_reached": float(np.mean([p[-1].info["is_success"]
                                                     for p in pushes if p]))}

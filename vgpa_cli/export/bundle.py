@@ -30,12 +30,12 @@ from vgpa_cli.errors import VgpaError
 from vgpa_cli.export import interface as I
 from vgpa_cli.export import networks as N
 from vgpa_cli.policy.onnx_runtime import INTERFACE_FILE
-from vgpa_cli.training.methods import METHODS
+from vgpa_cli.training.methods import METHODS, code
 
 CHECK_INPUTS = 1000
 README_FILE = "README.md"
-_HIERARCHY_LOADER = f"{load_vgpa_controller.__module__}:{load_vgpa_controller.__name__}"
-EXPORTABLE = tuple(n for n, m in METHODS.items() if m.loader == _HIERARCHY_LOADER)
+EXPORTABLE = tuple(n for n, m in METHODS.items()
+                   if m.kind == "trained" and code(n).loader is load_vgpa_controller)
 """The methods whose runs are the VGPA hierarchy (π^H over π_push, π_grasp)."""
 
 

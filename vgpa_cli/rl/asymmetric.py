@@ -3,7 +3,7 @@
 The env's observation dict has three keys. `observation` is built from perception and the cup's
 own pose only; `desired_goal` is the goal asked for; `achieved_goal` is measured in the true
 world, because rewards, HER's relabelling and the critic judge what physically happened
-(DESIGN §5). SB3's `MultiInputPolicy` would feed all three to the actor, so under camera
+(docs/design.md §5). SB3's `MultiInputPolicy` would feed all three to the actor, so under camera
 perception the actor would still read the true `p_ee − p_target`. `AsymmetricPolicy` gives
 the actor (and its target) a features extractor over `ACTOR_KEYS` only, and the critic one
 over every key.

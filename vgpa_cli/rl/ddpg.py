@@ -1,4 +1,4 @@
-"""DDPG + HER + PAES: the paper's low-level learner (Sec. III; DESIGN §5), one model per option.
+"""DDPG + HER + PAES: the paper's low-level learner (Sec. III; docs/design.md §5), one model per option.
 
 `PaesDDPG` is SB3's DDPG with two things of its own:
 

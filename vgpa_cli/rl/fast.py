@@ -287,10 +287,10 @@ def unpack(columns: Columns, rows) -> dict[str, Any]:
     """Packed rows (…, width) as the batch dict the steps read (numpy or JAX arrays alike):
     `obs` and `next_obs` dicts, `actions`, `rewards` and `dones` ((…, 1); the sampler has
     folded the timeout into the done already)."""
-    out: dict[str, Any] = {"obs": {}, "next_obs": {}}
+    out: dict[str, Any] = {}
     for path, a, b in columns:
-        if path[0] in ("obs", "next_obs"):
-            out[path[0]][path[1]] = rows[..., a:b]
+        if len(path) == 2:
+            out.setdefault(path[0], {})[path[1]] = rows[..., a:b]
         elif path[0] != "timeouts":
             out[path[0]] = rows[..., a:b]
     return out
@@ -301,7 +301,7 @@ def pack(batch: dict[str, Any], columns: Columns) -> np.ndarray:
     first = batch["actions"]
     rows = np.zeros((*first.shape[:-1], columns[-1][2]), np.float32)
     for path, a, b in columns:
-        if path[0] in ("obs", "next_obs"):
+        if len(path) == 2:
             rows[..., a:b] = batch[path[0]][path[1]]
         elif path[0] != "timeouts":
             rows[..., a:b] = batch[path[0]]

@@ -7,7 +7,7 @@ N(0, σ_j²) otherwise. After every epoch the schedule follows the smoothed per-
 α_j = c_α(1 − S[j]), σ_j = c_σ(1 − S[j]) (Eq. 5) and γ_j = clip(c_g(S[g] − S[j])₊, γ_min,
 γ_max) (Eq. 6), γ_j = 0 while no other stage is mastered.
 
-With one policy per option (DESIGN §5) "a policy learned from a previously mastered stage" has
+With one policy per option (docs/design.md §5) "a policy learned from a previously mastered stage" has
 to be decided (`guide`, docs/decisions/agent.md): `best` (the default) — the stage's own policy as it
 was when its smoothed success last peaked, once that peak reached mastery, so S[g] is that
 peak and a stage that regresses is pulled back to what it could do; `other` — the literal

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import torch as th
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.sac.policies import Actor, MultiInputPolicy
 from torch import nn

@@ -1,7 +1,7 @@
 """The one adapter between our own training loops and stable-baselines3's internals.
 
 SB3's off-policy algorithms are built to run their own `learn()`; Algorithm 1 and the flat
-baseline drive them step by step instead (DESIGN §9). That needs a few members SB3 keeps
+baseline drive them step by step instead (docs/design.md §9). That needs a few members SB3 keeps
 private — `_last_obs` and `_sample_action` (the behaviour policy, with SB3's warm-up), HER's
 `_compute_episode_length` and `_current_ep_start` (its episode bounds) — and this module is
 the only place outside an SB3 subclass that touches them. If SB3 renames one, this file is

@@ -1,13 +1,15 @@
 """Every method vgpa can train or evaluate, one record each: the method registry.
 
 A method is one packaged file, `vgpa_cli/data/methods/<name>.toml`. Its `[method]` table is
-who the method is — its training loop and loader (dotted `module:function`, imported only
-when used, so the registry reads without torch), whether it is guided by vision and how it
-explores, how its low level starts (`start`: `scratch`, `demonstrations`, `imitation`,
-`imitation+finetune`, with the `hook` that does it), what else its name stands for
-(`stands_for`: dotted settings a config may not set otherwise), whether it is privileged.
-Its `[train]` (parts) and `[world]` tables are the settings its reported Table I row was
-trained with. Baselines are methods too: nothing to train, a factory instead of a loader.
+who the method is — whether it is guided by vision and how it explores, how its low level
+starts (`start`: `scratch`, `demonstrations`, `imitation`, `imitation+finetune`), what else
+its name stands for (`stands_for`: dotted settings a config may not set otherwise), whether
+it is privileged; `extends = "other"` takes another method's file under it (then it holds
+only what differs). Its `[train]` (parts) and `[world]` tables are the settings its reported
+Table I row was trained with. Its code — loop, loader, start, a baseline's factory — is
+linked by imports in `methods.registry` (`code`; imported only when used, so the records
+read without torch). Baselines are methods too: nothing to train, a factory instead of a
+loader.
 
 A run's settings resolve in layers (`resolve_settings`): the plain defaults, the preset, the
 method's settings, the `--config` file, the command's flags — so `vgpa train --method M`
@@ -15,7 +17,7 @@ alone trains row M, and each setting that differs from the defaults is known wit
 it came from. A config that contradicts its method (`--method vgpa-dagger` with
 `start.finetune.arm = "ibrl"`, or an old file's `paes = false` under `--method vgpa`) is
 refused in one line naming the method that config really is, so a stored run's method
-always says what it trained (DESIGN §6).
+always says what it trained (docs/design.md §6).
 """
 
 from __future__ import annotations
@@ -40,8 +42,14 @@ ORDER = ("vgpa", "no-vg", "no-paes", "vgpa-demo", "vgpa-dagger", "vgpa-ibrl", "v
          "hac", "flat", "direct", "scripted-push", "oracle")
 """The methods, in the order tables and help list them (each a packaged file)."""
 START_KINDS = ("scratch", "demonstrations", "imitation", "imitation+finetune")
-PRETRAINED = "vgpa_cli.methods.vgpa.pretrained:load_pretrained"
-"""The shipped policy's loader (`vgpa eval --pretrained`)."""
+REGISTRY = "vgpa_cli.methods.registry"
+"""The module that links every method to its code by imports (`methods.registry`): the
+harness sits below the methods, so it reaches the table by this one name, on first use."""
+
+
+def code(name: str):
+    """Method `name`'s code (`methods.registry.MethodCode`)."""
+    return import_module(REGISTRY).CODE[name]
 
 
 @dataclass(frozen=True)
@@ -50,18 +58,12 @@ class Method:
     kind: str
     """`trained` (vgpa train --method) or `baseline` (vgpa eval --baseline)."""
     summary: str
-    loop: str = ""
-    """Dotted `module:function` of its training loop (trained methods)."""
-    loader: str = ""
-    """Dotted `module:function` turning a run record into an evaluation controller."""
     vision_guidance: bool = False
     """D of each epoch's episodes take their options from perception (Eq. 3)."""
     exploration: str = "gaussian"
     """`paes` (Eqs. 4–6) or `gaussian` (the policy plus N(0, low.gaussian_sigma²))."""
     start: str = "scratch"
     """How its low level starts (`START_KINDS`)."""
-    hook: str = ""
-    """Dotted `module:object`: the `training.contract.LowLevelStart` that starts it."""
     stands_for: dict[str, Any] = field(default_factory=dict)
     """Dotted settings its name fixes (`start.imitation.teacher`, `low.learns`, …)."""
     privileged: bool = False
@@ -75,17 +77,17 @@ class Method:
         if self.kind != TRAINED:
             raise VgpaError(f"'{self.name}' is a baseline: nothing to train "
                             f"(vgpa eval --baseline {self.name})")
-        return _resolve(self.loop)
+        return code(self.name).loop
 
     def low_level_start(self):
         """The method's `LowLevelStart` (None: its loop's own start)."""
-        return _resolve(self.hook) if self.hook else None
+        return code(self.name).start
 
     def controller(self, record: Any = None):
         """A fresh evaluation controller: a baseline's, or a trained run's (`record`)."""
         if self.kind == BASELINE:
-            return _resolve("vgpa_cli.teachers.baselines:make_baseline")(self.name)
-        return _resolve(self.loader)(record)
+            return code(self.name).factory(self.name)
+        return code(self.name).loader(record)
 
     @property
     def label(self) -> str:
@@ -102,8 +104,30 @@ def method_path(name: str) -> Path:
     return Path(str(resources.files("vgpa_cli"))) / "data" / "methods" / f"{name}.toml"
 
 
-def _read(name: str) -> Method:
+def _document(name: str, seen: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Method `name`'s packaged document with what it `extends` under it: the parent's
+    `[method]` fields (but its summary), `stands_for`, `[train]` and `[world]`, the child's
+    on top, part by part."""
+    if name in seen:
+        raise VgpaError(f"method files extend in a circle: {' → '.join((*seen, name))}")
     doc = tomllib.loads(method_path(name).read_text(encoding="utf-8"))
+    parent = doc.get("method", {}).pop("extends", None)
+    if parent is None:
+        return doc
+    base = _document(parent, (*seen, name))
+    base.get("method", {}).pop("summary", None)
+    return _merge(base, doc)
+
+
+def _merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in top.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read(name: str) -> Method:
+    doc = _document(name)
     head = dict(doc.get("method", {}))
     return Method(name=name, train=doc.get("train", {}), world=doc.get("world", {}), **head)
 
@@ -156,9 +180,9 @@ def method_of(cfg: TrainConfig, claims: dict[str, Any] | None = None) -> str | N
     """The trained method, of `cfg`'s loop, whose name stands for what `cfg` (and an old
     file's identity `claims`: `vision_guidance`, `paes`) is; None when none does."""
     claims = claims or {}
-    loop = METHODS[cfg.method].loop if cfg.method in METHODS else ""
+    loop = code(cfg.method).loop if cfg.method in METHODS else None
     for m in METHODS.values():
-        if (m.kind == TRAINED and m.loop == loop
+        if (m.kind == TRAINED and code(m.name).loop is loop
                 and all(_same(identity(m, cfg)[k], v) for k, v in _stands(m).items())
                 and claims.get("vision_guidance", m.vision_guidance) == m.vision_guidance
                 and claims.get("paes", m.paes) == m.paes):
@@ -334,8 +358,8 @@ def run_label(record: Any) -> str:
 
 
 def load_shipped(folder: Path | None = None):
-    """The policy shipped with the package (`methods.vgpa.pretrained.load_pretrained`)."""
-    return _resolve(PRETRAINED)(folder)
+    """The policy shipped with the package (`methods.registry.SHIPPED`)."""
+    return import_module(REGISTRY).SHIPPED(folder)
 
 
 def controller_for_run(record: Any):
@@ -344,11 +368,6 @@ def controller_for_run(record: Any):
     if m is None or m.kind != TRAINED:
         raise VgpaError(f"run {record.id}: no evaluation loader for method '{record.method}'")
     return m.controller(record)
-
-
-def _resolve(ref: str):
-    module, _, name = ref.partition(":")
-    return getattr(import_module(module), name)
 
 
 def _toml(v: Any) -> str:

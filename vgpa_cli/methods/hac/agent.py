@@ -13,7 +13,7 @@ The task goal is `[0, 0, 0, CLEAR]` within `task_threshold`: the cup at the targ
 obstacle out of the ROI (40–80 mm from the axis). A failed trial (swallowed obstacle, damage,
 dropped target) achieves no goal.
 
-What makes it HAC and not just two DDPGs (Levy's Sec. 3, DESIGN §9):
+What makes it HAC and not just two DDPGs (Levy's Sec. 3, docs/design.md §9):
 - hindsight action transitions: the high level's action is replaced by the sub-goal the low
   level actually reached, so the high level learns as if its low level were optimal;
 - hindsight goal transitions: every transition of a window (low) or an episode (high) is

@@ -1,4 +1,4 @@
-"""Demonstrations that start a learner (DESIGN §5): behaviour cloning, DAgger, critic
+"""Demonstrations that start a learner (docs/design.md §5): behaviour cloning, DAgger, critic
 pretraining — for the named demonstration methods only, never `vgpa`.
 
 - **Behaviour cloning** (`bc_fit`): a low-level model's actor regresses the expert's action
@@ -94,6 +94,15 @@ class LabelSet:
         return out
 
     def arrays(self) -> dict[str, np.ndarray]:
+        """The labels as arrays (kept until a label is added: a fit reads them every epoch)."""
+        cached = self.__dict__.get("_arrays")
+        if cached is not None and cached[0] == len(self):
+            return cached[1]
+        out = self._stack()
+        self.__dict__["_arrays"] = (len(self), out)
+        return out
+
+    def _stack(self) -> dict[str, np.ndarray]:
         out = {f"obs.{k}": np.stack(v) for k, v in self.obs.items()}
         out |= {f"next_obs.{k}": np.stack(v) for k, v in self.next_obs.items()}
         out |= {"actions": np.stack(self.actions), "taken": np.stack(self.taken),

@@ -1,5 +1,5 @@
 """DAgger for the low level (Ross et al. 2011): the loop, the push's and the grasp's rollouts,
-and `vgpa-dagger`'s start of Algorithm 1 (DESIGN §5 "Demonstrations start a learner").
+and `vgpa-dagger`'s start of Algorithm 1 (docs/design.md §5 "Demonstrations start a learner").
 
 `dagger` is the loop: in iteration i the option is rolled out with the expert acting with
 probability β_i = 0.5^i and the learner otherwise; the expert labels *every* state the
@@ -36,6 +36,7 @@ import numpy as np
 from vgpa_cli.envs import rewards as R
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation.parallel import trial_map
+from vgpa_cli.methods.imitation.bench import imitation_part
 from vgpa_cli.methods.imitation.bc import (
     LabelSet,
     actor_fn,
@@ -301,3 +302,35 @@ def _save(labels: LabelSet, path: Path) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, **labels.arrays())
     tmp.replace(path)
+
+
+# ---------------------------------------------------------------------------- the bench's driver
+DAGGER_TRIALS = 60
+"""Trials rolled out per DAgger iteration."""
+DAGGER_EPOCHS = 4
+"""Epochs of behaviour cloning over the aggregated labels after each DAgger iteration..."""
+DAGGER_FINAL_EPOCHS = 60
+"""...and of the final fit on all of them, the learning rate annealed (`bc_fit`)."""
+
+
+def run_bench_dagger(model, bench, deadline: float | None,
+                iterations: int | None = None) -> LabelSet:
+    """DAgger on the push bench (`methods.imitation.bench.Bench`) until `deadline` (wall time) or for `iterations` of the run's
+    `dagger_trials` trials each (the pipeline's budget, the trials in workers)."""
+    teacher = make_teacher(bench.cfg, bench.world)
+    per_iteration = DAGGER_TRIALS if iterations is None else imitation_part(bench.cfg).trials
+    rollout = push_rollout(bench.env, bench.world, bench.scenes, per_iteration, bench.rng,
+                           deadline=deadline, teacher=teacher, workers=bench.workers)
+
+    def counted(learner, beta, labels) -> int:
+        n = rollout(learner, beta, labels)
+        bench.trials += per_iteration
+        bench.push_steps += n
+        return n
+
+    return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low.batch_size,
+                  rng=bench.rng, deadline=deadline, iterations=iterations,
+                  final_epochs=DAGGER_FINAL_EPOCHS,
+                  validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
+                  log=lambda **row: bench.note(**row, **(
+                      {"teacher_rollouts": teacher.rollouts} if teacher else {})))

@@ -1,6 +1,6 @@
 """`vgpa-demo`: VGPA's low level learning also from demonstrations (Nair et al. 2018).
 
-The named extension of DESIGN §5 — its own method and Table I row, never reported as `vgpa`.
+The named extension of docs/design.md §5 — its own method and Table I row, never reported as `vgpa`.
 Each option's DDPG gets a demonstration buffer of that option's steps from `vgpa demos` (the
 privileged oracle's and the scripted controllers' trials on the training suite, observations as
 the policy sees them). Every gradient step samples `demo_batch` of them into the batch:

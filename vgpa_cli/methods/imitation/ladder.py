@@ -25,7 +25,8 @@ import numpy as np
 
 from vgpa_cli.errors import VgpaError
 from vgpa_cli.evaluation import ladder_diagnostics as D
-from vgpa_cli.methods.imitation.push_arms import Bench, rl_push
+from vgpa_cli.methods.imitation.bench import Bench
+from vgpa_cli.methods.imitation.reward_arms import rl_push
 from vgpa_cli.rl.paes import GUIDE
 from vgpa_cli.policy.observation import scale_obs
 from vgpa_cli.rl import sb3_adapter as sb3

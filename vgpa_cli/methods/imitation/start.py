@@ -1,5 +1,5 @@
 """How a demonstration method's low level starts: the `start` of `vgpa-demo`, `vgpa-dagger`,
-`vgpa-ibrl` and `vgpa-dagger-ft` (`training.contract.LowLevelStart`; DESIGN §5
+`vgpa-ibrl` and `vgpa-dagger-ft` (`training.contract.LowLevelStart`; docs/design.md §5
 "Demonstrations start a learner").
 
 - `vgpa-demo`: the low level learns by DDPG + HER with a demonstration buffer in every batch

@@ -1,4 +1,4 @@
-"""Start-state curricula for the low level (DESIGN §5; the pick-and-place trick of the HER
+"""Start-state curricula for the low level (docs/design.md §5; the pick-and-place trick of the HER
 paper and Florensa et al.'s reverse curriculum).
 
 A share of *training* episodes (`TrainConfig.curriculum_share`) begin nearer where an option's

@@ -1,4 +1,4 @@
-"""DIOL — double intra-option learning, the high level (DESIGN §5; Yang et al. 2021).
+"""DIOL — double intra-option learning, the high level (docs/design.md §5; Yang et al. 2021).
 
 Q(s, g^H, ·) has one output per option. A transition is stored at every primitive step, with
 the option that ran and whether it ended at s′ (β). The intra-option target is
@@ -58,24 +58,43 @@ class OptionReplay:
                  n_options: int = 2) -> None:
         self.gamma = float(gamma)
         self.size = int(size)
-        self.obs = np.zeros((size, obs_dim), np.float32)
-        self.goal = np.zeros((size, goal_dim), np.float32)
-        self.option = np.zeros(size, np.int64)
-        self.reward = np.zeros(size, np.float32)
-        self.next_obs = np.zeros((size, obs_dim), np.float32)
-        self.ended = np.zeros(size, np.float32)
-        self.done = np.zeros(size, np.float32)
-        self.discount = np.full(size, self.gamma, np.float32)
-        self.next_avail = np.ones((size, n_options), np.float32)
-        self.guided = np.zeros(size, np.float32)
-        """1 where the row is a decision of the vision-guided rule: the first step of an
-        option it chose (the large-margin loss's demonstrations)."""
-        self.avail = np.ones((size, n_options), np.float32)
-        """The options open at s (where the rule chose among them)."""
+        widths = {"obs": obs_dim, "goal": goal_dim, "option": 1, "reward": 1, "next_obs": obs_dim,
+                  "ended": 1, "done": 1, "discount": 1, "next_avail": n_options, "guided": 1,
+                  "avail": n_options}
+        columns, start = [], 0
+        for name in self.FIELDS:
+            columns.append(((name,), start, start + widths[name]))
+            start += widths[name]
+        self.columns = tuple(columns)
+        """Where each field lies in a row (`rl.fast.unpack`): a transition is one row of
+        `rows`, and a batch one gather of rows; every field below is a view of its columns."""
+        self.rows = np.zeros((size, start), np.float32)
+        self._views()
+        self.discount[:] = self.gamma
+        self.next_avail[:] = 1.0
+        self.avail[:] = 1.0
         self.pos = 0
         self.full = False
         self.written = 0
         self.row_log = None
+
+    def _views(self) -> None:
+        for (name,), a, b in self.columns:
+            view = self.rows[:, a:b]
+            setattr(self, name, view if b - a > 1 or name in ("obs", "next_obs", "goal")
+                    else view[:, 0])
+    # (`obs`, `goal`, `next_obs` (size, d); `option`, `reward`, `ended`, `done`, `discount`,
+    # `guided` (size,); `next_avail`, `avail` (size, options); `guided`: 1 where the row is a
+    # decision of the vision-guided rule, the first step of an option it chose — the
+    # large-margin loss's demonstrations; `avail`: the options open at s)
+
+    def __getstate__(self) -> dict:
+        """A copy keeps the rows; the field views are made again from them."""
+        return {k: v for k, v in self.__dict__.items() if k not in self.FIELDS}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._views()
 
     def __len__(self) -> int:
         return self.size if self.full else self.pos
@@ -96,18 +115,17 @@ class OptionReplay:
         self.written += 1
 
     def sample_steps(self, n: int, rows: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-        """n batches of `rows` transitions (each field with leading axes (n, rows))."""
-        idx = rng.integers(0, len(self), size=(n, rows))
-        out = {f: getattr(self, f)[idx] for f in self.FIELDS}
-        out["option"] = out["option"].astype(np.int32)
-        return out
+        """n batches of `rows` transitions as packed rows, `{"packed": (n, rows, width)}`
+        (`columns` says where each field lies)."""
+        idx = rng.integers(0, len(self), size=n * rows)
+        return {"packed": np.take(self.rows, idx, axis=0).reshape(n, rows, -1)}
 
     def save(self, path: Path) -> None:
         """The rows changed since the last save into the part's row files
         (`vgpa_cli.rowfile`), the count and the ring's state into `path`."""
         from vgpa_cli.rowfile import write_rows
 
-        self.row_log = write_rows(Path(path).parent, {f: getattr(self, f) for f in self.FIELDS},
+        self.row_log = write_rows(Path(path).parent, {"rows": self.rows},
                                   getattr(self, "row_log", None), pos=self.pos,
                                   full=self.full, written=self.written)
         np.savez(path, log=np.array(self.row_log.to_json()))
@@ -125,8 +143,7 @@ class OptionReplay:
                 self.written = n
                 return
             log = RowLog.from_json(str(d["log"]))
-        for f, rows in read_rows(Path(path).parent, log).items():
-            getattr(self, f)[:log.rows] = rows
+        self.rows[:log.rows] = read_rows(Path(path).parent, log)["rows"]
         self.pos, self.full, self.written = log.pos, log.full, log.written
         self.row_log = log
 
@@ -170,6 +187,8 @@ class DiolConf:
 def diol_step(conf: DiolConf, st, mb, hyper, i):
     """One update of both option-value nets (module doc)."""
     P, O = st["params"], st["opt"]
+    mb = {k: v[..., 0] if v.shape[-1] == 1 and k not in ("obs", "next_obs", "goal") else v
+          for k, v in mb.items()}  # one-column fields as vectors
     x = jnp.concatenate([mb["obs"], mb["goal"]], axis=1)
     x_next = jnp.concatenate([mb["next_obs"], mb["goal"]], axis=1)
     q_next = N.stack_forward(conf.net, P["q_t"], x_next)  # (2, B, options)
@@ -273,8 +292,8 @@ class DIOL:
             return None
         batch = self.buffer.sample_steps(gradient_steps, self.batch_size, self.rng)
         update = self.compiled()
-        metrics = update(batch, gradient_steps,
-                         {"lr": self.optimizer.param_groups[0]["lr"]})
+        metrics = update(batch, gradient_steps, {"lr": self.optimizer.param_groups[0]["lr"]},
+                         self.buffer.columns)
         self.n_updates += gradient_steps
         return metrics["last_loss"]
 
