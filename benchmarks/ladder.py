@@ -13,7 +13,7 @@ the learners are judged on each rung's val split, so a `--ladder` whose val or t
 holds a held-out scene (by content, whatever its label) is refused with one line and exit
 code 2 before anything trains.
 
-Learners: `ddpg` (the paper's DDPG + HER + PAES), `ddpg-nopaes` (a fixed Gaussian),
+Learners: `ddpg` (the paper's DDPG + HER + PAES), `ddpg-nopaes` (a fixed Gaussian), `td3` (TD3's critic at DDPG's nets and γ), `tqc-zoo` and `tqc-ddpg` (TQC at rl-zoo3's settings, at DDPG's),
 `tqc` (sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings; needs sb3-contrib),
 `sac-rlpd` (SAC + HER, RLPD's critics without its expert half). Rungs: `stand`,
 `peduncle`, `slight`, `moderate`, `dense` (`vgpa_cli.scenarios.ladder`).

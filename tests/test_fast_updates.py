@@ -334,7 +334,7 @@ def test_a_compiled_run_is_the_same_run_twice(cfg, vec_env):
 def test_a_call_drawn_in_two_halves_is_the_same_update(cfg, vec_env, td3):
     """From `rl.fast.OVERLAP` steps on, a call draws its second half while the first
     computes; the steps, the delayed actor's schedule and the noise run on as in one loop."""
-    from vgpa_cli.rl.fast import OVERLAP
+    from vgpa_cli.rl.fast import FIRST, OVERLAP
     from vgpa_cli.rl.td3 import NOISE_CLIP, TARGET_NOISE, PaesTD3
 
     n = OVERLAP + 3
@@ -352,7 +352,7 @@ def test_a_call_drawn_in_two_halves_is_the_same_update(cfg, vec_env, td3):
     noise = [np.clip(TARGET_NOISE * np.asarray(jax().random.normal(k[0], (ROWS, 5))),
                      -NOISE_CLIP, NOISE_CLIP) for k in keys_at(a, n)] if td3 else None
     a.train(n, ROWS)
-    assert drawn == [max(2, n // 4), n - max(2, n // 4)]
+    assert drawn == [FIRST, n - FIRST]
     ref.dpg(b, unpack(a.replay_buffer.columns, whole["packed"]), n, action_l2=1.0,
             policy_delay=2 if td3 else 1, noise=noise)
     assert_same(a, b)

@@ -31,9 +31,9 @@ def _bench(seed: int = 0) -> Bench:
     return bench
 
 
-@pytest.mark.parametrize("learner", LEARNERS)
-def test_a_learner_trains_on_rung_1_within_its_budget_by_reward_alone(learner):
-    if learner == "tqc":
+@pytest.mark.parametrize("learner", [x for x in LEARNERS if x != "tqc-zoo"])  # tqc-zoo: tqc's
+def test_a_learner_trains_on_rung_1_within_its_budget_by_reward_alone(learner):  # code, 3 × 512
+    if learner.startswith("tqc"):
         pytest.importorskip("sb3_contrib")
     bench = _bench()
     try:

@@ -321,10 +321,11 @@ def pad(batch: Arrays, n: int) -> Arrays:
     return {k: (pad(v, n) if isinstance(v, dict) else grow(v)) for k, v in batch.items()}
 
 
-OVERLAP = 8
-"""From this many steps on, a call's batches are drawn in two parts, the larger second one
+OVERLAP, FIRST = 8, 4
+"""From OVERLAP steps on, a call's batches are drawn in two parts, the larger second one
 while XLA computes the first (JAX dispatches asynchronously): the sampling, a sixth of a
-small learner's time, is mostly hidden behind the update, on the other core."""
+small learner's time, is mostly hidden behind the update, on the other core; the first
+part is FIRST steps."""
 
 
 class CompiledUpdate:
@@ -354,8 +355,9 @@ class CompiledUpdate:
             return {}
         hyper = dict(hyper or {})
         state = {"flat": self.torch_state.read(), "key": self.key, **self.extra}
-        # a short first chunk: its batch is drawn serially, the rest while it computes
-        first = max(2, n // 4)
+        # a short first chunk of a fixed length (one compiled shape): its batch is drawn
+        # serially, the rest while it computes
+        first = FIRST
         chunks = [n] if not callable(batch) or n < OVERLAP else [first, n - first]
         done, results = 0, []
         for k in chunks:

@@ -63,6 +63,9 @@ class Bench:
     validate_every: int = VALIDATE_EVERY  # training trials between two greedy validations
     workers: int | None = None
     """Processes the trials run in (`evaluation.parallel`; None: one per core)."""
+    trials_of: Callable[[bool], list] | None = None
+    """Runs the greedy validation trials of the arm now training (`swallow` → records), in
+    its twin: set by `reward_arms` while an arm trains, None otherwise."""
 
     @classmethod
     def make(cls, cfg: TrainConfig, world: WorldConfig,
@@ -83,7 +86,10 @@ class Bench:
 
     def validate(self, policy: PushPolicy, swallow: bool = False) -> dict[str, float]:
         """Greedy pushes on the validation scenes (their protocol trial 0): the share that
-        reached the sub-goal in the true world, and with `swallow` the harvest."""
+        reached the sub-goal in the true world, and with `swallow` the harvest — in trial
+        workers, or where `trials` says (an arm's twin: `reward_arms`)."""
+        if self.trials_of is not None:
+            return self.summarise(self.trials_of(swallow), swallow)
         return self.summarise(list(trial_map(
             lambda s: push_trial(self.env, s, validation_seed(s), policy, swallow=swallow),
             self.val, self.workers)), swallow)

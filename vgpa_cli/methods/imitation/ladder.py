@@ -1,10 +1,12 @@
 """The ladder's learners (issue 32): π_push learnt by reward alone on one rung, at an env-step
 budget, with the diagnostics of why it did or did not learn.
 
-Every learner is a reward-only RL arm of the push bench (`push_arms`): `ddpg` (the paper's
-DDPG + HER + PAES), `ddpg-nopaes` (the same, a fixed Gaussian instead of PAES), `tqc`
-(sb3-contrib's TQC + HER, rl-zoo3's FetchPush settings) and `sac-rlpd` (SAC + HER with
-RLPD's critics, `rl.rlpd`). Each trains on the rung's training scenes until its training
+Every learner is a reward-only RL arm of the push bench (`reward_arms`): `ddpg` (the paper's
+DDPG + HER + PAES), `ddpg-nopaes` (the same, a fixed Gaussian instead of PAES), `td3`
+(DDPG's nets, γ and PAES with TD3's critic: the one change that isolates a pessimistic
+critic, `rl.td3`), `tqc` (sb3-contrib's TQC + HER at the bench's first settings), `tqc-zoo`
+(at rl-zoo3's FetchPush settings), `tqc-ddpg` (at DDPG's nets and γ), and `sac-rlpd` (SAC +
+HER with RLPD's critics, `rl.rlpd`). Each trains on the rung's training scenes until its training
 trials have taken `max_steps` push steps (the last trial cut there), validating greedily on
 12 of the rung's val scenes every `Bench.validate_every` trials and at the end: the success
 curve against env steps is `Bench.history`.
@@ -33,7 +35,7 @@ from vgpa_cli.rl import sb3_adapter as sb3
 from vgpa_cli.teachers.bench_trial import PushPolicy
 from vgpa_cli.training.contract import validation_seed
 
-LEARNERS = ("ddpg", "ddpg-nopaes", "tqc", "sac-rlpd")
+LEARNERS = ("ddpg", "ddpg-nopaes", "td3", "tqc", "tqc-zoo", "tqc-ddpg", "sac-rlpd")
 PROBE_TRIALS = 6
 """Exploring trials after training from whose push states the tuned push is tried."""
 CRITIC_SCENES = 12

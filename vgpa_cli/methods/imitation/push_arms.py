@@ -52,8 +52,8 @@ from vgpa_cli.methods.imitation.reward_arms import (
 )
 from vgpa_cli.teachers.bench_trial import PushPolicy, actor_policy
 
-ARMS = ("ddpg", "ddpg-nopaes", "sac-rlpd", "bc-ddpg", "dagger", "dagger-ddpg", "tqc",
-        *FINE_TUNE)
+ARMS = ("ddpg", "ddpg-nopaes", "td3", "sac-rlpd", "bc-ddpg", "dagger", "dagger-ddpg", "tqc",
+        "tqc-zoo", "tqc-ddpg", *FINE_TUNE)
 
 PIPELINE_BUDGET = ("dagger", *FINE_TUNE)
 """The arms that can train on the pipeline's own budget (`train_arm` with no `seconds`):

@@ -54,10 +54,11 @@ FINE_TUNE: dict[str, dict[str, bool]] = {
 """Reward fine-tuning from a saved imitation start (`rl.ibrl`): which of IBRL's
 actor choice, RLPD's recipe and a residual policy each arm uses."""
 
-RL_ARMS = ("ddpg", "ddpg-nopaes", "sac-rlpd", "bc-ddpg", "dagger-ddpg", "tqc")
+TQC_ARMS = ("tqc", "tqc-zoo", "tqc-ddpg")
+RL_ARMS = ("ddpg", "ddpg-nopaes", "td3", "sac-rlpd", "bc-ddpg", "dagger-ddpg", *TQC_ARMS)
 """The arms that learn π_push by reward from scratch (`rl_push`; the fine-tuning arms start
 from an imitation start)."""
-STOCHASTIC = ("tqc", "sac-rlpd")  # SB3's stochastic actors (greedy: the mean; no PAES)
+STOCHASTIC = (*TQC_ARMS, "sac-rlpd")  # SB3's stochastic actors (greedy: the mean; no PAES)
 
 RLPD_CRITICS = 5
 """RLPD's critic ensemble here (theirs: 10) ..."""
@@ -84,15 +85,33 @@ def _option_vec_env(bench: Bench) -> DummyVecEnv:
     return DummyVecEnv([lambda: opt])
 
 
+def tqc_settings(arm: str, cfg) -> dict | None:
+    """The TQC arms' settings: `tqc` the bench's first (`rl.tqc.LADDER`), `tqc-zoo`
+    rl-zoo3's FetchPush ones, `tqc-ddpg` DDPG's own nets, γ, batch, τ and learning rate (the
+    one change from `ddpg` is then the learner)."""
+    from vgpa_cli.rl.tqc import LADDER, RL_ZOO_PUSH
+
+    if arm == "tqc-ddpg":
+        return {"net_arch": tuple(cfg.low.net), "gamma": cfg.low.gamma, "tau": cfg.low.tau,
+                "batch_size": cfg.low.batch_size, "learning_rate": cfg.low.lr,
+                "n_sampled_goal": cfg.low.n_sampled_goal}
+    return {"tqc": LADDER, "tqc-zoo": RL_ZOO_PUSH}[arm]
+
+
 def _rl_model(arm: str, bench: Bench, vec_env: DummyVecEnv):
     cfg = bench.cfg
-    if arm == "tqc":
+    if arm in TQC_ARMS:
         try:
             from vgpa_cli.rl.tqc import build_tqc
         except ImportError:
-            raise VgpaError("the `tqc` arm needs sb3-contrib (pip install -e '.[contrib]')") \
+            raise VgpaError("the TQC arms need sb3-contrib (pip install -e '.[contrib]')") \
                 from None
-        return build_tqc(cfg, vec_env)
+        return build_tqc(cfg, vec_env, tqc_settings(arm, cfg))
+    if arm == "td3":  # DDPG's nets, γ and PAES; TD3's critic (rl.td3)
+        from vgpa_cli.rl.td3 import PaesTD3
+
+        cfg = cfg.replace(paes={"guide": "none"})
+        return build_low(cfg, vec_env, R.PUSH, schedule_for(cfg, [0.0, 0.0]), PaesTD3)
     if arm == "sac-rlpd":
         from vgpa_cli.rl.rlpd import build_sac_rlpd
 
@@ -223,12 +242,22 @@ def _rl_rounds(arm: str, bench: Bench, model, twin: Twin | None, deadline: float
             twin.result()
         return twin
 
-    def validate() -> dict[str, float]:
-        jobs = [(arm, s, bench.swallow_curve) for s in bench.val]
-        return bench.summarise(twin_map(synced(), (bench, model), _greedy_job, jobs),
-                               bench.swallow_curve) if twin is not None else \
-            bench.validate(_greedy(arm, model), swallow=bench.swallow_curve)
+    def trials_of(swallow: bool) -> list:
+        return twin_map(synced(), (bench, model), _greedy_job,
+                        [(arm, s, swallow) for s in bench.val])
 
+    bench.trials_of = trials_of if twin is not None else None
+    try:
+        return _rounds(arm, bench, model, twin, synced, deadline, max_trials, max_steps,
+                       success, updates)
+    finally:
+        bench.trials_of = None
+
+
+def _rounds(arm, bench, model, twin, synced, deadline, max_trials, max_steps, success,
+            updates):
+    """The rounds of `_rl_rounds`, its twin set up (`synced` tells it the weights)."""
+    cfg = bench.cfg
     while (time.perf_counter() < deadline and (max_trials is None or bench.trials < max_trials)
            and (max_steps is None or bench.push_steps < max_steps)):
         n = COLLECT if max_trials is None else min(COLLECT, max_trials - bench.trials)
@@ -251,7 +280,7 @@ def _rl_rounds(arm: str, bench: Bench, model, twin: Twin | None, deadline: float
                 sb3.train_after_episode(model, len(trial.steps), updates, cfg.low.batch_size,
                                         cfg.low.learning_starts)
         if bench.trials // bench.validate_every > before // bench.validate_every:
-            val = validate()
+            val = bench.validate(_greedy(arm, model), swallow=bench.swallow_curve)
             success = ema(success, val["reached"], cfg.run.ema_beta)
             if arm not in STOCHASTIC:
                 model.schedule = schedule_for(cfg.replace(paes={"guide": "none"}),
