@@ -49,8 +49,8 @@ def pick_scenarios(folder: str | Path, n: int) -> list[Scenario]:
 
 
 def validation_scenarios(cfg: TrainConfig, train: list[Scenario]) -> tuple[list[Scenario], str]:
-    """The run's validation scenes and where they come from (`TrainConfig.val_scenarios`):
-    the first `validation_scenes` of the validation split, interleaved over the levels, or
+    """The run's validation scenes and where they come from (`run.val_scenarios`):
+    the first `run.validation_scenes` of the validation split, interleaved over the levels, or
     of the training scenes for a suite without a split. A validation split that shares a
     scene with the training scenes is refused."""
     folder = Path(cfg.run.val_scenarios) if cfg.run.val_scenarios else Path(cfg.run.scenarios).parent / "val"
@@ -67,7 +67,7 @@ def validation_scenarios(cfg: TrainConfig, train: list[Scenario]) -> tuple[list[
 def make_harvest_env(cfg: TrainConfig, scenes: list[Scenario], world: WorldConfig | None,
                      observer=None) -> StrawberryHarvestEnv:
     """The harvest env a run trains in: its scenes, its world, its training observer, its
-    trial length, and its domain randomisation (`cfg.randomize`, drawn per trial from the
+    trial length, and its domain randomisation (`cfg.run.randomize`, drawn per trial from the
     trial's reset seed)."""
     return StrawberryHarvestEnv(scenarios=scenes, world_config=world or WorldConfig(),
                                 observer=observer or make_training_observer(cfg.run.observer),

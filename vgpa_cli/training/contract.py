@@ -123,7 +123,7 @@ class LowLevelStart(Protocol):
 
 
 class TrainFunction(Protocol):
-    """A method's training loop: train `cfg.epochs` epochs in `world`, resuming from the
+    """A method's training loop: train `cfg.run.epochs` epochs in `world`, resuming from the
     checkpoint in `run_dir` when asked; returns the final loop state. `start` is the
     method's `LowLevelStart` (None: the loop's own)."""
 

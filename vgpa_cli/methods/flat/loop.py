@@ -117,7 +117,7 @@ def validate_flat(agent: FlatAgent) -> dict[str, float]:
 def train_flat(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
                resume: bool = False, hooks: Hooks | None = None,
                world: WorldConfig | None = None, start: None = None) -> LoopState:
-    """Train the flat DDPG+HER baseline for `cfg.epochs` epochs."""
+    """Train the flat DDPG+HER baseline for `cfg.run.epochs` epochs."""
     hooks = hooks or Hooks()
     set_random_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)

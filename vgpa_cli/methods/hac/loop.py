@@ -66,7 +66,7 @@ def validate_hac(agent: HACAgent, env: StrawberryHarvestEnv, scenes) -> dict[str
 def train_hac(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress | None = None,
               resume: bool = False, hooks: Hooks | None = None,
               world: WorldConfig | None = None, start: None = None) -> LoopState:
-    """Train the two-level HAC baseline for `cfg.epochs` epochs of `cfg.episodes_per_epoch`."""
+    """Train the two-level HAC baseline for `cfg.run.epochs` epochs of `cfg.run.episodes_per_epoch`."""
     hooks = hooks or Hooks()
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)
     set_random_seed(cfg.seed)

@@ -12,7 +12,7 @@ schedule) on training scenes only:
 
 - the push's: pushes by the mixture, labelled by the reactive scripted push
   (`teachers.experts.PushExpert`), or by the privileged teacher's choice of push for each
-  trial (`TrainConfig.teacher = "privileged"`, `teachers.privileged`); no grasp;
+  trial (`start.imitation.teacher = "privileged"`, `teachers.privileged`); no grasp;
 - the grasp's: pushes by the greedy learnt π_push (the states the grasp will really be handed),
   the grasp by the mixture, labelled by the reactive scripted swallow
   (`teachers.experts.SwallowExpert`) — its after-push curriculum, and from the scenario's start
@@ -189,7 +189,7 @@ def push_rollout(env, world, scenes: list[Scenario], trials: int,
 
 
 def make_teacher(cfg, world) -> PrivilegedTeacher | None:
-    """The run's DAgger push teacher (`TrainConfig.teacher`): None for the reactive tuned
+    """The run's DAgger push teacher (`start.imitation.teacher`): None for the reactive tuned
     push (`scripted`)."""
     im = cfg.start.imitation if cfg.start is not None else None
     return PrivilegedTeacher(world) if im is not None and im.teacher == "privileged" else None

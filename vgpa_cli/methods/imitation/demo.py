@@ -3,7 +3,7 @@
 The named extension of docs/design.md §5 — its own method and Table I row, never reported as `vgpa`.
 Each option's DDPG gets a demonstration buffer of that option's steps from `vgpa demos` (the
 privileged oracle's and the scripted controllers' trials on the training suite, observations as
-the policy sees them). Every gradient step samples `demo_batch` of them into the batch:
+the policy sees them). Every gradient step samples `low.demo_batch` of them into the batch:
 
 - the critic learns from replay and demonstration transitions alike (the same TD target);
 - the actor's loss is openai/baselines' HER-with-demonstrations loss,

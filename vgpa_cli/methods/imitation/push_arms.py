@@ -57,7 +57,7 @@ ARMS = ("ddpg", "ddpg-nopaes", "td3", "sac-rlpd", "bc-ddpg", "dagger", "dagger-d
 
 PIPELINE_BUDGET = ("dagger", *FINE_TUNE)
 """The arms that can train on the pipeline's own budget (`train_arm` with no `seconds`):
-DAgger's `dagger_iterations` × `dagger_trials`, a fine-tuning's `finetune_trials`."""
+DAgger's `start.imitation.iterations` × `start.imitation.trials`, a fine-tuning's `start.finetune.trials`."""
 
 
 def train_arm(arm: str, bench: Bench, seconds: float | None = None
@@ -102,8 +102,8 @@ def _dagger(bench: Bench, deadline: float | None, iterations: int | None = None)
 
 
 def finetune_push(agent, labels: LabelSet, log: Callable[..., None] | None = None) -> None:
-    """`push_finetune`: the push bench's fine-tuning arm on the run's own training scenes,
-    validation scenes and env, for `finetune_trials` trials from the DAgger push (its actor
+    """`start.finetune`: the push bench's fine-tuning arm on the run's own training scenes,
+    validation scenes and env, for `start.finetune.trials` trials from the DAgger push (its actor
     and its expert's transitions); the RL actor replaces the DAgger actor (IBRL's critic
     choice is for training: the actor alone is what acts, measured on the bench)."""
     cfg = agent.cfg

@@ -70,7 +70,7 @@ START = ImitationStart()
 
 def attach_recorded_demos(agent, run_dir: Path) -> None:
     """`vgpa-demo`: each option's model gets its demonstration buffer — from the config's
-    `demo_file`, or recorded once into the run's folder from the oracle and the scripted push
+    `start.demonstrations.file`, or recorded once into the run's folder from the oracle and the scripted push
     on the run's own training scenes (`DEMO_TRIALS` trials each, the protocol's trial starts;
     successful trials only are used)."""
     from vgpa_cli.envs.harvest_env import StrawberryHarvestEnv

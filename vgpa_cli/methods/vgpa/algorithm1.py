@@ -75,7 +75,7 @@ def train_vgpa(cfg: TrainConfig, run_dir: Path, sink: Sink, progress: Progress |
                resume: bool = False, hooks: Hooks | None = None,
                world: WorldConfig | None = None,
                start: LowLevelStart | None = None) -> LoopState:
-    """Train VGPA (or an ablation, by the config's switches) for `cfg.epochs` epochs; a
+    """Train VGPA (or an ablation, by the config's switches) for `cfg.run.epochs` epochs; a
     method whose low level starts otherwise than from scratch brings its `start`."""
     hooks = hooks or Hooks()
     # -- seeding: one visible block (Python, NumPy, torch; the env through its resets)

@@ -1,7 +1,7 @@
 """Start-state curricula for the low level (docs/design.md §5; the pick-and-place trick of the HER
 paper and Florensa et al.'s reverse curriculum).
 
-A share of *training* episodes (`TrainConfig.curriculum_share`) begin nearer where an option's
+A share of *training* episodes (`curriculum.share`) begin nearer where an option's
 work is, and their first option is that option; `curriculum_push` of them (half by default)
 are the push's, the rest the grasp's:
 

@@ -10,7 +10,7 @@ with two Q networks and their soft-updated targets (the min of the two target va
 double Q), a Huber loss and ε-greedy acting. Rewards are Eq. 7's 0/−1, so every value lies in
 [−1/(1 − γ), 0]: the clamp only removes what bootstrapping errors add.
 
-A transition may also carry a multi-step return (`TrainConfig.high_returns = "option"`): the
+A transition may also carry a multi-step return (`high.returns = "option"`): the
 discounted rewards from its step to the end of its option, with s′ the state where the
 option ended and the discount γ^k of the k steps between (`discount`; one step: γ). The
 target is then `R + discount·(1 − done)·min(U₁, U₂)`: every step of an option still updates
@@ -20,7 +20,7 @@ sweeps to carry the hand-over's value back to the push's first state (measured: 
 epochs the push's values sat at the floor −1/(1 − γ) while pushes harvested 82 % of the
 time, docs/decisions/agent.md).
 
-Options may have initiation sets (`TrainConfig.initiation_sets`): a transition then carries
+Options may have initiation sets (`high.initiation_sets`): a transition then carries
 which options are available at s′ (`next_avail`), and the re-choice at an option's end takes
 the max over those only; acting chooses among the available ones (`avail`). Without it every
 option is available everywhere, as before.

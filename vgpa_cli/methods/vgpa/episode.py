@@ -162,7 +162,7 @@ def play_episode(agent: Agent, spec: EpisodeSpec, epsilon: float) -> EpisodeReco
             obs = env.begin_option(option)
             record = {"option": option, "source": source, "steps": 0, "achieved": False}
             furthest: tuple[float, object] = (MID_PUSH_FROM, None)  # (offset, world) of a push
-            segment: list[tuple] = []  # the option's high-level steps (`high_returns = "option"`)
+            segment: list[tuple] = []  # the option's high-level steps (`high.returns = "option"`)
             decided = (source == "vision", avail(obs))  # the rule's decision, at its start
             while True:                                                   # line 12
                 action, buffer_action = sb3.behaviour_action(low, obs,
