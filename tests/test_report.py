@@ -237,3 +237,5 @@ def test_a_run_at_another_budget_than_its_preset_s_is_its_own_row(tmp_path):
     # the old flat config reads the same; an unknown preset or budget names nothing
     assert budget_label("default", 20000) == "4x budget" and budget_label("default", 5000) == ""
     assert budget_label(None, 20000) == "" and budget_label("default", None) == ""
+    assert budget_label("default", 30000) == "paper budget"  # configs/vgpa-paper.toml
+    assert budget_label("paper", 30000) == "" and budget_label("default", 15000) == "3x budget"

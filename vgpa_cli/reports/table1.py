@@ -139,8 +139,9 @@ def keyed(trials: pd.DataFrame) -> pd.DataFrame:
 def budget_label(preset, episodes) -> str:
     """`4x budget` for a run whose config asked for 4 times its preset's episodes (issue
     32's `configs/vgpa-4x.toml`): such a run is its own row (`vgpa[4x budget]`), never pooled
-    as a seed of the method at its preset's budget. Empty at the preset's own budget and
-    where either is unknown."""
+    as a seed of the method at its preset's budget; `paper budget` for the paper's 30,000
+    trials (`configs/vgpa-paper.toml`). Empty at the preset's own budget and where either
+    is unknown."""
     from vgpa_cli.training.config import PRESETS, preset_config
 
     try:
@@ -150,7 +151,12 @@ def budget_label(preset, episodes) -> str:
         return ""
     run = preset_config(preset).run
     ratio = float(episodes) / (run.epochs * run.episodes_per_epoch)
-    return "" if abs(ratio - 1.0) < 1e-9 else f"{ratio:g}x budget"
+    if abs(ratio - 1.0) < 1e-9:
+        return ""
+    paper = preset_config("paper").run
+    if float(episodes) == paper.epochs * paper.episodes_per_epoch:
+        return "paper budget"  # the paper's 30,000 trials at another preset's settings
+    return f"{ratio:g}x budget"
 
 
 def shift_columns(names: pd.Series, params: pd.Series) -> tuple[list[str], list[str]]:
