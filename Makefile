@@ -18,7 +18,7 @@ YVENV ?= .venv-yolo
 YPY := $(YVENV)/bin/python
 YSTAMP := $(YVENV)/.installed
 
-.PHONY: setup yolo-setup test demo bench bench-push bench-yolo clean
+.PHONY: setup yolo-setup test demo bench bench-speed bench-push bench-yolo clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -85,6 +85,15 @@ bench: setup
 	# issue 15: every baseline and every finished run of that database (the run just trained)
 	# on the 60 test scenes × 3 trials under every named shift, camera perception; resumable
 	$(PY) benchmarks/robustness.py --db sqlite:///runs/bench.db
+	$(MAKE) bench-speed
+
+# issue 36: every learner's update against its jitted reference (one thread, then two), and
+# the whole loop (the ladder's ddpg and tqc on rung 1, vgpa default episodes); against the
+# code before it: git worktree add ../before ca376f8 && make bench-speed AGAINST=../before
+AGAINST ?=
+bench-speed: setup
+	$(PY) benchmarks/learner_speed.py
+	$(PY) benchmarks/loop_speed.py $(if $(AGAINST),--against $(AGAINST) --rounds 2)
 
 # the YOLO11 detector end to end: dataset, ≤ 18 min of training, the perception benchmark on
 # the held-out test suite for it and for the colour detector (same frames, same process kind)

@@ -208,7 +208,9 @@ def test_controller_for_run_acts_greedily_from_the_checkpoint(tmp_path, suites):
 
 def test_sigterm_marks_the_run_killed_even_with_sigint_ignored(tmp_path):
     """A run started in the background by a script has SIGINT ignored (no job control), so
-    only SIGTERM can stop it cleanly: it must end as KILLED, resumable, not stay RUNNING."""
+    only SIGTERM can stop it cleanly: it must end as KILLED, resumable, not stay RUNNING.
+    The signal goes to the whole process group (`kill -- -PID`, as a shell's job control
+    sends it), so the run's twin gets it too and must end without a traceback."""
     import os
     import signal
     import subprocess
@@ -221,7 +223,8 @@ def test_sigterm_marks_the_run_killed_even_with_sigint_ignored(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "vgpa_cli.cli.app", "train", "--preset", "smoke", "--seed", "0",
          "--config", str(cfg), "--db", url, "--runs-dir", str(tmp_path / "runs")],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=(tmp_path / "stderr").open("w"),
+        start_new_session=True, env=dict(os.environ, VGPA_WORKERS="2"),  # with its twin
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         deadline = time.time() + 120
@@ -237,7 +240,7 @@ def test_sigterm_marks_the_run_killed_even_with_sigint_ignored(tmp_path):
         proc.send_signal(signal.SIGINT)  # ignored, as in a background job
         time.sleep(1.0)
         assert proc.poll() is None
-        proc.send_signal(signal.SIGTERM)
+        os.killpg(proc.pid, signal.SIGTERM)
         assert proc.wait(timeout=60) == 130
     finally:
         if proc.poll() is None:
@@ -246,6 +249,7 @@ def test_sigterm_marks_the_run_killed_even_with_sigint_ignored(tmp_path):
     (rec,) = Store(url).list_runs()
     assert rec.status == "KILLED" and 1 <= rec.epochs_done < 200
     assert os.path.isdir(rec.run_dir)
+    assert "Traceback" not in (tmp_path / "stderr").read_text()
 
 
 @pytest.mark.parametrize("name, method, push_goal", [("vgpa-dagger", "vgpa-dagger", "chain"),

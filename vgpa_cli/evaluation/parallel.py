@@ -90,6 +90,9 @@ def _twin_main(conn, context) -> None:
     import torch
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
+    # a kill ends the twin quietly: the parent's handler (the runner's, which marks the run
+    # KILLED and raises) was inherited by the fork and is not the twin's to run
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     torch.set_num_threads(1)
     global _IN_WORKER
     _IN_WORKER = True
