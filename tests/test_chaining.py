@@ -241,3 +241,28 @@ def test_behaviour_cloning_fits_the_expert_and_dagger_is_deterministic():
     assert np.array_equal(l1.arrays()["taken"], l2.arrays()["taken"])
     for a, b in zip(m1.actor.parameters(), m2.actor.parameters()):
         assert th.equal(a, b)
+
+
+def test_dagger_draws_dense_scenes_by_their_weight():
+    """`start.imitation.dense_weight`: at 1 the trials are drawn exactly as before (scene
+    index, then reset seed, from one generator); at w a dense scene is w times as likely as
+    another; a weight ≤ 0 is a one-line config error."""
+    from types import SimpleNamespace as NS
+
+    import numpy as np
+
+    from vgpa_cli.errors import ConfigError
+    from vgpa_cli.methods.imitation.dagger import draw_trials
+    from vgpa_cli.training.checks import check_config
+    from vgpa_cli.training.config import preset_config
+
+    scenes = [NS(level="slight"), NS(level="moderate"), NS(level="dense")]
+    old = np.random.default_rng(4)
+    expected = [(scenes[int(old.integers(3))], int(old.integers(2**31 - 1))) for _ in range(50)]
+    assert draw_trials(np.random.default_rng(4), scenes, 50) == expected
+    drawn = draw_trials(np.random.default_rng(4), scenes, 6000, dense_weight=4.0)
+    share = sum(s.level == "dense" for s, _ in drawn) / len(drawn)
+    assert abs(share - 4 / 6) < 0.02
+    assert drawn == draw_trials(np.random.default_rng(4), scenes, 6000, dense_weight=4.0)
+    with pytest.raises(ConfigError, match="dense_weight must be > 0"):
+        check_config(preset_config("default").replace(start={"imitation": {"dense_weight": 0.0}}))

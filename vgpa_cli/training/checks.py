@@ -51,6 +51,7 @@ def check_config(cfg: Any) -> None:
             (im is None or (im.iterations >= 1 and im.trials >= 1 and im.epochs >= 1
                             and im.final_epochs >= 0),
              "start.imitation.iterations, trials, epochs must be ≥ 1 (final_epochs ≥ 0)"),
+            (im is None or im.dense_weight > 0, "start.imitation.dense_weight must be > 0"),
             (ft is None or ft.arm in FINETUNE_ARMS,
              f"start.finetune.arm must be one of {', '.join(FINETUNE_ARMS)}"),
             (ft is None or ft.trials >= 1, "start.finetune.trials must be ≥ 1"),

@@ -201,6 +201,10 @@ class ImitationPart:
     """Behaviour-cloning epochs over the aggregated labels after each iteration."""
     final_epochs: int = 60
     """Epochs of the final fit on all labels (learning rate annealed)."""
+    dense_weight: float = 1.0
+    """DAgger's rollouts (the push's and the grasp's) draw a dense training scene this many
+    times as often as a slight or moderate one (1: every scene alike): more labels where
+    the imitation errs (issue 37)."""
 
 
 @dataclass(frozen=True)

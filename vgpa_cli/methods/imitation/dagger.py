@@ -134,11 +134,17 @@ MIXTURE_STREAM = 0x4D49
 and this stream: the trial is the same wherever it runs (`evaluation.parallel`)."""
 
 
-def draw_trials(rng: np.random.Generator, scenes: list[Scenario], n: int
-                ) -> list[tuple[Scenario, int]]:
+def draw_trials(rng: np.random.Generator, scenes: list[Scenario], n: int,
+                dense_weight: float = 1.0) -> list[tuple[Scenario, int]]:
     """`n` (scene, reset seed) pairs drawn from the run's generator before any is rolled out,
-    so a batch of trials is fixed before workers take it."""
-    return [(scenes[int(rng.integers(len(scenes)))], int(rng.integers(2**31 - 1)))
+    so a batch of trials is fixed before workers take it; a dense scene `dense_weight` times
+    as likely as another (1: uniform, drawn as it always was)."""
+    if dense_weight == 1.0:
+        return [(scenes[int(rng.integers(len(scenes)))], int(rng.integers(2**31 - 1)))
+                for _ in range(n)]
+    p = np.array([dense_weight if s.level == "dense" else 1.0 for s in scenes])
+    p /= p.sum()
+    return [(scenes[int(rng.choice(len(scenes), p=p))], int(rng.integers(2**31 - 1)))
             for _ in range(n)]
 
 
@@ -149,7 +155,7 @@ def mixture_rng(seed: int) -> np.random.Generator:
 def push_rollout(env, world, scenes: list[Scenario], trials: int,
                  rng: np.random.Generator, deadline: float | None = None,
                  cap: int = PUSH_CAP, teacher: PrivilegedTeacher | None = None,
-                 workers: int | None = None) -> Rollout:
+                 workers: int | None = None, dense_weight: float = 1.0) -> Rollout:
     """The push's DAgger rollouts: `trials` trials on random training scenes, each push
     ended after `cap` steps (a run's own `push_cap`), labelled by the reactive tuned push or,
     with `teacher`, by the member of the push family the privileged teacher chose for that
@@ -175,7 +181,7 @@ def push_rollout(env, world, scenes: list[Scenario], trials: int,
     def rollout(learner, beta, labels) -> int:
         n0 = len(labels)
         learner_now[0], beta_now[0] = learner, beta
-        jobs = draw_trials(rng, scenes, trials)
+        jobs = draw_trials(rng, scenes, trials, dense_weight)
         if deadline is not None:  # a wall-clock budget: trial by trial, here
             results = (one(j) for j in jobs if time.perf_counter() <= deadline)
         else:
@@ -197,7 +203,7 @@ def make_teacher(cfg, world) -> PrivilegedTeacher | None:
 
 def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPolicy,
                   rng: np.random.Generator, cap: int = PUSH_CAP,
-                  workers: int | None = None) -> Rollout:
+                  workers: int | None = None, dense_weight: float = 1.0) -> Rollout:
     """The grasp's DAgger rollouts: the learnt push (each push ended after `cap` steps)
     hands over, the mixture grasps; the trials in `workers`."""
     expert = SwallowExpert(world)
@@ -213,7 +219,7 @@ def grasp_rollout(env, world, scenes: list[Scenario], trials: int, push: PushPol
                        on_grasp_step=_label(part, s, expert), cap=cap)
             return part
 
-        for part in trial_map(one, draw_trials(rng, scenes, trials), workers):
+        for part in trial_map(one, draw_trials(rng, scenes, trials, dense_weight), workers):
             labels.extend(part)
         return len(labels) - n0
     return rollout
@@ -240,7 +246,8 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
 
     labels = {R.PUSH: dagger(
         push_model, push_rollout(env, world, scenes, im.trials, rng, cap=cfg.low.push_cap,
-                                 teacher=make_teacher(cfg, world)),
+                                 teacher=make_teacher(cfg, world),
+                                 dense_weight=im.dense_weight),
         epochs=im.epochs, batch_size=cfg.low.batch_size, rng=rng,
         iterations=im.iterations, final_epochs=im.final_epochs,
         log=note("push"))}
@@ -250,7 +257,7 @@ def initialise_low_level(agent, run_dir: Path, log: Callable[..., None] | None =
     push = actor_policy(actor_fn(push_model))
     labels[R.GRASP] = dagger(
         grasp_model, grasp_rollout(env, world, scenes, im.trials, push, rng,
-                                   cap=cfg.low.push_cap),
+                                   cap=cfg.low.push_cap, dense_weight=im.dense_weight),
         epochs=im.epochs, batch_size=cfg.low.batch_size, rng=rng,
         iterations=max(1, im.iterations // 2),
         final_epochs=im.final_epochs, log=note("grasp"))
@@ -306,11 +313,8 @@ def _save(labels: LabelSet, path: Path) -> None:
 
 # ---------------------------------------------------------------------------- the bench's driver
 DAGGER_TRIALS = 60
-"""Trials rolled out per DAgger iteration."""
-DAGGER_EPOCHS = 4
-"""Epochs of behaviour cloning over the aggregated labels after each DAgger iteration..."""
-DAGGER_FINAL_EPOCHS = 60
-"""...and of the final fit on all of them, the learning rate annealed (`bc_fit`)."""
+"""Trials rolled out per DAgger iteration under a wall-clock budget (`--minutes`); the fits'
+epochs are the config's `start.imitation.epochs` and `final_epochs`, as the pipeline's."""
 
 
 def run_bench_dagger(model, bench, deadline: float | None,
@@ -318,9 +322,11 @@ def run_bench_dagger(model, bench, deadline: float | None,
     """DAgger on the push bench (`methods.imitation.bench.Bench`) until `deadline` (wall time) or for `iterations` of the run's
     `dagger_trials` trials each (the pipeline's budget, the trials in workers)."""
     teacher = make_teacher(bench.cfg, bench.world)
-    per_iteration = DAGGER_TRIALS if iterations is None else imitation_part(bench.cfg).trials
+    im = imitation_part(bench.cfg)
+    per_iteration = DAGGER_TRIALS if iterations is None else im.trials
     rollout = push_rollout(bench.env, bench.world, bench.scenes, per_iteration, bench.rng,
-                           deadline=deadline, teacher=teacher, workers=bench.workers)
+                           deadline=deadline, teacher=teacher, workers=bench.workers,
+                           dense_weight=im.dense_weight)
 
     def counted(learner, beta, labels) -> int:
         n = rollout(learner, beta, labels)
@@ -328,9 +334,9 @@ def run_bench_dagger(model, bench, deadline: float | None,
         bench.push_steps += n
         return n
 
-    return dagger(model, counted, epochs=DAGGER_EPOCHS, batch_size=bench.cfg.low.batch_size,
+    return dagger(model, counted, epochs=im.epochs, batch_size=bench.cfg.low.batch_size,
                   rng=bench.rng, deadline=deadline, iterations=iterations,
-                  final_epochs=DAGGER_FINAL_EPOCHS,
+                  final_epochs=im.final_epochs,
                   validate=lambda policy: bench.validate(policy, swallow=True)["harvest"],
                   log=lambda **row: bench.note(**row, **(
                       {"teacher_rollouts": teacher.rollouts} if teacher else {})))
