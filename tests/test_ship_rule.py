@@ -75,3 +75,37 @@ def test_the_shipped_seed_is_the_rules_choice_from_the_committed_record(tmp_path
     shipped = store.find_run(meta["run"])
     assert (chosen.run_id, chosen.seed) == (shipped.id, meta["seed"]), json.dumps(
         [c.__dict__ for c in candidates(store, meta["method"], val)])
+
+
+def test_ship_runs_chooses_among_the_named_runs_only(tmp_path):
+    """`vgpa ship --runs A,B`: only those runs compete (a method's other finished runs —
+    an older pipeline's, whose folders may be gone — are neither evaluated nor chosen); a
+    bad list or a run that is not the method's is one line, exit 2."""
+    from typer.testing import CliRunner
+
+    from vgpa_cli.cli.app import app
+    from vgpa_cli.scenarios.io import load_suite
+    from vgpa_cli.suites import suite_hash
+
+    url = f"sqlite:///{tmp_path / 'r.db'}"
+    store = Store(url)
+    m, why = "vgpa-dagger", purpose("vgpa-dagger")
+    val = suite_hash(load_suite(ROOT / "scenarios" / "val"))
+    a, b, c = (_run(store, m, s) for s in (0, 1, 2))
+    _val(store, a, m, {"dense": [1, 0, 0]}, why, suite_hash=val)
+    _val(store, b, m, {"dense": [1, 1, 0]}, why, suite_hash=val)
+    _val(store, c, m, {"dense": [1, 1, 1]}, why, suite_hash=val)  # best, but not competing
+    other = _run(store, "vgpa-ibrl", 0)
+
+    def ship(*extra):
+        return CliRunner().invoke(app, ["ship", "--method", m, "--suite",
+                                        str(ROOT / "scenarios" / "val"), "--db", url,
+                                        "--dry-run", *extra])
+
+    r = ship("--runs", f"{a},{b}")
+    assert r.exit_code == 0, r.output
+    assert f"chosen: run {b} (seed 1)" in r.output
+    assert f"chosen: run {c} (seed 2)" in ship().output  # every run of the method competes
+    for bad in ("1,x", f"{a},{other}"):
+        r = ship("--runs", bad)
+        assert r.exit_code == 2 and "--runs" in r.output and "Traceback" not in r.output

@@ -3,6 +3,7 @@
 Examples:
     vgpa ship --method vgpa-ibrl --dry-run               # the choice on val, nothing written
     vgpa ship --method vgpa-ibrl --out vgpa_cli/data/pretrained --force
+    vgpa ship --method vgpa-dagger --runs 12,13,14,15,16 --dry-run   # these seeds only
 """
 
 from __future__ import annotations
@@ -15,6 +16,14 @@ from rich.table import Table
 
 from vgpa_cli.cli._common import DbOption, WorkersOption, console, fail, is_tty
 from vgpa_cli.paths import check_in_dir, check_out_dir
+
+
+def parse_ids(text: str, flag: str) -> list[int]:
+    """`12,13,14` → [12, 13, 14]; a bad list is a one-line error."""
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        fail(f"{flag} takes comma-joined run ids, not {text!r}")
 
 
 def ship_command(
@@ -32,6 +41,8 @@ def ship_command(
     = False,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Choose and print; evaluate what "
                                           "the choice needs, ship nothing.")] = False,
+    competing: Annotated[str, typer.Option("--runs", help="The runs that compete, comma-joined "
+                                      "ids (default: every FINISHED run of --method).")] = "",
     workers: WorkersOption = 0,
     db: DbOption = None,
 ) -> None:
@@ -51,6 +62,8 @@ def ship_command(
     Example: vgpa ship --method vgpa-ibrl --dry-run
 
     Example: vgpa ship --method vgpa-ibrl --out vgpa_cli/data/pretrained --force
+
+    Example: vgpa ship --method vgpa-dagger --runs 12,13,14,15,16 --dry-run
     """
     from vgpa_cli.db.store import Store
     from vgpa_cli.evaluation.protocol import evaluate, evaluate_missing
@@ -71,9 +84,15 @@ def ship_command(
     store = Store(db)
     digest = suite_hash(scenes)
     runs = [r for r in store.list_runs() if r.method == method and r.status == "FINISHED"]
+    if runs_only := parse_ids(competing, "--runs"):
+        unknown = sorted(set(runs_only) - {r.id for r in runs})
+        if unknown:
+            fail(f"--runs: {', '.join(map(str, unknown))} is no FINISHED run of {method}")
+        runs = [r for r in runs if r.id in runs_only]
     if not runs:
         fail(f"no FINISHED run of {method} in the database")
-    have = {c.run_id for c in candidates(store, method, digest)}
+    ids = [r.id for r in runs]
+    have = {c.run_id for c in candidates(store, method, digest, ids)}
     for r in runs:
         if r.id in have:
             continue
@@ -89,8 +108,9 @@ def ship_command(
     table = Table(title=f"{method} on {suite} (val): {RULE}")
     for col in ("run", "seed", "harvest %", "dense %", "trials", "evaluation"):
         table.add_column(col, justify="right")
-    chosen = choose_seed(store, method, digest)
-    for c in candidates(store, method, digest):
+    chosen = choose_seed(store, method, digest, ids)
+    field = candidates(store, method, digest, ids)
+    for c in field:
         mark = " ←" if c.run_id == chosen.run_id else ""
         table.add_row(str(c.run_id), str(c.seed), f"{100 * c.harvest:.1f}",
                       f"{100 * c.dense:.1f}", str(c.trials), f"{c.evaluation_id}{mark}")
@@ -102,5 +122,10 @@ def ship_command(
     evaluate_missing(store, load_suite(test_suite), str(test_suite), 3, "camera",
                      run_ids=[record.id], detector="color", progress=is_tty(),
                      workers=workers)
-    written = ship_run(record, out, store, force=force)
+    choice = {"rule": RULE, "purpose": purpose(method), "suite": str(suite),
+              "suite_hash": digest, "chosen_evaluation": chosen.evaluation_id,
+              "candidates": [{"run_id": c.run_id, "seed": c.seed,
+                              "evaluation_id": c.evaluation_id, "harvest": c.harvest,
+                              "dense": c.dense, "trials": c.trials} for c in field]}
+    written = ship_run(record, out, store, force=force, choice=choice)
     console.print(f"shipped run {record.id} into {out} ({len(written)} files)")

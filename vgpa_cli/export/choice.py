@@ -40,10 +40,13 @@ def purpose(method: str) -> str:
     return CHOOSE_SEED.format(method=method)
 
 
-def candidates(store, method: str, val_hash: str) -> list[Candidate]:
-    """Every finished run of `method` with a finished choosing evaluation on the val content
-    `val_hash`, scored by the rule (the latest such evaluation of a run counts)."""
-    runs = {r.id: r for r in store.list_runs() if r.method == method and r.status == "FINISHED"}
+def candidates(store, method: str, val_hash: str,
+               run_ids: list[int] | None = None) -> list[Candidate]:
+    """Every finished run of `method` (of `run_ids`, when given) with a finished choosing
+    evaluation on the val content `val_hash`, scored by the rule (the latest such evaluation
+    of a run counts)."""
+    runs = {r.id: r for r in store.list_runs() if r.method == method and r.status == "FINISHED"
+            and (run_ids is None or r.id in run_ids)}
     evs = [e for e in store.list_evaluations() if e.finished and e.run_id in runs
            and e.suite_hash == val_hash and e.perception == "state" and e.shift == ""
            and e.trials_per_scene == 3 and e.purpose == purpose(method)]
@@ -59,9 +62,10 @@ def candidates(store, method: str, val_hash: str) -> list[Candidate]:
     return sorted(out, key=lambda c: c.key)
 
 
-def choose_seed(store, method: str, val_hash: str) -> Candidate:
+def choose_seed(store, method: str, val_hash: str,
+                run_ids: list[int] | None = None) -> Candidate:
     """The run the rule ships (module doc); one-line error when no run has its evaluation."""
-    found = candidates(store, method, val_hash)
+    found = candidates(store, method, val_hash, run_ids)
     if not found:
         raise VgpaError(f"no finished {method} run has a choosing evaluation on val "
                         f"(content {val_hash[:12]}): `vgpa ship --method {method}` evaluates "

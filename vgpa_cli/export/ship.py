@@ -130,7 +130,8 @@ def check_committed(record: Any) -> None:
 
 
 def ship_policy(policy: TrainedPolicy, dest: Path, figures: dict[str, Any] | None = None,
-                force: bool = False, row: dict[str, Any] | None = None) -> list[Path]:
+                force: bool = False, row: dict[str, Any] | None = None,
+                choice: dict[str, Any] | None = None) -> list[Path]:
     """Write `policy` in the shipped layout into `dest` (`row`: its test row, `row_record`);
     returns the files written. A folder that already holds a shipped policy is replaced only
     with `force`."""
@@ -152,7 +153,8 @@ def ship_policy(policy: TrainedPolicy, dest: Path, figures: dict[str, Any] | Non
             save_actor_only(policy.folder / rel, target)
         written.append(target)
     meta = {**policy.meta, "method": policy.method, "figures": figures or {},
-            **({"test_row": row} if row is not None else {})}
+            **({"test_row": row} if row is not None else {}),
+            **({"choice": choice} if choice is not None else {})}
     settings = policy.settings
     config = settings.replace(run={"scenarios": portable_path(settings.run.scenarios)}).to_dict()
     for name, doc in ((CONFIG_FILE, config), (WORLD_FILE, policy.world.to_dict()),
@@ -176,10 +178,12 @@ def portable_path(path: str, root: Path | None = None) -> str:
         return path
 
 
-def ship_run(record: Any, dest: Path, store: Store, force: bool = False) -> list[Path]:
+def ship_run(record: Any, dest: Path, store: Store, force: bool = False,
+             choice: dict[str, Any] | None = None) -> list[Path]:
     """Ship run `record`'s policy into `dest`: trained from a committed tree, with its
-    figures and its test row from `store`."""
+    figures and its test row from `store`, and (`vgpa ship`) the choice that picked it: the
+    rule, and every competing run's choosing evaluation."""
     check_committed(record)
     policy = policy_of_run(record)
     row = row_record(store, find_test_row(store, record))
-    return ship_policy(policy, dest, run_figures(store, record.id), force, row)
+    return ship_policy(policy, dest, run_figures(store, record.id), force, row, choice)
