@@ -31,8 +31,10 @@ counted and asserted.
     python benchmarks/ladder.py --table      # reports/ladder.md and a curve PNG per rung
 
 Each (learner, rung, seed, budget) writes `reports/ladder/LEARNER-RUNG-sSEED-STEPS.json` and the same under
-`results/ladder/` (the record the table reads). One at a time; trials in one forked worker
-per core (`VGPA_WORKERS`).
+`results/ladder/` (the record the table reads); its val trials are an evaluation of `--db`,
+copied into the record (`results/vgpa-results.db`) as it is made, and the JSON carries the
+record's id (`working_evaluation`: the working database's). One at a time; trials in one
+forked worker per core (`VGPA_WORKERS`).
 """
 
 from __future__ import annotations
@@ -66,6 +68,8 @@ from vgpa_cli.training.methods import method_config
 
 OUT = Path("reports/ladder")
 RECORD = Path("results/ladder")
+RECORD_DB = "sqlite:///results/vgpa-results.db"
+"""Every evaluation is copied here as it is made, and its JSON carries this id (issue 37)."""
 METHOD = "ladder:"
 """A ladder evaluation's method in the database: `ladder:LEARNER`."""
 REFERENCE = ("expert", "none")
@@ -143,12 +147,14 @@ def evaluate(policy, world, args, learner: str, rung: str) -> dict:
                             policy or (lambda obs: np.zeros(5, np.float32)),
                             max_pushes=3 if policy is not None else 0)
     env.close()
-    eid = store_push_evaluation(Store(args.db), records, scenes, args.trials, METHOD + learner,
+    working = Store(args.db)
+    eid = store_push_evaluation(working, records, scenes, args.trials, METHOD + learner,
                                 suite=suite, perception=args.perception,
                                 world=world.to_dict(), purpose=f"ladder: {learner} on {rung}")
+    recorded = Store(RECORD_DB).copy_from(working, evaluation_ids=[eid])["evaluation_ids"][eid]
     return {"summary": summarise(records), "eval_s": time.perf_counter() - t0, "suite": suite,
             "scenes": len(scenes), "eval_trials": args.trials, "perception": args.perception,
-            "evaluation_id": eid}
+            "evaluation_id": recorded, "working_evaluation": f"{args.db}:eval:{eid}"}
 
 
 _NO_DIAGNOSTICS = dict.fromkeys(("contact_share", "her_positive", "real_positive",

@@ -210,3 +210,38 @@ def test_ladder_table_regenerates_the_record_s_table(tmp_path):
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "results" / "ladder" / "table.md").read_text() == (
         REPO / "results" / "ladder" / "table.md").read_text()
+
+
+def test_every_ladder_json_names_a_record_evaluation_or_says_where_its_trials_were():
+    """A ladder JSON's evaluation id is the record's (its method `ladder:LEARNER`, its suite
+    the JSON's), or it is none and `working_evaluation` names the database that held them."""
+    record = Store(f"sqlite:///{RECORD}")
+    evaluations = {e.id: e for e in record.list_evaluations()}
+    for f in sorted((REPO / "results" / "ladder").glob("*.json")):
+        e = json.loads(f.read_text())["eval"]
+        if e["evaluation_id"] is None:
+            assert re.match(r"\S+\.db:eval:\d+", e["working_evaluation"]), f.name
+            continue
+        ev = evaluations[e["evaluation_id"]]
+        assert (ev.method, ev.suite) == (f"ladder:{json.loads(f.read_text())['learner']}",
+                                         e["suite"]), f.name
+
+
+def test_a_ladder_evaluation_goes_into_the_record_and_its_json_carries_the_record_id(tmp_path):
+    """A reference row of the ladder, run in a scratch folder: its evaluation is copied into
+    that folder's record as it is made, and both JSONs carry the record's id."""
+    (tmp_path / "scenarios").symlink_to(REPO / "scenarios")
+    rec = tmp_path / "results" / "vgpa-results.db"
+    rec.parent.mkdir()
+    shutil.copy(RECORD, rec)
+    before = len(Store(f"sqlite:///{rec}").list_evaluations())
+    p = _script(str(REPO / "benchmarks" / "ladder.py"), "--learners", "none", "--rungs",
+                "stand", "--val-scenes", "2", "--trials", "1", "--db",
+                f"sqlite:///{tmp_path / 'work.db'}", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    doc = json.loads((tmp_path / "results" / "ladder" / "none-stand.json").read_text())
+    assert doc == json.loads((tmp_path / "reports" / "ladder" / "none-stand.json").read_text())
+    evs = Store(f"sqlite:///{rec}").list_evaluations()
+    assert len(evs) == before + 1 and doc["eval"]["evaluation_id"] == evs[-1].id
+    assert evs[-1].method == "ladder:none" and doc["eval"]["working_evaluation"].endswith(
+        "work.db:eval:1")

@@ -293,14 +293,15 @@ class Store:
 
     # ------------------------------------------------------------------ copying
     def copy_from(self, source: Store, run_ids: Iterable[int] = (),
-                  evaluation_ids: Iterable[int] = ()) -> dict[str, int]:
+                  evaluation_ids: Iterable[int] = ()) -> dict[str, Any]:
         """Copy finished runs (their row and epochs, and every finished evaluation of theirs
         with its trials) and finished evaluations (with their trials, and their run) from
         `source` into this database — what `results/` keeps: no episodes, no options, no
         checkpoints. Ids are this database's own; a run already here (by name) and an
         evaluation already here (the same method, run, suite, perception, detector, weights,
         shift, world, trials per scene and creation time) are kept, not doubled. Returns the
-        counts `runs`, `evaluations` (copied) and `runs_kept`, `evaluations_kept`."""
+        counts `runs`, `evaluations` (copied) and `runs_kept`, `evaluations_kept`, and
+        `evaluation_ids`: each source evaluation's id here (copied or kept)."""
         with source._sessions() as s:
             runs = {int(r): self._copyable(s, Run, r, "run") for r in run_ids}
             evals = {int(e): self._copyable(s, Evaluation, e, "evaluation")
@@ -320,7 +321,10 @@ class Store:
                 select(Trial).where(Trial.evaluation_id == e)).scalars()] for e in evals}
             run_rows = {r: _columns(run, ("id",)) for r, run in runs.items()}
             eval_rows = {e: _columns(ev, ("id",)) for e, ev in evals.items()}
-        counts = dict.fromkeys(("runs", "runs_kept", "evaluations", "evaluations_kept"), 0)
+        counts: dict[str, Any] = dict.fromkeys(
+            ("runs", "runs_kept", "evaluations", "evaluations_kept"), 0)
+        ids: dict[int, int] = {}
+        counts["evaluation_ids"] = ids
         with self._sessions.begin() as d:
             new_id: dict[int, int] = {}
             for old, row in run_rows.items():
@@ -334,15 +338,17 @@ class Store:
                 else:
                     counts["runs_kept"] += 1
                 new_id[old] = int(here)
-            have = {_evaluation_key(_columns(ev, ("id",)))
+            have = {_evaluation_key(_columns(ev, ("id",))): ev.id
                     for ev in d.execute(select(Evaluation)).scalars()}
             for old, row in eval_rows.items():
                 row = {**row, "run_id": new_id.get(row["run_id"])}
                 if _evaluation_key(row) in have:
                     counts["evaluations_kept"] += 1
+                    ids[old] = int(have[_evaluation_key(row)])
                     continue
                 here = d.execute(Evaluation.__table__.insert().values(**row)
                                  ).inserted_primary_key[0]
+                ids[old] = int(here)
                 if trials[old]:
                     d.execute(Trial.__table__.insert(),
                               [{**t, "evaluation_id": here} for t in trials[old]])
