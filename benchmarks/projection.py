@@ -2,7 +2,8 @@
 fitted by a bounded curve with an interval and projected to the paper's 30,000 episodes.
 
 Reads the committed record (`--db`, default `sqlite:///results/vgpa-results.db`), nothing
-else: for each run of `--method` (the 1x and the 4x `vgpa` runs), the per-epoch validation
+else: for each finished run of `--method` that has a test evaluation and is short of the
+paper's budget (the 1x and the 4x `vgpa` runs), the per-epoch validation
 rows (`epochs`: the harvest of the greedy hierarchy on the validation scenes, and the push's
 sub-goal rate on them, `extra.val_stage_rate[0]`) against the run's cumulative env steps.
 
@@ -151,10 +152,13 @@ def main() -> None:
     args = ap.parse_args()
     skips = [int(v) for v in str(args.skip).split(",")]
     store = Store(args.db, create=False)
-    runs = [r for r in store.list_runs() if r.method == args.method and r.status == "FINISHED"]
-    if not runs:
-        raise SystemExit(f"no finished {args.method} run in {args.db}")
     trials = select_trials(store.trials_frame())
+    # The curves projected are the runs the record reports on test (the 1x and 4x runs), short
+    # of the paper's budget: a run evaluated on val only (a before/after check) is not one.
+    runs = [r for r in store.list_runs() if r.method == args.method and r.status == "FINISHED"
+            and r.episodes_done < PAPER_EPISODES and test_harvest(trials, r.id, "state") is not None]
+    if not runs:
+        raise SystemExit(f"no finished {args.method} run with a test report in {args.db}")
     lines = [f"# `{args.method}`: success against env steps, projected to the paper's "
              f"{PAPER_EPISODES:,} episodes", "",
              f"Record: `{args.db}`. Fit: success = 1 / (1 + exp(−(a + b·log10 env steps))), "

@@ -31,12 +31,16 @@ def record(tmp_path_factory):
 
 def test_every_run_of_the_committed_record_loads_as_parts_under_its_own_method(record):
     runs = record.list_runs()
-    assert runs and all(is_flat(r.config) for r in runs)  # all stored before the parts
+    flat_runs = [r for r in runs if is_flat(r.config)]  # those stored before the parts
+    assert flat_runs and len(flat_runs) < len(runs)  # the record holds both layouts
     for r in runs:
         cfg = config_from_dict(r.config)
         assert cfg.method == r.method and cfg.seed == r.seed
         check_consistent(cfg, claims_of(r.config))  # what it trained is what its name says
         assert method_of(cfg, claims_of(r.config)) == r.method
+        assert config_from_dict(cfg.to_dict()) == cfg  # the parts layout round-trips
+        if not is_flat(r.config):
+            continue
         flat = r.config
         # every old field is where the map says, with its value
         for old, path in RENAMED.items():
@@ -52,8 +56,6 @@ def test_every_run_of_the_committed_record_loads_as_parts_under_its_own_method(r
                 flat.get("push_finetune", "")
         else:
             assert cfg.start is None
-        # and the new layout round-trips
-        assert config_from_dict(cfg.to_dict()) == cfg
 
 
 def test_runs_show_of_an_old_run_prints_the_new_names(record):
