@@ -162,6 +162,33 @@ _NO_DIAGNOSTICS = dict.fromkeys(("contact_share", "her_positive", "real_positive
                                  "reachable_visited"))
 
 
+# Re-reading the record's older rows (issue 38). Before the buffer recorded which row it
+# relabelled, the shares were read by position, assuming the relabelled rows come first;
+# SB3 2.9's HerReplayBuffer.sample puts the real ones first (a batch is (1 − h)·B real rows,
+# then h·B relabelled, h = 1 − 1/(1 + n_sampled_goal) = 0.8 at the ladder's 4). So the old
+# "real" share (the last (1 − h)·B rows) was the relabelled rows' share, and the old "HER"
+# share (the first h·B rows) a mix: ((1 − h)·real + (2h − 1)·her) / h, solved for real.
+OLD_HER_RATIO = 0.8
+OLD_GAMMA = {"ddpg": 0.98, "ddpg-nopaes": 0.98, "tqc": 0.95}  # the older rows' learners
+REWARD_RANGE = 1.0  # r in {−1, 0}
+
+
+def reread(learner: str, d: dict) -> tuple[dict, bool]:
+    """The diagnostics as they measure what they say: new rows as stored (their shares from
+    the buffer's own record, `critic_mean_error_normalised` beside the raw error), older rows
+    re-read (module comment above). Returns (diagnostics, re-read or not)."""
+    if d.get("critic_mean_error_normalised") is not None or d.get("her_positive") is None:
+        return d, False
+    h, positional_her, positional_real = OLD_HER_RATIO, d["her_positive"], d["real_positive"]
+    her = positional_real
+    real = (h * positional_her - (2 * h - 1) * her) / (1 - h)
+    out = {**d, "her_positive": her, "real_positive": min(1.0, max(0.0, real))}
+    gamma = OLD_GAMMA.get(learner)
+    if gamma is not None and d.get("critic_mean_error") is not None:
+        out["critic_mean_error_normalised"] = d["critic_mean_error"] * (1 - gamma) / REWARD_RANGE
+    return out, True
+
+
 def _num(x) -> str:
     return "–" if x is None else f"{x:.0f}"
 
@@ -199,16 +226,24 @@ def table(args) -> None:
              "buffer; critic = Q − G (mean signed / absolute) on greedy val rollouts; "
              "reachable = explored push states from which the tuned push reaches the "
              "sub-goal (first state of a push / later ones). No demonstration and no "
-             "scripted action in any training (counted).", "",
+             "scripted action in any training (counted). The critic's error is also given as "
+             "a fraction of the return's range, (Q − G)·(1 − γ)/(r_max − r_min), so learners "
+             "of different γ compare. Rows marked re-read were measured before the buffer "
+             "recorded which row it relabelled: their shares were read by position with the "
+             "relabelled rows assumed first, where SB3 puts the real ones first, and are "
+             "re-read here (benchmarks/ladder.py, `reread`).", "",
              "| learner | rung | seeds | env steps | sub-goal % | harvest % | contact % | "
              "HER+ % | real+ % | critic Q−G | critic abs | reachable start / visited % | "
-             "s per 1000 steps |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|"]
+             "s per 1000 steps | critic (Q−G)·(1−γ)/range % | diagnostics |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---|"]
     order = {x: i for i, x in enumerate((*REFERENCE, *LEARNERS))}
     rung_order = {x: i for i, x in enumerate(RUNGS)}
     for (learner, rung, _), g in sorted(groups.items(), key=lambda kv: (
             rung_order.get(kv[0][1], 9), kv[0][2], order.get(kv[0][0], 9))):
-        d = [r.get("diagnostics") or _NO_DIAGNOSTICS for r in g]
+        read = [reread(learner, r.get("diagnostics") or _NO_DIAGNOSTICS) for r in g]
+        d, again = [x for x, _ in read], any(flag for _, flag in read)
         ce, ca = mean([x["critic_mean_error"] for x in d]), mean([x["critic_abs_error"] for x in d])
+        cn = mean([x.get("critic_mean_error_normalised") for x in d])
         lines.append(
             f"| {learner} | {rung} | {len(g)} | {int(mean([r['env_steps'] for r in g]))} | "
             f"{_pct(mean([r['sub_goal_reached'] for r in g]))} | "
@@ -219,7 +254,8 @@ def table(args) -> None:
             f"{'–' if ce is None else f'{ce:+.1f}'} | {'–' if ca is None else f'{ca:.1f}'} | "
             f"{_pct(mean([x['reachable_start'] for x in d]))} / "
             f"{_pct(mean([x['reachable_visited'] for x in d]))} | "
-            f"{_num(mean([r.get('s_per_1000_steps') for r in g]))} |")
+            f"{_num(mean([r.get('s_per_1000_steps') for r in g]))} | "
+            f"{'–' if cn is None else f'{100 * cn:+.1f}'} | {'re-read' if again else ''} |")
     pngs = []
     for rung in sorted({r for _, r, _ in groups}, key=lambda x: rung_order.get(x, 9)):
         trained = [r for r in rs if r["rung"] == rung and not r.get("reference")]

@@ -115,6 +115,31 @@ def test_the_table_reads_the_record_and_draws_a_curve_per_rung(tmp_path, monkeyp
     md = (tmp_path / "reports" / "ladder.md").read_text()
     assert "| ddpg | stand | 1 | 300 | 10.0 | 40.0 | 50.0 |" in md and "| none | stand |" in md
     assert (record / "curve-stand.png").is_file() and (record / "table.md").is_file()
+    assert md.count("re-read") >= 2  # the row, and the caption that says what it means
+
+
+def test_older_rows_are_re_read_as_the_buffer_laid_them_out():
+    """The old diagnostic read a batch's first 80 % as relabelled; SB3 puts the real 20 %
+    first. Every real transition failing and every relabelled one succeeding, it reported
+    real+ 100 % and HER+ 75 % (the issue's own check): re-read, HER+ 100 %, real+ 0 %; and
+    the reverse. New rows (with the normalised critic error) are left as they are."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "ladder.py"
+    spec = importlib.util.spec_from_file_location("ladder_bench_reread", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    d, again = bench.reread("ddpg", {"her_positive": 0.75, "real_positive": 1.0,
+                                     "critic_mean_error": 20.0})
+    assert again and d["her_positive"] == 1.0 and abs(d["real_positive"]) < 1e-9
+    assert abs(d["critic_mean_error_normalised"] - 0.4) < 1e-9  # 20 · (1 − 0.98)
+    d, _ = bench.reread("tqc", {"her_positive": 0.25, "real_positive": 0.0,
+                                "critic_mean_error": 2.0})
+    assert d["her_positive"] == 0.0 and abs(d["real_positive"] - 1.0) < 1e-9
+    assert abs(d["critic_mean_error_normalised"] - 0.1) < 1e-9  # 2 · (1 − 0.95)
+    new = {"her_positive": 0.3, "real_positive": 0.1, "critic_mean_error": 1.0,
+           "critic_mean_error_normalised": 0.02}
+    assert bench.reread("ddpg", new) == (new, False)
 
 
 class _Goals:
