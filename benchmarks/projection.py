@@ -171,7 +171,7 @@ def main() -> None:
              "| run | fit window (epochs) | metric | test harvest state / camera | b | slope "
              "at its end | at its end (fit) | steps at 30k episodes | projected | 95 % "
              "interval |", "|---|---|---|---|---:|---:|---:|---:|---:|---|"]
-    points, curves, fitted = [], {}, {}
+    points, curves, fitted, points_measured = [], {}, {}, []
     ordered = sorted(runs, key=lambda r: r.episodes_done)
     for r in ordered:
         c = run_curve(store, r.id)
@@ -197,6 +197,19 @@ def main() -> None:
                   f"longest run ({100 * h1:.1f} % and {100 * h2:.1f} %): b = {b:+.2f} logit per "
                   f"decade of env steps; at {target:,.0f} steps ({PAPER_EPISODES:,} episodes) it "
                   f"reads **{100 * proj:.1f} %**, against the paper's {100 * PAPER_SUCCESS:.1f} %."]
+    measured = [r for r in store.list_runs() if r.method == args.method
+                and r.status == "FINISHED" and r.episodes_done >= PAPER_EPISODES
+                and test_harvest(trials, r.id, "state") is not None]
+    if measured:  # the paper's budget, trained: what the projection said against what it is
+        lines += ["", f"Measured at the paper's budget ({PAPER_EPISODES:,} episodes), test × 3:",
+                  "", "| run | seed | env steps | test harvest state | camera |",
+                  "|---|---:|---:|---:|---:|"]
+        for r in sorted(measured, key=lambda r: r.seed):
+            camera = test_harvest(trials, r.id, "camera")
+            lines.append(f"| {r.name} | {r.seed} | {r.env_steps:,} | "
+                         f"{100 * test_harvest(trials, r.id, 'state'):.1f} | "
+                         f"{'–' if camera is None else f'{100 * camera:.1f}'} |")
+            points_measured.append((r.env_steps, test_harvest(trials, r.id, "state")))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "projection.md").write_text("\n".join(lines) + "\n")
@@ -219,7 +232,9 @@ def main() -> None:
                              label=f"{name}: logistic, epochs > {skips[0]}")
         for s, h in points:
             axes[0].plot([s], [h], "k*", ms=10)
-        for ax, title in zip(axes, ("harvest (val, 10-epoch mean; ★ test × 3; - - fit)",
+        for s, h in points_measured:  # trained at the paper's budget
+            axes[0].plot([s], [h], "r*", ms=10)
+        for ax, title in zip(axes, ("harvest (val, 10-epoch mean; ★ test × 3, red: paper budget; - - fit)",
                                     "push sub-goal reached (val)")):
             ax.set_xscale("log")
             ax.set_xlabel("env steps")
