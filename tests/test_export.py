@@ -582,8 +582,8 @@ def test_the_interface_schema_names_every_exportable_method():
 
 
 def test_the_shipped_policy_was_trained_from_a_committed_tree():
-    """`--ship` refuses a dirty tree, and the shipped policy (issue 25's vgpa-ibrl seed 2,
-    chosen on val) was trained from a commit: its code version names one, with no .dirty."""
+    """`--ship` refuses a dirty tree, and the shipped policy was trained from a commit: its
+    code version names one, with no .dirty."""
     meta = load_pretrained().meta
     assert "+g" in meta["code_version"] and not meta["code_version"].endswith(".dirty")
 
@@ -634,7 +634,7 @@ def test_the_shipped_policy_loads_and_acts():
     shipped = load_pretrained()
     assert shipped.meta["method"] in EXPORTABLE and shipped.meta["code_version"]
     controller = shipped.controller()
-    assert controller.initiation_sets == bool(shipped.config.get("initiation_sets", False))
+    assert controller.initiation_sets == shipped.settings.high.initiation_sets
     env = StrawberryHarvestEnv([make_scenario([beneath_obstacle()])],
                                world_config=shipped.world)
     obs, _ = env.reset(seed=0)

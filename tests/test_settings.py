@@ -101,11 +101,15 @@ def test_migrate_leaves_out_a_start_its_switches_turned_off():
     assert TrainConfig().start is None
 
 
-def test_the_shipped_policys_config_is_of_the_old_kind_and_loads():
+def test_the_shipped_policys_config_loads_as_its_method():
+    """Whichever layout it was stored in (issue 25's policy flat, later ones in parts)."""
     from vgpa_cli.methods.vgpa.pretrained import load_pretrained
 
     shipped = load_pretrained()
-    assert is_flat(shipped.config)
     s = shipped.settings
-    assert s.method == "vgpa-ibrl" and s.start.finetune.arm == "ibrl"
+    assert s.method == shipped.meta["method"]
+    check_consistent(s, claims_of(shipped.config))
+    assert method_of(s, claims_of(shipped.config)) == s.method
+    if s.method == "vgpa-ibrl":
+        assert s.start.finetune.arm == "ibrl"
     assert s.high.initiation_sets and json.dumps(s.to_dict())

@@ -294,19 +294,31 @@ def test_chromium_screenshot_of_the_page_is_not_blank(site, tmp_path):
 
 
 # ---------------------------------------------------------------------------- reads at a glance
+@pytest.fixture(scope="module", autouse=True)
+def shipped_ibrl():
+    """The page's logic whatever the package ships: these tests read a shipped `vgpa-ibrl`
+    (issue 25's seed 2), paired with the start it was fine-tuned from."""
+    from vgpa_cli.reports import paired
+
+    shipped = paired.Shipped("vgpa-ibrl", "vgpa-ibrl-default-s2-20261220T102739")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(paired, "shipped_policy", lambda path=None: shipped)
+        yield shipped
+
+
 @pytest.fixture(scope="module")
 def glance(tmp_path_factory):
     """The shipped method (meta.json's run and its pretrained evaluations), the scripted
     push and two seeds of vgpa-dagger on three held-out scenes, one trial each; shifted
     (camera-pose) evaluations of the first two with and without the cup calibration."""
-    from vgpa_cli.reports.paired import shipped_policy
+    from vgpa_cli.reports import paired
     from vgpa_cli.training.methods import resolve_settings
 
     root = tmp_path_factory.mktemp("glance")
     scen = copy_scenes(root / "scenarios" / "test", THREE)
     url = f"sqlite:///{root / 'g.db'}"
     store = Store(url)
-    shipped = shipped_policy()
+    shipped = paired.shipped_policy()
     pretrained = f"{shipped.method}[pretrained]"
     run = _run(store, shipped.method, 2, name=shipped.run)  # known by its name, not its id
     ids = {"run state": _eval(store, shipped.method, scen, (1, 1, 0), "state", run_id=run),
@@ -416,11 +428,12 @@ def test_the_shipped_method_is_paired_with_the_dagger_start_and_the_scripted_pus
 
 
 def test_no_counterpart_in_the_database_is_a_line_not_a_table(tmp_path):
-    from vgpa_cli.reports.paired import paired_comparisons, shipped_policy, to_markdown
+    from vgpa_cli.reports import paired
+    from vgpa_cli.reports.paired import paired_comparisons, to_markdown
 
     store = Store(f"sqlite:///{tmp_path / 'n.db'}")
     scen = copy_scenes(tmp_path / "s", THREE)
-    _eval(store, f"{shipped_policy().method}[pretrained]", scen, (1, 1, 0))
+    _eval(store, f"{paired.shipped_policy().method}[pretrained]", scen, (1, 1, 0))
     got = paired_comparisons(store.trials_frame(), store.list_runs())
     assert [(p.against, p.comparison) for p in got] == [("vgpa-dagger", None),
                                                        ("scripted-push", None)]

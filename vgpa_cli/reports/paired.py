@@ -1,4 +1,5 @@
-"""The shipped method against `vgpa-dagger` and the scripted push, trial by trial (issue 31).
+"""The shipped method against `vgpa-dagger` (or, when that ships, `vgpa-ibrl`) and the scripted
+push, trial by trial (issues 31, 37).
 
     pairings = paired_comparisons(store.trials_frame(), store.list_runs())
     text = to_markdown(pairings)
@@ -39,7 +40,15 @@ from vgpa_cli.suites import HELD_OUT
 
 COUNTERPARTS = ("vgpa-dagger", "scripted-push")
 """What the shipped method is compared with: the imitation start it was fine-tuned from, and
-the scripted baseline it has to beat."""
+the scripted baseline it has to beat. When the start itself ships (`vgpa-dagger`, the simpler
+method the rule ships when fine-tuning is no better), its counterpart is the fine-tuned
+method it was chosen over (`counterparts`)."""
+ALTERNATIVE = {"vgpa-dagger": "vgpa-ibrl"}
+
+
+def counterparts(method: str) -> tuple[str, ...]:
+    """What `method`, shipped, is paired with: never itself."""
+    return tuple(ALTERNATIVE.get(method, b) if b == method else b for b in COUNTERPARTS)
 PAIRED_FILE = "paired.md"
 PRETRAINED = "pretrained"
 """`<method>[pretrained]`: how the shipped policy's own evaluations are named
@@ -141,9 +150,9 @@ def paired_comparisons(trials: pd.DataFrame, runs, shipped: Shipped | None = Non
                                                        else "")
             out += [Pairing(heading, b, "", note=f"no evaluation of the shipped method ({who}) "
                             "on this suite in the database: nothing to compare")
-                    for b in COUNTERPARTS]
+                    for b in counterparts(shipped.method)]
             continue
-        for b in COUNTERPARTS:
+        for b in counterparts(shipped.method):
             theirs = g[(g["method"] == b) & (g["world"] == own_world(b))]
             if theirs.empty:
                 where = ("in its own world " if (g["method"] == b).any() else "")
