@@ -239,3 +239,31 @@ def test_a_run_at_another_budget_than_its_preset_s_is_its_own_row(tmp_path):
     assert budget_label(None, 20000) == "" and budget_label("default", None) == ""
     assert budget_label("default", 30000) == "paper budget"  # configs/vgpa-paper.toml
     assert budget_label("paper", 30000) == "" and budget_label("default", 15000) == "3x budget"
+
+
+def test_a_seed_trained_again_replaces_its_earlier_run_in_table1(tmp_path):
+    """Issue 37's five seeds re-train seeds 0-2 of issue 25's vgpa-ibrl: a later run of the
+    same method and seed replaces the earlier one in Table I (not a sixth to eighth seed);
+    runs of other seeds still pool, and a budget's own row is untouched."""
+    from vgpa_cli.reports.table1 import table1
+
+    s = Store(f"sqlite:///{tmp_path / 's.db'}")
+
+    def run(name, seed, ok, epochs=100):
+        rid = s.create_run(name, "vgpa-ibrl", "default",
+                           {"preset": "default", "run": {"epochs": epochs,
+                                                         "episodes_per_epoch": 50}}, seed, "x")
+        e = s.create_evaluation("vgpa-ibrl", "scenarios/test", "state", 1, run_id=rid)
+        _trial(s, e, "a", "slight", 0, ok, 3.0)
+        s.finish_evaluation(e)
+
+    run("old-s0", 0, 0)
+    run("old-s1", 1, 0)
+    run("new-s0", 0, 1)  # seed 0 again: replaces old-s0
+    run("new-s2", 2, 1)
+    run("long-s0", 0, 0, epochs=400)  # its own row
+    rows = table1(s.trials_frame())
+    rows = rows[rows["level"] == "all"].set_index("method")
+    assert rows.loc["vgpa-ibrl", "trials"] == 3  # new-s0, old-s1, new-s2
+    assert rows.loc["vgpa-ibrl", "success_rate"] == pytest.approx(2 / 3)
+    assert rows.loc["vgpa-ibrl[4x budget]", "trials"] == 1

@@ -39,9 +39,10 @@ EVAL_COLUMNS = ["method", "run_id", "suite", "suite_hash", "suite_split", "perce
                 "detector", "weights", "shift", "shift_params", "world_config", "calibrate",
                 "trials_per_scene", "created_at", "finished", "purpose"]
 
-RUN_BUDGET_COLUMNS = ["run_preset", "run_episodes"]
+RUN_BUDGET_COLUMNS = ["run_preset", "run_episodes", "run_seed"]
 """The evaluated run's preset and the episodes its config asked for (`run_budget`): a run
-trained at another budget than its preset's is another row of Table I."""
+trained at another budget than its preset's is another row of Table I; and its seed (a seed
+trained again replaces its earlier run there)."""
 
 
 def run_budget(config: str | None) -> tuple[str | None, int | None]:
@@ -284,10 +285,11 @@ class Store:
             stmt = stmt.where(Evaluation.finished.is_(True))
         cols = TRIAL_COLUMNS + EVAL_COLUMNS + RUN_BUDGET_COLUMNS
         with self._sessions() as s:
-            budgets = {r.id: run_budget(r.config) for r in s.execute(select(Run)).scalars()}
+            budgets = {r.id: (*run_budget(r.config), r.seed)
+                       for r in s.execute(select(Run)).scalars()}
             data = [{**{c: getattr(t, c) for c in TRIAL_COLUMNS},
                      **{c: getattr(e, c) for c in EVAL_COLUMNS},
-                     **dict(zip(RUN_BUDGET_COLUMNS, budgets.get(e.run_id, (None, None))))}
+                     **dict(zip(RUN_BUDGET_COLUMNS, budgets.get(e.run_id, (None,) * 3)))}
                     for t, e in s.execute(stmt)]
         return pd.DataFrame(data, columns=cols)
 

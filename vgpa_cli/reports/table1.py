@@ -15,8 +15,10 @@ folder (`unhashed`), and it never pools with hashed evaluations of the same fold
 
 Which trials count: the trials of *finished* evaluations (a killed eval keeps its trials in
 the database but does not enter the table); per key and run, the latest such evaluation (a
-re-run of a baseline replaces its older result rather than doubling it). Trials of several
-runs of one method (seeds) are pooled.
+re-run of a baseline replaces its older result rather than doubling it); per key and seed,
+the latest run (a seed trained again, by a later pipeline, replaces its earlier run rather
+than counting twice; the record keeps both). Trials of several runs of one method (seeds)
+are pooled.
 
 - success rate = successes / trials, with the Wilson score 95 % interval (exact enough at
   n = 60 and well-behaved at 0 % and 100 %, where the normal interval collapses);
@@ -183,7 +185,15 @@ def select_trials(trials: pd.DataFrame) -> pd.DataFrame:
         return done
     run = done["run_id"].fillna(-1).astype(int)
     latest = done.assign(_run=run).groupby(KEY + ["_run"])["evaluation_id"].transform("max")
-    return done[done["evaluation_id"] == latest]
+    done = done[done["evaluation_id"] == latest]
+    if "run_seed" not in done:
+        return done
+    seeded = done["run_id"].notna() & done["run_seed"].notna()
+    if not seeded.any():
+        return done
+    # a seed trained again (a later run of the method, the same seed) replaces its earlier run
+    newest = done[seeded].groupby(KEY + ["run_seed"])["run_id"].transform("max")
+    return done[~seeded | (done["run_id"] == newest.reindex(done.index))]
 
 
 def select_suite(trials: pd.DataFrame, digest: str) -> pd.DataFrame:
