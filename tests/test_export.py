@@ -550,8 +550,7 @@ def test_the_shipped_policy_exports(tmp_path):
     I.validate_interface(doc)
     ver = doc["verification"]
     assert ver["decision"]["same_option"] == ver["inputs"] == 1000
-    assert ver["decision"]["initiation_sets"] == bool(
-        load_pretrained().config.get("initiation_sets"))
+    assert ver["decision"]["initiation_sets"] == load_pretrained().settings.high.initiation_sets
     assert all(v <= 1 for v in ver["allowance_used"].values())
     assert "the same option on 1000 of 1000" in " ".join(res.output.split())
 

@@ -59,7 +59,8 @@ def test_the_rule_on_hand_made_evaluations(tmp_path):
 
 def test_the_shipped_seed_is_the_rules_choice_from_the_committed_record(tmp_path):
     """Re-derived from `results/vgpa-results.db`: the shipped run is the rule's choice among
-    the recorded val evaluations of its method."""
+    the runs its meta.json says competed (five seeds), from their recorded val evaluations,
+    and every figure the meta quotes for them is the record's."""
     from vgpa_cli.methods.vgpa.pretrained import load_pretrained
     from vgpa_cli.scenarios.io import load_suite
     from vgpa_cli.suites import suite_hash
@@ -68,13 +69,19 @@ def test_the_shipped_seed_is_the_rules_choice_from_the_committed_record(tmp_path
     shutil.copy(ROOT / "results" / "vgpa-results.db", copy)
     store = Store(f"sqlite:///{copy}")
     meta = load_pretrained().meta
+    choice = meta["choice"]
     val = suite_hash(load_suite(ROOT / "scenarios" / "val"))
-    if not candidates(store, meta["method"], val):
-        pytest.xfail("the record holds no choosing val evaluation of the shipped method yet")
-    chosen = choose_seed(store, meta["method"], val)
+    assert choice["suite_hash"] == val and choice["purpose"] == purpose(meta["method"])
+    ids = [c["run_id"] for c in choice["candidates"]]
+    field = candidates(store, meta["method"], val, ids)
+    assert len({c.seed for c in field}) == 5 and len(field) == len(ids)
+    assert [(c.run_id, c.seed, c.evaluation_id, c.trials) for c in field] == [
+        (c["run_id"], c["seed"], c["evaluation_id"], c["trials"]) for c in choice["candidates"]]
+    chosen = choose_seed(store, meta["method"], val, ids)
     shipped = store.find_run(meta["run"])
+    assert chosen.evaluation_id == choice["chosen_evaluation"]
     assert (chosen.run_id, chosen.seed) == (shipped.id, meta["seed"]), json.dumps(
-        [c.__dict__ for c in candidates(store, meta["method"], val)])
+        [c.__dict__ for c in field])
 
 
 def test_ship_runs_chooses_among_the_named_runs_only(tmp_path):
