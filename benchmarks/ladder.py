@@ -170,7 +170,6 @@ _NO_DIAGNOSTICS = dict.fromkeys(("contact_share", "her_positive", "real_positive
 # share (the first h·B rows) a mix: ((1 − h)·real + (2h − 1)·her) / h, solved for real.
 OLD_HER_RATIO = 0.8
 OLD_GAMMA = {"ddpg": 0.98, "ddpg-nopaes": 0.98, "tqc": 0.95}  # the older rows' learners
-REWARD_RANGE = 1.0  # r in {−1, 0}
 
 
 def reread(learner: str, d: dict) -> tuple[dict, bool]:
@@ -183,6 +182,8 @@ def reread(learner: str, d: dict) -> tuple[dict, bool]:
     her = positional_real
     real = (h * positional_her - (2 * h - 1) * her) / (1 - h)
     out = {**d, "her_positive": her, "real_positive": min(1.0, max(0.0, real))}
+    from vgpa_cli.evaluation.ladder_diagnostics import REWARD_RANGE  # the new rows' scale
+
     gamma = OLD_GAMMA.get(learner)
     if gamma is not None and d.get("critic_mean_error") is not None:
         out["critic_mean_error_normalised"] = d["critic_mean_error"] * (1 - gamma) / REWARD_RANGE

@@ -205,11 +205,10 @@ def main() -> None:
                   "", "| run | seed | env steps | test harvest state | camera |",
                   "|---|---:|---:|---:|---:|"]
         for r in sorted(measured, key=lambda r: r.seed):
-            camera = test_harvest(trials, r.id, "camera")
-            lines.append(f"| {r.name} | {r.seed} | {r.env_steps:,} | "
-                         f"{100 * test_harvest(trials, r.id, 'state'):.1f} | "
+            state, camera = (test_harvest(trials, r.id, p) for p in ("state", "camera"))
+            lines.append(f"| {r.name} | {r.seed} | {r.env_steps:,} | {100 * state:.1f} | "
                          f"{'–' if camera is None else f'{100 * camera:.1f}'} |")
-            points_measured.append((r.env_steps, test_harvest(trials, r.id, "state")))
+            points_measured.append((r.env_steps, state))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "projection.md").write_text("\n".join(lines) + "\n")
